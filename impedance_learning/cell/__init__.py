@@ -1,0 +1,1 @@
+"""The experiment cell: scenarios, runners and the ``impedance_cell`` command line."""

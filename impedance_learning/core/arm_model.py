@@ -1,0 +1,118 @@
+"""Rigid-body model of the planar arm loaded from URDF with Pinocchio.
+
+The simulator and the controller each build their own :class:`ArmModel` (own ``pin.Model`` and
+``pin.Data``), so a deliberate model error in the controller (:class:`ModelErrorConfig`) can never leak
+into the simulated truth. Only the x-y components of the tool frame are used: the task space is l = 2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ModelError
+
+TOOL_FRAME = "tool"
+
+
+@dataclass(frozen=True)
+class ModelErrorConfig:
+    """How the controller's model M-hat, h-hat differs from the truth (eq. 4).
+
+    mass_scale: factor on every link mass and rotational inertia [-] (1.0 = exact).
+    friction_known: if False, the joint viscous friction of the URDF is absent from h-hat.
+    """
+
+    mass_scale: float = 1.0
+    friction_known: bool = True
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """End-point quantities at one state. X, Xdot: (2,) [m], [m/s]; J: (2, m); Jdot_qdot: (2,) [m/s^2]."""
+
+    X: np.ndarray
+    Xdot: np.ndarray
+    J: np.ndarray
+    Jdot_qdot: np.ndarray
+
+
+class ArmModel:
+    """Planar m-joint arm: kinematics of the tool point, M(theta), h(theta, theta-dot) of eq. 1."""
+
+    def __init__(self, urdf_path: str | Path, error: ModelErrorConfig | None = None):
+        urdf_path = Path(urdf_path)
+        if not urdf_path.is_file():
+            raise ModelError(f"URDF not found: {urdf_path}")
+        try:
+            self.model = pin.buildModelFromUrdf(str(urdf_path))
+        except Exception as exc:  # pinocchio raises plain RuntimeError/ValueError
+            raise ModelError(f"cannot load URDF {urdf_path}: {exc}") from exc
+        if self.model.nq != self.model.nv:
+            raise ModelError("only revolute/prismatic joints are supported (nq must equal nv)")
+        if not self.model.existFrame(TOOL_FRAME):
+            raise ModelError(f"URDF has no frame named '{TOOL_FRAME}'")
+        error = error or ModelErrorConfig()
+        if error.mass_scale != 1.0:
+            for i in range(1, self.model.njoints):
+                inertia = self.model.inertias[i]
+                self.model.inertias[i] = pin.Inertia(
+                    inertia.mass * error.mass_scale, inertia.lever, inertia.inertia * error.mass_scale
+                )
+        self.friction = np.array(self.model.damping, dtype=float)
+        if not error.friction_known:
+            self.friction = np.zeros(self.model.nv)
+        self.data = self.model.createData()
+        self.tool = self.model.getFrameId(TOOL_FRAME)
+        self.joint_names = [self.model.names[i] for i in range(1, self.model.njoints)]
+        self.effort_limit = np.array(self.model.effortLimit, dtype=float)
+        self._zero = np.zeros(self.model.nv)
+
+    @property
+    def n_joints(self) -> int:
+        return self.model.nv
+
+    def kinematics(self, q: np.ndarray, qdot: np.ndarray) -> Kinematics:
+        """X, X-dot = J theta-dot, J and J-dot theta-dot of the tool point (used by eq. 4)."""
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, q, qdot, self._zero)
+        pin.updateFramePlacement(model, data, self.tool)
+        X = data.oMf[self.tool].translation[:2].copy()
+        J = pin.computeFrameJacobian(model, data, q, self.tool, pin.LOCAL_WORLD_ALIGNED)[:2]
+        acc = pin.getFrameClassicalAcceleration(model, data, self.tool, pin.LOCAL_WORLD_ALIGNED)
+        Jdot_qdot = acc.linear[:2].copy()
+        return Kinematics(X=X, Xdot=J @ qdot, J=J, Jdot_qdot=Jdot_qdot)
+
+    def position(self, q: np.ndarray) -> np.ndarray:
+        """Tool point X(theta), (2,) [m]."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return self.data.oMf[self.tool].translation[:2].copy()
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(theta) of eq. 1, (m, m) [kg m^2], symmetrised."""
+        M = pin.crba(self.model, self.data, q)
+        return np.triu(M) + np.triu(M, 1).T
+
+    def nonlinear_terms(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """h(theta, theta-dot) of eq. 1: Coriolis/centrifugal (+ gravity, zero here) + viscous friction, (m,) [N m]."""
+        return pin.nonLinearEffects(self.model, self.data, q, qdot) + self.friction * qdot
+
+    def kinetic_energy(self, q: np.ndarray, qdot: np.ndarray) -> float:
+        """1/2 theta-dot^T M theta-dot [J] (the plane is horizontal, so this is the whole energy)."""
+        return float(0.5 * qdot @ self.mass_matrix(q) @ qdot)
+
+    def inverse_kinematics(self, X: np.ndarray, q_guess: np.ndarray, iters: int = 200) -> np.ndarray:
+        """Joint angles placing the tool at X, by damped least squares from q_guess (stays near q_guess)."""
+        q = np.array(q_guess, dtype=float)
+        for _ in range(iters):
+            err = np.asarray(X, dtype=float) - self.position(q)
+            if np.linalg.norm(err) < 1e-12:
+                return q
+            J = pin.computeFrameJacobian(self.model, self.data, q, self.tool, pin.LOCAL_WORLD_ALIGNED)[:2]
+            q = q + J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(2), err)
+        if np.linalg.norm(np.asarray(X) - self.position(q)) > 1e-9:
+            raise ModelError(f"inverse kinematics did not converge to X={X}")
+        return q

@@ -1,0 +1,191 @@
+"""The impedance controller (Figs. 2, 3, 5): reference and virtual trajectories, PCN/VCN/FCN forward passes,
+the environment estimate F_c-hat and the torque of eq. 4. It computes; it never learns (see learner.py).
+
+Time is passed in (``t`` since the start of the current motion), never read.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from .arm_model import ArmModel
+from .crank import CrankEnvironmentModel, task_rotation_angle
+from .environment_model import SurfaceEnvironmentModel
+from .errors import InputError
+from .impedance_law import (impedance_force, null_space_posture, null_space_projection,
+                            operational_space_torque, rotation)
+from .learning import force_sensitivity, trajectory_modification, scheduled_rate
+from .networks import MLP
+
+
+class Mode(str, Enum):
+    """What the controller does in a phase of the experiment."""
+
+    TRACK = "track"  # free motion along the reference (PCN/VCN)
+    CONTACT = "contact"  # the reference with the surface below it (PCN/VCN/FCN, surface model + EIN)
+    PUSH = "push"  # crank estimation: exert a force on the handle (section 5.2.1)
+    BRAKE = "brake"  # bring the end-point to rest
+    CRANK = "crank"  # crank rotation in the task frame (eqs. 44-53)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Gains and constants of the controller (units in brackets)."""
+
+    dt: float = 1e-3  # sampling interval Delta t_s [s]
+    F_d: tuple[float, float] = (0.0, 5.0)  # desired end-point force, task frame [N]
+    push_force: tuple[float, float] = (5.0, -5.0)  # opening push of section 5.2.1 [N]
+    brake_damping: float = 30.0  # [1/s] F_act = -b X-dot while braking
+    null_stiffness: float = 2.0  # [N m/rad]
+    null_damping: float = 1.0  # [N m s/rad]
+    eta_d_max: float = 1e-5  # eta_d^MAX of eq. 34 (retuned, docs/method.md)
+    p: float = 10.0  # p of eqs. 33-34 [1/N^2]
+    K_model: tuple[float, float] = (0.0, 10_000.0)  # diagonal of the given K_c (eq. 22/48), task frame
+    B_model: tuple[float, float] = (0.0, 20.0)
+    M_model: tuple[float, float] = (0.0, 0.1)
+
+
+@dataclass
+class Sample:
+    """Everything the learners need from one control step (the controller's outgoing sample)."""
+
+    mode: Mode
+    step: int  # index within the current motion
+    dX: np.ndarray
+    dXdot: np.ndarray
+    pv_inputs: np.ndarray  # PCN/VCN inputs
+    f_inputs: np.ndarray | None  # FCN inputs (None: no force loop this step)
+    force_error: np.ndarray | None  # F_d - R^T F_c-hat, task frame
+    S: np.ndarray | None  # force sensitivity of eq. 30, task frame
+    env_inputs: np.ndarray | None
+    F_hat: np.ndarray
+    F_c: np.ndarray
+    X: np.ndarray
+    Xdot: np.ndarray
+    Xd: np.ndarray  # planned X_d
+    Xv: np.ndarray  # virtual (modified) X_d
+    R: np.ndarray | None
+    O_p: np.ndarray
+    O_v: np.ndarray
+    O_f: np.ndarray
+    in_contact: bool
+
+
+class ImpedanceController:
+    """Computes tau from (q, q-dot, F_c, t) for the current motion; holds the virtual trajectory."""
+
+    def __init__(self, model: ArmModel, cfg: ControllerConfig, pcn: MLP, vcn: MLP, fcn: MLP,
+                 surface_model: SurfaceEnvironmentModel, workspace_center: np.ndarray, q_rest: np.ndarray):
+        self.model = model
+        self.cfg = cfg
+        self.pcn, self.vcn, self.fcn = pcn, vcn, fcn
+        self.surface_model = surface_model
+        self.crank_model: CrankEnvironmentModel | None = None
+        self.center = np.asarray(workspace_center, dtype=float)
+        self.q_rest = np.asarray(q_rest, dtype=float)
+        self.F_d = np.asarray(cfg.F_d, dtype=float)
+        self._K = np.diag(cfg.K_model)
+        self._B = np.diag(cfg.B_model)
+        self._M = np.diag(cfg.M_model)
+        self.mode = Mode.TRACK
+        self.trajectory = None
+        self.offsets: dict[str, np.ndarray] = {}
+        self._n_steps = 0
+        self._key = ""
+        self._prev_Xdot: np.ndarray | None = None
+        self.E_e = 0.0  # last identification error, drives eqs. 33-34
+        self.O_f_zero = np.zeros((2, 2))
+
+    def start_motion(self, mode: Mode, trajectory, duration: float, key: str = "") -> None:
+        """Begin a motion (one trial). ``key`` names the virtual trajectory carried from trial to trial."""
+        self.mode = Mode(mode)
+        self.trajectory = trajectory
+        self._n_steps = int(round(duration / self.cfg.dt)) + 1
+        self._key = key
+        if key and key not in self.offsets:
+            self.offsets[key] = np.zeros((self._n_steps, 4))
+        if self.crank_model is not None:
+            self.crank_model.reset_prediction()
+
+    def virtual_offsets(self) -> np.ndarray | None:
+        return self.offsets.get(self._key)
+
+    def command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray, step: int) -> tuple[np.ndarray, Sample]:
+        """Torque for the state at ``step`` of the current motion (t = step * dt), and the step's sample."""
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qdot)) and np.all(np.isfinite(F_c))):
+            raise InputError("state or force is not finite")
+        cfg, dt = self.cfg, self.cfg.dt
+        kin = self.model.kinematics(q, qdot)
+        X, Xdot = kin.X, kin.Xdot
+        Xddot = np.zeros(2) if self._prev_Xdot is None else (Xdot - self._prev_Xdot) / dt
+        self._prev_Xdot = Xdot
+        M_hat = self.model.mass_matrix(q)
+        h_hat = self.model.nonlinear_terms(q, qdot)
+        tau_null = null_space_posture(q, qdot, self.q_rest, h_hat, cfg.null_stiffness, cfg.null_damping)
+        mode = self.mode
+        zero2 = np.zeros(2)
+
+        if mode in (Mode.PUSH, Mode.BRAKE):
+            if mode is Mode.PUSH:
+                speed = float(np.hypot(Xdot[0], Xdot[1]))
+                F_push = np.asarray(cfg.push_force, dtype=float)
+                if speed > 0.05:  # keep pushing along the motion, with the same magnitude
+                    F_push = np.hypot(*F_push) * Xdot / speed
+                tau = kin.J.T @ F_push + h_hat + null_space_projection(M_hat, kin.J, tau_null - h_hat)
+            else:
+                tau = operational_space_torque(M_hat, h_hat, kin.J, kin.Jdot_qdot, -cfg.brake_damping * Xdot,
+                                               F_c, tau_null)
+            sample = Sample(mode, step, zero2, zero2, np.zeros(8), None, None, None, None, zero2, F_c, X, Xdot,
+                            X, X, None, np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((2, 2)), False)
+            return tau, sample
+
+        ref = self.trajectory(step * dt)
+        offs = self.virtual_offsets()
+        n = min(step, self._n_steps - 1)
+        Xv, Xv_dot = ref.X, ref.Xdot
+        if offs is not None:
+            Xv, Xv_dot = ref.X + offs[n, :2], ref.Xdot + offs[n, 2:]
+        dX, dXdot = Xv - X, Xv_dot - Xdot
+        pv_in = np.concatenate((X - self.center, Xdot, dX, dXdot))
+        O_p = self.pcn.forward(pv_in).reshape(2, 2)
+        O_v = self.vcn.forward(pv_in).reshape(2, 2)
+
+        R = None
+        force_error = f_in = S = env_in = None
+        F_hat = zero2
+        O_f = self.O_f_zero
+        in_contact = False
+        if mode is Mode.CONTACT:
+            in_contact = self.surface_model.update_contact(F_c, X)
+            if in_contact:
+                F_hat, env_in = self.surface_model.estimate(F_c, X, Xdot, Xddot)
+                S = force_sensitivity(self._K, self._B, self._M, dt)
+        elif mode is Mode.CRANK:
+            in_contact = True
+            R = rotation(task_rotation_angle(self.crank_model.center, X))
+            F_hat, env_in = self.crank_model.estimate(F_c, X, Xdot, Xddot, R)
+            K, B = np.diag(self.crank_model.K_diag), np.diag(self.crank_model.B_diag)
+            S = force_sensitivity(K, B, np.zeros((2, 2)), dt)
+        if in_contact:
+            Rt = np.eye(2) if R is None else R
+            force_error = self.F_d - Rt.T @ F_hat
+            K = self._K if R is None else np.diag(self.crank_model.K_diag)
+            B = self._B if R is None else np.diag(self.crank_model.B_diag)
+            rate = scheduled_rate(cfg.eta_d_max, cfg.p, self.E_e)
+            dXd, dXd_dot = trajectory_modification(force_error, O_p, O_v, K, B, dt, rate, R)
+            if offs is not None:  # eqs. 31-32: modify the virtual trajectory, carried to the next trial
+                offs[n, :2] += dXd
+                offs[n, 2:] += dXd_dot
+            Xv, Xv_dot = Xv + dXd, Xv_dot + dXd_dot
+            dX, dXdot = dX + dXd, dXdot + dXd_dot
+            f_in = np.concatenate((Rt.T @ (X - self.center), Rt.T @ Xdot, Rt.T @ dX, Rt.T @ dXdot, Rt.T @ F_c))
+            O_f = self.fcn.forward(f_in).reshape(2, 2)
+
+        F_act = impedance_force(O_p, O_v, O_f, dX, dXdot, ref.Xddot, force_error, R)
+        tau = operational_space_torque(M_hat, h_hat, kin.J, kin.Jdot_qdot, F_act, F_c, tau_null)
+        sample = Sample(mode, step, dX, dXdot, pv_in, f_in, force_error, S, env_in, F_hat, F_c, X, Xdot, ref.X,
+                        Xv, R, O_p, O_v, O_f, in_contact)
+        return tau, sample

@@ -1,0 +1,86 @@
+"""Identification of the contact environment (section 4.3): the given linear model g_m (eq. 22) in parallel
+with the Environment Identification Network (EIN) that outputs the force correction F_cn (eq. 23).
+
+No positional information on the environment is given (section 5.1.2): the equilibrium position X_o^e of
+eq. 22 is taken as the end-point position at the moment contact is first sensed (|F_c| > threshold).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .networks import MLP
+
+
+@dataclass(frozen=True)
+class LinearEnvironment:
+    """K_c, B_c, M_c of eq. 22, each (2, 2) [N/m], [N s/m], [kg]."""
+
+    K: np.ndarray
+    B: np.ndarray
+    M: np.ndarray
+
+
+def linear_model_force(env: LinearEnvironment, dXo: np.ndarray, dXo_dot: np.ndarray,
+                       dXo_ddot: np.ndarray) -> np.ndarray:
+    """F_cm = K_c dX_o + B_c dX_o-dot + M_c dX_o-ddot (eq. 22), dX_o = X_o^e - X; the elastic and viscous
+    part is clamped at >= 0 per axis where the stiffness is non-zero (a surface pushes, it does not pull)."""
+    f = env.K @ dXo + env.B @ dXo_dot
+    f = np.where(np.diag(env.K) > 0.0, np.maximum(f, 0.0), f)
+    return f + env.M @ dXo_ddot
+
+
+def identification_energy(F_hat: np.ndarray, F_c: np.ndarray) -> float:
+    """E_e = 1/2 (F_c-hat - F_c)^T (F_c-hat - F_c) (eqs. 24, 49) [N^2]."""
+    d = F_hat - F_c
+    return 0.5 * float(d @ d)
+
+
+def ein_inputs(F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray, Xddot: np.ndarray,
+               X_origin: np.ndarray) -> np.ndarray:
+    """The EIN's 8 inputs: end-point force, position (relative to X_origin), velocity, acceleration."""
+    return np.concatenate((F_c, X - X_origin, Xdot, Xddot))
+
+
+class SurfaceEnvironmentModel:
+    """F_c-hat = F_cm + F_cn (eq. 23) for the contact task, with contact detection.
+
+    ``estimate`` is the forward evaluation (controller side); ``learn`` is the EIN update of eqs. 25-26
+    (environment-identification side). Both work on the same EIN object in-process.
+    """
+
+    def __init__(self, env: LinearEnvironment, ein: MLP, contact_threshold: float, X_origin: np.ndarray):
+        self.env = env
+        self.ein = ein
+        self.contact_threshold = float(contact_threshold)
+        self.X_origin = np.asarray(X_origin, dtype=float)
+        self.X_e: np.ndarray | None = None  # X_o^e, recorded at contact onset
+        self.in_contact = False
+        self.onsets = 0
+
+    def update_contact(self, F_c: np.ndarray, X: np.ndarray) -> bool:
+        """Contact state from the sensed force; records X_o^e at each onset. Returns True in contact."""
+        touching = float(np.hypot(F_c[0], F_c[1])) > self.contact_threshold
+        if touching and not self.in_contact:
+            self.X_e = np.array(X, dtype=float)
+            self.onsets += 1
+        self.in_contact = touching
+        return touching
+
+    def estimate(self, F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray, Xddot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(F_c-hat, EIN inputs): eq. 23 in contact; zero force out of contact."""
+        x_in = ein_inputs(F_c, X, Xdot, Xddot, self.X_origin)
+        if not self.in_contact or self.X_e is None:
+            return np.zeros(2), x_in
+        F_cm = linear_model_force(self.env, self.X_e - X, -Xdot, -Xddot)
+        return F_cm + self.ein.forward(x_in), x_in
+
+    def learn(self, x_in: np.ndarray, F_hat: np.ndarray, F_c: np.ndarray, rate: float) -> float:
+        """One EIN step (eqs. 25-26): dE_e/dF_cn = F_c-hat - F_c. Returns E_e (eq. 24)."""
+        E_e = identification_energy(F_hat, F_c)
+        if self.in_contact:
+            self.ein.forward(x_in)
+            self.ein.descend(F_hat - F_c, rate)
+        return E_e

@@ -1,0 +1,32 @@
+"""The project's one exception hierarchy: every error the core raises derives from :class:`ImpedanceError`."""
+
+
+class ImpedanceError(Exception):
+    """Root of all errors raised by impedance_learning."""
+
+
+class ConfigError(ImpedanceError, ValueError):
+    """A configuration value is missing, of the wrong type or out of range.
+
+    ``field`` names the offending key (dotted path) so a user can fix the file or parameter.
+    """
+
+    def __init__(self, field: str, message: str):
+        super().__init__(f"{field}: {message}")
+        self.field = field
+
+
+class ModelError(ImpedanceError):
+    """The robot model could not be loaded or is unsuitable (wrong joint count, missing frame)."""
+
+
+class SingularityError(ImpedanceError):
+    """The arm is at (or numerically near) a kinematic singularity where M_x cannot be formed."""
+
+
+class InputError(ImpedanceError, ValueError):
+    """A state or measurement passed to the core is not finite or has the wrong shape."""
+
+
+class CheckpointError(ImpedanceError):
+    """A network checkpoint could not be read or does not match the network's structure."""

@@ -1,0 +1,77 @@
+"""The impedance control law in operational space (section 3): eqs. 4-8, 13, 27 and the rotated form 44.
+
+Sign convention (docs/method.md): dX = X_d - X and dX-dot = X_d-dot - X-dot throughout, which is the only
+reading under which eqs. 6-8 follow from eq. 3 and the learned diagonal gains come out positive (Fig. 8).
+Redundancy (m = 4 > l = 2) is resolved with a dynamically consistent null-space term (instead of the
+multi-point impedance control of refs. [12, 13]): tau_0 is projected with N^T = I - J^T Jbar^T,
+Jbar = M-hat^-1 J^T M_x, and J M-hat^-1 N^T = 0, so it cannot change the end-point dynamics X-ddot = F_act
+when M-hat = M.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import SingularityError
+
+_MAX_COND = 1e8
+
+
+def rotation(alpha: float) -> np.ndarray:
+    """R(alpha) of eqs. 41 and 44, (2, 2)."""
+    c, s = np.cos(alpha), np.sin(alpha)
+    return np.array([[c, -s], [s, c]])
+
+
+def impedance_force(O_p: np.ndarray, O_v: np.ndarray, O_f: np.ndarray | None, dX: np.ndarray,
+                    dXdot: np.ndarray, Xd_ddot: np.ndarray, force_error: np.ndarray | None,
+                    R: np.ndarray | None = None) -> np.ndarray:
+    """F_act = F_t + F_f + X_d-ddot (eqs. 6, 13, 27; rotated as in eq. 44).
+
+    O_p, O_v, O_f: (2, 2) task-frame gain matrices M^-1 K, M^-1 B, M^-1 (network outputs, eqs. 10-12).
+    dX, dXdot: X_d - X, X_d-dot - X-dot in the world frame. force_error: F_d - R^T F_c-hat in the task frame
+    (eq. 27/45), or None in free motion (no force loop). R: task-frame rotation (None = identity).
+    F_t = R O_p R^T dX + R O_v R^T dX-dot (eq. 7); F_f = -R O_f (F_d - R^T F_c-hat) (eqs. 8, 27, 44).
+    """
+    if R is None:
+        F = O_p @ dX + O_v @ dXdot
+        if force_error is not None:
+            F = F - O_f @ force_error
+    else:
+        F = R @ (O_p @ (R.T @ dX) + O_v @ (R.T @ dXdot))
+        if force_error is not None:
+            F = F - R @ (O_f @ force_error)
+    return F + Xd_ddot
+
+
+def operational_space_torque(M_hat: np.ndarray, h_hat: np.ndarray, J: np.ndarray, Jdot_qdot: np.ndarray,
+                             F_act: np.ndarray, F_c: np.ndarray, tau_null: np.ndarray | None = None) -> np.ndarray:
+    """Joint torque of eq. 4 plus a null-space term.
+
+    tau = (M-hat^-1 J^T M_x J)^T h-hat - J^T F_c + J^T M_x (F_act - J-dot theta-dot) + N^T tau_0, with
+    M_x = (J M-hat^-1 J^T)^-1 and N^T = I - J^T Jbar^T. With M-hat = M, h-hat = h this yields X-ddot = F_act
+    (eq. 5) whatever tau_0 is.
+    """
+    Minv = np.linalg.inv(M_hat)
+    Lambda_inv = J @ Minv @ J.T
+    if np.linalg.cond(Lambda_inv) > _MAX_COND:
+        raise SingularityError("J M^-1 J^T is singular: the arm is at a kinematic singularity")
+    M_x = np.linalg.inv(Lambda_inv)
+    Jbar_T = M_x @ J @ Minv  # (l, m) = Jbar^T
+    tau = J.T @ (Jbar_T @ h_hat - F_c + M_x @ (F_act - Jdot_qdot))
+    if tau_null is not None:
+        tau = tau + tau_null - J.T @ (Jbar_T @ tau_null)
+    return tau
+
+
+def null_space_projection(M_hat: np.ndarray, J: np.ndarray, tau_0: np.ndarray) -> np.ndarray:
+    """N^T tau_0 = (I - J^T Jbar^T) tau_0 with Jbar = M-hat^-1 J^T M_x (dynamically consistent)."""
+    Minv = np.linalg.inv(M_hat)
+    Jbar_T = np.linalg.solve(J @ Minv @ J.T, J @ Minv)
+    return tau_0 - J.T @ (Jbar_T @ tau_0)
+
+
+def null_space_posture(q: np.ndarray, qdot: np.ndarray, q_rest: np.ndarray, h_hat: np.ndarray,
+                       stiffness: float, damping: float) -> np.ndarray:
+    """tau_0 for the null space: compensate the rest of h-hat, pull towards q_rest, damp joint motion [N m]."""
+    return h_hat - stiffness * (q - q_rest) - damping * qdot

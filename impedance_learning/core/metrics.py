@@ -1,0 +1,112 @@
+"""Per-step logs of a trial and the per-trial metrics reported in run.json."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+ONSET_EXCLUSION = 0.1  # [s] excluded after each contact onset from the force error
+SWITCH_EXCLUSION = 0.005  # [m] excluded on each side of the x = -0.1 m model switch
+
+
+@dataclass
+class TrialLog:
+    """Arrays over the steps of one motion: t (n,), X/Xd/Xv/F_c/F_hat (n, 2), E_e (n,), contact (n,),
+    impedance (n, 12) = O_p, O_v, O_f row-major, R (n, 4) the task rotation row-major."""
+
+    t: np.ndarray
+    X: np.ndarray
+    Xd: np.ndarray
+    Xv: np.ndarray
+    F_c: np.ndarray
+    F_hat: np.ndarray
+    E_e: np.ndarray
+    contact: np.ndarray
+    impedance: np.ndarray
+    R: np.ndarray
+    dt: float
+    n: int
+
+    @classmethod
+    def allocate(cls, n: int, t0: float = 0.0, dt: float = 1e-3) -> "TrialLog":
+        z2 = lambda: np.zeros((n, 2))  # noqa: E731
+        R = np.tile(np.array([1.0, 0.0, 0.0, 1.0]), (n, 1))
+        return cls(t0 + dt * np.arange(n), z2(), z2(), z2(), z2(), z2(), np.zeros(n), np.zeros(n, bool),
+                   np.zeros((n, 12)), R, dt, n)
+
+    def record(self, k: int, s, E_e: float) -> None:
+        self.X[k] = s.X
+        self.Xd[k] = s.Xd
+        self.Xv[k] = s.Xv
+        self.F_c[k] = s.F_c
+        self.F_hat[k] = s.F_hat
+        self.E_e[k] = E_e
+        self.contact[k] = s.in_contact
+        imp = self.impedance[k]
+        imp[0:4] = s.O_p.ravel()
+        imp[4:8] = s.O_v.ravel()
+        imp[8:12] = s.O_f.ravel()
+        if s.R is not None:
+            self.R[k] = s.R.ravel()
+
+    def truncate(self, n: int) -> None:
+        for name in ("t", "X", "Xd", "Xv", "F_c", "F_hat", "E_e", "contact", "impedance", "R"):
+            setattr(self, name, getattr(self, name)[:n])
+        self.n = n
+
+    def head(self, n: int) -> "TrialLog":
+        out = TrialLog(**{k: (v[:n] if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()})
+        out.n = n
+        return out
+
+    def impedance_at_end(self) -> np.ndarray:
+        """M^-1 K, M^-1 B at the last step and M^-1 at the last step in contact (12 values)."""
+        if self.n == 0:
+            return np.zeros(12)
+        out = self.impedance[-1].copy()
+        idx = np.flatnonzero(self.contact)
+        if idx.size:
+            out[8:12] = self.impedance[idx[-1], 8:12]
+        return out
+
+    def force_in_task_frame(self) -> np.ndarray:
+        """R^T F_c per step, (n, 2)."""
+        R = self.R.reshape(-1, 2, 2)
+        return np.einsum("nji,nj->ni", R, self.F_c)
+
+
+def force_error_mask(log: TrialLog, x_switch: float | None) -> np.ndarray:
+    """In-contact steps excluding 0.1 s after each onset and |x - x_switch| < 5 mm."""
+    mask = log.contact.copy()
+    onsets = np.flatnonzero(log.contact & ~np.concatenate(([False], log.contact[:-1])))
+    skip = int(round(ONSET_EXCLUSION / log.dt))
+    for i in onsets:
+        mask[i:i + skip] = False
+    if x_switch is not None:
+        mask &= np.abs(log.X[:, 0] - x_switch) >= SWITCH_EXCLUSION
+    return mask
+
+
+def trial_metrics(log: TrialLog, F_d, x_switch: float, phase: str) -> dict:
+    """The per-trial metrics of run.json (SI units)."""
+    err = np.linalg.norm(log.Xd - log.X, axis=1)
+    m = {
+        "t_start": float(log.t[0]) if log.n else None,
+        "t_end": float(log.t[-1] + log.dt) if log.n else None,
+        "rms_tracking_error": float(np.sqrt(np.mean(err ** 2))) if log.n else None,
+        "max_tracking_error": float(err.max()) if log.n else None,
+        "rms_force_error": None,
+        "peak_force": float(np.linalg.norm(log.F_c, axis=1).max()) if log.n else None,
+        "mean_E_e": None,
+        "contact_time": float(log.contact.sum() * log.dt),
+    }
+    if log.contact.any():
+        mask = force_error_mask(log, x_switch if phase == "contact" else None)
+        if mask.any():
+            F_task = log.force_in_task_frame()
+            normal_err = F_d[1] - F_task[mask, 1]
+            m["rms_force_error"] = float(np.sqrt(np.mean(normal_err ** 2)))
+            m["mean_normal_force"] = float(F_task[mask, 1].mean())
+        m["mean_E_e"] = float(log.E_e[log.contact].mean())
+    return m

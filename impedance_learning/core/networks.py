@@ -1,0 +1,134 @@
+"""Multilayer perceptrons of section 4.1: linear input units, sigma_i(x) = a_i tanh(x) in hidden and
+output units (eq. 9), trained by error back-propagation.
+
+Parameters live in one flat float64 vector (``params``), with the weight matrices and biases as views
+into it, so a network can be streamed, saved and loaded as a single array.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CheckpointError, ConfigError, InputError
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Structure of one network.
+
+    sizes: units per layer, e.g. (8, 20, 20, 4) for PCN/VCN (section 5).
+    hidden_gain: a_i of eq. 9 for hidden units [-]. output_gain: a_i of eq. 9 for output units (the limit
+    of each output, e.g. 100 for PCN/VCN, section 5.1.1). input_scale: each input is divided by this
+    (length sizes[0]) so that typical inputs are O(1). init_range: initial |w| < init_range (0.01).
+    """
+
+    sizes: tuple[int, ...]
+    output_gain: float
+    input_scale: tuple[float, ...]
+    hidden_gain: float = 1.0
+    init_range: float = 0.01
+
+    def __post_init__(self):
+        if len(self.sizes) < 2 or min(self.sizes) < 1:
+            raise ConfigError("sizes", f"need at least input and output layers, got {self.sizes}")
+        if len(self.input_scale) != self.sizes[0]:
+            raise ConfigError("input_scale", f"needs {self.sizes[0]} entries, got {len(self.input_scale)}")
+        if min(self.input_scale) <= 0 or self.output_gain <= 0 or self.hidden_gain <= 0:
+            raise ConfigError("gains", "input_scale, output_gain and hidden_gain must be positive")
+        if not 0 < self.init_range:
+            raise ConfigError("init_range", "must be positive")
+
+
+class MLP:
+    """A feed-forward network y = a_L tanh(W_L ... a_1 tanh(W_1 (x / s) + b_1) ... + b_L) (eq. 9)."""
+
+    def __init__(self, cfg: NetworkConfig, rng: np.random.Generator):
+        self.cfg = cfg
+        shapes = [(n_out, n_in) for n_in, n_out in zip(cfg.sizes[:-1], cfg.sizes[1:])]
+        self.n_params = sum(r * c + r for r, c in shapes)
+        self.params = rng.uniform(-cfg.init_range, cfg.init_range, self.n_params)
+        self._grad = np.zeros(self.n_params)
+        self._inv_scale = 1.0 / np.asarray(cfg.input_scale, dtype=float)
+        self._gains = [cfg.hidden_gain] * (len(shapes) - 1) + [cfg.output_gain]
+        self.W, self.b, self._gW, self._gb = [], [], [], []
+        k = 0
+        for r, c in shapes:
+            self.W.append(self.params[k:k + r * c].reshape(r, c))
+            self._gW.append(self._grad[k:k + r * c].reshape(r, c))
+            k += r * c
+            self.b.append(self.params[k:k + r])
+            self._gb.append(self._grad[k:k + r])
+            k += r
+        self._inputs: list[np.ndarray] = []
+        self._tanh: list[np.ndarray] = []
+
+    @property
+    def n_inputs(self) -> int:
+        return self.cfg.sizes[0]
+
+    @property
+    def n_outputs(self) -> int:
+        return self.cfg.sizes[-1]
+
+    def forward(self, x: np.ndarray) -> np.ndarray:
+        """Outputs for input x (unscaled, length sizes[0]); caches activations for :meth:`gradient`."""
+        a = np.asarray(x, dtype=float) * self._inv_scale
+        self._inputs = []
+        self._tanh = []
+        for W, b, g in zip(self.W, self.b, self._gains):
+            self._inputs.append(a)
+            t = np.tanh(W @ a + b)
+            self._tanh.append(t)
+            a = g * t
+        return a
+
+    def gradient(self, dE_dy: np.ndarray) -> np.ndarray:
+        """dE/dw for all parameters, given dE/dy at the outputs of the last :meth:`forward` (back-propagation).
+
+        Returns a view of an internal buffer (flat, same layout as ``params``); copy it to keep it.
+        """
+        delta = np.asarray(dE_dy, dtype=float)
+        for i in range(len(self.W) - 1, -1, -1):
+            t = self._tanh[i]
+            delta = delta * (self._gains[i] * (1.0 - t * t))
+            np.outer(delta, self._inputs[i], out=self._gW[i])
+            self._gb[i][:] = delta
+            if i:
+                delta = self.W[i].T @ delta
+        return self._grad
+
+    def descend(self, dE_dy: np.ndarray, rate: float) -> None:
+        """One gradient-descent step w <- w - rate * dE/dw (eqs. 15, 16, 25, 29, 50)."""
+        self.params -= rate * self.gradient(dE_dy)
+
+    def set_params(self, flat: np.ndarray) -> None:
+        """Replace all parameters in place (keeps the views valid)."""
+        flat = np.asarray(flat, dtype=float)
+        if flat.shape != (self.n_params,):
+            raise InputError(f"expected {self.n_params} parameters, got shape {flat.shape}")
+        if not np.all(np.isfinite(flat)):
+            raise InputError("parameters must be finite")
+        self.params[:] = flat
+
+    def save(self, path: str | Path) -> None:
+        """Write the structure and parameters to an .npz file."""
+        np.savez(path, sizes=np.array(self.cfg.sizes), params=self.params)
+
+    def load(self, path: str | Path) -> None:
+        """Read parameters saved by :meth:`save`; the structure must match."""
+        try:
+            with np.load(path) as data:
+                sizes, params = tuple(int(s) for s in data["sizes"]), data["params"]
+        except (OSError, KeyError, ValueError) as exc:
+            raise CheckpointError(f"cannot read network checkpoint {path}: {exc}") from exc
+        if sizes != tuple(self.cfg.sizes):
+            raise CheckpointError(f"checkpoint {path} has sizes {sizes}, network has {self.cfg.sizes}")
+        self.set_params(params)
+
+
+def as_matrix(outputs: np.ndarray, l: int = 2) -> np.ndarray:
+    """Rows o_1^T..o_l^T of eqs. 10-12 stacked into an (l, l) matrix (row-major)."""
+    return outputs.reshape(l, l)

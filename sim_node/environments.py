@@ -1,0 +1,97 @@
+"""Environments of section 5: free space, the contact surface of 5.1.2 and the crank of 5.2 (ROS-free).
+
+Each environment returns the force F_c it exerts on the end-effector (eq. 1), computed from the
+environment's own state and the end-point state, never from the controller. Forces that depend on the
+end-point acceleration (the environment inertia M_c of eq. 22) are returned as an affine function of the
+acceleration, ``F_c = f0 + A @ Xddot``, so the simulator can solve the coupled dynamics implicitly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SurfaceConfig:
+    """The floor of task 1 (section 5.1.2, Fig. 6): the plane y = y_surface, the arm above it.
+
+    Penetration dy_o = y_surface - y > 0. For x < x_switch the linear model of eq. 22 holds
+    (K_c, B_c, M_c in y, zero in x); for x >= x_switch the nonlinear model of eq. 35 (as corrected in
+    docs/method.md): F_cy = K_cy dy_o^2 + B_cy dy_o dy_o-dot + M_cy dy_o-ddot. The tangential force is 0.
+    The elastic+viscous part is clamped at >= 0 (a surface can push, not pull).
+    """
+
+    y_surface: float = -0.09  # [m]
+    x_switch: float = -0.1  # [m]
+    K_lin: float = 10_000.0  # [N/m]
+    B_lin: float = 20.0  # [N s/m]
+    M_lin: float = 0.1  # [kg]
+    K_nl: float = 1_000_000.0  # [N/m^2]
+    B_nl: float = 2_000.0  # [N s/m^2]
+    M_nl: float = 0.1  # [kg]
+
+
+def surface_force(cfg: SurfaceConfig, X: np.ndarray, Xdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Surface force on the end-point as (f0, A) with F_c = f0 + A @ Xddot (eqs. 22 and 35), [N], [kg]."""
+    f0 = np.zeros(2)
+    A = np.zeros((2, 2))
+    dy = cfg.y_surface - X[1]
+    if dy <= 0.0:
+        return f0, A
+    dy_dot = -Xdot[1]
+    if X[0] < cfg.x_switch:
+        f0[1] = max(0.0, cfg.K_lin * dy + cfg.B_lin * dy_dot)
+        A[1, 1] = -cfg.M_lin  # M_c * dy_o-ddot with dy_o-ddot = -y-ddot
+    else:
+        f0[1] = max(0.0, cfg.K_nl * dy * dy + cfg.B_nl * dy * dy_dot)
+        A[1, 1] = -cfg.M_nl
+    return f0, A
+
+
+@dataclass(frozen=True)
+class CrankConfig:
+    """The crank of section 5.2 (Fig. 13) and the viscoelastic grasp holding its handle.
+
+    The true crank obeys I_c phi-ddot + B_phi phi-dot = tau (eq. 46 with the true values), where tau is the
+    torque of the force the end-effector applies to the handle. The handle X_c = X_oc + r (cos phi, sin phi)
+    is connected to the end-effector by an isotropic spring-damper K_grasp, B_grasp.
+    """
+
+    center: tuple[float, float] = (0.2, 0.0)  # X_oc [m]
+    radius: float = 0.2  # r [m]
+    inertia: float = 0.133  # I_c [kg m^2]
+    damping: float = 0.5  # B_phi [N m s/rad]
+    phi0: float = 1.25 * np.pi  # initial handle angle [rad] (225 deg: the opening push (5,-5) N is tangential)
+    K_grasp: float = 10_000.0  # [N/m]
+    B_grasp: float = 20.0  # [N s/m]
+
+
+class Crank:
+    """State (phi, phi-dot) of the true crank, integrated with the arm by the simulator."""
+
+    def __init__(self, cfg: CrankConfig):
+        self.cfg = cfg
+        self.center = np.array(cfg.center, dtype=float)
+        self.phi = float(cfg.phi0)
+        self.phidot = 0.0
+
+    def handle(self) -> tuple[np.ndarray, np.ndarray]:
+        """Handle position X_c [m] and velocity [m/s]."""
+        c, s = np.cos(self.phi), np.sin(self.phi)
+        r = self.cfg.radius
+        return self.center + r * np.array([c, s]), r * self.phidot * np.array([-s, c])
+
+    def force(self, X: np.ndarray, Xdot: np.ndarray) -> np.ndarray:
+        """Grasp force on the end-effector F_c = K (X_c - X) + B (X_c-dot - X-dot) [N]."""
+        Xc, Xc_dot = self.handle()
+        return self.cfg.K_grasp * (Xc - X) + self.cfg.B_grasp * (Xc_dot - Xdot)
+
+    def step(self, F_c: np.ndarray, dt: float) -> None:
+        """Advance eq. 46 (true I_c, B_phi) by dt, semi-implicit Euler; the handle feels -F_c."""
+        c, s = np.cos(self.phi), np.sin(self.phi)
+        torque = self.cfg.radius * float(np.dot([-s, c], -F_c))
+        phiddot = (torque - self.cfg.damping * self.phidot) / self.cfg.inertia
+        self.phidot += dt * phiddot
+        self.phi += dt * self.phidot

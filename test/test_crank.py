@@ -1,0 +1,68 @@
+"""Tests of impedance_learning.core.crank."""
+
+import numpy as np
+import pytest
+
+from impedance_learning.core.crank import CrankCenterEstimator, intersect_normals, task_rotation_angle
+from impedance_learning.core.impedance_law import rotation
+
+
+def circle_samples(center, r, phi0, omega, n, dt=1e-3):
+    for k in range(n):
+        phi = phi0 + omega * k * dt
+        yield (np.array(center) + r * np.array([np.cos(phi), np.sin(phi)]),
+               r * omega * np.array([-np.sin(phi), np.cos(phi)]))
+
+
+def test_intersection_recovers_centre_and_radius():
+    """Two exact samples of a circle give X_oc and r to 1e-12 (eqs. 38-40)."""
+    (Xa, Va), = list(circle_samples((0.2, 0.0), 0.2, 1.0, 1.0, 1))
+    (Xb, Vb), = list(circle_samples((0.2, 0.0), 0.2, 2.0, 1.0, 1))
+    c, r = intersect_normals(Xa, Va, Xb, Vb)
+    assert np.allclose(c, [0.2, 0.0], atol=1e-12) and r == pytest.approx(0.2, abs=1e-12)
+
+
+def test_intersection_handles_clockwise_motion():
+    """Clockwise motion gives the same centre and a positive radius."""
+    (Xa, Va), = list(circle_samples((0.1, -0.3), 0.15, 1.0, -2.0, 1))
+    (Xb, Vb), = list(circle_samples((0.1, -0.3), 0.15, 0.2, -2.0, 1))
+    c, r = intersect_normals(Xa, Va, Xb, Vb)
+    assert np.allclose(c, [0.1, -0.3], atol=1e-12) and r == pytest.approx(0.15, abs=1e-12)
+
+
+def test_estimator_recovers_crank_from_synthetic_motion():
+    """On-line estimation (eqs. 36-43) from a sampled rotation converges to X_oc, r within 1e-9."""
+    est = CrankCenterEstimator(v0=0.1, v1=0.15, gamma=0.7)
+    for X, V in circle_samples((0.2, 0.0), 0.2, np.deg2rad(225), 2.5, 4000):
+        est.observe(X, V)
+    assert est.estimates >= 3
+    assert np.allclose(est.center, [0.2, 0.0], atol=1e-9) and est.radius == pytest.approx(0.2, abs=1e-9)
+
+
+def test_estimator_waits_for_speed_v0():
+    """Below v0 no sample is used: no estimate from slow motion."""
+    est = CrankCenterEstimator(v0=0.5, v1=0.15)
+    for X, V in circle_samples((0.2, 0.0), 0.2, 0.0, 1.0, 3000):  # 0.2 m/s < v0
+        est.observe(X, V)
+    assert est.estimates == 0
+
+
+def test_iterative_filter_is_eqs_42_43():
+    """The second estimate is gamma * new + (1 - gamma) * previous."""
+    est = CrankCenterEstimator(v0=0.0, v1=0.0, gamma=0.25, min_angle=0.1)
+    est.observe(np.array([0.0, -1.0]), np.array([1.0, 0.0]))
+    est.observe(np.array([1.0, 0.0]), np.array([0.0, 1.0]))  # circle about 0 with r = 1
+    est.observe(np.array([2.0, -1.0]), np.array([1.0, 0.0]))
+    est.observe(np.array([4.0, 1.0]), np.array([0.0, 1.0]))  # circle about (2, 1), r = 2
+    assert est.radius == pytest.approx(0.25 * 2.0 + 0.75 * 1.0)
+    assert np.allclose(est.center, 0.25 * np.array([2.0, 1.0]))
+
+
+def test_task_frame_y_axis_points_to_centre():
+    """R(alpha) (0, 1) is the unit vector from X to X_oc (eq. 41), with alpha in [0, 2 pi)."""
+    centre = np.array([0.2, 0.0])
+    for phi in np.linspace(0, 2 * np.pi, 13):
+        X = centre + 0.2 * np.array([np.cos(phi), np.sin(phi)])
+        alpha = task_rotation_angle(centre, X)
+        assert 0 <= alpha < 2 * np.pi
+        assert np.allclose(rotation(alpha) @ [0, 1], (centre - X) / 0.2, atol=1e-12)

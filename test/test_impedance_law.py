@@ -1,0 +1,81 @@
+"""Tests of impedance_learning.core.impedance_law against the simulator."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from impedance_learning.core.arm_model import ArmModel
+from impedance_learning.core.errors import SingularityError
+from impedance_learning.core.impedance_law import (impedance_force, operational_space_torque,
+                                                   null_space_posture, rotation)
+from sim_node.physics import ArmSimulator
+
+URDF = Path(__file__).resolve().parents[1] / "config" / "arm.urdf"
+Q0 = np.array([0.57, 0.68, 1.07, 1.05])
+
+
+def end_point_acceleration(tau_null_fn, F_act, steps=1):
+    truth, model = ArmModel(URDF), ArmModel(URDF)
+    sim = ArmSimulator(truth, Q0.copy(), 1e-3)
+    sim.qdot[:] = [0.3, -0.2, 0.4, 0.1]
+    q, qd = sim.q.copy(), sim.qdot.copy()
+    kin = model.kinematics(q, qd)
+    M, h = model.mass_matrix(q), model.nonlinear_terms(q, qd)
+    tau = operational_space_torque(M, h, kin.J, kin.Jdot_qdot, F_act, np.zeros(2), tau_null_fn(q, qd, h))
+    qddot = np.linalg.solve(truth.mass_matrix(q), tau - truth.nonlinear_terms(q, qd))
+    return kin.J @ qddot + kin.Jdot_qdot
+
+
+def test_exact_model_gives_xddot_equal_f_act():
+    """With M-hat = M, h-hat = h, eq. 4 yields X-ddot = F_act (eq. 5) to 1e-9."""
+    F_act = np.array([0.7, -1.3])
+    a = end_point_acceleration(lambda q, qd, h: None, F_act)
+    assert np.allclose(a, F_act, atol=1e-9)
+
+
+def test_null_space_term_leaves_end_point_dynamics_unchanged():
+    """Adding a large null-space torque does not change X-ddot (1e-9)."""
+    F_act = np.array([0.7, -1.3])
+    a = end_point_acceleration(
+        lambda q, qd, h: null_space_posture(q, qd, Q0 + 0.5, h, 50.0, 10.0) + np.array([5.0, -3.0, 2.0, 7.0]),
+        F_act)
+    assert np.allclose(a, F_act, atol=1e-9)
+
+
+def test_exact_model_cancels_contact_force():
+    """The -J^T F_c term of eq. 4 cancels a measured external force: X-ddot = F_act under F_c."""
+    truth, model = ArmModel(URDF), ArmModel(URDF)
+    q, qd = Q0.copy(), np.zeros(4)
+    F_c, F_act = np.array([3.0, 40.0]), np.array([0.2, 0.1])
+    kin = model.kinematics(q, qd)
+    tau = operational_space_torque(model.mass_matrix(q), model.nonlinear_terms(q, qd), kin.J, kin.Jdot_qdot,
+                                   F_act, F_c)
+    qddot = np.linalg.solve(truth.mass_matrix(q), tau + kin.J.T @ F_c - truth.nonlinear_terms(q, qd))
+    assert np.allclose(kin.J @ qddot + kin.Jdot_qdot, F_act, atol=1e-9)
+
+
+def test_impedance_force_signs():
+    """Positive gains drive X towards X_d (dX = X_d - X); a force above F_d accelerates away (eq. 8)."""
+    I = np.eye(2)
+    F = impedance_force(10 * I, 0 * I, None, np.array([0.01, 0.0]), np.zeros(2), np.zeros(2), None)
+    assert F[0] > 0
+    F = impedance_force(0 * I, 0 * I, 0.5 * I, np.zeros(2), np.zeros(2), np.zeros(2), np.array([0.0, -2.0]))
+    assert F[1] == pytest.approx(1.0)
+
+
+def test_rotated_law_equals_world_law_for_isotropic_gains():
+    """With gains k I the rotation of eq. 44 changes nothing (1e-12)."""
+    I = np.eye(2)
+    args = (3 * I, 2 * I, None, np.array([0.01, -0.02]), np.array([0.1, 0.0]), np.array([0.0, 1.0]), None)
+    assert np.allclose(impedance_force(*args), impedance_force(*args, R=rotation(0.7)), atol=1e-12)
+
+
+def test_singular_posture_raises():
+    """A stretched arm (all joints 0) is singular for the x-y task: SingularityError."""
+    model = ArmModel(URDF)
+    q = np.zeros(4)
+    kin = model.kinematics(q, np.zeros(4))
+    with pytest.raises(SingularityError):
+        operational_space_torque(model.mass_matrix(q), np.zeros(4), kin.J, kin.Jdot_qdot, np.zeros(2),
+                                 np.zeros(2))

@@ -1,0 +1,91 @@
+"""Tests of impedance_learning.core.learning: each rule against finite differences of its energy under the
+paper's approximations (eqs. 19-20, 30, 32)."""
+
+import numpy as np
+import pytest
+
+from impedance_learning.core.impedance_law import impedance_force, rotation
+from impedance_learning.core.learning import (force_energy, force_output_gradient, force_sensitivity,
+                                              scheduled_rate, tracking_energy, tracking_output_gradients,
+                                              trajectory_modification)
+
+DT = 1e-3
+RNG = np.random.default_rng(3)
+
+
+def fd(f, x, eps=1e-7):
+    g = np.zeros_like(x)
+    for i in range(x.size):
+        e = np.zeros_like(x)
+        e.flat[i] = eps
+        g.flat[i] = (f(x + e) - f(x - e)) / (2 * eps)
+    return g
+
+
+def test_tracking_gradient_matches_linearised_plant():
+    """dE_t/dO_p equals d/dO_p of E_t(X + dt^2 F_p(O_p)) at the current sample (eqs. 17, 19; 1e-6 rel)."""
+    dX, dXdot = RNG.normal(size=2) * 0.01, RNG.normal(size=2) * 0.05
+    g_p, g_v = tracking_output_gradients(dX, dXdot, DT)
+    O0 = RNG.normal(size=4)
+
+    def Ep(O):  # X moves by dt^2 * F_p: dX shrinks by dt^2 O dX (linearised about O0)
+        return tracking_energy(dX - DT * DT * (O - O0).reshape(2, 2) @ dX, dXdot)
+
+    def Ev(O):
+        return tracking_energy(dX, dXdot - DT * (O - O0).reshape(2, 2) @ dXdot)
+
+    # E is quadratic in O, so central differences are exact for any step: use a large one (round-off)
+    assert np.allclose(g_p, fd(Ep, O0, eps=10.0), rtol=1e-6, atol=0)
+    assert np.allclose(g_v, fd(Ev, O0, eps=1.0), rtol=1e-6, atol=0)
+
+
+def test_tracking_gradient_grows_diagonal_gains():
+    """Descending dE_t/dO makes the diagonal gains grow (Fig. 8)."""
+    g_p, g_v = tracking_output_gradients(np.array([0.01, -0.02]), np.array([0.1, 0.05]), DT)
+    assert -g_p[0] > 0 and -g_p[3] > 0 and -g_v[0] > 0 and -g_v[3] > 0
+
+
+@pytest.mark.parametrize("alpha", [0.0, 1.1])
+def test_force_gradient_matches_linearised_environment(alpha):
+    """dE_f/dO_f equals d/dO_f of E_f with F_c-hat moved by -R S R^T dF_f (eq. 30; 1e-6 rel), any rotation."""
+    R = rotation(alpha)
+    K, B, M = np.diag([0.0, 1e4]), np.diag([0.0, 20.0]), np.diag([0.0, 0.1])
+    S = force_sensitivity(K, B, M, DT)
+    eps0 = RNG.normal(size=2) * 5
+    O0 = RNG.normal(size=4)
+    grad = force_output_gradient(eps0, S)
+
+    def E(O):
+        dF_f = -R @ ((O - O0).reshape(2, 2) @ eps0)  # change of F_f (eq. 27) for the fixed error
+        F_hat_change = -(R @ S @ R.T) @ dF_f  # dF_c-hat = dF_c-hat/dX dt^2 + ... (eq. 30)
+        return force_energy(eps0 - R.T @ F_hat_change)
+
+    assert np.allclose(grad, fd(E, O0), rtol=1e-6, atol=1e-12)
+
+
+def test_trajectory_modification_matches_gradient():
+    """Delta X_d = -eta dE_f/dX_d with E_f through F_t (eq. 32; 1e-6 rel)."""
+    R = rotation(0.4)
+    K, B = np.diag([300.0, 1e4]), np.diag([1.0, 20.0])
+    O_p, O_v = RNG.normal(size=(2, 2)) * 50, RNG.normal(size=(2, 2)) * 50
+    eps0 = np.array([0.5, -3.0])
+    dXd, _ = trajectory_modification(eps0, O_p, O_v, K, B, DT, 1.0, R)
+
+    def E(Xd):  # F_t changes by R O_p R^T dXd, X by dt^2 of that, F_c-hat by -R K R^T dX
+        dF_t = R @ O_p @ R.T @ Xd
+        return force_energy(eps0 - R.T @ (-(R @ K @ R.T) @ (DT * DT * dF_t)))
+
+    assert np.allclose(dXd, -fd(E, np.zeros(2)), rtol=1e-6, atol=1e-14)
+
+
+def test_too_large_force_moves_virtual_trajectory_away_from_surface():
+    """F_c-hat above F_d (eps_y < 0) lifts X_d (+y, away from the floor), as in Fig. 12."""
+    dXd, _ = trajectory_modification(np.array([0.0, -10.0]), 50 * np.eye(2), 50 * np.eye(2),
+                                     np.diag([0.0, 1e4]), np.diag([0.0, 20.0]), DT, 1e-3)
+    assert dXd[1] > 0 and dXd[0] == 0
+
+
+def test_scheduled_rate_eqs_33_34():
+    """eta = eta_max / (1 + p E_e): eta_max at E_e = 0, halved at E_e = 1/p."""
+    assert scheduled_rate(0.01, 10.0, 0.0) == 0.01
+    assert scheduled_rate(0.01, 10.0, 0.1) == pytest.approx(0.005)

@@ -1,0 +1,78 @@
+"""Tests of impedance_learning.core.networks."""
+
+import numpy as np
+import pytest
+
+from impedance_learning.core.errors import CheckpointError, ConfigError
+from impedance_learning.core.networks import MLP, NetworkConfig
+
+
+def make(sizes=(8, 20, 20, 4), gain=100.0, init=0.01, seed=0):
+    return MLP(NetworkConfig(sizes, gain, (0.5,) * sizes[0], hidden_gain=1.3, init_range=init),
+               np.random.default_rng(seed))
+
+
+def test_gradient_matches_finite_differences():
+    """Back-propagated dE/dw equals central finite differences of E = g . y (rel. error < 1e-6)."""
+    net = make(init=0.5)
+    rng = np.random.default_rng(1)
+    x, g = rng.normal(size=8), rng.normal(size=4)
+    net.forward(x)
+    grad = net.gradient(g).copy()
+    p0 = net.params.copy()
+    num = np.empty_like(p0)
+    eps = 1e-6
+    for i in range(p0.size):
+        net.params[:] = p0
+        net.params[i] += eps
+        up = net.forward(x) @ g
+        net.params[:] = p0
+        net.params[i] -= eps
+        num[i] = (up - net.forward(x) @ g) / (2 * eps)
+    net.params[:] = p0
+    assert np.max(np.abs(num - grad)) <= 1e-6 * np.max(np.abs(grad))
+
+
+def test_initial_weights_within_range():
+    """Initial |w| < 0.01 (section 5.1.1)."""
+    net = make()
+    assert np.all(np.abs(net.params) < 0.01)
+
+
+def test_outputs_bounded_by_output_gain():
+    """Outputs never exceed a_i of eq. 9, even for huge inputs."""
+    net = make(init=5.0)
+    y = net.forward(np.full(8, 1e6))
+    assert np.all(np.abs(y) <= 100.0)
+
+
+def test_descend_lowers_a_quadratic_loss():
+    """Repeated descent on E = 1/2 |y - y*|^2 brings y within 1e-3 of y*."""
+    net = make(sizes=(3, 10, 2), gain=2.0, init=0.3)
+    x, target = np.array([0.3, -0.2, 0.1]), np.array([0.5, -0.7])
+    for _ in range(3000):
+        y = net.forward(x)
+        net.descend(y - target, 0.05)
+    assert np.allclose(net.forward(x), target, atol=1e-3)
+
+
+def test_save_load_roundtrip(tmp_path):
+    """A saved network loads into a fresh one with identical outputs."""
+    a, b = make(seed=1, init=0.5), make(seed=2, init=0.5)
+    a.save(tmp_path / "pcn.npz")
+    b.load(tmp_path / "pcn.npz")
+    x = np.linspace(-1, 1, 8)
+    assert np.array_equal(a.forward(x), b.forward(x))
+
+
+def test_load_refuses_other_structure(tmp_path):
+    """Loading a checkpoint of another shape raises CheckpointError."""
+    make(sizes=(10, 20, 20, 4)).save(tmp_path / "fcn.npz")
+    with pytest.raises(CheckpointError):
+        make().load(tmp_path / "fcn.npz")
+
+
+def test_config_rejects_wrong_input_scale_length():
+    """A NetworkConfig whose input_scale does not match the input layer names the field."""
+    with pytest.raises(ConfigError, match="input_scale"):
+        NetworkConfig((8, 4), 1.0, (1.0,) * 7)
