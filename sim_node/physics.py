@@ -33,9 +33,7 @@ class SimState:
     q: np.ndarray  # (m,) [rad]
     qdot: np.ndarray  # (m,) [rad/s]
     tau: np.ndarray  # (m,) applied (clipped) torque [N m]
-    X: np.ndarray  # (2,) [m]
-    Xdot: np.ndarray  # (2,) [m/s]
-    F_c: np.ndarray  # (2,) force of the environment on the end-effector [N]
+    F_c: np.ndarray  # (2,) force of the environment on the end-effector during the last step [N]
 
 
 class ArmSimulator:
@@ -63,8 +61,8 @@ class ArmSimulator:
         self.crank = Crank(self.crank_cfg) if self.kind is EnvironmentKind.CRANK else None
         self._F_c = self._force_now()[0]
 
-    def _force_now(self) -> tuple[np.ndarray, np.ndarray, object]:
-        kin = self.arm.kinematics(self.q, self.qdot)
+    def _force_now(self, kin=None) -> tuple[np.ndarray, np.ndarray, object]:
+        kin = kin or self.arm.kinematics(self.q, self.qdot)
         if self.kind is EnvironmentKind.SURFACE:
             f0, A = surface_force(self.surface_cfg, kin.X, kin.Xdot)
         elif self.kind is EnvironmentKind.CRANK:
@@ -74,24 +72,29 @@ class ArmSimulator:
         return f0, A, kin
 
     def state(self) -> SimState:
+        return SimState(self.t, self.q.copy(), self.qdot.copy(), self._tau, self._F_c)
+
+    def end_point(self) -> tuple[np.ndarray, np.ndarray]:
+        """True end-point position X [m] and velocity X-dot [m/s] now (computed on demand)."""
         kin = self.arm.kinematics(self.q, self.qdot)
-        return SimState(self.t, self.q.copy(), self.qdot.copy(), self._tau.copy(), kin.X, kin.Xdot,
-                        self._F_c.copy())
+        return kin.X, kin.Xdot
 
     def step(self, tau: np.ndarray) -> SimState:
         """Apply tau (clipped to the effort limits) for one step dt and return the new state."""
         tau = np.asarray(tau, dtype=float)
         limit = self.arm.effort_limit
         clipped = np.clip(tau, -limit, limit)
-        if not np.array_equal(clipped, tau):
+        if (clipped != tau).any():
             self.saturations += 1
-        f0, A, kin = self._force_now()
-        M = self.arm.mass_matrix(self.q)
-        h = self.arm.nonlinear_terms(self.q, self.qdot)
+        dyn = self.arm.dynamics(self.q, self.qdot)
+        f0, A, kin = self._force_now(dyn.kin)
         J = kin.J
-        lhs = M - J.T @ A @ J
-        rhs = clipped - h + J.T @ (f0 + A @ kin.Jdot_qdot)
-        qddot = np.linalg.solve(lhs, rhs)
+        rhs = clipped - dyn.h + J.T @ (f0 + A @ kin.Jdot_qdot)
+        qddot = dyn.Minv @ rhs
+        m_c = -A[1, 1]
+        if m_c:  # (M + m_c j j^T)^-1 by Sherman-Morrison; j = J_y (A is m_c in y only, see environments.py)
+            u = dyn.Minv @ J[1]
+            qddot -= u * (m_c * float(J[1] @ qddot) / (1.0 + m_c * float(J[1] @ u)))
         Xddot = J @ qddot + kin.Jdot_qdot
         F_c = f0 + A @ Xddot
         if self.crank is not None:
@@ -102,4 +105,4 @@ class ArmSimulator:
         self.steps += 1
         self._tau = clipped
         self._F_c = F_c
-        return self.state()
+        return SimState(self.t, self.q.copy(), self.qdot.copy(), clipped, F_c)

@@ -96,7 +96,7 @@ def test_crank_handle_stays_on_circle_and_arm_is_held():
     sim = ArmSimulator(arm, q0, crank=cfg)
     sim.set_environment(EnvironmentKind.CRANK)
     for _ in range(1000):
-        state = sim.step(np.array([0.5, 0.0, 0.0, 0.0]))
+        sim.step(np.array([0.5, 0.0, 0.0, 0.0]))
     Xc, _ = sim.crank.handle()
-    assert np.hypot(*(Xc - state.X)) < 5e-3
+    assert np.hypot(*(Xc - sim.end_point()[0])) < 5e-3
     assert abs(np.hypot(*(Xc - np.array(cfg.center))) - cfg.radius) < 1e-12

@@ -186,7 +186,7 @@ def run_crank_phase(cell: Cell, scenario: Scenario, phase, emit) -> None:
     v = scenario.values["crank"]
     cfg = cell.crank_cfg
     handle = np.asarray(cfg.center) + cfg.radius * np.array([np.cos(cfg.phi0), np.sin(cfg.phi0)])
-    X_now = cell.sim.state().X
+    X_now = cell.sim.end_point()[0]
     cell.run_motion(Mode.TRACK, LineTrajectory(tuple(X_now), tuple(handle), 2.0), 2.0, learn=False)
     cell.run_motion(Mode.BRAKE, None, 0.5, learn=False)
     cell.sim.set_environment(EnvironmentKind.CRANK)
@@ -196,7 +196,7 @@ def run_crank_phase(cell: Cell, scenario: Scenario, phase, emit) -> None:
     done = []
 
     def on_step(k, sample, state):
-        if est.observe(state.X, state.Xdot):
+        if est.observe(sample.X, sample.Xdot):
             done.append(k)
         return len(done) >= phase.estimation_trials
 
@@ -216,7 +216,7 @@ def run_crank_phase(cell: Cell, scenario: Scenario, phase, emit) -> None:
     cell.learner.crank_model = cm
     cell.controller.cfg = ControllerConfig(**{**cell.ccfg.__dict__,
                                               "eta_d_max": float(scenario.values["rates"]["eta_d_max_crank"])})
-    start = cm.handle_angle(cell.sim.state().X)
+    start = cm.handle_angle(cell.sim.end_point()[0])
     traj = CircleTrajectory(tuple(est.center), float(est.radius), start, float(v["period"]))
     for k in range(1, phase.trials + 1):
         log = cell.run_motion(Mode.CRANK, traj, traj.period, key="crank")

@@ -40,6 +40,16 @@ class Kinematics:
     Jdot_qdot: np.ndarray
 
 
+@dataclass(frozen=True)
+class Dynamics:
+    """Everything eq. 1 and eq. 4 need at one state: kinematics, M(theta) (m, m), h(theta, theta-dot) (m,)."""
+
+    kin: Kinematics
+    M: np.ndarray
+    Minv: np.ndarray
+    h: np.ndarray
+
+
 class ArmModel:
     """Planar m-joint arm: kinematics of the tool point, M(theta), h(theta, theta-dot) of eq. 1."""
 
@@ -85,6 +95,18 @@ class ArmModel:
         acc = pin.getFrameClassicalAcceleration(model, data, self.tool, pin.LOCAL_WORLD_ALIGNED)
         Jdot_qdot = acc.linear[:2].copy()
         return Kinematics(X=X, Xdot=J @ qdot, J=J, Jdot_qdot=Jdot_qdot)
+
+    def dynamics(self, q: np.ndarray, qdot: np.ndarray) -> Dynamics:
+        """Kinematics, M and h in one pass (pin.computeAllTerms): the per-step call of simulator and controller."""
+        model, data = self.model, self.data
+        pin.computeAllTerms(model, data, q, qdot)
+        J = pin.getFrameJacobian(model, data, self.tool, pin.LOCAL_WORLD_ALIGNED)[:2]
+        acc = pin.getFrameClassicalAcceleration(model, data, self.tool, pin.LOCAL_WORLD_ALIGNED).linear[:2]
+        X = pin.updateFramePlacement(model, data, self.tool).translation[:2]
+        kin = Kinematics(X=X, Xdot=J @ qdot, J=J, Jdot_qdot=acc)
+        M = data.M.copy()
+        Minv = pin.computeMinverse(model, data, q).copy()
+        return Dynamics(kin, M, Minv, data.nle + self.friction * qdot)
 
     def position(self, q: np.ndarray) -> np.ndarray:
         """Tool point X(theta), (2,) [m]."""

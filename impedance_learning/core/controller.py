@@ -115,15 +115,14 @@ class ImpedanceController:
 
     def command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray, step: int) -> tuple[np.ndarray, Sample]:
         """Torque for the state at ``step`` of the current motion (t = step * dt), and the step's sample."""
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qdot)) and np.all(np.isfinite(F_c))):
+        if not np.isfinite(q.sum() + qdot.sum() + F_c.sum()):
             raise InputError("state or force is not finite")
         cfg, dt = self.cfg, self.cfg.dt
-        kin = self.model.kinematics(q, qdot)
+        dyn = self.model.dynamics(q, qdot)
+        kin, M_hat, h_hat = dyn.kin, dyn.M, dyn.h
         X, Xdot = kin.X, kin.Xdot
         Xddot = np.zeros(2) if self._prev_Xdot is None else (Xdot - self._prev_Xdot) / dt
         self._prev_Xdot = Xdot
-        M_hat = self.model.mass_matrix(q)
-        h_hat = self.model.nonlinear_terms(q, qdot)
         tau_null = null_space_posture(q, qdot, self.q_rest, h_hat, cfg.null_stiffness, cfg.null_damping)
         mode = self.mode
         zero2 = np.zeros(2)
@@ -185,7 +184,7 @@ class ImpedanceController:
             O_f = self.fcn.forward(f_in).reshape(2, 2)
 
         F_act = impedance_force(O_p, O_v, O_f, dX, dXdot, ref.Xddot, force_error, R)
-        tau = operational_space_torque(M_hat, h_hat, kin.J, kin.Jdot_qdot, F_act, F_c, tau_null)
+        tau = operational_space_torque(M_hat, h_hat, kin.J, kin.Jdot_qdot, F_act, F_c, tau_null, dyn.Minv)
         sample = Sample(mode, step, dX, dXdot, pv_in, f_in, force_error, S, env_in, F_hat, F_c, X, Xdot, ref.X,
                         Xv, R, O_p, O_v, O_f, in_contact)
         return tau, sample

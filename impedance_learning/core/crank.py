@@ -147,8 +147,7 @@ class CrankEnvironmentModel:
         dX, dXdot, R = self._cache
         err_task = R.T @ (F_hat - F_c)
         # dE_e/dX_cn = (F_hat - F_c)^T R K R^T
-        self.ein.forward(x_in)
-        self.ein.descend(R @ (self.K_diag * err_task), rate_ein)
+        self.ein.descend_at(x_in, R @ (self.K_diag * err_task), rate_ein)
         self.K_diag = np.maximum(self.K_diag - rate_k * err_task * dX, 0.0)
         self.B_diag = np.maximum(self.B_diag - rate_b * err_task * dXdot, 0.0)
         return E_e

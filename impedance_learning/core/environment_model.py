@@ -81,6 +81,5 @@ class SurfaceEnvironmentModel:
         """One EIN step (eqs. 25-26): dE_e/dF_cn = F_c-hat - F_c. Returns E_e (eq. 24)."""
         E_e = identification_energy(F_hat, F_c)
         if self.in_contact:
-            self.ein.forward(x_in)
-            self.ein.descend(F_hat - F_c, rate)
+            self.ein.descend_at(x_in, F_hat - F_c, rate)
         return E_e

@@ -45,19 +45,21 @@ def impedance_force(O_p: np.ndarray, O_v: np.ndarray, O_f: np.ndarray | None, dX
 
 
 def operational_space_torque(M_hat: np.ndarray, h_hat: np.ndarray, J: np.ndarray, Jdot_qdot: np.ndarray,
-                             F_act: np.ndarray, F_c: np.ndarray, tau_null: np.ndarray | None = None) -> np.ndarray:
+                             F_act: np.ndarray, F_c: np.ndarray, tau_null: np.ndarray | None = None,
+                             M_hat_inv: np.ndarray | None = None) -> np.ndarray:
     """Joint torque of eq. 4 plus a null-space term.
 
     tau = (M-hat^-1 J^T M_x J)^T h-hat - J^T F_c + J^T M_x (F_act - J-dot theta-dot) + N^T tau_0, with
     M_x = (J M-hat^-1 J^T)^-1 and N^T = I - J^T Jbar^T. With M-hat = M, h-hat = h this yields X-ddot = F_act
     (eq. 5) whatever tau_0 is.
     """
-    Minv = np.linalg.inv(M_hat)
-    Lambda_inv = J @ Minv @ J.T
-    if np.linalg.cond(Lambda_inv) > _MAX_COND:
+    MinvJT = (np.linalg.solve(M_hat, J.T) if M_hat_inv is None else M_hat_inv @ J.T)  # M-hat^-1 J^T, (m, l)
+    a, b, c, d = (J @ MinvJT).ravel()  # J M-hat^-1 J^T = M_x^-1 (2 x 2, symmetric positive definite)
+    det = a * d - b * c
+    if det <= (a + d) ** 2 / _MAX_COND:
         raise SingularityError("J M^-1 J^T is singular: the arm is at a kinematic singularity")
-    M_x = np.linalg.inv(Lambda_inv)
-    Jbar_T = M_x @ J @ Minv  # (l, m) = Jbar^T
+    M_x = np.array([[d, -b], [-c, a]]) / det
+    Jbar_T = M_x @ MinvJT.T  # (l, m) = Jbar^T = M_x J M-hat^-1
     tau = J.T @ (Jbar_T @ h_hat - F_c + M_x @ (F_act - Jdot_qdot))
     if tau_null is not None:
         tau = tau + tau_null - J.T @ (Jbar_T @ tau_null)

@@ -48,10 +48,8 @@ class Learner:
         E_e = 0.0
         if s.mode is Mode.TRACK and self.learn_tracking:
             g_p, g_v = tracking_output_gradients(s.dX, s.dXdot, self.dt)
-            self.pcn.forward(s.pv_inputs)
-            self.pcn.descend(g_p, r.eta_p)
-            self.vcn.forward(s.pv_inputs)
-            self.vcn.descend(g_v, r.eta_v)
+            self.pcn.descend_at(s.pv_inputs, g_p, r.eta_p)
+            self.vcn.descend_at(s.pv_inputs, g_v, r.eta_v)
         elif s.mode in (Mode.CONTACT, Mode.CRANK) and s.in_contact:
             if s.mode is Mode.CONTACT:
                 E_e = self.surface_model.learn(s.env_inputs, s.F_hat, s.F_c, r.eta_e)
@@ -60,8 +58,7 @@ class Learner:
                 E_e = self.crank_model.learn(s.env_inputs, s.F_hat, s.F_c, r.eta_e_crank, r.eta_kc, r.eta_bc)
                 eta_f = scheduled_rate(r.eta_f_max_crank, r.p, E_e)
             if self.learn_force:
-                self.fcn.forward(s.f_inputs)
-                self.fcn.descend(force_output_gradient(s.force_error, s.S), eta_f)
+                self.fcn.descend_at(s.f_inputs, force_output_gradient(s.force_error, s.S), eta_f)
         return E_e
 
 

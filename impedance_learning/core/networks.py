@@ -62,8 +62,9 @@ class MLP:
             self.b.append(self.params[k:k + r])
             self._gb.append(self._grad[k:k + r])
             k += r
-        self._inputs: list[np.ndarray] = []
-        self._tanh: list[np.ndarray] = []
+        self._inputs: list[np.ndarray] = [np.zeros(c) for _, c in shapes]
+        self._tanh: list[np.ndarray] = [np.zeros(r) for r, _ in shapes]
+        self._last_x: np.ndarray | None = None
 
     @property
     def n_inputs(self) -> int:
@@ -75,14 +76,12 @@ class MLP:
 
     def forward(self, x: np.ndarray) -> np.ndarray:
         """Outputs for input x (unscaled, length sizes[0]); caches activations for :meth:`gradient`."""
-        a = np.asarray(x, dtype=float) * self._inv_scale
-        self._inputs = []
-        self._tanh = []
-        for W, b, g in zip(self.W, self.b, self._gains):
-            self._inputs.append(a)
-            t = np.tanh(W @ a + b)
-            self._tanh.append(t)
-            a = g * t
+        self._last_x = x
+        a = np.multiply(x, self._inv_scale, out=self._inputs[0])
+        last = len(self.W) - 1
+        for i, (W, b, g, t) in enumerate(zip(self.W, self.b, self._gains, self._tanh)):
+            np.tanh(np.add(W @ a, b, out=t), out=t)
+            a = np.multiply(t, g, out=self._inputs[i + 1]) if i < last else g * t
         return a
 
     def gradient(self, dE_dy: np.ndarray) -> np.ndarray:
@@ -90,19 +89,27 @@ class MLP:
 
         Returns a view of an internal buffer (flat, same layout as ``params``); copy it to keep it.
         """
-        delta = np.asarray(dE_dy, dtype=float)
+        delta = dE_dy
         for i in range(len(self.W) - 1, -1, -1):
             t = self._tanh[i]
-            delta = delta * (self._gains[i] * (1.0 - t * t))
-            np.outer(delta, self._inputs[i], out=self._gW[i])
+            delta = delta * self._gains[i] * (1.0 - t * t)
+            np.multiply.outer(delta, self._inputs[i], out=self._gW[i])
             self._gb[i][:] = delta
             if i:
-                delta = self.W[i].T @ delta
+                delta = delta @ self.W[i]
         return self._grad
 
     def descend(self, dE_dy: np.ndarray, rate: float) -> None:
-        """One gradient-descent step w <- w - rate * dE/dw (eqs. 15, 16, 25, 29, 50)."""
-        self.params -= rate * self.gradient(dE_dy)
+        """One gradient-descent step w <- w - rate * dE/dw (eqs. 15, 16, 25, 29, 50) at the last forward."""
+        g = self.gradient(dE_dy)
+        g *= -rate
+        self.params += g
+
+    def descend_at(self, x: np.ndarray, dE_dy: np.ndarray, rate: float) -> None:
+        """Gradient step for input x: re-runs :meth:`forward` unless x is the very array last passed to it."""
+        if x is not self._last_x:
+            self.forward(x)
+        self.descend(dE_dy, rate)
 
     def set_params(self, flat: np.ndarray) -> None:
         """Replace all parameters in place (keeps the views valid)."""
