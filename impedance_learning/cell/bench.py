@@ -34,8 +34,8 @@ def contact_loop_rate(scenario_name: str = "contact", seconds: float | None = No
             "median_steps_per_s": rates[len(rates) // 2], "real_time_factor_at_1kHz": rates[len(rates) // 2] / 1000.0}
 
 
-def main() -> int:
-    r = contact_loop_rate()
+def main(repeats: int = 3) -> int:
+    r = contact_loop_rate(repeats=repeats)
     print(f"in-process contact-learning loop: {r['median_steps_per_s']:.0f} steps/s median, "
           f"{r['best_steps_per_s']:.0f} best, over {r['steps']} steps per run ({r['contact_steps']} in contact); "
           f"{r['real_time_factor_at_1kHz']:.2f}x real time at 1 kHz")

@@ -1,27 +1,47 @@
-"""``impedance_cell``: the command line of the cell (argument parsing only; the work lives elsewhere)."""
+"""``impedance_cell``: the command line of the cell. Argument parsing only; the work is in plain functions."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+from impedance_learning.core.errors import ConfigError
+
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="impedance_cell", description=__doc__)
+    parser = argparse.ArgumentParser(prog="impedance_cell",
+                                     description="On-line impedance learning cell (PCN, VCN, FCN, EIN).")
     sub = parser.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="run a scenario")
-    run.add_argument("--in-process", action="store_true", help="run the whole cell in this process")
-    run.add_argument("--scenario", required=True, help="scenario name (config/scenarios) or YAML path")
-    run.add_argument("--out", default=None, help="output directory (default runs/<scenario>-<time>)")
+    run = sub.add_parser("run", help="run a scenario and write run.json")
+    run.add_argument("--in-process", action="store_true",
+                     help="run simulator, controller and learners in this one process")
+    run.add_argument("--scenario", required=True, help="scenario name (config/scenarios/NAME.yaml) or YAML path")
+    run.add_argument("--out", default=None, help="output directory (default: runs/<scenario>-<UTC time>)")
     run.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
-    sub.add_parser("bench", help="print steps per second of the contact-learning loop")
+    run.add_argument("--quiet", action="store_true", help="do not print the per-trial table")
+    bench = sub.add_parser("bench", help="steps per second of the in-process contact-learning loop")
+    bench.add_argument("--repeats", type=int, default=3, help="contact trials to time (default 3)")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    print(f"impedance_cell {args.command}: not wired yet", file=sys.stderr)
-    return 1
+    if args.command == "run":
+        from .run import run_command
+
+        if not args.in_process:
+            print("impedance_cell run: only --in-process is available in this version", file=sys.stderr)
+            return 2
+        try:
+            return run_command(args.scenario, args.out, args.seed, quiet=args.quiet)
+        except ConfigError as exc:
+            print(f"impedance_cell run: bad scenario: {exc}", file=sys.stderr)
+            return 2
+    if args.command == "bench":
+        from .bench import main as bench_main
+
+        return bench_main(args.repeats)
+    return 2
 
 
 if __name__ == "__main__":

@@ -80,9 +80,11 @@ class Cell:
         rng = np.random.default_rng(scenario.seed)
         self.nets = build_networks(v, rng)
         r = v["rates"]
-        self.ccfg = ControllerConfig(dt=self.dt, eta_d_max=float(r["eta_d_max"]), p=float(r["p"]))
+        self.ccfg = ControllerConfig(dt=self.dt, eta_d_max=float(r["eta_d_max"]), p=float(r["p"]),
+                                     onset_hold=float(v["onset_hold"]))
         env = LinearEnvironment(np.diag([0.0, 1e4]), np.diag([0.0, 20.0]), np.diag([0.0, 0.1]))
-        self.surface_model = SurfaceEnvironmentModel(env, self.nets["ein"], 0.05, np.asarray(c["center"], float))
+        self.surface_model = SurfaceEnvironmentModel(env, self.nets["ein"], float(v["contact_threshold"]),
+                                                     np.asarray(c["center"], float))
         self.controller = ImpedanceController(self.model, self.ccfg, self.nets["pcn"], self.nets["vcn"],
                                               self.nets["fcn"], self.surface_model, np.asarray(c["center"], float),
                                               q0)
@@ -92,7 +94,8 @@ class Cell:
         self.learner = Learner(self.rates, self.dt, self.nets["pcn"], self.nets["vcn"], self.nets["fcn"],
                                self.surface_model)
         e = v["estimation"]
-        self.estimator = CrankCenterEstimator(v0=float(e["v0"]), v1=float(e["v1"]), gamma=float(e["gamma"]))
+        self.estimator = CrankCenterEstimator(v0=float(e["v0"]), v1=float(e["v1"]), gamma=float(e["gamma"]),
+                                              min_angle=float(e["min_angle"]))
         self.steps = 0
 
     # -- one motion -------------------------------------------------------------------------------------
@@ -113,6 +116,7 @@ class Cell:
             if on_step is not None and on_step(k, sample, state):
                 log.truncate(k + 1)
                 break
+        ctrl.end_motion()
         self.steps += log.n
         return log
 
@@ -188,7 +192,8 @@ def run_crank_phase(cell: Cell, scenario: Scenario, phase, emit) -> None:
     handle = np.asarray(cfg.center) + cfg.radius * np.array([np.cos(cfg.phi0), np.sin(cfg.phi0)])
     X_now = cell.sim.end_point()[0]
     cell.run_motion(Mode.TRACK, LineTrajectory(tuple(X_now), tuple(handle), 2.0), 2.0, learn=False)
-    cell.run_motion(Mode.BRAKE, None, 0.5, learn=False)
+    # hold the handle position until at rest on it (the grasp then starts without a preload)
+    cell.run_motion(Mode.TRACK, LineTrajectory(tuple(handle), tuple(handle), 1.0), 1.5, learn=False)
     cell.sim.set_environment(EnvironmentKind.CRANK)
     cell.controller.q_rest = cell.sim.q.copy()
     est = cell.estimator
@@ -213,8 +218,10 @@ def run_crank_phase(cell: Cell, scenario: Scenario, phase, emit) -> None:
                                np.diag(cell.ccfg.K_model), np.diag(cell.ccfg.B_model), cell.nets["ein_crank"],
                                cell.dt)
     cell.controller.crank_model = cm
+    cell.controller.center = np.asarray(est.center, dtype=float)  # network inputs relative to the task centre
     cell.learner.crank_model = cm
-    cell.controller.cfg = ControllerConfig(**{**cell.ccfg.__dict__,
+    # the crank circle turns the posture far from any rest posture: damp the null space, do not pull it
+    cell.controller.cfg = ControllerConfig(**{**cell.ccfg.__dict__, "null_stiffness": 0.0,
                                               "eta_d_max": float(scenario.values["rates"]["eta_d_max_crank"])})
     start = cm.handle_angle(cell.sim.end_point()[0])
     traj = CircleTrajectory(tuple(est.center), float(est.radius), start, float(v["period"]))

@@ -26,12 +26,14 @@ DEFAULTS: dict[str, Any] = {
     "crank": {"center": [0.2, 0.0], "radius": 0.2, "inertia": 0.133, "damping": 0.5, "phi0_deg": 225.0,
               "K_grasp": 10000.0, "B_grasp": 20.0, "inertia_model": 0.066, "damping_model": 0.0,
               "period": 8.0},
-    "rates": {"eta_p": 13000.0, "eta_v": 15.0, "eta_f_max": 1e-4, "eta_d_max": 1e-5, "eta_e": 1e-3, "p": 10.0,
-              "eta_f_max_crank": 5e-3, "eta_d_max_crank": 1e-5, "eta_e_crank": 1e-4, "eta_kc": 100.0,
+    "rates": {"eta_p": 13000.0, "eta_v": 15.0, "eta_f_max": 1e-4, "eta_d_max": 0.01, "eta_e": 1e-3, "p": 10.0,
+              "eta_f_max_crank": 5e-3, "eta_d_max_crank": 0.01, "eta_e_crank": 1e-4, "eta_kc": 100.0,
               "eta_bc": 50.0},
     "networks": {"pv_output_gain": 100.0, "f_output_gain": 1.0, "ein_output_gain": 20.0,
                  "ein_crank_output_gain": 0.005, "hidden_gain": 1.0, "init_range": 0.01},
-    "estimation": {"v0": 0.3, "v1": 0.15, "gamma": 0.7, "max_push_time": 5.0},
+    "estimation": {"v0": 0.45, "v1": 0.15, "gamma": 0.7, "min_angle": 0.8, "max_push_time": 5.0},
+    "onset_hold": 0.1,
+    "contact_threshold": 0.05,
     "phases": [],
 }
 

@@ -41,7 +41,9 @@ class ControllerConfig:
     brake_damping: float = 30.0  # [1/s] F_act = -b X-dot while braking
     null_stiffness: float = 2.0  # [N m/rad]
     null_damping: float = 1.0  # [N m s/rad]
-    eta_d_max: float = 1e-5  # eta_d^MAX of eq. 34 (retuned, docs/method.md)
+    eta_d_max: float = 1e-3  # eta_d^MAX of eq. 34 (retuned, docs/method.md)
+    onset_hold: float = 0.1  # [s] X_d is not modified during this time after a contact onset
+    ilc_window: float = 0.05  # [s] moving average applied to a trial's X_d modifications before they are kept
     p: float = 10.0  # p of eqs. 33-34 [1/N^2]
     K_model: tuple[float, float] = (0.0, 10_000.0)  # diagonal of the given K_c (eq. 22/48), task frame
     B_model: tuple[float, float] = (0.0, 20.0)
@@ -72,6 +74,7 @@ class Sample:
     O_v: np.ndarray
     O_f: np.ndarray
     in_contact: bool
+    force_active: bool = False  # F_d applied and the FCN / virtual trajectory learn this step
 
 
 class ImpedanceController:
@@ -92,7 +95,8 @@ class ImpedanceController:
         self._M = np.diag(cfg.M_model)
         self.mode = Mode.TRACK
         self.trajectory = None
-        self.offsets: dict[str, np.ndarray] = {}
+        self.offsets: dict[str, np.ndarray] = {}  # virtual trajectory: X_v - X_d per step, (n, 4)
+        self._pending: np.ndarray | None = None  # this motion's modifications, folded in by end_motion
         self._n_steps = 0
         self._key = ""
         self._prev_Xdot: np.ndarray | None = None
@@ -107,8 +111,19 @@ class ImpedanceController:
         self._key = key
         if key and key not in self.offsets:
             self.offsets[key] = np.zeros((self._n_steps, 4))
-        if self.crank_model is not None:
-            self.crank_model.reset_prediction()
+        self._pending = np.zeros((self._n_steps, 4)) if key else None
+
+    def end_motion(self) -> None:
+        """Keep this motion's X_d modifications (eqs. 31-32) for the next trial, smoothed by a centred moving
+        average of ``ilc_window`` (a Q-filter: without it, per-sample updates at contact transients pile up)."""
+        if self._pending is None:
+            return
+        w = max(1, int(round(self.cfg.ilc_window / self.cfg.dt)) | 1)
+        kernel = np.ones(w) / w
+        offs = self.offsets[self._key]
+        for j in range(4):
+            offs[:, j] += np.convolve(self._pending[:, j], kernel, mode="same")
+        self._pending = None
 
     def virtual_offsets(self) -> np.ndarray | None:
         return self.offsets.get(self._key)
@@ -156,28 +171,31 @@ class ImpedanceController:
         force_error = f_in = S = env_in = None
         F_hat = zero2
         O_f = self.O_f_zero
-        in_contact = False
+        in_contact = force_active = False
         if mode is Mode.CONTACT:
             in_contact = self.surface_model.update_contact(F_c, X)
             if in_contact:
                 F_hat, env_in = self.surface_model.estimate(F_c, X, Xdot, Xddot)
                 S = force_sensitivity(self._K, self._B, self._M, dt)
+                force_active = self.surface_model.expects_contact(ref.X)
         elif mode is Mode.CRANK:
-            in_contact = True
+            in_contact = force_active = True
             R = rotation(task_rotation_angle(self.crank_model.center, X))
             F_hat, env_in = self.crank_model.estimate(F_c, X, Xdot, Xddot, R)
             K, B = np.diag(self.crank_model.K_diag), np.diag(self.crank_model.B_diag)
             S = force_sensitivity(K, B, np.zeros((2, 2)), dt)
-        if in_contact:
+        if force_active:
             Rt = np.eye(2) if R is None else R
             force_error = self.F_d - Rt.T @ F_hat
             K = self._K if R is None else np.diag(self.crank_model.K_diag)
             B = self._B if R is None else np.diag(self.crank_model.B_diag)
             rate = scheduled_rate(cfg.eta_d_max, cfg.p, self.E_e)
+            if mode is Mode.CONTACT and self.surface_model.steps_in_contact * dt < cfg.onset_hold:
+                rate = 0.0  # the impact transient is not a trajectory error (docs/method.md)
             dXd, dXd_dot = trajectory_modification(force_error, O_p, O_v, K, B, dt, rate, R)
-            if offs is not None:  # eqs. 31-32: modify the virtual trajectory, carried to the next trial
-                offs[n, :2] += dXd
-                offs[n, 2:] += dXd_dot
+            if self._pending is not None:  # eqs. 31-32, kept for the next trial by end_motion
+                self._pending[n, :2] += dXd
+                self._pending[n, 2:] += dXd_dot
             Xv, Xv_dot = Xv + dXd, Xv_dot + dXd_dot
             dX, dXdot = dX + dXd, dXdot + dXd_dot
             f_in = np.concatenate((Rt.T @ (X - self.center), Rt.T @ Xdot, Rt.T @ dX, Rt.T @ dXdot, Rt.T @ F_c))
@@ -186,5 +204,5 @@ class ImpedanceController:
         F_act = impedance_force(O_p, O_v, O_f, dX, dXdot, ref.Xddot, force_error, R)
         tau = operational_space_torque(M_hat, h_hat, kin.J, kin.Jdot_qdot, F_act, F_c, tau_null, dyn.Minv)
         sample = Sample(mode, step, dX, dXdot, pv_in, f_in, force_error, S, env_in, F_hat, F_c, X, Xdot, ref.X,
-                        Xv, R, O_p, O_v, O_f, in_contact)
+                        Xv, R, O_p, O_v, O_f, in_contact, force_active)
         return tau, sample

@@ -105,8 +105,11 @@ class CrankEnvironmentModel:
         self.B_diag = np.diag(B_c).astype(float).copy()
         self.ein = ein
         self.dt = float(dt)
-        self._prev_phi: float | None = None
-        self._prev_Xcn = np.zeros(2)
+        # only the entries the given model couples (non-zero initially) are adapted (docs/method.md)
+        self._adapt_K = self.K_diag > 0.0
+        self._adapt_B = self.B_diag > 0.0
+        self.K_max = 4.0 * float(np.max(self.K_diag))  # [N/m]
+        self.B_max = 4.0 * float(np.max(self.B_diag))  # [N s/m]
         self._cache: tuple | None = None
 
     def handle_angle(self, X: np.ndarray) -> float:
@@ -130,12 +133,9 @@ class CrankEnvironmentModel:
         X_cm_dot = self.radius * phidot * np.array([-np.sin(phi), np.cos(phi)])
         x_in = ein_inputs(F_c, X, Xdot, Xddot, self.center)
         X_cn = self.ein.forward(x_in)
-        X_cn_dot = (X_cn - self._prev_Xcn) / self.dt if self._prev_phi is not None else np.zeros(2)
-        self._prev_Xcn = X_cn.copy()
-        self._prev_phi = phi
-        X_c = X_cm + X_cn  # eq. 47
+        X_c = X_cm + X_cn  # eq. 47; X_cn is a slowly learned offset, its rate is not differentiated
         dX = R.T @ (X_c - X)
-        dXdot = R.T @ (X_cm_dot + X_cn_dot - Xdot)
+        dXdot = R.T @ (X_cm_dot - Xdot)
         F_hat = R @ (self.K_diag * dX + self.B_diag * dXdot)  # eq. 48, spring between handle and end-point
         self._cache = (dX, dXdot, R)
         return F_hat, x_in
@@ -148,10 +148,7 @@ class CrankEnvironmentModel:
         err_task = R.T @ (F_hat - F_c)
         # dE_e/dX_cn = (F_hat - F_c)^T R K R^T
         self.ein.descend_at(x_in, R @ (self.K_diag * err_task), rate_ein)
-        self.K_diag = np.maximum(self.K_diag - rate_k * err_task * dX, 0.0)
-        self.B_diag = np.maximum(self.B_diag - rate_b * err_task * dXdot, 0.0)
+        # projected gradient steps: K_c, B_c stay in [0, K_max], [0, B_max]
+        self.K_diag = np.clip(self.K_diag - rate_k * self._adapt_K * err_task * dX, 0.0, self.K_max)
+        self.B_diag = np.clip(self.B_diag - rate_b * self._adapt_B * err_task * dXdot, 0.0, self.B_max)
         return E_e
-
-    def reset_prediction(self) -> None:
-        self._prev_phi = None
-        self._prev_Xcn = np.zeros(2)

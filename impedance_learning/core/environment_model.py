@@ -59,6 +59,7 @@ class SurfaceEnvironmentModel:
         self.X_e: np.ndarray | None = None  # X_o^e, recorded at contact onset
         self.in_contact = False
         self.onsets = 0
+        self.steps_in_contact = 0  # steps since the last onset
 
     def update_contact(self, F_c: np.ndarray, X: np.ndarray) -> bool:
         """Contact state from the sensed force; records X_o^e at each onset. Returns True in contact."""
@@ -66,8 +67,19 @@ class SurfaceEnvironmentModel:
         if touching and not self.in_contact:
             self.X_e = np.array(X, dtype=float)
             self.onsets += 1
+            self.steps_in_contact = 0
+        elif touching:
+            self.steps_in_contact += 1
         self.in_contact = touching
         return touching
+
+    def expects_contact(self, X_d: np.ndarray) -> bool:
+        """True when the model (eq. 22 about the X_o^e recorded at the last onset) predicts contact at X_d:
+        a positive penetration X_o^e - X_d along an axis where K_c > 0. Gates the force loop (F_d != 0)."""
+        if self.X_e is None:
+            return False
+        stiff = np.diag(self.env.K) > 0.0
+        return bool(np.any((self.X_e - X_d)[stiff] > 0.0))
 
     def estimate(self, F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray, Xddot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(F_c-hat, EIN inputs): eq. 23 in contact; zero force out of contact."""

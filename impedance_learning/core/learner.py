@@ -57,7 +57,7 @@ class Learner:
             else:
                 E_e = self.crank_model.learn(s.env_inputs, s.F_hat, s.F_c, r.eta_e_crank, r.eta_kc, r.eta_bc)
                 eta_f = scheduled_rate(r.eta_f_max_crank, r.p, E_e)
-            if self.learn_force:
+            if self.learn_force and s.force_active:
                 self.fcn.descend_at(s.f_inputs, force_output_gradient(s.force_error, s.S), eta_f)
         return E_e
 

@@ -23,6 +23,7 @@ class TrialLog:
     F_hat: np.ndarray
     E_e: np.ndarray
     contact: np.ndarray
+    force_active: np.ndarray
     impedance: np.ndarray
     R: np.ndarray
     dt: float
@@ -33,7 +34,7 @@ class TrialLog:
         z2 = lambda: np.zeros((n, 2))  # noqa: E731
         R = np.tile(np.array([1.0, 0.0, 0.0, 1.0]), (n, 1))
         return cls(t0 + dt * np.arange(n), z2(), z2(), z2(), z2(), z2(), np.zeros(n), np.zeros(n, bool),
-                   np.zeros((n, 12)), R, dt, n)
+                   np.zeros(n, bool), np.zeros((n, 12)), R, dt, n)
 
     def record(self, k: int, s, E_e: float) -> None:
         self.X[k] = s.X
@@ -43,6 +44,7 @@ class TrialLog:
         self.F_hat[k] = s.F_hat
         self.E_e[k] = E_e
         self.contact[k] = s.in_contact
+        self.force_active[k] = s.force_active
         imp = self.impedance[k]
         imp[0:4] = s.O_p.ravel()
         imp[4:8] = s.O_v.ravel()
@@ -51,7 +53,7 @@ class TrialLog:
             self.R[k] = s.R.ravel()
 
     def truncate(self, n: int) -> None:
-        for name in ("t", "X", "Xd", "Xv", "F_c", "F_hat", "E_e", "contact", "impedance", "R"):
+        for name in ("t", "X", "Xd", "Xv", "F_c", "F_hat", "E_e", "contact", "force_active", "impedance", "R"):
             setattr(self, name, getattr(self, name)[:n])
         self.n = n
 
@@ -61,11 +63,11 @@ class TrialLog:
         return out
 
     def impedance_at_end(self) -> np.ndarray:
-        """M^-1 K, M^-1 B at the last step and M^-1 at the last step in contact (12 values)."""
+        """M^-1 K, M^-1 B at the last step and M^-1 at the last step with the force loop on (12 values)."""
         if self.n == 0:
             return np.zeros(12)
         out = self.impedance[-1].copy()
-        idx = np.flatnonzero(self.contact)
+        idx = np.flatnonzero(self.force_active)
         if idx.size:
             out[8:12] = self.impedance[idx[-1], 8:12]
         return out
@@ -77,8 +79,9 @@ class TrialLog:
 
 
 def force_error_mask(log: TrialLog, x_switch: float | None) -> np.ndarray:
-    """In-contact steps excluding 0.1 s after each onset and |x - x_switch| < 5 mm."""
-    mask = log.contact.copy()
+    """Steps where the force loop is on (in contact, F_d applied), excluding 0.1 s after each contact
+    onset and |x - x_switch| < 5 mm. The lift-off after F_d is released is reported separately."""
+    mask = log.force_active.copy()
     onsets = np.flatnonzero(log.contact & ~np.concatenate(([False], log.contact[:-1])))
     skip = int(round(ONSET_EXCLUSION / log.dt))
     for i in onsets:
@@ -103,10 +106,16 @@ def trial_metrics(log: TrialLog, F_d, x_switch: float, phase: str) -> dict:
     }
     if log.contact.any():
         mask = force_error_mask(log, x_switch if phase == "contact" else None)
+        F_task = log.force_in_task_frame()
         if mask.any():
-            F_task = log.force_in_task_frame()
             normal_err = F_d[1] - F_task[mask, 1]
             m["rms_force_error"] = float(np.sqrt(np.mean(normal_err ** 2)))
             m["mean_normal_force"] = float(F_task[mask, 1].mean())
+        # every in-contact step, lift-off included (desired force 0 once F_d is released), same exclusions
+        wide = log.contact.copy()
+        wide[~force_error_mask(log, x_switch if phase == "contact" else None) & log.force_active] = False
+        desired = np.where(log.force_active, F_d[1], 0.0)
+        if wide.any():
+            m["rms_force_error_all_contact"] = float(np.sqrt(np.mean((desired[wide] - F_task[wide, 1]) ** 2)))
         m["mean_E_e"] = float(log.E_e[log.contact].mean())
     return m

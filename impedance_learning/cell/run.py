@@ -1,0 +1,45 @@
+"""Run directories: run a scenario and write ``run.json``."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import impedance_learning
+
+from . import scenario as scenarios
+from .experiment import run_scenario
+
+
+def versions() -> dict:
+    import pinocchio
+
+    return {"impedance_learning": impedance_learning.__version__, "python": platform.python_version(),
+            "numpy": np.__version__, "pinocchio": pinocchio.__version__}
+
+
+def default_out(name: str) -> Path:
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    return Path("runs") / f"{name}-{stamp}"
+
+
+def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bool = False) -> int:
+    sc = scenarios.load(scenario_name, seed)  # raises ConfigError before anything runs
+    out_dir = Path(out) if out else default_out(sc.name)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    printer = (lambda line: None) if quiet else (lambda line: print(line, flush=True))
+    summary = run_scenario(sc, progress=printer)
+    summary.pop("_records", None)
+    summary["mode"] = "in-process"
+    summary["versions"] = versions()
+    summary["scenario_values"] = sc.values
+    path = out_dir / "run.json"
+    path.write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    print(f"wrote {path} (sim {summary['sim_time_s']:.1f} s in {summary['wall_time_s']:.1f} s wall, "
+          f"{summary['real_time_factor']:.2f}x real time)", file=sys.stderr)
+    return 0

@@ -1,0 +1,59 @@
+"""Tests of impedance_learning.cell.scenario and the CLI's refusal of bad scenarios."""
+
+import subprocess
+import sys
+
+import pytest
+
+from impedance_learning.cell import scenario as sc
+from impedance_learning.core.errors import ConfigError
+
+
+@pytest.mark.parametrize("name", ["paper", "smoke", "free_motion", "contact", "crank"])
+def test_shipped_scenarios_load(name):
+    """Every scenario in config/scenarios loads and starts with free motion."""
+    s = sc.load(name)
+    assert s.phases[0].kind == "free_motion"
+
+
+def test_paper_scenario_has_the_papers_trial_counts():
+    """paper: >= 3 free-motion trials, 10 contact trials, crank estimation + 10 crank trials."""
+    kinds = {p.kind: p for p in sc.load("paper").phases}
+    assert kinds["free_motion"].min_trials >= 3
+    assert kinds["contact"].trials == 10 and kinds["crank"].trials == 10
+
+
+@pytest.mark.parametrize("text, field", [
+    ("phases: [{kind: free_motion, trials: 1}]\nrates: {eta_p: fast}\n", "rates.eta_p"),
+    ("phases: [{kind: free_motion, trials: 1}]\nbogus: 1\n", "bogus"),
+    ("phases: [{kind: dance, trials: 1}]\n", "phases[0].kind"),
+    ("phases: [{kind: free_motion, trials: 0}]\n", "phases[0].trials"),
+    ("phases: [{kind: contact, trials: 2}]\n", "phases[0].kind"),
+    ("phases: []\n", "phases"),
+    ("dt: 0.5\nphases: [{kind: free_motion, trials: 1}]\n", "dt"),
+])
+def test_bad_scenario_names_the_field(tmp_path, text, field):
+    """A bad value raises ConfigError whose field is the offending key."""
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        sc.load(str(path))
+    assert info.value.field == field
+
+
+def test_cli_refuses_bad_scenario_with_exit_2(tmp_path):
+    """impedance_cell run exits 2 naming the field, and writes nothing."""
+    path = tmp_path / "bad.yaml"
+    path.write_text("phases: [{kind: free_motion, trials: 1}]\nrates: {eta_v: [1, 2]}\n")
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--in-process",
+                           "--scenario", str(path), "--out", str(out)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert "rates.eta_v" in proc.stderr
+    assert not out.exists()
+
+
+def test_unknown_scenario_name_is_refused():
+    """A name with no file is a ConfigError on 'scenario'."""
+    with pytest.raises(ConfigError, match="scenario"):
+        sc.load("no_such_scenario")
