@@ -1,0 +1,111 @@
+"""Tests of impedance_learning.core.environment_model and the crank environment model (eqs. 21-26, 46-53)."""
+
+import numpy as np
+import pytest
+
+from impedance_learning.core.crank import CrankEnvironmentModel
+from impedance_learning.core.environment_model import (LinearEnvironment, SurfaceEnvironmentModel,
+                                                       identification_energy, linear_model_force)
+from impedance_learning.core.impedance_law import rotation
+from impedance_learning.core.networks import MLP, NetworkConfig
+
+ENV = LinearEnvironment(np.diag([0.0, 1e4]), np.diag([0.0, 20.0]), np.diag([0.0, 0.1]))
+
+
+def ein(gain=20.0, seed=0, init=0.01):
+    return MLP(NetworkConfig((8, 20, 20, 2), gain, (10, 10, 0.1, 0.1, 0.2, 0.2, 2, 2), init_range=init),
+               np.random.default_rng(seed))
+
+
+def test_linear_model_is_eq_22():
+    """F_cm = K dX_o + B dX_o-dot + M dX_o-ddot in y, 0 in x (1e-12)."""
+    f = linear_model_force(ENV, np.array([0.3, 1e-3]), np.array([0.1, 0.01]), np.array([2.0, -1.0]))
+    assert f == pytest.approx([0.0, 1e4 * 1e-3 + 20 * 0.01 + 0.1 * -1.0], abs=1e-12)
+
+
+def test_contact_onset_records_equilibrium_position():
+    """X_o^e is the end-point position at the first step with |F_c| above the threshold."""
+    m = SurfaceEnvironmentModel(ENV, ein(), 0.05, np.zeros(2))
+    assert not m.update_contact(np.array([0.0, 0.01]), np.array([0.0, -0.08]))
+    assert m.update_contact(np.array([0.0, 0.2]), np.array([0.01, -0.09]))
+    m.update_contact(np.array([0.0, 3.0]), np.array([0.02, -0.0905]))
+    assert np.array_equal(m.X_e, [0.01, -0.09]) and m.onsets == 1 and m.steps_in_contact == 1
+
+
+def test_force_loop_gate_follows_model_penetration():
+    """expects_contact is True only where the planned X_d lies below the recorded surface point."""
+    m = SurfaceEnvironmentModel(ENV, ein(), 0.05, np.zeros(2))
+    m.update_contact(np.array([0.0, 1.0]), np.array([0.0, -0.09]))
+    assert m.expects_contact(np.array([0.5, -0.095])) and not m.expects_contact(np.array([0.0, -0.085]))
+
+
+def test_estimate_is_zero_out_of_contact():
+    """Out of contact F_c-hat = 0 (no environment model applies)."""
+    m = SurfaceEnvironmentModel(ENV, ein(), 0.05, np.zeros(2))
+    F_hat, _ = m.estimate(np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2))
+    assert np.array_equal(F_hat, np.zeros(2))
+
+
+def test_ein_learning_reduces_identification_error():
+    """Repeated EIN steps (eqs. 25-26) on one sample cut E_e by > 100x."""
+    m = SurfaceEnvironmentModel(ENV, ein(), 0.05, np.zeros(2))
+    X = np.array([-0.05, -0.092])
+    m.update_contact(np.array([0.0, 1.0]), np.array([-0.05, -0.09]))
+    F_c = np.array([0.0, 4.0])  # the "real" environment differs from the model's 20 N
+    F_hat, x_in = m.estimate(F_c, X, np.zeros(2), np.zeros(2))
+    E0 = identification_energy(F_hat, F_c)
+    for _ in range(300):
+        F_hat, x_in = m.estimate(F_c, X, np.zeros(2), np.zeros(2))
+        m.learn(x_in, F_hat, F_c, 1e-3)
+    assert identification_energy(F_hat, F_c) < E0 / 100
+
+
+def make_crank(seed=0, K_t=300.0):
+    return CrankEnvironmentModel(np.array([0.2, 0.0]), 0.2, 0.066, 0.0, np.diag([K_t, 1e4]),
+                                 np.diag([2.0, 20.0]), ein(gain=0.005, seed=seed, init=0.3), 1e-3)
+
+
+def crank_sample():
+    X = np.array([0.2, 0.0]) + 0.2005 * np.array([np.cos(4.0), np.sin(4.0)])
+    return np.array([1.0, 3.0]), X, np.array([0.1, -0.2]), np.array([0.5, 0.3]), rotation(1.3)
+
+
+def test_crank_ein_gradient_matches_finite_differences():
+    """The EIN step of eqs. 50-51 equals -rate * dE_e/dw from finite differences (1e-5 rel)."""
+    F_c, X, V, A, R = crank_sample()
+    cm = make_crank()
+    F_hat, x_in = cm.estimate(F_c, X, V, A, R)
+    p0 = cm.ein.params.copy()
+    cm.learn(x_in, F_hat, F_c, 1.0, 0.0, 0.0)
+    step = cm.ein.params - p0
+
+    def E(p):
+        c = make_crank()
+        c.ein.params[:] = p
+        return identification_energy(c.estimate(F_c, X, V, A, R)[0], F_c)
+
+    grad = np.zeros_like(p0)
+    for i in range(p0.size):
+        e = np.zeros_like(p0)
+        e[i] = 1e-6
+        grad[i] = (E(p0 + e) - E(p0 - e)) / 2e-6
+    assert np.allclose(step, -grad, rtol=1e-5, atol=1e-9 * np.abs(grad).max())
+
+
+def test_crank_stiffness_step_is_gradient_of_eq_52():
+    """Delta K_c (eqs. 52-53) is -rate * dE_e/dK_c for the radial entry; a zero (uncoupled) entry stays 0."""
+    F_c, X, V, A, R = crank_sample()
+    cm = make_crank(K_t=0.0)
+    F_hat, x_in = cm.estimate(F_c, X, V, A, R)
+    K0 = cm.K_diag.copy()
+    rate = 1e-3
+    cm.learn(x_in, F_hat, F_c, 0.0, rate, 0.0)
+
+    def E(k_r):
+        c = make_crank(K_t=0.0)
+        c.K_diag[1] = k_r
+        return identification_energy(c.estimate(F_c, X, V, A, R)[0], F_c)
+
+    g = (E(K0[1] + 1e-3) - E(K0[1] - 1e-3)) / 2e-3
+    assert cm.K_diag[1] - K0[1] == pytest.approx(-rate * g, rel=1e-5)
+    assert cm.K_diag[0] == 0.0
