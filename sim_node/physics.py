@@ -1,16 +1,16 @@
 """Forward dynamics of the arm and its environment at a fixed step (ROS-free).
 
 Integrator: semi-implicit (symplectic) Euler, theta-dot += dt * theta-ddot; theta += dt * theta-dot, at
-dt = 1 ms by default. theta-ddot solves eq. 1, M theta-ddot + h = tau + J^T F_c, where the environment
-force may depend on the end-point acceleration (F_c = f0 + A X-ddot, the inertia term of eq. 22/35):
-substituting X-ddot = J theta-ddot + J-dot theta-dot gives (M - J^T A J) theta-ddot = tau - h + J^T (f0 +
-A J-dot theta-dot), solved exactly each step. Commanded torques are clipped to the URDF effort limits.
+dt = 1 ms by default. theta-ddot solves eq. 1, M theta-ddot + h = tau + J^T F_c (Pinocchio's ABA when F_c does not depend
+on the acceleration). In contact with the surface the force depends on the end-point acceleration
+(F_c = f0 + A X-ddot, the inertia term of eqs. 22/35): substituting X-ddot = J theta-ddot + J-dot
+theta-dot gives (M - J^T A J) theta-ddot = tau - h + J^T (f0 + A J-dot theta-dot), solved exactly. Commanded torques are clipped to the URDF effort limits.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from enum import Enum
+from typing import NamedTuple
 
 import numpy as np
 
@@ -19,14 +19,17 @@ from impedance_learning.core.arm_model import ArmModel
 from .environments import Crank, CrankConfig, SurfaceConfig, surface_force
 
 
+_ZERO2 = np.zeros(2)
+_ZERO2.flags.writeable = False
+
+
 class EnvironmentKind(str, Enum):
     FREE = "free"
     SURFACE = "surface"
     CRANK = "crank"
 
 
-@dataclass(frozen=True)
-class SimState:
+class SimState(NamedTuple):
     """What the simulator exposes after a step: joint state, applied torque, end-point pose and F_c."""
 
     t: float  # [s]
@@ -59,50 +62,63 @@ class ArmSimulator:
         """Select free space, the surface, or the crank (the crank is grasped where its handle is)."""
         self.kind = EnvironmentKind(kind)
         self.crank = Crank(self.crank_cfg) if self.kind is EnvironmentKind.CRANK else None
-        self._F_c = self._force_now()[0]
+        self._F_c = self._force_now()
 
-    def _force_now(self, kin=None) -> tuple[np.ndarray, np.ndarray, object]:
-        kin = kin or self.arm.kinematics(self.q, self.qdot)
+    def _force_now(self) -> np.ndarray:
+        """The environment's force at the current state, acceleration term left out [N]."""
+        if self.kind is EnvironmentKind.FREE:
+            return np.zeros(2)
+        X, Xdot = self.arm.tool_state(self.q, self.qdot)
         if self.kind is EnvironmentKind.SURFACE:
-            f0, A = surface_force(self.surface_cfg, kin.X, kin.Xdot)
-        elif self.kind is EnvironmentKind.CRANK:
-            f0, A = self.crank.force(kin.X, kin.Xdot), np.zeros((2, 2))
-        else:
-            f0, A = np.zeros(2), np.zeros((2, 2))
-        return f0, A, kin
+            return surface_force(self.surface_cfg, X, Xdot)[0]
+        return self.crank.force(X, Xdot)
 
     def state(self) -> SimState:
         return SimState(self.t, self.q.copy(), self.qdot.copy(), self._tau, self._F_c)
 
     def end_point(self) -> tuple[np.ndarray, np.ndarray]:
         """True end-point position X [m] and velocity X-dot [m/s] now (computed on demand)."""
-        kin = self.arm.kinematics(self.q, self.qdot)
-        return kin.X, kin.Xdot
+        return self.arm.tool_state(self.q, self.qdot)
 
     def step(self, tau: np.ndarray) -> SimState:
         """Apply tau (clipped to the effort limits) for one step dt and return the new state."""
-        tau = np.asarray(tau, dtype=float)
         limit = self.arm.effort_limit
-        clipped = np.clip(tau, -limit, limit)
-        if (clipped != tau).any():
+        if float(np.max(np.abs(tau) - limit)) > 0.0:
+            clipped = np.minimum(np.maximum(tau, -limit), limit)
             self.saturations += 1
-        dyn = self.arm.dynamics(self.q, self.qdot)
-        f0, A, kin = self._force_now(dyn.kin)
-        J = kin.J
-        rhs = clipped - dyn.h + J.T @ (f0 + A @ kin.Jdot_qdot)
-        qddot = dyn.Minv @ rhs
-        m_c = -A[1, 1]
-        if m_c:  # (M + m_c j j^T)^-1 by Sherman-Morrison; j = J_y (A is m_c in y only, see environments.py)
-            u = dyn.Minv @ J[1]
-            qddot -= u * (m_c * float(J[1] @ qddot) / (1.0 + m_c * float(J[1] @ u)))
-        Xddot = J @ qddot + kin.Jdot_qdot
-        F_c = f0 + A @ Xddot
+        else:
+            clipped = np.array(tau, dtype=float)
+        arm, q, qdot = self.arm, self.q, self.qdot
+        F_c = _ZERO2
+        if self.kind is EnvironmentKind.FREE:
+            qddot = arm.forward_dynamics(q, qdot, clipped)
+        else:
+            X, Xdot = arm.tool_state(q, qdot)
+            if self.kind is EnvironmentKind.SURFACE:
+                f0, A = surface_force(self.surface_cfg, X, Xdot)
+            else:
+                f0, A = self.crank.force(X, Xdot), None
+            if A is None or not A.any():  # force independent of the acceleration: ABA with J^T f0
+                if f0.any():
+                    J = arm.tool_jacobian(q)
+                    qddot = arm.forward_dynamics(q, qdot, clipped + J.T @ f0)
+                else:
+                    qddot = arm.forward_dynamics(q, qdot, clipped)
+                F_c = f0
+            else:  # (M + m_c j j^T) theta-ddot = tau - h + J^T (f0 - m_c e_y (J-dot theta-dot)_y)
+                dyn = arm.dynamics(q, qdot)
+                J = dyn.kin.J
+                qddot = dyn.Minv @ (clipped - dyn.h + J.T @ (f0 + A @ dyn.kin.Jdot_qdot))
+                m_c = -A[1, 1]  # A is m_c in y only (environments.py): Sherman-Morrison with j = J_y
+                u = dyn.Minv @ J[1]
+                qddot -= u * (m_c * float(J[1] @ qddot) / (1.0 + m_c * float(J[1] @ u)))
+                F_c = f0 + A @ (J @ qddot + dyn.kin.Jdot_qdot)
         if self.crank is not None:
             self.crank.step(F_c, self.dt)
         self.qdot += self.dt * qddot
         self.q += self.dt * self.qdot
-        self.t = (self.steps + 1) * self.dt
         self.steps += 1
+        self.t = self.steps * self.dt
         self._tau = clipped
         self._F_c = F_c
         return SimState(self.t, self.q.copy(), self.qdot.copy(), clipped, F_c)

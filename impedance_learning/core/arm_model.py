@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -30,8 +31,7 @@ class ModelErrorConfig:
     friction_known: bool = True
 
 
-@dataclass(frozen=True)
-class Kinematics:
+class Kinematics(NamedTuple):
     """End-point quantities at one state. X, Xdot: (2,) [m], [m/s]; J: (2, m); Jdot_qdot: (2,) [m/s^2]."""
 
     X: np.ndarray
@@ -40,8 +40,7 @@ class Kinematics:
     Jdot_qdot: np.ndarray
 
 
-@dataclass(frozen=True)
-class Dynamics:
+class Dynamics(NamedTuple):
     """Everything eq. 1 and eq. 4 need at one state: kinematics, M(theta) (m, m), h(theta, theta-dot) (m,)."""
 
     kin: Kinematics
@@ -103,10 +102,25 @@ class ArmModel:
         J = pin.getFrameJacobian(model, data, self.tool, pin.LOCAL_WORLD_ALIGNED)[:2]
         acc = pin.getFrameClassicalAcceleration(model, data, self.tool, pin.LOCAL_WORLD_ALIGNED).linear[:2]
         X = pin.updateFramePlacement(model, data, self.tool).translation[:2]
-        kin = Kinematics(X=X, Xdot=J @ qdot, J=J, Jdot_qdot=acc)
         M = data.M.copy()
         Minv = pin.computeMinverse(model, data, q).copy()
-        return Dynamics(kin, M, Minv, data.nle + self.friction * qdot)
+        return Dynamics(Kinematics(X, J @ qdot, J, acc), M, Minv, data.nle + self.friction * qdot)
+
+    def tool_state(self, q: np.ndarray, qdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """X [m] and X-dot [m/s] of the tool point only (cheaper than :meth:`kinematics`)."""
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, q, qdot)
+        X = pin.updateFramePlacement(model, data, self.tool).translation[:2]
+        V = pin.getFrameVelocity(model, data, self.tool, pin.LOCAL_WORLD_ALIGNED).linear[:2]
+        return X, V
+
+    def tool_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """J(theta) of the tool point, (2, m)."""
+        return pin.computeFrameJacobian(self.model, self.data, q, self.tool, pin.LOCAL_WORLD_ALIGNED)[:2]
+
+    def forward_dynamics(self, q: np.ndarray, qdot: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """theta-ddot of eq. 1 for a joint torque tau (external forces folded into tau), by ABA [rad/s^2]."""
+        return pin.aba(self.model, self.data, q, qdot, tau - self.friction * qdot)
 
     def position(self, q: np.ndarray) -> np.ndarray:
         """Tool point X(theta), (2,) [m]."""

@@ -6,6 +6,7 @@ Time is passed in (``t`` since the start of the current motion), never read.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 
@@ -130,7 +131,7 @@ class ImpedanceController:
 
     def command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray, step: int) -> tuple[np.ndarray, Sample]:
         """Torque for the state at ``step`` of the current motion (t = step * dt), and the step's sample."""
-        if not np.isfinite(q.sum() + qdot.sum() + F_c.sum()):
+        if not math.isfinite(float(q.sum() + qdot.sum() + F_c.sum())):
             raise InputError("state or force is not finite")
         cfg, dt = self.cfg, self.cfg.dt
         dyn = self.model.dynamics(q, qdot)

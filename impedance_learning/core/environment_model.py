@@ -7,7 +7,7 @@ eq. 22 is taken as the end-point position at the moment contact is first sensed 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -16,11 +16,15 @@ from .networks import MLP
 
 @dataclass(frozen=True)
 class LinearEnvironment:
-    """K_c, B_c, M_c of eq. 22, each (2, 2) [N/m], [N s/m], [kg]."""
+    """K_c, B_c, M_c of eq. 22, each (2, 2) [N/m], [N s/m], [kg]. ``stiff`` marks the axes with K_c > 0."""
 
     K: np.ndarray
     B: np.ndarray
     M: np.ndarray
+    stiff: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "stiff", np.diag(self.K) > 0.0)
 
 
 def linear_model_force(env: LinearEnvironment, dXo: np.ndarray, dXo_dot: np.ndarray,
@@ -28,7 +32,7 @@ def linear_model_force(env: LinearEnvironment, dXo: np.ndarray, dXo_dot: np.ndar
     """F_cm = K_c dX_o + B_c dX_o-dot + M_c dX_o-ddot (eq. 22), dX_o = X_o^e - X; the elastic and viscous
     part is clamped at >= 0 per axis where the stiffness is non-zero (a surface pushes, it does not pull)."""
     f = env.K @ dXo + env.B @ dXo_dot
-    f = np.where(np.diag(env.K) > 0.0, np.maximum(f, 0.0), f)
+    np.maximum(f, 0.0, out=f, where=env.stiff)
     return f + env.M @ dXo_ddot
 
 
@@ -78,8 +82,7 @@ class SurfaceEnvironmentModel:
         a positive penetration X_o^e - X_d along an axis where K_c > 0. Gates the force loop (F_d != 0)."""
         if self.X_e is None:
             return False
-        stiff = np.diag(self.env.K) > 0.0
-        return bool(np.any((self.X_e - X_d)[stiff] > 0.0))
+        return bool(((self.X_e - X_d) > 0.0)[self.env.stiff].any())
 
     def estimate(self, F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray, Xddot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(F_c-hat, EIN inputs): eq. 23 in contact; zero force out of contact."""

@@ -60,10 +60,10 @@ def operational_space_torque(M_hat: np.ndarray, h_hat: np.ndarray, J: np.ndarray
         raise SingularityError("J M^-1 J^T is singular: the arm is at a kinematic singularity")
     M_x = np.array([[d, -b], [-c, a]]) / det
     Jbar_T = M_x @ MinvJT.T  # (l, m) = Jbar^T = M_x J M-hat^-1
-    tau = J.T @ (Jbar_T @ h_hat - F_c + M_x @ (F_act - Jdot_qdot))
-    if tau_null is not None:
-        tau = tau + tau_null - J.T @ (Jbar_T @ tau_null)
-    return tau
+    if tau_null is None:
+        return J.T @ (Jbar_T @ h_hat - F_c + M_x @ (F_act - Jdot_qdot))
+    # = J^T (Jbar^T h - F_c + M_x (F_act - J-dot theta-dot)) + (I - J^T Jbar^T) tau_0
+    return J.T @ (Jbar_T @ (h_hat - tau_null) - F_c + M_x @ (F_act - Jdot_qdot)) + tau_null
 
 
 def null_space_projection(M_hat: np.ndarray, J: np.ndarray, tau_0: np.ndarray) -> np.ndarray:

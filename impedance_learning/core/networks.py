@@ -43,27 +43,32 @@ class NetworkConfig:
 
 
 class MLP:
-    """A feed-forward network y = a_L tanh(W_L ... a_1 tanh(W_1 (x / s) + b_1) ... + b_L) (eq. 9)."""
+    """A feed-forward network y = a_L tanh(W_L ... a_1 tanh(W_1 (x / s) + b_1) ... + b_L) (eq. 9).
+
+    Layer i is stored as one (n_out, n_in + 1) block [W_i | b_i] of ``params`` and fed its input with a
+    trailing 1, so W_i a + b_i is a single product (and its gradient a single outer product).
+    """
 
     def __init__(self, cfg: NetworkConfig, rng: np.random.Generator):
         self.cfg = cfg
         shapes = [(n_out, n_in) for n_in, n_out in zip(cfg.sizes[:-1], cfg.sizes[1:])]
-        self.n_params = sum(r * c + r for r, c in shapes)
+        self.n_params = sum(r * (c + 1) for r, c in shapes)
         self.params = rng.uniform(-cfg.init_range, cfg.init_range, self.n_params)
         self._grad = np.zeros(self.n_params)
         self._inv_scale = 1.0 / np.asarray(cfg.input_scale, dtype=float)
         self._gains = [cfg.hidden_gain] * (len(shapes) - 1) + [cfg.output_gain]
-        self.W, self.b, self._gW, self._gb = [], [], [], []
+        self.Wb: list[np.ndarray] = []  # [W_i | b_i] views into params
+        self._gWb: list[np.ndarray] = []
         k = 0
         for r, c in shapes:
-            self.W.append(self.params[k:k + r * c].reshape(r, c))
-            self._gW.append(self._grad[k:k + r * c].reshape(r, c))
-            k += r * c
-            self.b.append(self.params[k:k + r])
-            self._gb.append(self._grad[k:k + r])
-            k += r
-        self._inputs: list[np.ndarray] = [np.zeros(c) for _, c in shapes]
-        self._tanh: list[np.ndarray] = [np.zeros(r) for r, _ in shapes]
+            self.Wb.append(self.params[k:k + r * (c + 1)].reshape(r, c + 1))
+            self._gWb.append(self._grad[k:k + r * (c + 1)].reshape(r, c + 1))
+            k += r * (c + 1)
+        self.W = [wb[:, :-1] for wb in self.Wb]
+        self.b = [wb[:, -1] for wb in self.Wb]
+        self._inputs = [np.ones(c + 1) for _, c in shapes]  # each layer's input with the trailing 1
+        self._heads = [buf[:-1] for buf in self._inputs]
+        self._tanh = [np.zeros(r) for r, _ in shapes]
         self._last_x: np.ndarray | None = None
 
     @property
@@ -77,12 +82,13 @@ class MLP:
     def forward(self, x: np.ndarray) -> np.ndarray:
         """Outputs for input x (unscaled, length sizes[0]); caches activations for :meth:`gradient`."""
         self._last_x = x
-        a = np.multiply(x, self._inv_scale, out=self._inputs[0])
-        last = len(self.W) - 1
-        for i, (W, b, g, t) in enumerate(zip(self.W, self.b, self._gains, self._tanh)):
-            np.tanh(np.add(W @ a, b, out=t), out=t)
-            a = np.multiply(t, g, out=self._inputs[i + 1]) if i < last else g * t
-        return a
+        np.multiply(x, self._inv_scale, out=self._heads[0])
+        last = len(self.Wb) - 1
+        for i, (Wb, g, t, a) in enumerate(zip(self.Wb, self._gains, self._tanh, self._inputs)):
+            np.tanh(np.matmul(Wb, a, out=t), out=t)
+            if i < last:
+                np.multiply(t, g, out=self._heads[i + 1])
+        return g * t
 
     def gradient(self, dE_dy: np.ndarray) -> np.ndarray:
         """dE/dw for all parameters, given dE/dy at the outputs of the last :meth:`forward` (back-propagation).
@@ -90,11 +96,10 @@ class MLP:
         Returns a view of an internal buffer (flat, same layout as ``params``); copy it to keep it.
         """
         delta = dE_dy
-        for i in range(len(self.W) - 1, -1, -1):
+        for i in range(len(self.Wb) - 1, -1, -1):
             t = self._tanh[i]
             delta = delta * self._gains[i] * (1.0 - t * t)
-            np.multiply.outer(delta, self._inputs[i], out=self._gW[i])
-            self._gb[i][:] = delta
+            np.multiply.outer(delta, self._inputs[i], out=self._gWb[i])
             if i:
                 delta = delta @ self.W[i]
         return self._grad

@@ -6,7 +6,9 @@ second derivatives at both ends, so each revolution starts and ends at rest.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -20,8 +22,7 @@ def quintic(t: float, T: float) -> tuple[float, float, float]:
     return s, sd, sdd
 
 
-@dataclass(frozen=True)
-class Reference:
+class Reference(NamedTuple):
     """X_d, X_d-dot, X_d-ddot at one instant, each (2,) [m], [m/s], [m/s^2]."""
 
     X: np.ndarray
@@ -44,10 +45,10 @@ class CircleTrajectory:
     def __call__(self, t: float) -> Reference:
         """Reference at time t in [0, period] since the start of the revolution."""
         s, sd, sdd = quintic(t, self.period)
-        ang = self.start_angle + 2.0 * np.pi * s
-        w = 2.0 * np.pi * sd
-        wd = 2.0 * np.pi * sdd
-        c, sn = np.cos(ang), np.sin(ang)
+        ang = self.start_angle + 2.0 * math.pi * s
+        w = 2.0 * math.pi * sd
+        wd = 2.0 * math.pi * sdd
+        c, sn = math.cos(ang), math.sin(ang)
         r = self.radius
         X = np.array([self.center[0] + r * c, self.center[1] + r * sn])
         Xdot = np.array([-r * sn * w, r * c * w])
