@@ -142,6 +142,14 @@ def test_pip_install_executable_runs_with_the_venv_python_unactivated(pip_venv, 
     assert str(pip_venv / PYTHON_LIB / PACKAGE / 'cell' / 'cli.py') in done.stderr
 
 
+def test_pip_installed_package_finds_its_installed_config(pip_venv, tmp_path):
+    """Away from the source tree, the installed package loads the paper scenario from <venv>/share."""
+    code = 'from impedance_learning.cell import scenario as s; print(s.config_dir()); print(s.load("paper").source)'
+    done = _run([pip_venv / 'bin' / 'python', '-c', code], cwd=tmp_path, env=_bare_env(), timeout=60)
+    share = pip_venv / 'share' / PACKAGE / 'config'
+    assert done.stdout.split() == [str(share), str(share / 'scenarios' / 'paper.yaml')]
+
+
 def test_ros2_run_resolves_pip_installed_executable(pip_venv, monkeypatch, tmp_path):
     """With AMENT_PREFIX_PATH=<venv>, ros2 run's lookup finds impedance_cell in the venv, and it runs."""
     path = _ros2_run_resolve(pip_venv, 'impedance_cell', monkeypatch)

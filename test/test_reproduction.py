@@ -104,7 +104,7 @@ def test_paper_free_motion_gain_diagonals_positive(paper):
     assert imp[0] > 0 and imp[3] > 0 and imp[4] > 0 and imp[7] > 0
 
 
-@pytest.mark.xfail(strict=True, reason="measured: PCN off-diagonals ~28 % of the diagonal (the e_x e_y term "
+@pytest.mark.xfail(strict=True, reason="measured: PCN off-diagonals 14 % of the diagonal (the e_x e_y term "
                    "of eq. 17 learns the correlated tracking errors of trial 1; docs/method.md)")
 def test_paper_free_motion_off_diagonals_small(paper):
     """Off-diagonal gains are under 10 % of the diagonal ones, for PCN and VCN."""
@@ -118,7 +118,7 @@ def test_paper_contact_force_error_trial_10(paper):
     assert trials(paper, "contact")[9]["rms_force_error"] <= 0.5
 
 
-@pytest.mark.xfail(strict=True, reason="measured: mean E_e rises from 0.07 to 0.19 N^2; it falls to ~0 in "
+@pytest.mark.xfail(strict=True, reason="measured: mean E_e rises from 0.072 to 0.170 N^2; it falls to ~0 in "
                    "steady contact but grows at the model switch and at lift-off (docs/method.md)")
 def test_paper_contact_identification_error_falls_tenfold(paper):
     """Contact: mean E_e in trial 10 <= 1/10 of trial 1."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from impedance_learning.core.errors import ConfigError
+from impedance_learning.core.errors import ConfigError, ImpedanceError, ModelError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,9 +34,12 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         try:
             return run_command(args.scenario, args.out, args.seed, quiet=args.quiet)
-        except ConfigError as exc:
-            print(f"impedance_cell run: bad scenario: {exc}", file=sys.stderr)
+        except (ConfigError, ModelError) as exc:
+            print(f"impedance_cell run: bad scenario or configuration: {exc}", file=sys.stderr)
             return 2
+        except ImpedanceError as exc:
+            print(f"impedance_cell run: failed: {exc}", file=sys.stderr)
+            return 1
     if args.command == "bench":
         from .bench import main as bench_main
 

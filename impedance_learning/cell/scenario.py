@@ -4,6 +4,7 @@ frozen dataclasses. Unknown or ill-typed keys are refused with a :class:`ConfigE
 from __future__ import annotations
 
 import copy
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -104,27 +105,37 @@ def _phase(i: int, raw: Any) -> Phase:
     return phase
 
 
-def resolve(name_or_path: str) -> Path:
-    """A scenario name (config/scenarios/NAME.yaml, source tree or installed share) or a path."""
-    path = Path(name_or_path)
-    if path.suffix in (".yaml", ".yml") and path.is_file():
-        return path
-    candidates = [PACKAGE_ROOT / "config" / "scenarios" / f"{name_or_path}.yaml"]
+def config_dir() -> Path:
+    """The package's config/: the source tree's when run from it, else the installed share directory
+    (<prefix>/share/impedance_learning/config, found through the ament index or sys.prefix)."""
+    source = PACKAGE_ROOT / "config"
+    if (source / "arm.urdf").is_file():
+        return source
     try:
         from ament_index_python.packages import get_package_share_directory
 
-        candidates.append(Path(get_package_share_directory("impedance_learning")) / "config" / "scenarios"
-                          / f"{name_or_path}.yaml")
-    except Exception:  # not installed in an ament prefix: only the source tree
+        share = Path(get_package_share_directory("impedance_learning")) / "config"
+        if (share / "arm.urdf").is_file():
+            return share
+    except Exception:  # AMENT_PREFIX_PATH unset or the package not in it
         pass
-    for c in candidates:
-        if c.is_file():
-            return c
-    raise ConfigError("scenario", f"no scenario named or at {name_or_path!r}")
+    share = Path(sys.prefix) / "share" / "impedance_learning" / "config"
+    if (share / "arm.urdf").is_file():
+        return share
+    raise ConfigError("config", f"cannot find the package's config directory (looked in {source} and {share})")
 
 
-def config_dir() -> Path:
-    return PACKAGE_ROOT / "config"
+def resolve(name_or_path: str) -> Path:
+    """A scenario name (config/scenarios/NAME.yaml) or a path to a YAML file."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml"):
+        if path.is_file():
+            return path
+        raise ConfigError("scenario", f"no such file: {name_or_path}")
+    candidate = config_dir() / "scenarios" / f"{name_or_path}.yaml"
+    if candidate.is_file():
+        return candidate
+    raise ConfigError("scenario", f"no scenario named {name_or_path!r} in {candidate.parent}")
 
 
 def load(name_or_path: str, seed: int | None = None) -> Scenario:
@@ -144,6 +155,9 @@ def load(name_or_path: str, seed: int | None = None) -> Scenario:
         raise ConfigError("phases[0].kind", "the first phase must be free_motion (PCN/VCN must be trained first)")
     if values["dt"] <= 0 or values["dt"] > 0.01:
         raise ConfigError("dt", "must be in (0, 0.01] s")
+    urdf = Path(values["urdf"]) if Path(values["urdf"]).is_absolute() else config_dir() / values["urdf"]
+    if not urdf.is_file():
+        raise ConfigError("urdf", f"no such file: {urdf}")
     if seed is not None:
         values["seed"] = int(seed)
     return Scenario(str(values["name"]), int(values["seed"]), values, phases, str(path))
