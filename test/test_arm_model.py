@@ -1,0 +1,69 @@
+"""Tests of impedance_learning.core.arm_model."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from impedance_learning.core.arm_model import ArmModel, ModelErrorConfig
+from impedance_learning.core.errors import ModelError
+
+URDF = Path(__file__).resolve().parents[1] / "config" / "arm.urdf"
+Q = np.array([0.57, 0.68, 1.07, 1.05])
+QD = np.array([0.3, -0.2, 0.4, 0.1])
+
+
+def test_urdf_is_the_papers_arm():
+    """Four joints, 0.2 m links (reach 0.8 m from the base at (0.1, -0.4)), 1.57 kg each."""
+    arm = ArmModel(URDF)
+    assert arm.n_joints == 4
+    X = arm.position(np.zeros(4))
+    assert np.allclose(X, [0.1 + 0.8, -0.4], atol=1e-12)
+    assert [arm.model.inertias[i].mass for i in range(1, 5)] == pytest.approx([1.57] * 4)
+
+
+def test_mass_matrix_is_symmetric_positive_definite():
+    """M(theta) from dynamics() is symmetric and positive definite, and Minv is its inverse (1e-10)."""
+    dyn = ArmModel(URDF).dynamics(Q, QD)
+    assert np.allclose(dyn.M, dyn.M.T, atol=1e-12) and np.all(np.linalg.eigvalsh(dyn.M) > 0)
+    assert np.allclose(dyn.Minv @ dyn.M, np.eye(4), atol=1e-10)
+
+
+def test_dynamics_agrees_with_separate_calls():
+    """dynamics() returns the same kinematics, M and h as kinematics(), mass_matrix(), nonlinear_terms()."""
+    arm = ArmModel(URDF)
+    dyn = arm.dynamics(Q, QD)
+    kin = arm.kinematics(Q, QD)
+    for a, b in zip(dyn.kin, kin):
+        assert np.allclose(a, b, atol=1e-12)
+    assert np.allclose(dyn.M, arm.mass_matrix(Q), atol=1e-12)
+    assert np.allclose(dyn.h, arm.nonlinear_terms(Q, QD), atol=1e-12)
+
+
+def test_jdot_qdot_matches_finite_differences():
+    """J-dot theta-dot equals (J(theta + eps theta-dot) - J(theta)) theta-dot / eps (1e-5 rel)."""
+    arm = ArmModel(URDF)
+    eps = 1e-7
+    fd = (arm.tool_jacobian(Q + eps * QD) - arm.tool_jacobian(Q)) @ QD / eps
+    assert np.allclose(arm.kinematics(Q, QD).Jdot_qdot, fd, rtol=1e-5, atol=1e-9)
+
+
+def test_model_error_scales_inertia_and_drops_friction():
+    """mass_scale multiplies M; friction_known=False removes the URDF joint friction from h."""
+    truth = ArmModel(URDF)
+    wrong = ArmModel(URDF, ModelErrorConfig(mass_scale=1.2, friction_known=False))
+    assert np.allclose(wrong.mass_matrix(Q), 1.2 * truth.mass_matrix(Q), atol=1e-12)
+    assert np.all(truth.friction > 0) and np.all(wrong.friction == 0)
+
+
+def test_inverse_kinematics_reaches_target():
+    """IK from a nearby guess places the tool within 1e-9 m of the target."""
+    arm = ArmModel(URDF)
+    q = arm.inverse_kinematics(np.array([0.0, 0.0]), np.array([1.2, 0.6, 0.6, 0.6]))
+    assert np.allclose(arm.position(q), [0.0, 0.0], atol=1e-9)
+
+
+def test_missing_urdf_is_a_model_error(tmp_path):
+    """A missing file raises ModelError naming it."""
+    with pytest.raises(ModelError, match="not found"):
+        ArmModel(tmp_path / "nope.urdf")
