@@ -4,7 +4,7 @@ paper's approximations (eqs. 19-20, 30, 32)."""
 import numpy as np
 import pytest
 
-from impedance_learning.core.impedance_law import impedance_force, rotation
+from impedance_learning.core.impedance_law import rotation
 from impedance_learning.core.learning import (force_energy, force_output_gradient, force_sensitivity,
                                               scheduled_rate, tracking_energy, tracking_output_gradients,
                                               trajectory_modification)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 from .controller import Mode, Sample
 from .crank import CrankEnvironmentModel
-from .environment_model import SurfaceEnvironmentModel, identification_energy
+from .environment_model import SurfaceEnvironmentModel
 from .learning import force_output_gradient, scheduled_rate, tracking_output_gradients
 from .networks import MLP
 
@@ -61,5 +61,3 @@ class Learner:
                 self.fcn.descend_at(s.f_inputs, force_output_gradient(s.force_error, s.S), eta_f)
         return E_e
 
-
-__all__ = ["Learner", "LearningRates", "identification_energy"]

@@ -139,8 +139,3 @@ class MLP:
         if sizes != tuple(self.cfg.sizes):
             raise CheckpointError(f"checkpoint {path} has sizes {sizes}, network has {self.cfg.sizes}")
         self.set_params(params)
-
-
-def as_matrix(outputs: np.ndarray, l: int = 2) -> np.ndarray:
-    """Rows o_1^T..o_l^T of eqs. 10-12 stacked into an (l, l) matrix (row-major)."""
-    return outputs.reshape(l, l)
