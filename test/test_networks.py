@@ -7,14 +7,15 @@ from impedance_learning.core.errors import CheckpointError, ConfigError
 from impedance_learning.core.networks import MLP, NetworkConfig
 
 
-def make(sizes=(8, 20, 20, 4), gain=100.0, init=0.01, seed=0):
-    return MLP(NetworkConfig(sizes, gain, (0.5,) * sizes[0], hidden_gain=1.3, init_range=init),
+def make(sizes=(8, 20, 20, 4), gain=100.0, init=0.01, seed=0, hidden_gain=1.3):
+    return MLP(NetworkConfig(sizes, gain, (0.5,) * sizes[0], hidden_gain=hidden_gain, init_range=init),
                np.random.default_rng(seed))
 
 
-def test_gradient_matches_finite_differences():
+@pytest.mark.parametrize("hidden_gain", [1.0, 1.3])
+def test_gradient_matches_finite_differences(hidden_gain):
     """Back-propagated dE/dw equals central finite differences of E = g . y (rel. error < 1e-6)."""
-    net = make(init=0.5)
+    net = make(init=0.5, hidden_gain=hidden_gain)
     rng = np.random.default_rng(1)
     x, g = rng.normal(size=8), rng.normal(size=4)
     net.forward(x)

@@ -68,7 +68,9 @@ class MLP:
         self.b = [wb[:, -1] for wb in self.Wb]
         self._inputs = [np.ones(c + 1) for _, c in shapes]  # each layer's input with the trailing 1
         self._heads = [buf[:-1] for buf in self._inputs]
-        self._tanh = [np.zeros(r) for r, _ in shapes]
+        # tanh of each layer; for a hidden layer with a_i = 1 it is written straight into the next input
+        self._direct = [i < len(shapes) - 1 and self._gains[i] == 1.0 for i in range(len(shapes))]
+        self._tanh = [self._heads[i + 1] if self._direct[i] else np.zeros(r) for i, (r, _) in enumerate(shapes)]
         self._last_x: np.ndarray | None = None
 
     @property
@@ -85,8 +87,8 @@ class MLP:
         np.multiply(x, self._inv_scale, out=self._heads[0])
         last = len(self.Wb) - 1
         for i, (Wb, g, t, a) in enumerate(zip(self.Wb, self._gains, self._tanh, self._inputs)):
-            np.tanh(np.matmul(Wb, a, out=t), out=t)
-            if i < last:
+            np.tanh(np.dot(Wb, a, out=t), out=t)
+            if i < last and not self._direct[i]:
                 np.multiply(t, g, out=self._heads[i + 1])
         return g * t
 
