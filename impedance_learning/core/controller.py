@@ -186,10 +186,11 @@ class ImpedanceController:
             K, B = np.diag(self.crank_model.K_diag), np.diag(self.crank_model.B_diag)
             S = force_sensitivity(K, B, np.zeros((2, 2)), dt)
         if force_active:
-            Rt = np.eye(2) if R is None else R
-            force_error = self.F_d - Rt.T @ F_hat
-            K = self._K if R is None else np.diag(self.crank_model.K_diag)
-            B = self._B if R is None else np.diag(self.crank_model.B_diag)
+            if R is None:
+                force_error, K, B = self.F_d - F_hat, self._K, self._B
+            else:
+                force_error = self.F_d - R.T @ F_hat
+                K, B = np.diag(self.crank_model.K_diag), np.diag(self.crank_model.B_diag)
             rate = scheduled_rate(cfg.eta_d_max, cfg.p, self.E_e)
             if mode is Mode.CONTACT and self.surface_model.steps_in_contact * dt < cfg.onset_hold:
                 rate = 0.0  # the impact transient is not a trajectory error (docs/method.md)
@@ -199,7 +200,9 @@ class ImpedanceController:
                 self._pending[n, 2:] += dXd_dot
             Xv, Xv_dot = Xv + dXd, Xv_dot + dXd_dot
             dX, dXdot = dX + dXd, dXdot + dXd_dot
-            f_in = np.concatenate((Rt.T @ (X - self.center), Rt.T @ Xdot, Rt.T @ dX, Rt.T @ dXdot, Rt.T @ F_c))
+            f_in = np.concatenate((X - self.center, Xdot, dX, dXdot, F_c))
+            if R is not None:  # FCN inputs in the task frame: R^T applied to each 2-vector
+                f_in = (f_in.reshape(5, 2) @ R).ravel()
             O_f = self.fcn.forward(f_in).reshape(2, 2)
 
         F_act = impedance_force(O_p, O_v, O_f, dX, dXdot, ref.Xddot, force_error, R)
