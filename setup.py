@@ -28,6 +28,7 @@ PACKAGE = 'impedance_learning'
 # The executables, one 'name = module:function' a line (ros2 run <pkg> <name>).
 CONSOLE_SCRIPTS = [
     'impedance_cell = impedance_learning.cell.cli:main',
+    'sim_node = sim_node.node:main',
 ]
 
 _LAUNCHER = """#!/bin/sh

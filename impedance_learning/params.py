@@ -1,0 +1,57 @@
+"""Parameter declaration with descriptors (description, ranges, read_only), validated into plain values.
+
+A node lists :class:`Param` specs; :func:`declare_all` declares them (so ``ros2 param describe`` shows the
+description and range), and turns any bad value, whether rejected by rclpy's range check at declaration
+or by a ``choices`` check here, into a :class:`ConfigError` that names the parameter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+from impedance_learning.core.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter: name, default (its type is the parameter's type), description [unit], constraints."""
+
+    name: str
+    default: Any
+    description: str
+    read_only: bool = False
+    range: tuple[float, float] | None = None
+    choices: tuple[str, ...] | None = None
+
+    def descriptor(self) -> ParameterDescriptor:
+        text = self.description + (f" (one of: {', '.join(self.choices)})" if self.choices else "")
+        d = ParameterDescriptor(description=text, read_only=self.read_only)
+        if self.range is not None:
+            lo, hi = self.range
+            if isinstance(self.default, bool):
+                pass
+            elif isinstance(self.default, int):
+                d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=0)]
+            else:
+                d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+        return d
+
+
+def declare_all(node, params: list[Param]) -> dict[str, Any]:
+    """Declare every parameter on ``node``; returns {name: value}. Raises ConfigError naming a bad one."""
+    values = {}
+    for p in params:
+        try:
+            value = node.declare_parameter(p.name, p.default, p.descriptor()).value
+        except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
+            raise ConfigError(p.name, str(exc).splitlines()[0]) from exc
+        if p.choices is not None and value not in p.choices:
+            raise ConfigError(p.name, f"must be one of {list(p.choices)}, got {value!r}")
+        if p.range is not None and not isinstance(value, bool) and not p.range[0] <= value <= p.range[1]:
+            raise ConfigError(p.name, f"must be in [{p.range[0]}, {p.range[1]}], got {value!r}")
+        values[p.name] = value
+    return values

@@ -1,0 +1,239 @@
+"""``sim_node`` (node ``/sim``): the simulated arm and its environments as a ROS 2 node.
+
+Publishes sim time on ``/clock`` and, every step, ``/joint_states``, ``/ft_sensor/wrench`` and
+``/ee_pose``; accepts torques on ``/joint_commands``. In lockstep mode (default) the simulator advances
+only when the command answering the current state (same stamp) has arrived; in real-time mode it steps
+on a wall-clock timer holding the last command, and a command older than ``command_timeout`` triggers a
+safe stop (zero torque plus joint damping). Malformed commands are logged, counted in ``/diagnostics``
+and dropped; they never reach the physics.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from impedance_learning import messages
+from impedance_learning.core.arm_model import ArmModel
+from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError
+from impedance_learning.params import Param, declare_all
+
+from .environments import CrankConfig, SurfaceConfig
+from .physics import ArmSimulator, EnvironmentKind
+
+# Every step's state: reliable so lockstep never loses a step; a short queue is enough because the
+# controller answers each state before the next one exists.
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+# /clock as ros2 bag play and simulators publish it (rclpy's TimeSource subscribes best effort, depth 1).
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+
+PARAMS = [
+    Param("urdf", "", "path of the arm's URDF; empty: config/arm.urdf of the package", read_only=True),
+    Param("dt", 0.001, "simulation step [s]", read_only=True, range=(1e-5, 0.01)),
+    Param("mode", "lockstep", "stepping: lockstep waits for each command; realtime steps at wall-clock pace",
+          read_only=True, choices=("lockstep", "realtime")),
+    Param("environment", "free", "environment in contact with the end-effector",
+          choices=("free", "surface", "crank")),
+    Param("initial_positions", [1.2, 0.6, 0.6, 0.6], "guess for the initial joint angles [rad]; refined by IK "
+          "onto initial_end_point", read_only=True),
+    Param("initial_end_point", [0.0, 0.0], "initial end-point position X [m]", read_only=True),
+    Param("command_timeout", 0.05, "real-time mode: a command older than this triggers a safe stop [s]",
+          read_only=True, range=(0.001, 10.0)),
+    Param("safe_stop_damping", 2.0, "joint damping of the safe stop [N m s/rad]", range=(0.0, 100.0)),
+    Param("republish_period", 1.0, "lockstep: re-publish an unanswered state after this wall time [s]",
+          range=(0.01, 60.0)),
+    Param("autostart", True, "start stepping at once; if false, wait for ~/start", read_only=True),
+    Param("diagnostics_period", 1.0, "wall-clock period of /diagnostics [s]", range=(0.05, 60.0)),
+]
+
+
+class SimNode(Node):
+    def __init__(self):
+        super().__init__("sim")
+        p = declare_all(self, PARAMS)
+        urdf = Path(p["urdf"]) if p["urdf"] else _package_config() / "arm.urdf"
+        arm = ArmModel(urdf)
+        if len(p["initial_positions"]) != arm.n_joints:
+            raise ConfigError("initial_positions", f"needs {arm.n_joints} values")
+        if len(p["initial_end_point"]) != 2:
+            raise ConfigError("initial_end_point", "needs 2 values")
+        q0 = arm.inverse_kinematics(np.asarray(p["initial_end_point"], float),
+                                    np.asarray(p["initial_positions"], float))
+        self.sim = ArmSimulator(arm, q0, p["dt"], SurfaceConfig(), CrankConfig())
+        self.sim.set_environment(p["environment"])
+        self.names = arm.joint_names
+        self.q0 = q0
+        self.dt_ns = int(round(p["dt"] * 1e9))
+        self.lockstep = p["mode"] == "lockstep"
+        self.timeout_ns = int(p["command_timeout"] * 1e9)
+        self.damping = p["safe_stop_damping"]
+        self.counters = {"steps": 0, "rejected_commands": 0, "stale_commands": 0, "republished_states": 0,
+                         "deadline_misses": 0, "safe_stops": 0}
+        self.last_reason = ""
+        self.running = p["autostart"]
+        self._tau = np.zeros(arm.n_joints)
+        self._tau_wall = time.monotonic()
+        self._last_publish_wall = time.monotonic()
+
+        self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self.pub_js = self.create_publisher(JointState, "joint_states", STATE_QOS)
+        self.pub_wrench = self.create_publisher(WrenchStamped, "ft_sensor/wrench", STATE_QOS)
+        self.pub_pose = self.create_publisher(PoseStamped, "ee_pose", STATE_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(JointState, "joint_commands", self.on_command, STATE_QOS)
+        self.create_service(Trigger, "~/start", self.on_start)
+        self.create_service(Trigger, "~/reset", self.on_reset)
+        self.add_on_set_parameters_callback(self.on_parameters)
+        self.create_timer(p["diagnostics_period"], self.publish_diagnostics)
+        if self.lockstep:
+            self.create_timer(p["republish_period"], self.republish_if_idle)
+        else:
+            self._next_wall = time.monotonic()
+            self.create_timer(p["dt"], self.realtime_step)
+        if self.running:
+            self.publish_state()
+
+    # -- stepping -------------------------------------------------------------------------------------
+    @property
+    def stamp_ns(self) -> int:
+        return self.sim.steps * self.dt_ns
+
+    def publish_state(self) -> None:
+        ns = self.stamp_ns
+        self.pub_clock.publish(messages.clock_msg(ns))
+        self.pub_js.publish(messages.joint_state_msg(ns, self.names, self.sim.q, self.sim.qdot, self.sim._tau))
+        self.pub_wrench.publish(messages.wrench_msg(ns, self.sim._F_c))
+        X, _ = self.sim.end_point()
+        self.pub_pose.publish(messages.pose_msg(ns, X, float(np.sum(self.sim.q))))
+        self._last_publish_wall = time.monotonic()
+
+    def on_command(self, msg: JointState) -> None:
+        try:
+            ns, tau = messages.joint_command_from_msg(msg, self.names)
+        except InputError as exc:
+            self.reject(str(exc))
+            return
+        if self.lockstep:
+            if not self.running or ns != self.stamp_ns:
+                self.counters["stale_commands"] += 1
+                return
+            self.advance(tau)
+        else:
+            self._tau, self._tau_wall = tau, time.monotonic()
+
+    def advance(self, tau: np.ndarray) -> None:
+        try:
+            self.sim.step(tau)
+        except ImpedanceError as exc:  # never let one step take the node down
+            self.reject(f"step failed: {exc}")
+            return
+        self.counters["steps"] += 1
+        self.publish_state()
+
+    def realtime_step(self) -> None:
+        if not self.running:
+            return
+        now = time.monotonic()
+        if now - self._next_wall > 1e-9 * self.dt_ns:
+            self.counters["deadline_misses"] += 1
+        self._next_wall = max(self._next_wall + 1e-9 * self.dt_ns, now)
+        if (now - self._tau_wall) * 1e9 > self.timeout_ns:
+            self.counters["safe_stops"] += 1
+            tau = -self.damping * self.sim.qdot  # safe stop: zero torque plus joint damping
+        else:
+            tau = self._tau
+        self.advance(tau)
+
+    def republish_if_idle(self) -> None:
+        if self.running and time.monotonic() - self._last_publish_wall > 0.5:
+            self.counters["republished_states"] += 1
+            self.publish_state()
+
+    def reject(self, reason: str) -> None:
+        self.counters["rejected_commands"] += 1
+        self.last_reason = reason
+        self.get_logger().warning(f"dropped /joint_commands: {reason}", throttle_duration_sec=1.0)
+
+    # -- services and parameters ---------------------------------------------------------------------
+    def on_start(self, request, response):
+        response.success = not self.running
+        response.message = "started" if not self.running else "already running"
+        if not self.running:
+            self.running = True
+            self.publish_state()
+        return response
+
+    def on_reset(self, request, response):
+        self.sim.q[:] = self.q0
+        self.sim.qdot[:] = 0.0
+        self.sim.set_environment(self.sim.kind)
+        response.success, response.message = True, "arm reset to the initial posture (sim time continues)"
+        if self.running:
+            self.publish_state()
+        return response
+
+    def on_parameters(self, params) -> SetParametersResult:
+        for prm in params:
+            if prm.name == "environment":
+                if prm.value not in ("free", "surface", "crank"):
+                    return SetParametersResult(successful=False, reason="environment: free, surface or crank")
+                self.sim.set_environment(EnvironmentKind(prm.value))
+                self.get_logger().info(f"environment set to {prm.value}")
+        return SetParametersResult(successful=True)
+
+    def publish_diagnostics(self) -> None:
+        status = DiagnosticStatus(name="sim: physics", hardware_id="impedance_learning")
+        bad = self.counters["rejected_commands"] + self.counters["deadline_misses"]
+        status.level = DiagnosticStatus.WARN if bad else DiagnosticStatus.OK
+        status.message = self.last_reason or "ok"
+        values = dict(self.counters, sim_time_s=self.stamp_ns * 1e-9, torque_saturations=self.sim.saturations,
+                      environment=self.sim.kind.value, mode="lockstep" if self.lockstep else "realtime")
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = messages.time_msg(self.stamp_ns)
+        self.pub_diag.publish(msg)
+
+
+def _package_config() -> Path:
+    from impedance_learning.cell.scenario import config_dir
+
+    return config_dir()
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = SimNode()
+        rclpy.spin(node)
+    except ConfigError as exc:
+        print(f"sim_node: bad parameter {exc}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.get_logger().info("sim_node: shut down cleanly")
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,138 @@
+"""Integration tests of the sim_node executable: a real process, probed from a separate rclpy context."""
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.srv import GetParameters
+from sensor_msgs.msg import JointState
+
+from graph_probe import Probe
+from impedance_learning import messages
+from sim_node.node import STATE_QOS
+
+NAMES = ["joint1", "joint2", "joint3", "joint4"]
+
+
+def start_sim(*params):
+    args = [sys.executable, "-m", "sim_node.node", "--ros-args"]
+    for p in params:
+        args += ["-p", p]
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, env=dict(os.environ))
+
+
+def stop(proc, timeout=10):
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, err = proc.communicate()
+    return proc.returncode, out, err
+
+
+@pytest.fixture(scope="module")
+def sim():
+    proc = start_sim()
+    probe = Probe("sim_probe")
+    states, diags = [], []
+    lock = threading.Lock()
+
+    def on_state(msg):
+        with lock:
+            states.append(msg)
+
+    probe.node.create_subscription(JointState, "/joint_states", on_state, STATE_QOS)
+    probe.node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+    cmd_pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS)
+    assert probe.wait_for(lambda: cmd_pub.get_subscription_count() == 1 and states, timeout=20), \
+        "sim_node did not come up"
+    yield proc, probe, states, diags, cmd_pub
+    probe.close()
+    if proc.poll() is None:
+        stop(proc)
+
+
+def test_graph_shows_topics_with_types(sim):
+    """Topic names and types are what ros2 topic list -t would show, with one publisher each."""
+    _, probe, *_ = sim
+    expected = {"/clock": "rosgraph_msgs/msg/Clock", "/joint_states": "sensor_msgs/msg/JointState",
+                "/ft_sensor/wrench": "geometry_msgs/msg/WrenchStamped", "/ee_pose": "geometry_msgs/msg/PoseStamped",
+                "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray"}
+    assert probe.wait_for(lambda: expected.items() <= {
+        n: t[0] for n, t in probe.node.get_topic_names_and_types()}.items(), timeout=10)
+    for name in expected:
+        assert probe.node.count_publishers(name) == 1
+    assert ("sim", "/") in probe.node.get_node_names_and_namespaces()
+
+
+def test_parameters_answer_through_parameter_services(sim):
+    """/sim/get_parameters returns mode = lockstep and dt = 0.001 (what ros2 param get uses)."""
+    _, probe, *_ = sim
+    client = probe.node.create_client(GetParameters, "/sim/get_parameters")
+    assert client.wait_for_service(timeout_sec=10)
+    future = client.call_async(GetParameters.Request(names=["mode", "dt"]))
+    assert probe.wait_for(future.done, timeout=10)
+    values = future.result().values
+    assert values[0].string_value == "lockstep" and values[1].double_value == 0.001
+
+
+def test_lockstep_advances_only_on_the_matching_command(sim):
+    """A command stamped with the current state advances sim time by one step; a stale one does not."""
+    _, probe, states, _, cmd_pub = sim
+    last = messages.time_ns(states[-1].header.stamp)
+    n = len(states)
+    cmd_pub.publish(messages.joint_command_msg(last, NAMES, np.zeros(4)))
+    assert probe.wait_for(lambda: len(states) > n and messages.time_ns(states[-1].header.stamp) == last + 1_000_000)
+    n = len(states)
+    cmd_pub.publish(messages.joint_command_msg(last, NAMES, np.zeros(4)))  # answers an old state
+    time.sleep(0.3)
+    assert messages.time_ns(states[-1].header.stamp) == last + 1_000_000
+
+
+def test_bad_commands_are_counted_and_dropped(sim):
+    """NaN and unknown-joint commands do not step the sim and show up in /diagnostics."""
+    _, probe, states, diags, cmd_pub = sim
+    now = messages.time_ns(states[-1].header.stamp)
+    bad = messages.joint_command_msg(now, NAMES, np.zeros(4))
+    bad.effort = [0.0, float("nan"), 0.0, 0.0]
+    cmd_pub.publish(bad)
+    other = messages.joint_command_msg(now, ["a", "b", "c", "d"], np.zeros(4))
+    cmd_pub.publish(other)
+
+    def rejected():
+        for d in diags[-3:]:
+            kv = {v.key: v.value for v in d.status[0].values}
+            if int(kv["rejected_commands"]) >= 2:
+                return True
+        return False
+
+    assert probe.wait_for(rejected, timeout=5)
+    assert messages.time_ns(states[-1].header.stamp) == now
+    assert all(np.all(np.isfinite(s.position)) for s in states)
+
+
+def test_sigint_exits_cleanly(sim):
+    """SIGINT ends the node with exit code 0 and a clean shutdown line."""
+    proc, *_ = sim
+    code, _, err = stop(proc)
+    assert code == 0, err
+    assert "shut down cleanly" in err
+
+
+def test_bad_parameter_stops_start_up_naming_it():
+    """dt out of range: exit code 2 and the message names 'dt'."""
+    proc = start_sim("dt:=1.0")
+    try:
+        proc.wait(timeout=30)
+    finally:
+        code, _, err = stop(proc)
+    assert code == 2 and "dt" in err
