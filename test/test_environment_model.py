@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from impedance_learning.core.crank import CrankEnvironmentModel
+from impedance_learning.core.crank import CrankEnvironmentModel, GraspModel, crank_learn_step
 from impedance_learning.core.environment_model import (LinearEnvironment, SurfaceEnvironmentModel,
-                                                       identification_energy, linear_model_force)
+                                                       identification_energy, linear_model_force,
+                                                       surface_ein_step)
 from impedance_learning.core.impedance_law import rotation
 from impedance_learning.core.networks import MLP, NetworkConfig
 
@@ -42,8 +43,8 @@ def test_force_loop_gate_follows_model_penetration():
 def test_estimate_is_zero_out_of_contact():
     """Out of contact F_c-hat = 0 (no environment model applies)."""
     m = SurfaceEnvironmentModel(ENV, ein(), 0.05, np.zeros(2))
-    F_hat, _ = m.estimate(np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2))
-    assert np.array_equal(F_hat, np.zeros(2))
+    F_hat, _, F_cm = m.estimate(np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2))
+    assert np.array_equal(F_hat, np.zeros(2)) and np.array_equal(F_cm, np.zeros(2))
 
 
 def test_ein_learning_reduces_identification_error():
@@ -52,17 +53,35 @@ def test_ein_learning_reduces_identification_error():
     X = np.array([-0.05, -0.092])
     m.update_contact(np.array([0.0, 1.0]), np.array([-0.05, -0.09]))
     F_c = np.array([0.0, 4.0])  # the "real" environment differs from the model's 20 N
-    F_hat, x_in = m.estimate(F_c, X, np.zeros(2), np.zeros(2))
+    F_hat, x_in, F_cm = m.estimate(F_c, X, np.zeros(2), np.zeros(2))
     E0 = identification_energy(F_hat, F_c)
+    assert F_cm[1] == pytest.approx(20.0)
     for _ in range(300):
-        F_hat, x_in = m.estimate(F_c, X, np.zeros(2), np.zeros(2))
-        m.learn(x_in, F_hat, F_c, 1e-3)
-    assert identification_energy(F_hat, F_c) < E0 / 100
+        _, x_in, F_cm = m.estimate(F_c, X, np.zeros(2), np.zeros(2))
+        surface_ein_step(m.ein, x_in, F_cm, F_c, 1e-3)
+    assert identification_energy(m.estimate(F_c, X, np.zeros(2), np.zeros(2))[0], F_c) < E0 / 100
+
+
+def test_ein_step_on_a_copy_equals_step_on_the_original():
+    """surface_ein_step recomputes F_c-hat at the learner's weights: on an identical copy it gives the same
+    E_e and the same new weights as on the controller's own network."""
+    m = SurfaceEnvironmentModel(ENV, ein(init=0.3), 0.05, np.zeros(2))
+    m.update_contact(np.array([0.0, 1.0]), np.array([-0.05, -0.09]))
+    twin = ein(init=0.3)
+    F_c, X = np.array([0.0, 4.0]), np.array([-0.05, -0.092])
+    _, x_in, F_cm = m.estimate(F_c, X, np.zeros(2), np.zeros(2))
+    assert surface_ein_step(twin, x_in.copy(), F_cm, F_c, 1e-3) == surface_ein_step(m.ein, x_in, F_cm, F_c, 1e-3)
+    assert np.array_equal(twin.params, m.ein.params)
 
 
 def make_crank(seed=0, K_t=300.0):
-    return CrankEnvironmentModel(np.array([0.2, 0.0]), 0.2, 0.066, 0.0, np.diag([K_t, 1e4]),
-                                 np.diag([2.0, 20.0]), ein(gain=0.005, seed=seed, init=0.3), 1e-3)
+    return CrankEnvironmentModel(np.array([0.2, 0.0]), 0.2, 0.066, 0.0,
+                                 GraspModel(np.diag([K_t, 1e4]), np.diag([2.0, 20.0])),
+                                 ein(gain=0.005, seed=seed, init=0.3), 1e-3)
+
+
+def crank_learn(cm, x_in, cache, F_c, rate_ein, rate_k, rate_b):
+    return crank_learn_step(cm.ein, cm.grasp, x_in, cache, F_c, rate_ein, rate_k, rate_b)
 
 
 def crank_sample():
@@ -74,9 +93,9 @@ def test_crank_ein_gradient_matches_finite_differences():
     """The EIN step of eqs. 50-51 equals -rate * dE_e/dw from finite differences (1e-5 rel)."""
     F_c, X, V, A, R = crank_sample()
     cm = make_crank()
-    F_hat, x_in = cm.estimate(F_c, X, V, A, R)
+    F_hat, x_in, cache = cm.estimate(F_c, X, V, A, R)
     p0 = cm.ein.params.copy()
-    cm.learn(x_in, F_hat, F_c, 1.0, 0.0, 0.0)
+    crank_learn(cm, x_in, cache, F_c, 1.0, 0.0, 0.0)
     step = cm.ein.params - p0
 
     def E(p):
@@ -96,16 +115,16 @@ def test_crank_stiffness_step_is_gradient_of_eq_52():
     """Delta K_c (eqs. 52-53) is -rate * dE_e/dK_c for the radial entry; a zero (uncoupled) entry stays 0."""
     F_c, X, V, A, R = crank_sample()
     cm = make_crank(K_t=0.0)
-    F_hat, x_in = cm.estimate(F_c, X, V, A, R)
-    K0 = cm.K_diag.copy()
+    F_hat, x_in, cache = cm.estimate(F_c, X, V, A, R)
+    K0 = cm.grasp.K_diag.copy()
     rate = 1e-3
-    cm.learn(x_in, F_hat, F_c, 0.0, rate, 0.0)
+    crank_learn(cm, x_in, cache, F_c, 0.0, rate, 0.0)
 
     def E(k_r):
         c = make_crank(K_t=0.0)
-        c.K_diag[1] = k_r
+        c.grasp.K_diag[1] = k_r
         return identification_energy(c.estimate(F_c, X, V, A, R)[0], F_c)
 
     g = (E(K0[1] + 1e-3) - E(K0[1] - 1e-3)) / 2e-3
-    assert cm.K_diag[1] - K0[1] == pytest.approx(-rate * g, rel=1e-5)
-    assert cm.K_diag[0] == 0.0
+    assert cm.grasp.K_diag[1] - K0[1] == pytest.approx(-rate * g, rel=1e-5)
+    assert cm.grasp.K_diag[0] == 0.0

@@ -16,9 +16,10 @@ import numpy as np
 
 from impedance_learning.core.arm_model import ArmModel, ModelErrorConfig
 from impedance_learning.core.controller import ControllerConfig, ImpedanceController, Mode
-from impedance_learning.core.crank import CrankCenterEstimator, CrankEnvironmentModel
+from impedance_learning.core.crank import CrankCenterEstimator, CrankEnvironmentModel, GraspModel
 from impedance_learning.core.environment_model import LinearEnvironment, SurfaceEnvironmentModel
-from impedance_learning.core.learner import Learner, LearningRates
+from impedance_learning.core.learner import EnvironmentLearner, Learner, LearningRates
+from impedance_learning.core.schedule import LearningSchedule, WeightSync
 from impedance_learning.core.metrics import TrialLog, trial_metrics
 from impedance_learning.core.networks import MLP, NetworkConfig
 from impedance_learning.core.trajectory import CircleTrajectory, LineTrajectory
@@ -32,6 +33,13 @@ PV_SCALE = (0.1, 0.1, 0.2, 0.2, 0.01, 0.01, 0.05, 0.05)  # X - c [m], X-dot [m/s
 DIVERGED = 0.3  # [m] the no-learning run is stopped at this tracking error
 F_SCALE = PV_SCALE + (10.0, 10.0)  # + F_c [N]
 EIN_SCALE = (10.0, 10.0, 0.1, 0.1, 0.2, 0.2, 2.0, 2.0)  # F_c [N], X [m], X-dot [m/s], X-ddot [m/s^2]
+
+
+def copy_network(net: MLP) -> MLP:
+    """A second network of the same structure and parameters (the controller's copy)."""
+    twin = MLP(net.cfg, np.random.default_rng(0))
+    twin.set_params(net.params)
+    return twin
 
 
 def build_networks(values: dict, rng: np.random.Generator) -> dict[str, MLP]:
@@ -57,7 +65,8 @@ class TrialRecord:
 class Cell:
     """Every object of one experiment, built from a scenario."""
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, scenario: Scenario, share: bool | None = None):
+        """share: let the controller use the learners' networks (default: when the schedule is immediate)."""
         v = scenario.values
         self.scenario = scenario
         self.dt = float(v["dt"])
@@ -78,21 +87,28 @@ class Cell:
                                      B_grasp=float(k["B_grasp"]))
         self.sim = ArmSimulator(truth, q0, self.dt, self.surface_cfg, self.crank_cfg)
         rng = np.random.default_rng(scenario.seed)
-        self.nets = build_networks(v, rng)
+        self.schedule = LearningSchedule(int(v["schedule"]["batch"]), int(v["schedule"]["delay"]))
+        self.sync = WeightSync(self.schedule)
+        self.nets = build_networks(v, rng)  # trained by the learners
+        # the controller's networks: the same objects on an immediate schedule, else copies kept in sync
+        self.share = self.schedule.immediate if share is None else share
+        self.used = dict(self.nets) if self.share else {k: copy_network(n) for k, n in self.nets.items()}
+        for name in self.nets:
+            self.sync.add_pair(self.nets[name], self.used[name])
         r = v["rates"]
         self.ccfg = ControllerConfig(dt=self.dt, eta_d_max=float(r["eta_d_max"]), p=float(r["p"]),
                                      onset_hold=float(v["onset_hold"]))
         env = LinearEnvironment(np.diag([0.0, 1e4]), np.diag([0.0, 20.0]), np.diag([0.0, 0.1]))
-        self.surface_model = SurfaceEnvironmentModel(env, self.nets["ein"], float(v["contact_threshold"]),
+        self.surface_model = SurfaceEnvironmentModel(env, self.used["ein"], float(v["contact_threshold"]),
                                                      np.asarray(c["center"], float))
-        self.controller = ImpedanceController(self.model, self.ccfg, self.nets["pcn"], self.nets["vcn"],
-                                              self.nets["fcn"], self.surface_model, np.asarray(c["center"], float),
+        self.controller = ImpedanceController(self.model, self.ccfg, self.used["pcn"], self.used["vcn"],
+                                              self.used["fcn"], self.surface_model, np.asarray(c["center"], float),
                                               q0)
         self.rates = LearningRates(eta_p=r["eta_p"], eta_v=r["eta_v"], eta_f_max=r["eta_f_max"], eta_e=r["eta_e"],
                                    p=r["p"], eta_f_max_crank=r["eta_f_max_crank"], eta_e_crank=r["eta_e_crank"],
                                    eta_kc=r["eta_kc"], eta_bc=r["eta_bc"])
-        self.learner = Learner(self.rates, self.dt, self.nets["pcn"], self.nets["vcn"], self.nets["fcn"],
-                               self.surface_model)
+        self.learner = Learner(self.rates, self.dt, self.nets["pcn"], self.nets["vcn"], self.nets["fcn"])
+        self.env_learner = EnvironmentLearner(self.rates, self.nets["ein"], self.nets["ein_crank"])
         e = v["estimation"]
         self.estimator = CrankCenterEstimator(v0=float(e["v0"]), v1=float(e["v1"]), gamma=float(e["gamma"]),
                                               min_angle=float(e["min_angle"]))
@@ -102,17 +118,21 @@ class Cell:
     def run_motion(self, mode: Mode, trajectory, duration: float, key: str = "", learn: bool = True,
                    on_step=None) -> TrialLog:
         """Run one motion of ``duration`` seconds in ``mode``; returns the per-step log."""
-        ctrl, sim, learner = self.controller, self.sim, self.learner
+        ctrl, sim, learner, env_learner, sync = self.controller, self.sim, self.learner, self.env_learner, self.sync
         ctrl.start_motion(mode, trajectory, duration, key)
         n = int(round(duration / self.dt))
         log = TrialLog.allocate(n, t0=sim.t)
         state = sim.state()
+        k0 = sim.steps
         for k in range(n):
+            sync.before_step(k0 + k)
             tau, sample = ctrl.command(state.q, state.qdot, state.F_c, k)
             state = sim.step(tau)
-            E_e = learner.learn(sample) if learn else 0.0
-            ctrl.E_e = E_e
-            log.record(k, sample, E_e)
+            if learn:
+                learner.learn(sample)
+                env_learner.learn(sample)
+            sync.learned(k0 + k)
+            log.record(k, sample, sample.E_e)
             if on_step is not None and on_step(k, sample, state):
                 log.truncate(k + 1)
                 break
@@ -125,10 +145,10 @@ def _impedance(log: TrialLog) -> list[float]:
     return [float(x) for x in log.impedance_at_end()]
 
 
-def run_scenario(scenario: Scenario, progress=print) -> dict:
+def run_scenario(scenario: Scenario, progress=print, share: bool | None = None) -> dict:
     """Run every phase of the scenario; returns the run summary (the content of run.json)."""
     wall0 = time.perf_counter()
-    cell = Cell(scenario)
+    cell = Cell(scenario, share)
     trials: list[dict] = []
     records: list[TrialRecord] = []
 
@@ -146,7 +166,7 @@ def run_scenario(scenario: Scenario, progress=print) -> dict:
     # Before learning (Fig. 7 "before learning"): the same start, no learning, on a separate copy of the cell.
     # Without feedback the arm drifts; the motion is cut where the error exceeds DIVERGED (so the reported
     # no-learning error is a lower bound).
-    base = Cell(scenario)
+    base = Cell(scenario, share)
     log = base.run_motion(Mode.TRACK, base.circle, base.circle.period, learn=False,
                           on_step=lambda k, s, st: float(np.hypot(*(s.Xd - s.X))) > DIVERGED)
     emit("before_learning", 0, log, {"truncated_at": float(log.n * cell.dt)})
@@ -181,6 +201,7 @@ def run_scenario(scenario: Scenario, progress=print) -> dict:
         "sim_time_s": sim_time,
         "real_time_factor": sim_time / wall if wall > 0 else None,
         "torque_saturations": cell.sim.saturations,
+        "schedule": {"batch": cell.schedule.batch, "delay": cell.schedule.delay},
         "trials": trials,
         "_records": records,
     }
@@ -214,12 +235,15 @@ def run_crank_phase(cell: Cell, scenario: Scenario, phase, emit) -> None:
     if est.center is None:
         raise RuntimeError("crank estimation produced no estimate within max_push_time")
     cell.run_motion(Mode.BRAKE, None, 1.0, learn=False)
+    K0, B0 = np.diag(cell.ccfg.K_model), np.diag(cell.ccfg.B_model)
+    grasp = GraspModel(K0, B0)  # trained by the environment learner
+    grasp_used = grasp if cell.share else GraspModel(K0, B0)
+    cell.sync.add_pair(grasp, grasp_used)
+    cell.env_learner.grasp = grasp
     cm = CrankEnvironmentModel(est.center, est.radius, float(v["inertia_model"]), float(v["damping_model"]),
-                               np.diag(cell.ccfg.K_model), np.diag(cell.ccfg.B_model), cell.nets["ein_crank"],
-                               cell.dt)
+                               grasp_used, cell.used["ein_crank"], cell.dt)
     cell.controller.crank_model = cm
     cell.controller.center = np.asarray(est.center, dtype=float)  # network inputs relative to the task centre
-    cell.learner.crank_model = cm
     # the crank circle turns the posture far from any rest posture: damp the null space, do not pull it
     cell.controller.cfg = ControllerConfig(**{**cell.ccfg.__dict__, "null_stiffness": 0.0,
                                               "eta_d_max": float(scenario.values["rates"]["eta_d_max_crank"])})
@@ -229,7 +253,7 @@ def run_crank_phase(cell: Cell, scenario: Scenario, phase, emit) -> None:
         log = cell.run_motion(Mode.CRANK, traj, traj.period, key="crank")
         emit("crank", k, log, {"center_error": float(np.linalg.norm(est.center - truth_c)),
                                "radius_error": abs(est.radius - truth_r),
-                               "K_c": [float(x) for x in cm.K_diag], "B_c": [float(x) for x in cm.B_diag]})
+                               "K_c": [float(x) for x in grasp.K_diag], "B_c": [float(x) for x in grasp.B_diag]})
 
 
 COLUMNS = [("phase", "{:<16}"), ("trial", "{:>3}"), ("t_end", "{:>7.1f}"), ("rms_tracking_error", "{:>9.2e}"),

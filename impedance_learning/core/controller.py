@@ -14,7 +14,7 @@ import numpy as np
 
 from .arm_model import ArmModel
 from .crank import CrankEnvironmentModel, task_rotation_angle
-from .environment_model import SurfaceEnvironmentModel
+from .environment_model import SurfaceEnvironmentModel, identification_energy
 from .errors import InputError
 from .impedance_law import (impedance_force, null_space_posture, null_space_projection,
                             operational_space_torque, rotation)
@@ -76,6 +76,8 @@ class Sample:
     O_f: np.ndarray
     in_contact: bool
     force_active: bool = False  # F_d applied and the FCN / virtual trajectory learn this step
+    env_part: object = None  # what the EIN learner needs besides env_inputs: F_cm (surface) or the crank cache
+    E_e: float = 0.0  # 1/2 |F_c-hat - F_c|^2 of this step with the controller's weights (eqs. 24, 49)
 
 
 class ImpedanceController:
@@ -101,7 +103,6 @@ class ImpedanceController:
         self._n_steps = 0
         self._key = ""
         self._prev_Xdot: np.ndarray | None = None
-        self.E_e = 0.0  # last identification error, drives eqs. 33-34
         self.O_f_zero = np.zeros((2, 2))
 
     def start_motion(self, mode: Mode, trajectory, duration: float, key: str = "") -> None:
@@ -169,29 +170,32 @@ class ImpedanceController:
         O_v = self.vcn.forward(pv_in).reshape(2, 2)
 
         R = None
-        force_error = f_in = S = env_in = None
+        force_error = f_in = S = env_in = env_part = None
         F_hat = zero2
+        E_e = 0.0
         O_f = self.O_f_zero
         in_contact = force_active = False
         if mode is Mode.CONTACT:
             in_contact = self.surface_model.update_contact(F_c, X)
             if in_contact:
-                F_hat, env_in = self.surface_model.estimate(F_c, X, Xdot, Xddot)
+                F_hat, env_in, env_part = self.surface_model.estimate(F_c, X, Xdot, Xddot)
                 S = force_sensitivity(self._K, self._B, self._M, dt)
                 force_active = self.surface_model.expects_contact(ref.X)
         elif mode is Mode.CRANK:
             in_contact = force_active = True
             R = rotation(task_rotation_angle(self.crank_model.center, X))
-            F_hat, env_in = self.crank_model.estimate(F_c, X, Xdot, Xddot, R)
-            K, B = np.diag(self.crank_model.K_diag), np.diag(self.crank_model.B_diag)
-            S = force_sensitivity(K, B, np.zeros((2, 2)), dt)
+            F_hat, env_in, env_part = self.crank_model.estimate(F_c, X, Xdot, Xddot, R)
+            grasp = self.crank_model.grasp
+            S = force_sensitivity(np.diag(grasp.K_diag), np.diag(grasp.B_diag), np.zeros((2, 2)), dt)
+        if in_contact:
+            E_e = identification_energy(F_hat, F_c)
         if force_active:
             if R is None:
                 force_error, K, B = self.F_d - F_hat, self._K, self._B
             else:
                 force_error = self.F_d - R.T @ F_hat
-                K, B = np.diag(self.crank_model.K_diag), np.diag(self.crank_model.B_diag)
-            rate = scheduled_rate(cfg.eta_d_max, cfg.p, self.E_e)
+                K, B = np.diag(self.crank_model.grasp.K_diag), np.diag(self.crank_model.grasp.B_diag)
+            rate = scheduled_rate(cfg.eta_d_max, cfg.p, E_e)  # eq. 34 with this step's E_e
             if mode is Mode.CONTACT and self.surface_model.steps_in_contact * dt < cfg.onset_hold:
                 rate = 0.0  # the impact transient is not a trajectory error (docs/method.md)
             dXd, dXd_dot = trajectory_modification(force_error, O_p, O_v, K, B, dt, rate, R)
@@ -208,5 +212,5 @@ class ImpedanceController:
         F_act = impedance_force(O_p, O_v, O_f, dX, dXdot, ref.Xddot, force_error, R)
         tau = operational_space_torque(M_hat, h_hat, kin.J, kin.Jdot_qdot, F_act, F_c, tau_null, dyn.Minv)
         sample = Sample(mode, step, dX, dXdot, pv_in, f_in, force_error, S, env_in, F_hat, F_c, X, Xdot, ref.X,
-                        Xv, R, O_p, O_v, O_f, in_contact, force_active)
+                        Xv, R, O_p, O_v, O_f, in_contact, force_active, env_part, E_e)
         return tau, sample

@@ -84,10 +84,56 @@ def task_rotation_angle(center: np.ndarray, X: np.ndarray) -> float:
     return 0.0 if alpha >= 2.0 * np.pi else alpha  # -0.0 % 2 pi rounds up to 2 pi
 
 
+class GraspModel:
+    """K_c, B_c of eq. 48: diagonal in the task frame (tangential, radial), adapted by eqs. 52-53 where the
+    given model couples (the entries that are non-zero initially), within [0, 4 x initial maximum].
+    ``params`` = (K_t, K_r, B_t, B_r) is the flat vector streamed to the controller."""
+
+    def __init__(self, K_c: np.ndarray, B_c: np.ndarray):
+        self.params = np.concatenate((np.diag(K_c), np.diag(B_c))).astype(float)
+        self.K_diag, self.B_diag = self.params[:2], self.params[2:]
+        self._adapt_K = self.K_diag > 0.0
+        self._adapt_B = self.B_diag > 0.0
+        self.K_max = 4.0 * float(np.max(self.K_diag))  # [N/m]
+        self.B_max = 4.0 * float(np.max(self.B_diag))  # [N s/m]
+
+    def set_params(self, flat: np.ndarray) -> None:
+        self.params[:] = flat
+
+    def force(self, dX: np.ndarray, dXdot: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """eq. 48: R (K dX + B dX-dot), dX = R^T (X-hat_c - X) [N]."""
+        return R @ (self.K_diag * dX + self.B_diag * dXdot)
+
+    def adapt(self, err_task: np.ndarray, dX: np.ndarray, dXdot: np.ndarray, rate_k: float, rate_b: float) -> None:
+        """Projected gradient steps of eqs. 52-53: dE_e/dK_ii = (R^T (F-hat - F_c))_i dX_i."""
+        np.clip(self.K_diag - rate_k * self._adapt_K * err_task * dX, 0.0, self.K_max, out=self.K_diag)
+        np.clip(self.B_diag - rate_b * self._adapt_B * err_task * dXdot, 0.0, self.B_max, out=self.B_diag)
+
+
+def crank_offsets(X_cm: np.ndarray, X_cm_dot: np.ndarray, X_cn: np.ndarray, X: np.ndarray, Xdot: np.ndarray,
+                  R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Task-frame grasp deflection dX = R^T (X_cm + X_cn - X) (eq. 47) and its rate R^T (X_cm-dot - X-dot);
+    X_cn is a slowly learned offset, its rate is not differentiated."""
+    return R.T @ (X_cm + X_cn - X), R.T @ (X_cm_dot - Xdot)
+
+
+def crank_learn_step(ein: MLP, grasp: GraspModel, x_in: np.ndarray, cache: tuple, F_c: np.ndarray,
+                     rate_ein: float, rate_k: float, rate_b: float) -> float:
+    """EIN step (eqs. 50-51) and K_c, B_c steps (eqs. 52-53) at the learner's current weights, from the
+    sample's EIN inputs and ``cache`` = (X_cm, X_cm-dot, X, X-dot, R). Returns E_e (eq. 49) before the step."""
+    X_cm, X_cm_dot, X, Xdot, R = cache
+    dX, dXdot = crank_offsets(X_cm, X_cm_dot, ein.output_at(x_in), X, Xdot, R)
+    F_hat = grasp.force(dX, dXdot, R)
+    err_task = R.T @ (F_hat - F_c)
+    ein.descend_at(x_in, R @ (grasp.K_diag * err_task), rate_ein)  # dE_e/dX_cn = (F-hat - F_c)^T R K R^T
+    grasp.adapt(err_task, dX, dXdot, rate_k, rate_b)
+    return identification_energy(F_hat, F_c)
+
+
 class CrankEnvironmentModel:
-    """F_c-hat of the crank task: the crank model (eq. 46) plus the EIN correction of the handle position
-    (eq. 47) and the grasp model K_c, B_c (eq. 48), with the EIN (eqs. 49-51) and K_c, B_c (eqs. 52-53)
-    learned on-line. K_c and B_c are diagonal in the task frame (tangential, radial).
+    """F_c-hat of the crank task (controller side): the crank model (eq. 46) plus the EIN correction of the
+    handle position (eq. 47) and the grasp model K_c, B_c (eq. 48). The EIN and the grasp are trained
+    elsewhere (:func:`crank_learn_step`) from the sample's inputs and cache.
 
     The crank model is used as a one-step predictor: each step it starts from the handle angle and rate
     measured through the end-effector (angle of X about X-hat_oc) and advances eq. 46,
@@ -95,60 +141,36 @@ class CrankEnvironmentModel:
     integration of eq. 46 with wrong I-hat_c, B-hat_phi would drift by radians within one revolution).
     """
 
-    def __init__(self, center: np.ndarray, radius: float, inertia: float, damping: float,
-                 K_c: np.ndarray, B_c: np.ndarray, ein: MLP, dt: float):
+    def __init__(self, center: np.ndarray, radius: float, inertia: float, damping: float, grasp: GraspModel,
+                 ein: MLP, dt: float):
         self.center = np.asarray(center, dtype=float)
         self.radius = float(radius)
         self.inertia = float(inertia)
         self.damping = float(damping)
-        self.K_diag = np.diag(K_c).astype(float).copy()
-        self.B_diag = np.diag(B_c).astype(float).copy()
+        self.grasp = grasp
         self.ein = ein
         self.dt = float(dt)
-        # only the entries the given model couples (non-zero initially) are adapted (docs/method.md)
-        self._adapt_K = self.K_diag > 0.0
-        self._adapt_B = self.B_diag > 0.0
-        self.K_max = 4.0 * float(np.max(self.K_diag))  # [N/m]
-        self.B_max = 4.0 * float(np.max(self.B_diag))  # [N s/m]
-        self._cache: tuple | None = None
 
     def handle_angle(self, X: np.ndarray) -> float:
         d = np.asarray(X) - self.center
         return float(np.arctan2(d[1], d[0]))
 
-    def estimate(self, F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray, Xddot: np.ndarray,
-                 R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(F_c-hat, EIN inputs) for the current sample (eqs. 46-48)."""
-        phi_m = self.handle_angle(X)
+    def predict_handle(self, F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """X_cm and X_cm-dot one step ahead by eq. 46 from the measured handle angle and rate."""
         d = np.asarray(X) - self.center
-        rho2 = float(d @ d)
-        phidot_m = float(d[0] * Xdot[1] - d[1] * Xdot[0]) / rho2
+        phi_m = float(np.arctan2(d[1], d[0]))
+        phidot_m = float(d[0] * Xdot[1] - d[1] * Xdot[0]) / float(d @ d)
         c, s = np.cos(phi_m), np.sin(phi_m)
-        tangent = np.array([-s, c])
-        torque = self.radius * float(tangent @ (-F_c))  # the handle feels -F_c
-        phiddot = (torque - self.damping * phidot_m) / self.inertia
-        phidot = phidot_m + self.dt * phiddot
+        torque = self.radius * float(np.array([-s, c]) @ (-F_c))  # the handle feels -F_c
+        phidot = phidot_m + self.dt * (torque - self.damping * phidot_m) / self.inertia
         phi = phi_m + self.dt * phidot
-        X_cm = self.center + self.radius * np.array([np.cos(phi), np.sin(phi)])
-        X_cm_dot = self.radius * phidot * np.array([-np.sin(phi), np.cos(phi)])
-        x_in = ein_inputs(F_c, X, Xdot, Xddot, self.center)
-        X_cn = self.ein.forward(x_in)
-        X_c = X_cm + X_cn  # eq. 47; X_cn is a slowly learned offset, its rate is not differentiated
-        dX = R.T @ (X_c - X)
-        dXdot = R.T @ (X_cm_dot - Xdot)
-        F_hat = R @ (self.K_diag * dX + self.B_diag * dXdot)  # eq. 48, spring between handle and end-point
-        self._cache = (dX, dXdot, R)
-        return F_hat, x_in
+        c, s = np.cos(phi), np.sin(phi)
+        return self.center + self.radius * np.array([c, s]), self.radius * phidot * np.array([-s, c])
 
-    def learn(self, x_in: np.ndarray, F_hat: np.ndarray, F_c: np.ndarray, rate_ein: float, rate_k: float,
-              rate_b: float) -> float:
-        """EIN step (eqs. 50-51), then K_c, B_c steps (eqs. 52-53) for the last :meth:`estimate`. Returns E_e."""
-        E_e = identification_energy(F_hat, F_c)
-        dX, dXdot, R = self._cache
-        err_task = R.T @ (F_hat - F_c)
-        # dE_e/dX_cn = (F_hat - F_c)^T R K R^T
-        self.ein.descend_at(x_in, R @ (self.K_diag * err_task), rate_ein)
-        # projected gradient steps: K_c, B_c stay in [0, K_max], [0, B_max]
-        self.K_diag = np.clip(self.K_diag - rate_k * self._adapt_K * err_task * dX, 0.0, self.K_max)
-        self.B_diag = np.clip(self.B_diag - rate_b * self._adapt_B * err_task * dXdot, 0.0, self.B_max)
-        return E_e
+    def estimate(self, F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray, Xddot: np.ndarray,
+                 R: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple]:
+        """(F_c-hat, EIN inputs, cache for learning) for the current sample (eqs. 46-48)."""
+        X_cm, X_cm_dot = self.predict_handle(F_c, X, Xdot)
+        x_in = ein_inputs(F_c, X, Xdot, Xddot, self.center)
+        dX, dXdot = crank_offsets(X_cm, X_cm_dot, self.ein.forward(x_in), X, Xdot, R)
+        return self.grasp.force(dX, dXdot, R), x_in, (X_cm, X_cm_dot, X, Xdot, R)

@@ -48,11 +48,19 @@ def ein_inputs(F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray, Xddot: np.ndarr
     return np.concatenate((F_c, X - X_origin, Xdot, Xddot))
 
 
-class SurfaceEnvironmentModel:
-    """F_c-hat = F_cm + F_cn (eq. 23) for the contact task, with contact detection.
+def surface_ein_step(ein: MLP, x_in: np.ndarray, F_cm: np.ndarray, F_c: np.ndarray, rate: float) -> float:
+    """One EIN step (eqs. 25-26) at ``ein``'s current weights: F_c-hat = F_cm + F_cn (eq. 23),
+    dE_e/dF_cn = F_c-hat - F_c. Returns E_e (eq. 24) before the step."""
+    F_hat = F_cm + ein.output_at(x_in)
+    ein.descend_at(x_in, F_hat - F_c, rate)
+    return identification_energy(F_hat, F_c)
 
-    ``estimate`` is the forward evaluation (controller side); ``learn`` is the EIN update of eqs. 25-26
-    (environment-identification side). Both work on the same EIN object in-process.
+
+class SurfaceEnvironmentModel:
+    """F_c-hat = F_cm + F_cn (eq. 23) for the contact task, with contact detection (controller side).
+
+    ``estimate`` evaluates the given model and the controller's EIN; the EIN is trained elsewhere
+    (:func:`surface_ein_step`) from the sample's inputs and F_cm.
     """
 
     def __init__(self, env: LinearEnvironment, ein: MLP, contact_threshold: float, X_origin: np.ndarray):
@@ -84,17 +92,11 @@ class SurfaceEnvironmentModel:
             return False
         return bool(((self.X_e - X_d) > 0.0)[self.env.stiff].any())
 
-    def estimate(self, F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray, Xddot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(F_c-hat, EIN inputs): eq. 23 in contact; zero force out of contact."""
+    def estimate(self, F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray,
+                 Xddot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(F_c-hat, EIN inputs, F_cm): eq. 23 in contact; zero force out of contact."""
         x_in = ein_inputs(F_c, X, Xdot, Xddot, self.X_origin)
         if not self.in_contact or self.X_e is None:
-            return np.zeros(2), x_in
+            return np.zeros(2), x_in, np.zeros(2)
         F_cm = linear_model_force(self.env, self.X_e - X, -Xdot, -Xddot)
-        return F_cm + self.ein.forward(x_in), x_in
-
-    def learn(self, x_in: np.ndarray, F_hat: np.ndarray, F_c: np.ndarray, rate: float) -> float:
-        """One EIN step (eqs. 25-26): dE_e/dF_cn = F_c-hat - F_c. Returns E_e (eq. 24)."""
-        E_e = identification_energy(F_hat, F_c)
-        if self.in_contact:
-            self.ein.descend_at(x_in, F_hat - F_c, rate)
-        return E_e
+        return F_cm + self.ein.forward(x_in), x_in, F_cm

@@ -1,5 +1,9 @@
-"""On-line learning from the controller's samples: PCN/VCN in free motion (eqs. 14-20), EIN (eqs. 24-26 /
-49-53) and FCN (eqs. 28-30) with the time-varying rate of eq. 33 in contact.
+"""On-line learning from the controller's samples.
+
+:class:`Learner` trains PCN/VCN in free motion (eqs. 14-20) and the FCN in contact (eqs. 28-30) with the
+time-varying rate of eq. 33; :class:`EnvironmentLearner` trains the EIN (eqs. 24-26 / 49-51) and the
+crank grasp K_c, B_c (eqs. 52-53). Each works on its own networks at their current weights; how the
+weights reach the controller is :mod:`schedule`'s business.
 """
 
 from __future__ import annotations
@@ -7,15 +11,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .controller import Mode, Sample
-from .crank import CrankEnvironmentModel
-from .environment_model import SurfaceEnvironmentModel
+from .crank import GraspModel, crank_learn_step
+from .environment_model import surface_ein_step
 from .learning import force_output_gradient, scheduled_rate, tracking_output_gradients
 from .networks import MLP
 
 
 @dataclass(frozen=True)
 class LearningRates:
-    """Learning rates of sections 5.1.1, 5.1.2 and 5.2.3 (retuned values are listed in docs/method.md)."""
+    """Learning rates of sections 5.1.1, 5.1.2 and 5.2.3 (docs/method.md)."""
 
     eta_p: float = 13_000.0
     eta_v: float = 15.0
@@ -29,35 +33,44 @@ class LearningRates:
 
 
 class Learner:
-    """Applies one learning step per sample. ``learn_tracking`` is switched off after free motion (the PCN
-    and VCN are frozen during contact, section 4.4)."""
+    """PCN/VCN/FCN learning, one step per sample. ``learn_tracking`` is switched off after free motion (the
+    PCN and VCN are frozen during contact, section 4.4)."""
 
-    def __init__(self, rates: LearningRates, dt: float, pcn: MLP, vcn: MLP, fcn: MLP,
-                 surface_model: SurfaceEnvironmentModel):
+    def __init__(self, rates: LearningRates, dt: float, pcn: MLP, vcn: MLP, fcn: MLP):
         self.rates = rates
         self.dt = dt
         self.pcn, self.vcn, self.fcn = pcn, vcn, fcn
-        self.surface_model = surface_model
-        self.crank_model: CrankEnvironmentModel | None = None
         self.learn_tracking = True
         self.learn_force = True
 
-    def learn(self, s: Sample) -> float:
-        """Learn from one sample; returns E_e of the sample (0 out of contact)."""
+    def learn(self, s: Sample) -> None:
         r = self.rates
-        E_e = 0.0
         if s.mode is Mode.TRACK and self.learn_tracking:
             g_p, g_v = tracking_output_gradients(s.dX, s.dXdot, self.dt)
             self.pcn.descend_at(s.pv_inputs, g_p, r.eta_p)
             self.vcn.descend_at(s.pv_inputs, g_v, r.eta_v)
-        elif s.mode in (Mode.CONTACT, Mode.CRANK) and s.in_contact:
-            if s.mode is Mode.CONTACT:
-                E_e = self.surface_model.learn(s.env_inputs, s.F_hat, s.F_c, r.eta_e)
-                eta_f = scheduled_rate(r.eta_f_max, r.p, E_e)
-            else:
-                E_e = self.crank_model.learn(s.env_inputs, s.F_hat, s.F_c, r.eta_e_crank, r.eta_kc, r.eta_bc)
-                eta_f = scheduled_rate(r.eta_f_max_crank, r.p, E_e)
-            if self.learn_force and s.force_active:
-                self.fcn.descend_at(s.f_inputs, force_output_gradient(s.force_error, s.S), eta_f)
-        return E_e
+        elif s.force_active and self.learn_force:
+            eta_max = r.eta_f_max if s.mode is Mode.CONTACT else r.eta_f_max_crank
+            eta_f = scheduled_rate(eta_max, r.p, s.E_e)  # eq. 33
+            self.fcn.descend_at(s.f_inputs, force_output_gradient(s.force_error, s.S), eta_f)
 
+
+class EnvironmentLearner:
+    """EIN learning for the surface (eqs. 25-26) and the crank (eqs. 50-53, with the grasp model)."""
+
+    def __init__(self, rates: LearningRates, ein: MLP, ein_crank: MLP):
+        self.rates = rates
+        self.ein, self.ein_crank = ein, ein_crank
+        self.grasp: GraspModel | None = None
+
+    def learn(self, s: Sample) -> float:
+        """One step; returns E_e at the learner's weights before the step (0 out of contact)."""
+        if not s.in_contact:
+            return 0.0
+        r = self.rates
+        if s.mode is Mode.CONTACT:
+            return surface_ein_step(self.ein, s.env_inputs, s.env_part, s.F_c, r.eta_e)
+        if s.mode is Mode.CRANK:
+            return crank_learn_step(self.ein_crank, self.grasp, s.env_inputs, s.env_part, s.F_c, r.eta_e_crank,
+                                    r.eta_kc, r.eta_bc)
+        return 0.0

@@ -72,6 +72,7 @@ class MLP:
         self._direct = [i < len(shapes) - 1 and self._gains[i] == 1.0 for i in range(len(shapes))]
         self._tanh = [self._heads[i + 1] if self._direct[i] else np.zeros(r) for i, (r, _) in enumerate(shapes)]
         self._last_x: np.ndarray | None = None
+        self._last_y: np.ndarray | None = None
 
     @property
     def n_inputs(self) -> int:
@@ -90,7 +91,8 @@ class MLP:
             np.tanh(np.dot(Wb, a, out=t), out=t)
             if i < last and not self._direct[i]:
                 np.multiply(t, g, out=self._heads[i + 1])
-        return g * t
+        self._last_y = g * t
+        return self._last_y
 
     def gradient(self, dE_dy: np.ndarray) -> np.ndarray:
         """dE/dw for all parameters, given dE/dy at the outputs of the last :meth:`forward` (back-propagation).
@@ -112,6 +114,12 @@ class MLP:
         g *= -rate
         self.params += g
 
+    def output_at(self, x: np.ndarray) -> np.ndarray:
+        """Outputs for x: the cached ones if x is the very array last passed to :meth:`forward`."""
+        if x is self._last_x:
+            return self._last_y
+        return self.forward(x)
+
     def descend_at(self, x: np.ndarray, dE_dy: np.ndarray, rate: float) -> None:
         """Gradient step for input x: re-runs :meth:`forward` unless x is the very array last passed to it."""
         if x is not self._last_x:
@@ -126,6 +134,7 @@ class MLP:
         if not np.all(np.isfinite(flat)):
             raise InputError("parameters must be finite")
         self.params[:] = flat
+        self._last_x = None  # cached activations belong to the old parameters
 
     def save(self, path: str | Path) -> None:
         """Write the structure and parameters to an .npz file."""

@@ -1,0 +1,300 @@
+"""Run several node processes without ``ros2 launch``: start, watch, and stop them the way launch does.
+
+Each process is started in its own session (``start_new_session=False``), so it leads its own
+process group and has no controlling terminal. A Ctrl-C typed at the terminal therefore reaches
+only the orchestrator, never the nodes directly. The orchestrator is expected to catch
+``KeyboardInterrupt`` and call :meth:`Supervisor.stop` (leaving the ``with`` block does this),
+which forwards SIGINT to every process group, as a terminal would, then escalates to SIGTERM and
+SIGKILL for groups that do not exit within their grace periods (the same order launch uses)::
+
+    lock = None
+    try:
+        domain, lock = pick_domain_id()
+        env = ros_env(domain)
+        with Supervisor(run_dir / "logs") as sup:
+            sup.start(ProcessSpec("sim", ["ros2", "run", "impedance_learning", "sim_node"], env=env))
+            ...
+            while (exited := sup.wait_any(timeout=1.0)) is None:
+                ...
+            name, rc = exited
+            print(f"{name} {describe_exit(rc)}")
+    except KeyboardInterrupt:
+        pass                      # the with block has already stopped the processes
+    finally:
+        if lock is not None:
+            release_domain(lock)
+
+Signalling the whole group matters because ``ros2 run`` is itself a Python process that starts
+the node as its child and, on SIGINT, keeps waiting for that child (which got the same signal)
+to finish. Group members that outlive their leader are killed
+with SIGKILL at the end of :meth:`Supervisor.stop`, so a stopped Supervisor leaves nothing behind.
+
+Stdlib only; POSIX only (process groups, ``fcntl.flock``).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import random
+import signal
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Mapping
+
+__all__ = ["ProcessSpec", "Supervisor", "describe_exit", "pick_domain_id", "release_domain", "ros_env"]
+
+_PERIOD = 0.01  # seconds between checks while waiting for processes to exit
+
+
+@dataclass(frozen=True)
+class ProcessSpec:
+    """A process to run: ``argv`` is executed as is (no shell).
+
+    ``env`` is the complete environment of the process (``None``: inherit the orchestrator's);
+    ``cwd`` its working directory (``None``: the orchestrator's).
+    """
+
+    name: str
+    argv: list[str]
+    env: dict[str, str] | None = None
+    cwd: str | None = None
+
+
+def describe_exit(returncode: int | None) -> str:
+    """Describe a ``Popen.returncode`` in words: clean exit, exit code, or the killing signal."""
+    if returncode is None:
+        return "still running"
+    if returncode == 0:
+        return "exited cleanly"
+    if returncode > 0:
+        return f"exited with code {returncode}"
+    try:
+        return f"killed by {signal.Signals(-returncode).name}"
+    except ValueError:
+        return f"killed by signal {-returncode}"
+
+
+class Supervisor:
+    """Start processes, each in its own process group, log their output, report exits, stop them.
+
+    The combined stdout and stderr of a process named ``n`` go to ``<log_dir>/n.log``.
+    Not thread-safe: use one Supervisor from one thread.
+    """
+
+    def __init__(self, log_dir: str | os.PathLike):
+        self.log_dir = Path(log_dir)
+        self._procs: dict[str, subprocess.Popen] = {}
+        self._reported: set[str] = set()
+
+    # -- context manager -------------------------------------------------------------------
+
+    def __enter__(self) -> Supervisor:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        self.stop()
+        return False
+
+    # -- starting and watching -------------------------------------------------------------
+
+    @property
+    def names(self) -> list[str]:
+        """The names of all processes started, in start order."""
+        return list(self._procs)
+
+    def log_path(self, name: str) -> Path:
+        """The log file of process ``name``."""
+        return self.log_dir / f"{name}.log"
+
+    def pid(self, name: str) -> int:
+        """The pid of process ``name`` (also the id of its process group)."""
+        return self._procs[name].pid
+
+    def start(self, spec: ProcessSpec) -> subprocess.Popen:
+        """Start ``spec`` in a new session, its output appended to its log file; return the Popen."""
+        if spec.name in self._procs:
+            raise ValueError(f"a process named {spec.name!r} was already started")
+        if not spec.name or "/" in spec.name or spec.name in {".", ".."}:
+            raise ValueError(f"process name {spec.name!r} cannot name a log file")
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        with open(self.log_path(spec.name), "ab") as log:  # the child keeps its own copy of the fd
+            proc = subprocess.Popen(
+                list(spec.argv), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                env=spec.env, cwd=spec.cwd, start_new_session=False)
+        self._procs[spec.name] = proc
+        return proc
+
+    def returncode(self, name: str) -> int | None:
+        """The return code of process ``name``, ``None`` while it runs (``KeyError`` if unknown)."""
+        return _returncode(self._procs[name])
+
+    def alive(self, name: str) -> bool:
+        """Whether process ``name`` is still running (``KeyError`` if unknown)."""
+        return self.returncode(name) is None
+
+    def poll(self) -> list[tuple[str, int]]:
+        """Return ``(name, returncode)`` for each process that exited since the last report."""
+        exited = []
+        for name, proc in self._procs.items():
+            if name not in self._reported and (rc := _returncode(proc)) is not None:
+                self._reported.add(name)
+                exited.append((name, rc))
+        return exited
+
+    def wait_any(self, timeout: float | None) -> tuple[str, int] | None:
+        """Block until a process exits (or one exited unreported); return ``(name, rc)``.
+
+        Returns ``None`` after ``timeout`` seconds (``None``: no limit) or at once when every
+        process has already been reported. Exits returned here are not returned by :meth:`poll`.
+        """
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            for name, proc in self._procs.items():
+                if name not in self._reported and (rc := _returncode(proc)) is not None:
+                    self._reported.add(name)
+                    return name, rc
+            if all(name in self._reported for name in self._procs):
+                return None
+            if deadline is None:
+                time.sleep(_PERIOD)
+            elif (left := deadline - time.monotonic()) <= 0:
+                return None
+            else:
+                time.sleep(min(_PERIOD, left))
+
+    # -- stopping --------------------------------------------------------------------------
+
+    def stop(self, grace_int: float = 5.0, grace_term: float = 5.0) -> dict[str, int | None]:
+        """Stop every running process; return ``{name: returncode}`` for all processes started.
+
+        SIGINT goes to the process group of each running process; those still running after
+        ``grace_int`` seconds get SIGTERM, those still running ``grace_term`` seconds later get
+        SIGKILL. The grace periods run concurrently for all processes. Then every group still
+        holding members whose leader has exited (orphaned helpers) is killed with SIGKILL, and the
+        leaders are reaped. A ``KeyboardInterrupt`` while waiting cuts the current grace period
+        short; stop() still finishes, then re-raises it. Calling stop() again (or after all the
+        processes exited) only returns the codes. A process that cannot be reaped even after
+        SIGKILL is reported as ``None``.
+        """
+        interrupted = False
+        running = [p for p in self._procs.values() if _returncode(p) is None]
+        for sig, grace in ((signal.SIGINT, grace_int), (signal.SIGTERM, grace_term), (signal.SIGKILL, 5.0)):
+            if not running:
+                break
+            for proc in running:
+                _signal_group(proc, sig)
+            deadline = time.monotonic() + grace
+            try:
+                while running and (left := deadline - time.monotonic()) > 0:
+                    time.sleep(min(_PERIOD, left))
+                    running = [p for p in running if _returncode(p) is None]
+            except KeyboardInterrupt:
+                interrupted = True
+            running = [p for p in running if _returncode(p) is None]
+        for proc in self._procs.values():
+            if proc.returncode is None and _returncode(proc) is not None:
+                # The exited leader is an unreaped zombie, so its pid (the group id) cannot have
+                # been reused: the group holds only the leader's leftovers, if any.
+                _signal_group(proc, signal.SIGKILL)
+                proc.poll()  # reap
+        if interrupted:
+            raise KeyboardInterrupt
+        return {name: _returncode(proc) for name, proc in self._procs.items()}
+
+
+def _returncode(proc: subprocess.Popen) -> int | None:
+    """The return code of ``proc`` (``Popen.returncode`` convention), ``None`` while it runs.
+
+    Does not reap the process: until stop() reaps it, an exited leader stays a zombie, which keeps
+    its pid, the id of its process group, from being reused, so its group can be signalled safely.
+    """
+    if proc.returncode is not None:
+        return proc.returncode
+    try:
+        info = os.waitid(os.P_PID, proc.pid, os.WEXITED | os.WNOHANG | os.WNOWAIT)
+    except ChildProcessError:  # reaped behind our back (e.g. Popen.poll on the returned object)
+        return proc.poll()
+    if info is None:
+        return None
+    if info.si_code == os.CLD_EXITED:
+        return info.si_status
+    return -info.si_status  # CLD_KILLED or CLD_DUMPED
+
+
+def _signal_group(proc: subprocess.Popen, sig: int) -> None:
+    """Send ``sig`` to the process group led by ``proc`` (its pid is the group id)."""
+    if proc.returncode is not None:  # reaped: its pid may belong to someone else by now
+        return
+    try:
+        os.killpg(proc.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+# -- ROS domains -----------------------------------------------------------------------------
+
+DEFAULT_LOCK_DIR = Path(tempfile.gettempdir()) / "impedance_cell_domains"
+
+
+def pick_domain_id(lock_dir: str | os.PathLike = DEFAULT_LOCK_DIR, low: int = 1,
+                   high: int = 101) -> tuple[int, IO[bytes]]:
+    """Reserve a ROS_DOMAIN_ID in ``[low, high)`` that no other run on this machine holds.
+
+    Tries the ids in random order, taking an exclusive non-blocking ``flock`` on
+    ``<lock_dir>/<id>.lock``. Returns ``(id, handle)``: the reservation lasts as long as the
+    handle stays open (pass it to :func:`release_domain`; a crashed run releases it by dying).
+    flock locks belong to open file descriptions, so two calls in one process exclude each other
+    too; the handle is not inherited by child processes. Raises ``RuntimeError`` if all are taken.
+    """
+    lock_dir = Path(lock_dir)
+    if not lock_dir.is_dir():
+        try:
+            lock_dir.mkdir(parents=True)
+            os.chmod(lock_dir, 0o1777)  # shared by all users of the machine, like /tmp
+        except FileExistsError:
+            pass
+        except PermissionError:
+            pass
+    ids = list(range(low, high))
+    random.shuffle(ids)
+    for domain in ids:
+        try:
+            fd = os.open(lock_dir / f"{domain}.lock", os.O_RDONLY | os.O_CREAT | os.O_CLOEXEC, 0o666)
+        except OSError:  # e.g. not readable by this user: treat as taken
+            continue
+        handle = os.fdopen(fd, "rb")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        return domain, handle
+    raise RuntimeError(f"no free ROS domain id in [{low}, {high}): all locked in {lock_dir}")
+
+
+def release_domain(handle: IO[bytes] | None) -> None:
+    """Give back a domain id reserved by :func:`pick_domain_id` (harmless if already released)."""
+    if handle is None or handle.closed:
+        return
+    try:
+        fcntl.flock(handle, fcntl.LOCK_UN)
+    finally:
+        handle.close()
+
+
+def ros_env(domain_id: int | None, localhost: bool = True, base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """A copy of ``base`` (default ``os.environ``) for ROS processes.
+
+    Sets ``ROS_DOMAIN_ID`` if ``domain_id`` is given, and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
+    (discovery on this machine only) if ``localhost`` is true and ``base`` does not set it already.
+    """
+    env = dict(os.environ if base is None else base)
+    if domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(domain_id)
+    if localhost and "ROS_AUTOMATIC_DISCOVERY_RANGE" not in env:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    return env
