@@ -22,7 +22,6 @@ def contact_loop_rate(scenario_name: str = "contact", seconds: float | None = No
     sc = scenarios.load(scenario_name)
     cell = Cell(sc)
     cell.run_motion(Mode.TRACK, cell.circle, cell.circle.period)
-    cell.learner.learn_tracking = False
     cell.sim.set_environment(EnvironmentKind.SURFACE)
     seconds = seconds or cell.circle.period
     rates = []
@@ -41,7 +40,6 @@ def sliding_contact_rate(scenario_name: str = "contact", seconds: float = 4.0, r
     sc = scenarios.load(scenario_name)
     cell = Cell(sc)
     cell.run_motion(Mode.TRACK, cell.circle, cell.circle.period)
-    cell.learner.learn_tracking = False
     y = cell.surface_cfg.y_surface
     start = cell.sim.end_point()[0]
     a, b = (-0.14, y + 0.002), (-0.14, y - 0.005)

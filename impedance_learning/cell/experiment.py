@@ -16,21 +16,22 @@ import numpy as np
 
 from impedance_learning.core.arm_model import ArmModel, ModelErrorConfig
 from impedance_learning.core.controller import ControllerConfig, ImpedanceController, Mode
-from impedance_learning.core.crank import CrankCenterEstimator, CrankEnvironmentModel, GraspModel
+from impedance_learning.core.crank import CrankCenterEstimator, GraspModel
 from impedance_learning.core.environment_model import LinearEnvironment, SurfaceEnvironmentModel
 from impedance_learning.core.learner import EnvironmentLearner, Learner, LearningRates
 from impedance_learning.core.schedule import LearningSchedule, WeightSync
-from impedance_learning.core.metrics import TrialLog, trial_metrics
+from impedance_learning.core.metrics import TrialLog
 from impedance_learning.core.networks import MLP, NetworkConfig
-from impedance_learning.core.trajectory import CircleTrajectory, LineTrajectory
+from impedance_learning.core.trajectory import CircleTrajectory
 from sim_node.environments import CrankConfig, SurfaceConfig
 from sim_node.physics import ArmSimulator, EnvironmentKind
 
+from .program import (Command, ControllerSide, GraspCreated, Measured, SetEnvironment, TrialDone,
+                      baseline_program, motion, scenario_program)
 from .scenario import Scenario, config_dir
 
 # Input scales: typical magnitudes of the inputs, so the networks see O(1) values.
 PV_SCALE = (0.1, 0.1, 0.2, 0.2, 0.01, 0.01, 0.05, 0.05)  # X - c [m], X-dot [m/s], dX [m], dX-dot [m/s]
-DIVERGED = 0.3  # [m] the no-learning run is stopped at this tracking error
 F_SCALE = PV_SCALE + (10.0, 10.0)  # + F_c [N]
 EIN_SCALE = (10.0, 10.0, 0.1, 0.1, 0.2, 0.2, 2.0, 2.0)  # F_c [N], X [m], X-dot [m/s], X-ddot [m/s^2]
 
@@ -114,83 +115,83 @@ class Cell:
                                               min_angle=float(e["min_angle"]))
         self.steps = 0
 
-    # -- one motion -------------------------------------------------------------------------------------
-    def run_motion(self, mode: Mode, trajectory, duration: float, key: str = "", learn: bool = True,
-                   on_step=None) -> TrialLog:
-        """Run one motion of ``duration`` seconds in ``mode``; returns the per-step log."""
-        ctrl, sim, learner, env_learner, sync = self.controller, self.sim, self.learner, self.env_learner, self.sync
-        ctrl.start_motion(mode, trajectory, duration, key)
-        n = int(round(duration / self.dt))
-        log = TrialLog.allocate(n, t0=sim.t)
+        k = v["crank"]
+        handle = np.asarray(self.crank_cfg.center) + self.crank_cfg.radius * np.array(
+            [np.cos(self.crank_cfg.phi0), np.sin(self.crank_cfg.phi0)])
+        self.side = ControllerSide(
+            controller=self.controller, estimator=self.estimator, circle=self.circle, crank_handle=handle,
+            crank_period=float(k["period"]), crank_inertia_model=float(k["inertia_model"]),
+            crank_damping_model=float(k["damping_model"]), eta_d_max_crank=float(r["eta_d_max_crank"]),
+            max_push_time=float(v["estimation"]["max_push_time"]), x_switch=self.surface_cfg.x_switch,
+            ein_crank=self.used["ein_crank"], share_grasp=self.share,
+            truth={"center": np.asarray(self.crank_cfg.center, dtype=float), "radius": self.crank_cfg.radius})
+
+    # -- the in-process runner ----------------------------------------------------------------------------
+    def drive(self, program, on_trial=None):
+        """Run a controller-side program against the simulator, learning on the schedule.
+
+        Per step: apply the weights due at step k, the program computes tau_k from the state at k, the
+        simulator advances to k + 1, the learners learn from sample k.
+        """
+        sim, learner, env_learner, sync = self.sim, self.learner, self.env_learner, self.sync
+        event = next(program)
         state = sim.state()
-        k0 = sim.steps
-        for k in range(n):
-            sync.before_step(k0 + k)
-            tau, sample = ctrl.command(state.q, state.qdot, state.F_c, k)
-            state = sim.step(tau)
-            if learn:
-                learner.learn(sample)
-                env_learner.learn(sample)
-            sync.learned(k0 + k)
-            log.record(k, sample, sample.E_e)
-            if on_step is not None and on_step(k, sample, state):
-                log.truncate(k + 1)
-                break
-        ctrl.end_motion()
-        self.steps += log.n
-        return log
+        try:
+            while True:
+                sync.before_step(sim.steps)
+                event = program.send(Measured(state.q, state.qdot, state.F_c))
+                while not isinstance(event, Command):
+                    if isinstance(event, SetEnvironment):
+                        sim.set_environment(EnvironmentKind(event.kind))
+                        state = sim.state()
+                    elif isinstance(event, GraspCreated):
+                        self._add_grasp(event.grasp)
+                    elif isinstance(event, TrialDone) and on_trial is not None:
+                        on_trial(event)
+                    event = program.send(Measured(state.q, state.qdot, state.F_c))
+                k = sim.steps
+                state = sim.step(event.tau)
+                if event.learn:
+                    learner.learn(event.sample)
+                    env_learner.learn(event.sample)
+                sync.learned(k)
+        except StopIteration:
+            pass
 
+    def _add_grasp(self, grasp_used: GraspModel) -> None:
+        """The environment learner trains its own grasp model (the same one when sharing)."""
+        trained = grasp_used if self.share else GraspModel(np.diag(grasp_used.K_diag), np.diag(grasp_used.B_diag))
+        self.sync.add_pair(trained, grasp_used)
+        self.env_learner.grasp = trained
 
-def _impedance(log: TrialLog) -> list[float]:
-    return [float(x) for x in log.impedance_at_end()]
+    def run_motion(self, mode: Mode, trajectory, duration: float, key: str = "", learn: bool = True) -> TrialLog:
+        """One motion on its own (benchmarks, tests)."""
+        out = []
+
+        def one():
+            state = [(yield None)]
+            out.append((yield from motion(self.side, state, mode, trajectory, duration, key, learn)))
+
+        self.drive(one())
+        return out[0]
 
 
 def run_scenario(scenario: Scenario, progress=print, share: bool | None = None) -> dict:
     """Run every phase of the scenario; returns the run summary (the content of run.json)."""
     wall0 = time.perf_counter()
-    cell = Cell(scenario, share)
     trials: list[dict] = []
     records: list[TrialRecord] = []
 
-    def emit(phase: str, trial: int, log: TrialLog, extra: dict | None = None):
-        m = trial_metrics(log, cell.ccfg.F_d, cell.surface_cfg.x_switch, phase)
-        m.update({"phase": phase, "trial": trial})
-        m["impedance"] = _impedance(log)
-        if extra:
-            m.update(extra)
-        trials.append(m)
-        records.append(TrialRecord(phase, trial, m, log))
-        progress(format_row(m))
+    def on_trial(done: TrialDone):
+        trials.append(done.metrics)
+        records.append(TrialRecord(done.metrics["phase"], done.metrics["trial"], done.metrics, done.log))
+        progress(format_row(done.metrics))
 
     progress(format_header())
-    # Before learning (Fig. 7 "before learning"): the same start, no learning, on a separate copy of the cell.
-    # Without feedback the arm drifts; the motion is cut where the error exceeds DIVERGED (so the reported
-    # no-learning error is a lower bound).
-    base = Cell(scenario, share)
-    log = base.run_motion(Mode.TRACK, base.circle, base.circle.period, learn=False,
-                          on_step=lambda k, s, st: float(np.hypot(*(s.Xd - s.X))) > DIVERGED)
-    emit("before_learning", 0, log, {"truncated_at": float(log.n * cell.dt)})
-
-    for phase in scenario.phases:
-        if phase.kind == "free_motion":
-            cell.learner.learn_tracking = True
-            prev = None
-            for k in range(1, phase.trials + 1):
-                log = cell.run_motion(Mode.TRACK, cell.circle, cell.circle.period)
-                emit("free_motion", k, log)
-                rms = trials[-1]["rms_tracking_error"]
-                if k >= phase.min_trials and prev is not None and rms > phase.converge_ratio * prev:
-                    break
-                prev = rms
-            cell.learner.learn_tracking = False
-        elif phase.kind == "contact":
-            cell.sim.set_environment(EnvironmentKind.SURFACE)
-            for k in range(1, phase.trials + 1):
-                log = cell.run_motion(Mode.CONTACT, cell.circle, cell.circle.period, key="contact")
-                emit("contact", k, log)
-            cell.sim.set_environment(EnvironmentKind.FREE)
-        elif phase.kind == "crank":
-            run_crank_phase(cell, scenario, phase, emit)
+    base = Cell(scenario, share)  # before learning: the same start on a separate copy of the cell
+    base.drive(baseline_program(base.side), on_trial)
+    cell = Cell(scenario, share)
+    cell.drive(scenario_program(cell.side, scenario.phases), on_trial)
     wall = time.perf_counter() - wall0
     sim_time = cell.sim.t
     return {
@@ -205,55 +206,6 @@ def run_scenario(scenario: Scenario, progress=print, share: bool | None = None) 
         "trials": trials,
         "_records": records,
     }
-
-
-def run_crank_phase(cell: Cell, scenario: Scenario, phase, emit) -> None:
-    v = scenario.values["crank"]
-    cfg = cell.crank_cfg
-    handle = np.asarray(cfg.center) + cfg.radius * np.array([np.cos(cfg.phi0), np.sin(cfg.phi0)])
-    X_now = cell.sim.end_point()[0]
-    cell.run_motion(Mode.TRACK, LineTrajectory(tuple(X_now), tuple(handle), 2.0), 2.0, learn=False)
-    # hold the handle position until at rest on it (the grasp then starts without a preload)
-    cell.run_motion(Mode.TRACK, LineTrajectory(tuple(handle), tuple(handle), 1.0), 1.5, learn=False)
-    cell.sim.set_environment(EnvironmentKind.CRANK)
-    cell.controller.q_rest = cell.sim.q.copy()
-    est = cell.estimator
-    truth_c, truth_r = np.asarray(cfg.center), cfg.radius
-    done = []
-
-    def on_step(k, sample, state):
-        if est.observe(sample.X, sample.Xdot):
-            done.append(k)
-        return len(done) >= phase.estimation_trials
-
-    max_t = float(scenario.values["estimation"]["max_push_time"])
-    log = cell.run_motion(Mode.PUSH, None, max_t, learn=False, on_step=on_step)
-    for i, (c, r, c_raw, r_raw) in enumerate(est.history, start=1):
-        emit("crank_estimation", i, log if i == len(est.history) else log.head(done[i - 1] + 1),
-             {"center_error": float(np.linalg.norm(c - truth_c)), "radius_error": abs(r - truth_r),
-              "center_estimate": [float(c[0]), float(c[1])], "radius_estimate": float(r)})
-    if est.center is None:
-        raise RuntimeError("crank estimation produced no estimate within max_push_time")
-    cell.run_motion(Mode.BRAKE, None, 1.0, learn=False)
-    K0, B0 = np.diag(cell.ccfg.K_model), np.diag(cell.ccfg.B_model)
-    grasp = GraspModel(K0, B0)  # trained by the environment learner
-    grasp_used = grasp if cell.share else GraspModel(K0, B0)
-    cell.sync.add_pair(grasp, grasp_used)
-    cell.env_learner.grasp = grasp
-    cm = CrankEnvironmentModel(est.center, est.radius, float(v["inertia_model"]), float(v["damping_model"]),
-                               grasp_used, cell.used["ein_crank"], cell.dt)
-    cell.controller.crank_model = cm
-    cell.controller.center = np.asarray(est.center, dtype=float)  # network inputs relative to the task centre
-    # the crank circle turns the posture far from any rest posture: damp the null space, do not pull it
-    cell.controller.cfg = ControllerConfig(**{**cell.ccfg.__dict__, "null_stiffness": 0.0,
-                                              "eta_d_max": float(scenario.values["rates"]["eta_d_max_crank"])})
-    start = cm.handle_angle(cell.sim.end_point()[0])
-    traj = CircleTrajectory(tuple(est.center), float(est.radius), start, float(v["period"]))
-    for k in range(1, phase.trials + 1):
-        log = cell.run_motion(Mode.CRANK, traj, traj.period, key="crank")
-        emit("crank", k, log, {"center_error": float(np.linalg.norm(est.center - truth_c)),
-                               "radius_error": abs(est.radius - truth_r),
-                               "K_c": [float(x) for x in grasp.K_diag], "B_c": [float(x) for x in grasp.B_diag]})
 
 
 COLUMNS = [("phase", "{:<16}"), ("trial", "{:>3}"), ("t_end", "{:>7.1f}"), ("rms_tracking_error", "{:>9.2e}"),

@@ -1,6 +1,6 @@
 """Run several node processes without ``ros2 launch``: start, watch, and stop them the way launch does.
 
-Each process is started in its own session (``start_new_session=False``), so it leads its own
+Each process is started in its own session (``start_new_session=True``), so it leads its own
 process group and has no controlling terminal. A Ctrl-C typed at the terminal therefore reaches
 only the orchestrator, never the nodes directly. The orchestrator is expected to catch
 ``KeyboardInterrupt`` and call :meth:`Supervisor.stop` (leaving the ``with`` block does this),
@@ -41,9 +41,10 @@ import signal
 import subprocess
 import tempfile
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Mapping
+from typing import IO
 
 __all__ = ["ProcessSpec", "Supervisor", "describe_exit", "pick_domain_id", "release_domain", "ros_env"]
 
@@ -124,7 +125,7 @@ class Supervisor:
         with open(self.log_path(spec.name), "ab") as log:  # the child keeps its own copy of the fd
             proc = subprocess.Popen(
                 list(spec.argv), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                env=spec.env, cwd=spec.cwd, start_new_session=False)
+                env=spec.env, cwd=spec.cwd, start_new_session=True)
         self._procs[spec.name] = proc
         return proc
 

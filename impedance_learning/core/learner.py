@@ -33,23 +33,21 @@ class LearningRates:
 
 
 class Learner:
-    """PCN/VCN/FCN learning, one step per sample. ``learn_tracking`` is switched off after free motion (the
-    PCN and VCN are frozen during contact, section 4.4)."""
+    """PCN/VCN/FCN learning, one step per sample: PCN/VCN from free-motion samples (TRACK), the FCN from
+    samples with the force loop on. The PCN and VCN are thus frozen during contact (section 4.4)."""
 
     def __init__(self, rates: LearningRates, dt: float, pcn: MLP, vcn: MLP, fcn: MLP):
         self.rates = rates
         self.dt = dt
         self.pcn, self.vcn, self.fcn = pcn, vcn, fcn
-        self.learn_tracking = True
-        self.learn_force = True
 
     def learn(self, s: Sample) -> None:
         r = self.rates
-        if s.mode is Mode.TRACK and self.learn_tracking:
+        if s.mode is Mode.TRACK:
             g_p, g_v = tracking_output_gradients(s.dX, s.dXdot, self.dt)
             self.pcn.descend_at(s.pv_inputs, g_p, r.eta_p)
             self.vcn.descend_at(s.pv_inputs, g_v, r.eta_v)
-        elif s.force_active and self.learn_force:
+        elif s.force_active:
             eta_max = r.eta_f_max if s.mode is Mode.CONTACT else r.eta_f_max_crank
             eta_f = scheduled_rate(eta_max, r.p, s.E_e)  # eq. 33
             self.fcn.descend_at(s.f_inputs, force_output_gradient(s.force_error, s.S), eta_f)
