@@ -169,3 +169,69 @@ def weights_from_msg(msg: Float64MultiArray) -> tuple[str, int, np.ndarray]:
     if data.size != msg.layout.dim[0].size or not np.all(np.isfinite(data)):
         raise InputError("weights are not finite or do not match the layout size")
     return network, v, data
+
+
+# -- controller samples for the learners ---------------------------------------------------------------
+SAMPLE_SIZE = 56
+_MODES = ("track", "contact", "push", "brake", "crank")
+
+
+def samples_msg(batch: int, samples: list, learn_flags: list[bool]) -> Float64MultiArray:
+    """A batch of controller samples: one row of SAMPLE_SIZE floats per step (layout "batch@<b>" x "field").
+
+    Row: step, mode, learn, force_active, in_contact, E_e, dX(2), dX-dot(2), PCN/VCN inputs(8), FCN inputs(10),
+    force error(2), S(4), EIN inputs(8), F_c(2), environment part(12: F_cm, or X_cm, X_cm-dot, X, X-dot, R).
+    """
+    from impedance_learning.core.controller import Mode
+
+    rows = np.zeros((len(samples), SAMPLE_SIZE))
+    codes = {m: i for i, m in enumerate((Mode.TRACK, Mode.CONTACT, Mode.PUSH, Mode.BRAKE, Mode.CRANK))}
+    for row, s, learn in zip(rows, samples, learn_flags):
+        row[0:6] = (s.step, codes[s.mode], float(learn), float(s.force_active), float(s.in_contact), s.E_e)
+        row[6:8], row[8:10], row[10:18] = s.dX, s.dXdot, s.pv_inputs
+        if s.f_inputs is not None:
+            row[18:28], row[28:30], row[30:34] = s.f_inputs, s.force_error, np.ravel(s.S)
+        if s.env_inputs is not None:
+            row[34:42] = s.env_inputs
+        row[42:44] = s.F_c
+        part = s.env_part
+        if isinstance(part, tuple):  # crank: (X_cm, X_cm-dot, X, X-dot, R)
+            row[44:56] = np.concatenate([np.ravel(p) for p in part])
+        elif part is not None:
+            row[44:46] = part
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=f"batch@{int(batch)}", size=len(samples), stride=rows.size),
+                      MultiArrayDimension(label="field", size=SAMPLE_SIZE, stride=SAMPLE_SIZE)]
+    msg.data = rows.ravel().tolist()
+    return msg
+
+
+def samples_from_msg(msg: Float64MultiArray) -> tuple[int, list]:
+    """(batch index, [(Sample, learn)]) from :func:`samples_msg`; raises InputError if malformed."""
+    from impedance_learning.core.controller import Mode, Sample
+
+    if len(msg.layout.dim) != 2 or not msg.layout.dim[0].label.startswith("batch@"):
+        raise InputError("samples message needs layout 'batch@<b>' x 'field'")
+    n = int(msg.layout.dim[0].size)
+    data = np.asarray(msg.data, dtype=float)
+    if data.size != n * SAMPLE_SIZE or not np.all(np.isfinite(data)):
+        raise InputError("samples are not finite or do not match the layout")
+    batch = int(msg.layout.dim[0].label.split("@", 1)[1])
+    modes = (Mode.TRACK, Mode.CONTACT, Mode.PUSH, Mode.BRAKE, Mode.CRANK)
+    out = []
+    z2 = np.zeros(2)
+    for row in data.reshape(n, SAMPLE_SIZE):
+        mode = modes[int(row[1])]
+        force_active, in_contact = bool(row[3]), bool(row[4])
+        if mode is Mode.CRANK:
+            part = (row[44:46].copy(), row[46:48].copy(), row[48:50].copy(), row[50:52].copy(),
+                    row[52:56].reshape(2, 2).copy())
+        else:
+            part = row[44:46].copy()
+        s = Sample(mode, int(row[0]), row[6:8].copy(), row[8:10].copy(), row[10:18].copy(),
+                   row[18:28].copy() if force_active else None, row[28:30].copy() if force_active else None,
+                   row[30:34].reshape(2, 2).copy() if force_active else None,
+                   row[34:42].copy() if in_contact else None, z2, row[42:44].copy(), z2, z2, z2, z2, None,
+                   np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((2, 2)), in_contact, force_active, part, float(row[5]))
+        out.append((s, bool(row[2])))
+    return batch, out

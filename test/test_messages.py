@@ -65,3 +65,34 @@ def test_weights_carry_network_and_version():
     bad.layout.dim[0].label = "fcn"
     with pytest.raises(InputError):
         m.weights_from_msg(bad)
+
+
+def test_samples_roundtrip_feeds_learners_identically():
+    """Samples packed into a message and unpacked drive the learners to exactly the same weights."""
+    from impedance_learning.cell import scenario as sc
+    from impedance_learning.cell.experiment import Cell, copy_network
+    from impedance_learning.cell.program import scenario_program
+    from impedance_learning.core.learner import EnvironmentLearner, Learner
+
+    cell = Cell(sc.load("smoke"))
+    samples = []
+    orig = cell.env_learner.learn
+    cell.env_learner.learn = lambda s: (samples.append(s), orig(s))[1]
+    cell.drive(scenario_program(cell.side, sc.load("smoke").phases))
+    assert any(s.force_active and s.mode.value == "contact" for s in samples)
+    assert any(s.force_active and s.mode.value == "crank" for s in samples)
+    nets = [{k: copy_network(cell.nets[k]) for k in ("pcn", "vcn", "fcn", "ein", "ein_crank")} for _ in range(2)]
+    learners = [(Learner(cell.rates, cell.dt, n["pcn"], n["vcn"], n["fcn"]),
+                 EnvironmentLearner(cell.rates, n["ein"], n["ein_crank"])) for n in nets]
+    from impedance_learning.core.crank import GraspModel
+    for _, env in learners:
+        env.grasp = GraspModel(np.diag([0.0, 1e4]), np.diag([0.0, 20.0]))
+    _, unpacked = m.samples_from_msg(m.samples_msg(3, samples, [True] * len(samples)))
+    for s, (u, learn) in zip(samples, unpacked):
+        assert learn and u.step == s.step
+        for (lrn, env), smp in zip(learners, (s, u)):
+            lrn.learn(smp)
+            env.learn(smp)
+    for k in nets[0]:
+        assert np.array_equal(nets[0][k].params, nets[1][k].params), k
+    assert np.array_equal(learners[0][1].grasp.params, learners[1][1].grasp.params)
