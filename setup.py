@@ -29,6 +29,9 @@ PACKAGE = 'impedance_learning'
 CONSOLE_SCRIPTS = [
     'impedance_cell = impedance_learning.cell.cli:main',
     'sim_node = sim_node.node:main',
+    'controller_node = impedance_learning.controller_node:main',
+    'learner_node = impedance_learning.learner_node:main',
+    'env_id_node = impedance_learning.learner_node:env_id_main',
 ]
 
 _LAUNCHER = """#!/bin/sh

@@ -235,3 +235,32 @@ def samples_from_msg(msg: Float64MultiArray) -> tuple[int, list]:
                    np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((2, 2)), in_contact, force_active, part, float(row[5]))
         out.append((s, bool(row[2])))
     return batch, out
+
+
+def weights_bundle_msg(version: int, nets: dict) -> Float64MultiArray:
+    """One learner's weights after ``version`` batches: a layout dimension "<name>@<version>" per network,
+    its size the number of parameters (0: unchanged since the previous version)."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=f"{name}@{int(version)}", size=0 if p is None else int(p.size),
+                                          stride=0 if p is None else int(p.size)) for name, p in nets.items()]
+    msg.data = np.concatenate([p for p in nets.values() if p is not None] or [np.zeros(0)]).tolist()
+    return msg
+
+
+def weights_bundle_from_msg(msg: Float64MultiArray) -> tuple[int, dict]:
+    """(version, {name: params or None if unchanged})."""
+    data = np.asarray(msg.data, dtype=float)
+    if not np.all(np.isfinite(data)):
+        raise InputError("weights are not finite")
+    out, offset, version = {}, 0, None
+    for dim in msg.layout.dim:
+        name, _, v = dim.label.rpartition("@")
+        if not name or not v.isdigit() or (version is not None and int(v) != version):
+            raise InputError(f"bad weights label {dim.label!r}")
+        version = int(v)
+        n = int(dim.size)
+        out[name] = data[offset:offset + n].copy() if n else None
+        offset += n
+    if version is None or offset != data.size:
+        raise InputError("weights layout does not match the data")
+    return version, out

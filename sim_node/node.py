@@ -229,8 +229,8 @@ def main(args=None) -> int:
         pass
     finally:
         if node is not None:
-            node.get_logger().info("sim_node: shut down cleanly")
             node.destroy_node()
+            rclpy.logging.get_logger("sim_node").info("shut down cleanly")  # not via the node: its context may be gone
         rclpy.try_shutdown()
     return code
 

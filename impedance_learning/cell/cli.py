@@ -19,6 +19,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default=None, help="output directory (default: runs/<scenario>-<UTC time>)")
     run.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
     run.add_argument("--quiet", action="store_true", help="do not print the per-trial table")
+    run.add_argument("--nodes", default=None, help="graph: start only these nodes (comma-separated: "
+                     "sim,controller,learner,env_id), the others run elsewhere on the same domain")
+    run.add_argument("--batch", type=int, default=1, help="graph: steps per batch of samples (N)")
+    run.add_argument("--delay", type=int, default=1, help="graph: steps before learned weights are used (D)")
     bench = sub.add_parser("bench", help="steps per second of the in-process contact-learning loop")
     bench.add_argument("--repeats", type=int, default=3, help="contact trials to time (default 3)")
     return parser
@@ -29,11 +33,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "run":
         from .run import run_command
 
-        if not args.in_process:
-            print("impedance_cell run: only --in-process is available in this version", file=sys.stderr)
-            return 2
         try:
-            return run_command(args.scenario, args.out, args.seed, quiet=args.quiet)
+            nodes = None if args.nodes is None else [n.strip() for n in args.nodes.split(",") if n.strip()]
+            return run_command(args.scenario, args.out, args.seed, quiet=args.quiet, graph=not args.in_process,
+                               nodes=nodes, batch=args.batch, delay=args.delay)
         except (ConfigError, ModelError) as exc:
             print(f"impedance_cell run: bad scenario or configuration: {exc}", file=sys.stderr)
             return 2

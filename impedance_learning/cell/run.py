@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 import impedance_learning
+from impedance_learning.core.errors import ConfigError
 
 from . import scenario as scenarios
 from .experiment import run_scenario
@@ -28,14 +29,36 @@ def default_out(name: str) -> Path:
     return Path("runs") / f"{name}-{stamp}"
 
 
-def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bool = False) -> int:
+def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bool = False, graph: bool = False,
+                nodes: list[str] | None = None, batch: int = 1, delay: int = 1) -> int:
     sc = scenarios.load(scenario_name, seed)  # raises ConfigError before anything runs
+    if graph:
+        from impedance_learning.core.schedule import LearningSchedule
+
+        from .graph import NODES
+
+        LearningSchedule(batch, delay)  # validates
+        for n in nodes or []:
+            if n not in NODES:
+                raise ConfigError("--nodes", f"unknown node {n!r} (known: {', '.join(NODES)})")
     out_dir = Path(out) if out else default_out(sc.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     printer = (lambda line: None) if quiet else (lambda line: print(line, flush=True))
-    summary = run_scenario(sc, progress=printer)
-    summary.pop("_records", None)
-    summary["mode"] = "in-process"
+    if graph:
+        from .experiment import Cell
+        from .graph import run_graph
+        from .program import baseline_program
+
+        base: list = []
+        cell = Cell(sc)
+        cell.drive(baseline_program(cell.side), lambda done: base.append(done.metrics))
+        summary = run_graph(sc, out_dir, nodes, printer, batch, delay)
+        summary["trials"] = base + summary["trials"]
+        summary.update(scenario=sc.name, scenario_file=sc.source, seed=sc.seed)
+    else:
+        summary = run_scenario(sc, progress=printer)
+        summary.pop("_records", None)
+        summary["mode"] = "in-process"
     summary["versions"] = versions()
     summary["scenario_values"] = sc.values
     path = out_dir / "run.json"

@@ -1,0 +1,7 @@
+# Parameters of the controller node (/controller).
+controller:
+  ros__parameters:
+    scenario: smoke
+    schedule_batch: 1
+    schedule_delay: 1
+    publish_period: 10

@@ -1,0 +1,4 @@
+# Parameters of the learner node (/learner).
+learner:
+  ros__parameters:
+    scenario: smoke

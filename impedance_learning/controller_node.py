@@ -1,0 +1,260 @@
+"""``controller_node`` (node ``/controller``): the impedance law, PCN/VCN/FCN forward passes, F_c-hat, the
+reference and virtual trajectories, driven step by step by the scenario program (cell/program.py).
+
+Each ``/joint_states`` + ``/ft_sensor/wrench`` pair of one stamp is answered with a ``/joint_commands``
+message of that stamp. Samples go to the learners on ``~/samples`` in batches of ``schedule_batch`` steps;
+weights come back on ``/learner/weights`` and ``/env_id/weights`` and are used from the step the schedule
+says (core/schedule.py): the controller waits for them rather than use others, so a lockstep run is
+deterministic. Environment changes are requests to the simulator's ``environment`` parameter, made while
+the simulator waits for the next command.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+
+from impedance_learning import messages
+from impedance_learning.cell import scenario as scenarios
+from impedance_learning.cell.experiment import Cell
+from impedance_learning.cell.program import Command, GraspCreated, Measured, SetEnvironment, TrialDone, scenario_program
+from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError
+from impedance_learning.params import Param, declare_all
+
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+PARAMS = [
+    Param("scenario", "smoke", "scenario name (config/scenarios) or YAML path", read_only=True),
+    Param("seed", -1, "random seed of the networks; -1: the scenario's", read_only=True, range=(-1, 2**31 - 1)),
+    Param("schedule_batch", 1, "steps per batch of samples sent to the learners (N)", read_only=True,
+          range=(1, 10000)),
+    Param("schedule_delay", 1, "steps from a batch's last sample to the use of its weights (D)", read_only=True,
+          range=(1, 10000)),
+    Param("publish_period", 10, "publish reference, virtual reference and impedance every this many steps",
+          range=(1, 10000)),
+    Param("sim_node", "/sim", "name of the simulator node (its 'environment' parameter is set)", read_only=True),
+]
+LEARNER_NETS = ("pcn", "vcn", "fcn")
+ENV_NETS = ("ein", "ein_crank", "grasp")
+
+
+class ControllerNode(Node):
+    def __init__(self):
+        super().__init__("controller")
+        p = declare_all(self, PARAMS)
+        sc = scenarios.load(p["scenario"], None if p["seed"] < 0 else p["seed"])
+        sc.values["schedule"] = {"batch": p["schedule_batch"], "delay": p["schedule_delay"]}
+        # the cell's controller side (its simulator object is not used: the node measures through topics)
+        self.cell = Cell(sc, share=False)
+        self.schedule = self.cell.schedule
+        self.dt_ns = int(round(self.cell.dt * 1e9))
+        self.names = self.cell.model.joint_names
+        self.program = scenario_program(self.cell.side, sc.phases)
+        next(self.program)
+        self.publish_period = p["publish_period"]
+        self.used = dict(self.cell.used)
+        self.grasp = None
+        self.received: dict[str, dict[int, np.ndarray]] = {n: {} for n in LEARNER_NETS + ENV_NETS}
+        self.versions = {"learner": 0, "env_id": 0}
+        self._js: dict[int, JointState] = {}
+        self._wrench: dict[int, np.ndarray] = {}
+        self._waiting: tuple | None = None  # (k, Measured) while a request or weights are outstanding
+        self._batch: list = []
+        self._flags: list[bool] = []
+        self.counters = {"rejected_states": 0, "steps": 0}
+        self.done = False
+
+        self.pub_cmd = self.create_publisher(JointState, "joint_commands", STATE_QOS)
+        self.pub_ref = self.create_publisher(PoseStamped, "controller/reference", 10)
+        self.pub_vref = self.create_publisher(PoseStamped, "controller/virtual_reference", 10)
+        self.pub_imp = self.create_publisher(Float64MultiArray, "controller/impedance", 10)
+        self.pub_samples = self.create_publisher(Float64MultiArray, "controller/samples", STREAM_QOS)
+        self.pub_trials = self.create_publisher(String, "controller/trials", LATCHED_QOS)
+        self.create_subscription(JointState, "joint_states", self.on_joint_states, STATE_QOS)
+        self.create_subscription(WrenchStamped, "ft_sensor/wrench", self.on_wrench, STATE_QOS)
+        self.create_subscription(Float64MultiArray, "learner/weights", lambda m: self.on_weights("learner", m),
+                                 STREAM_QOS)
+        self.create_subscription(Float64MultiArray, "env_id/weights", lambda m: self.on_weights("env_id", m),
+                                 STREAM_QOS)
+        self.sim_params = self.create_client(SetParameters, f"{p['sim_node']}/set_parameters")
+
+    # -- inputs ---------------------------------------------------------------------------------------
+    def on_joint_states(self, msg: JointState) -> None:
+        try:
+            ns, q, qdot, _ = messages.joint_state_from_msg(msg, self.names)
+        except InputError as exc:
+            self.counters["rejected_states"] += 1
+            self.get_logger().warning(f"dropped /joint_states: {exc}", throttle_duration_sec=1.0)
+            return
+        self._js[ns] = (q, qdot)
+        self.try_step(ns)
+
+    def on_wrench(self, msg: WrenchStamped) -> None:
+        try:
+            ns, F = messages.wrench_from_msg(msg)
+        except InputError as exc:
+            self.counters["rejected_states"] += 1
+            self.get_logger().warning(f"dropped /ft_sensor/wrench: {exc}", throttle_duration_sec=1.0)
+            return
+        self._wrench[ns] = F
+        self.try_step(ns)
+
+    def on_weights(self, source: str, msg: Float64MultiArray) -> None:
+        try:
+            version, nets = messages.weights_bundle_from_msg(msg)
+        except InputError as exc:
+            self.get_logger().error(f"dropped {source}/weights: {exc}")
+            return
+        for name, params in nets.items():
+            if name in self.received:
+                self.received[name][version] = params
+        self.versions[source] = max(self.versions[source], version)
+        if self._waiting is not None and self._waiting[2] == "weights":
+            k, m, _ = self._waiting
+            self._waiting = None
+            self.step(k, m)
+
+    # -- the step -------------------------------------------------------------------------------------
+    def try_step(self, ns: int) -> None:
+        if self.done or self._waiting is not None or ns not in self._js or ns not in self._wrench:
+            return
+        q, qdot = self._js.pop(ns)
+        F = self._wrench.pop(ns)
+        for old in [t for t in self._js if t < ns]:
+            del self._js[old]
+        for old in [t for t in self._wrench if t < ns]:
+            del self._wrench[old]
+        self.step(ns // self.dt_ns, Measured(q, qdot, F))
+
+    def apply_weights(self, k: int) -> bool:
+        """Use the weights of the version due at step k; False if they have not arrived yet."""
+        need = self.schedule.batches_used_at(k)
+        if need == 0:
+            return True
+        if min(self.versions.values()) < need:
+            return False
+        for name, versions in self.received.items():
+            latest = None
+            for v in sorted(versions):
+                if v > need:
+                    break
+                if versions[v] is not None:
+                    latest = versions[v]
+                del versions[v]
+            if latest is not None:
+                target = self.grasp if name == "grasp" else self.used.get(name)
+                if target is not None:
+                    target.set_params(latest)
+        return True
+
+    def step(self, k: int, m: Measured) -> None:
+        if not self.apply_weights(k):
+            self._waiting = (k, m, "weights")
+            return
+        self.advance(k, m)
+
+    def advance(self, k: int, m: Measured) -> None:
+        """Run the program on the state of step k until it answers with a command (or makes a request)."""
+        try:
+            event = self.program.send(m)
+            while not isinstance(event, Command):
+                if isinstance(event, SetEnvironment):
+                    self._waiting = (k, m, "environment")
+                    self.request_environment(event.kind, k, m)
+                    return
+                if isinstance(event, GraspCreated):
+                    self.grasp = event.grasp
+                elif isinstance(event, TrialDone):
+                    self.publish_trial(event.metrics)
+                event = self.program.send(m)
+        except StopIteration:
+            self.finish()
+            return
+        except ImpedanceError as exc:
+            self.get_logger().error(f"step {k} failed: {exc}")
+            return
+        ns = k * self.dt_ns
+        self.pub_cmd.publish(messages.joint_command_msg(ns, self.names, event.tau))
+        self.counters["steps"] += 1
+        s = event.sample
+        self._batch.append(s)
+        self._flags.append(event.learn)
+        if self.schedule.ends_batch(k):
+            self.pub_samples.publish(messages.samples_msg(k // self.schedule.batch, self._batch, self._flags))
+            self._batch, self._flags = [], []
+        if k % self.publish_period == 0:
+            self.pub_ref.publish(messages.pose_msg(ns, s.Xd))
+            self.pub_vref.publish(messages.pose_msg(ns, s.Xv))
+            self.pub_imp.publish(messages.impedance_msg(s.O_p, s.O_v, s.O_f))
+
+    def request_environment(self, kind: str, k: int, m: Measured) -> None:
+        """Set the simulator's environment while it waits for step k's command, then carry on."""
+        if not self.sim_params.service_is_ready():  # not discovered yet: try again shortly
+            timer = None
+
+            def retry():
+                timer.cancel()
+                self.request_environment(kind, k, m)
+
+            timer = self.create_timer(0.05, retry)
+            return
+        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=kind)
+        req = SetParameters.Request(parameters=[ParameterMsg(name="environment", value=value)])
+        future = self.sim_params.call_async(req)
+
+        def resume(_):
+            self._waiting = None
+            self.get_logger().info(f"environment -> {kind} at step {k}")
+            self.advance(k, m)
+
+        future.add_done_callback(resume)
+
+    def publish_trial(self, metrics: dict) -> None:
+        self.pub_trials.publish(String(data=json.dumps(metrics, default=float)))
+        self.get_logger().info(f"{metrics['phase']} trial {metrics['trial']} done")
+
+    def finish(self) -> None:
+        self.done = True
+        self.pub_trials.publish(String(data=json.dumps({"done": True})))
+        self.get_logger().info("scenario done")
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = ControllerNode()
+        rclpy.spin(node)
+    except ConfigError as exc:
+        print(f"controller_node: bad parameter or scenario: {exc}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+            rclpy.logging.get_logger("controller_node").info("shut down cleanly")  # not via the node: its context may be gone
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,155 @@
+"""Launch-free tests of the node graph: real processes, probed from a separate rclpy context."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from rcl_interfaces.srv import GetParameters, ListParameters
+
+from graph_probe import Probe
+from impedance_learning.cell import scenario as sc
+from impedance_learning.cell.experiment import run_scenario
+from impedance_learning.cell.graph import NODES, executable, node_args
+from impedance_learning.cell.supervisor import ProcessSpec, Supervisor
+
+TOPICS = {
+    "/clock": "rosgraph_msgs/msg/Clock",
+    "/joint_states": "sensor_msgs/msg/JointState",
+    "/ft_sensor/wrench": "geometry_msgs/msg/WrenchStamped",
+    "/ee_pose": "geometry_msgs/msg/PoseStamped",
+    "/joint_commands": "sensor_msgs/msg/JointState",
+    "/controller/reference": "geometry_msgs/msg/PoseStamped",
+    "/controller/virtual_reference": "geometry_msgs/msg/PoseStamped",
+    "/controller/impedance": "std_msgs/msg/Float64MultiArray",
+    "/controller/samples": "std_msgs/msg/Float64MultiArray",
+    "/controller/trials": "std_msgs/msg/String",
+    "/learner/weights": "std_msgs/msg/Float64MultiArray",
+    "/env_id/weights": "std_msgs/msg/Float64MultiArray",
+    "/env_id/identification_error": "std_msgs/msg/Float64",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+
+
+@pytest.fixture(scope="module")
+def idle_graph(tmp_path_factory):
+    """The four nodes started as ros2 run would start them, with the simulator not yet started."""
+    s = sc.load("smoke")
+    sup = Supervisor(tmp_path_factory.mktemp("graph_logs"))
+    for name, exe in NODES.items():
+        sup.start(ProcessSpec(name, executable(exe) + node_args(exe, s, 1, 1), env=dict(os.environ)))
+    probe = Probe("graph_probe")
+    yield sup, probe
+    probe.close()
+    sup.stop()
+
+
+def test_every_node_is_discovered(idle_graph):
+    """ros2 node list would show /sim, /controller, /learner, /env_id."""
+    sup, probe = idle_graph
+    want = {"sim", "controller", "learner", "env_id"}
+    assert probe.wait_for(lambda: want <= {n for n, _ in probe.node.get_node_names_and_namespaces()}, timeout=30)
+
+
+def test_topics_have_their_types_and_ends(idle_graph):
+    """ros2 topic list -t and topic info: every topic with its type; the step loop matched."""
+    _, probe = idle_graph
+    n = probe.node
+    assert probe.wait_for(lambda: TOPICS.items() <= {k: v[0] for k, v in n.get_topic_names_and_types()}.items()
+                          and n.count_subscribers("/joint_commands") == 1 and n.count_subscribers("/joint_states") >= 1,
+                          timeout=30), sorted(n.get_topic_names_and_types())
+    assert n.count_publishers("/joint_states") == 1 and n.count_publishers("/joint_commands") == 1
+    assert n.count_subscribers("/controller/samples") == 2
+    assert n.count_subscribers("/learner/weights") == 1 and n.count_subscribers("/env_id/weights") == 1
+
+
+def test_services_are_listed_with_types(idle_graph):
+    """ros2 service list -t shows the simulator's start/reset and every node's parameter services."""
+    _, probe = idle_graph
+    n = probe.node
+
+    def services():
+        return {k: v[0] for k, v in n.get_service_names_and_types()}
+
+    assert probe.wait_for(lambda: {"/sim/start", "/sim/reset", "/controller/get_parameters"} <= set(services()),
+                          timeout=30)
+    assert services()["/sim/start"] == "std_srvs/srv/Trigger"
+    for node in ("sim", "controller", "learner", "env_id"):
+        assert services()[f"/{node}/list_parameters"] == "rcl_interfaces/srv/ListParameters"
+
+
+@pytest.mark.parametrize("node, name, field, value", [
+    ("sim", "mode", "string_value", "lockstep"),
+    ("controller", "schedule_batch", "integer_value", 1),
+    ("controller", "use_sim_time", "bool_value", True),
+    ("learner", "scenario", "string_value", None),
+])
+def test_parameters_through_parameter_services(idle_graph, node, name, field, value):
+    """ros2 param list/get: each node lists its parameters and returns their values."""
+    _, probe = idle_graph
+    lister = probe.node.create_client(ListParameters, f"/{node}/list_parameters")
+    getter = probe.node.create_client(GetParameters, f"/{node}/get_parameters")
+    assert lister.wait_for_service(timeout_sec=20) and getter.wait_for_service(timeout_sec=20)
+    fut = lister.call_async(ListParameters.Request())
+    assert probe.wait_for(fut.done, timeout=10)
+    assert name in fut.result().result.names
+    fut = getter.call_async(GetParameters.Request(names=[name]))
+    assert probe.wait_for(fut.done, timeout=10)
+    got = getattr(fut.result().values[0], field)
+    assert got == value if value is not None else got.endswith("smoke.yaml")
+
+
+def test_sigint_stops_every_node_cleanly(idle_graph):
+    """SIGINT (then SIGTERM, SIGKILL if needed) ends every node with exit code 0 and a clean line."""
+    sup, _ = idle_graph
+    codes = sup.stop()
+    assert codes == {name: 0 for name in NODES}, codes
+    for name in NODES:
+        assert "shut down cleanly" in sup.log_path(name).read_text()
+
+
+def run_graph_cli(out: Path, *extra):
+    env = dict(os.environ)
+    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
+                           "--out", str(out), *extra], capture_output=True, text=True, timeout=900, env=env)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return json.loads((out / "run.json").read_text())
+
+
+def max_difference(a, b) -> float:
+    if isinstance(a, dict):
+        assert set(a) == set(b)
+        return max([max_difference(a[k], b[k]) for k in a] or [0.0])
+    if isinstance(a, list):
+        assert len(a) == len(b)
+        return max([max_difference(x, y) for x, y in zip(a, b)] or [0.0])
+    if isinstance(a, bool) or a is None or isinstance(a, str):
+        assert a == b
+        return 0.0
+    return abs(float(a) - float(b))
+
+
+@pytest.fixture(scope="module")
+def graph_run(tmp_path_factory):
+    return run_graph_cli(tmp_path_factory.mktemp("graph_run"), "--batch", "10", "--delay", "20")
+
+
+def test_graph_run_exits_cleanly_and_learns(graph_run):
+    """impedance_cell run on the graph: every node exits 0; free-motion and contact errors fall."""
+    assert set(graph_run["exit_codes"].values()) == {0}
+    fm = [t for t in graph_run["trials"] if t["phase"] == "free_motion"]
+    base = graph_run["trials"][0]
+    assert base["phase"] == "before_learning"
+    assert fm[-1]["rms_tracking_error"] < base["rms_tracking_error"] / 5
+    c = [t for t in graph_run["trials"] if t["phase"] == "contact"]
+    assert c[-1]["rms_force_error"] < c[0]["rms_force_error"]
+
+
+def test_graph_metrics_equal_in_process_on_the_same_schedule(graph_run):
+    """Per-trial metrics of the graph equal the in-process runner's on the same schedule to 1e-9."""
+    s = sc.load("smoke")
+    s.values["schedule"] = {"batch": 10, "delay": 20}
+    ip = run_scenario(s, progress=lambda line: None, share=False)["trials"]
+    assert max_difference(ip, graph_run["trials"]) <= 1e-9
