@@ -31,7 +31,7 @@ from impedance_learning.cell import scenario as scenarios
 from impedance_learning.cell.experiment import Cell
 from impedance_learning.cell.program import Command, GraspCreated, Measured, SetEnvironment, TrialDone, scenario_program
 from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError
-from impedance_learning.params import Param, declare_all
+from impedance_learning.params import Param, declare_all, spin
 
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
@@ -242,7 +242,7 @@ def main(args=None) -> int:
     code = 0
     try:
         node = ControllerNode()
-        rclpy.spin(node)
+        spin(node)
     except ConfigError as exc:
         print(f"controller_node: bad parameter or scenario: {exc}", file=sys.stderr)
         code = 2

@@ -25,7 +25,7 @@ from impedance_learning.controller_node import STREAM_QOS
 from impedance_learning.core.controller import Mode
 from impedance_learning.core.crank import GraspModel
 from impedance_learning.core.errors import ConfigError, InputError
-from impedance_learning.params import Param, declare_all
+from impedance_learning.params import Param, declare_all, spin
 
 PARAMS = [
     Param("scenario", "smoke", "scenario name (config/scenarios) or YAML path (rates, network structure)",
@@ -96,7 +96,7 @@ def _main(role: str, args=None) -> int:
     code = 0
     try:
         node = LearningNode(role)
-        rclpy.spin(node)
+        spin(node)
     except ConfigError as exc:
         print(f"{role}_node: bad parameter or scenario: {exc}", file=sys.stderr)
         code = 2

@@ -55,3 +55,24 @@ def declare_all(node, params: list[Param]) -> dict[str, Any]:
             raise ConfigError(p.name, f"must be in [{p.range[0]}, {p.range[1]}], got {value!r}")
         values[p.name] = value
     return values
+
+
+def spin(node) -> None:
+    """Spin ``node`` with rclpy's SingleThreadedExecutor, or with the experimental C++ events executor
+    (rclpy.experimental, Jazzy) when IMPEDANCE_EXECUTOR=events. The events executor is not the default:
+    with it the simulator's timers did not run here (its tests failed), so it is an experiment only."""
+    import os
+
+    import rclpy
+
+    if os.environ.get("IMPEDANCE_EXECUTOR", "single") != "events":
+        rclpy.spin(node)
+        return
+    from rclpy.experimental import EventsExecutor
+
+    executor = EventsExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        executor.spin()
+    finally:
+        executor.shutdown()

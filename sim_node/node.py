@@ -29,7 +29,7 @@ from std_srvs.srv import Trigger
 from impedance_learning import messages
 from impedance_learning.core.arm_model import ArmModel
 from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError
-from impedance_learning.params import Param, declare_all
+from impedance_learning.params import Param, declare_all, spin
 
 from .environments import CrankConfig, SurfaceConfig
 from .physics import ArmSimulator, EnvironmentKind
@@ -221,7 +221,7 @@ def main(args=None) -> int:
     code = 0
     try:
         node = SimNode()
-        rclpy.spin(node)
+        spin(node)
     except ConfigError as exc:
         print(f"sim_node: bad parameter {exc}", file=sys.stderr)
         code = 2
