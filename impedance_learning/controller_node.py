@@ -15,12 +15,10 @@ import json
 import sys
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -30,8 +28,8 @@ from impedance_learning import messages
 from impedance_learning.cell import scenario as scenarios
 from impedance_learning.cell.experiment import Cell
 from impedance_learning.cell.program import Command, GraspCreated, Measured, SetEnvironment, TrialDone, scenario_program
-from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError
-from impedance_learning.params import Param, declare_all, spin
+from impedance_learning.core.errors import ImpedanceError, InputError
+from impedance_learning.params import Param, declare_all, run_node
 
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
@@ -237,23 +235,7 @@ class ControllerNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = ControllerNode()
-        spin(node)
-    except ConfigError as exc:
-        print(f"controller_node: bad parameter or scenario: {exc}", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-            rclpy.logging.get_logger("controller_node").info("shut down cleanly")  # not via the node: its context may be gone
-        rclpy.try_shutdown()
-    return code
+    return run_node(ControllerNode, "controller_node", args)
 
 
 if __name__ == "__main__":

@@ -13,8 +13,6 @@ from __future__ import annotations
 import sys
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float64, Float64MultiArray
 
@@ -24,8 +22,8 @@ from impedance_learning.cell.experiment import Cell
 from impedance_learning.controller_node import STREAM_QOS
 from impedance_learning.core.controller import Mode
 from impedance_learning.core.crank import GraspModel
-from impedance_learning.core.errors import ConfigError, InputError
-from impedance_learning.params import Param, declare_all, spin
+from impedance_learning.core.errors import InputError
+from impedance_learning.params import Param, declare_all, run_node
 
 PARAMS = [
     Param("scenario", "smoke", "scenario name (config/scenarios) or YAML path (rates, network structure)",
@@ -90,32 +88,12 @@ class LearningNode(Node):
         self.pub.publish(messages.weights_bundle_msg(self.version, out))
 
 
-def _main(role: str, args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = LearningNode(role)
-        spin(node)
-    except ConfigError as exc:
-        print(f"{role}_node: bad parameter or scenario: {exc}", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-            rclpy.logging.get_logger(f"{role}_node").info("shut down cleanly")  # its context may be gone
-        rclpy.try_shutdown()
-    return code
-
-
 def main(args=None) -> int:
-    return _main("learner", args)
+    return run_node(lambda: LearningNode("learner"), "learner_node", args)
 
 
 def env_id_main(args=None) -> int:
-    return _main("env_id", args)
+    return run_node(lambda: LearningNode("env_id"), "env_id_node", args)
 
 
 if __name__ == "__main__":

@@ -76,3 +76,31 @@ def spin(node) -> None:
         executor.spin()
     finally:
         executor.shutdown()
+
+
+def run_node(factory, name: str, args=None) -> int:
+    """The life of a node process, as ros2/demos do it on Jazzy: init, build, spin until Ctrl-C or an
+    external shutdown, destroy, try_shutdown. A ConfigError at start-up (a bad parameter or scenario)
+    prints the offending field and returns 2; a clean stop returns 0."""
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        spin(node)
+    except ConfigError as exc:
+        print(f"{name}: bad parameter or scenario: {exc}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+            rclpy.logging.get_logger(name).info("shut down cleanly")  # not via the node: its context may be gone
+        rclpy.try_shutdown()
+    return code

@@ -15,11 +15,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -29,7 +27,7 @@ from std_srvs.srv import Trigger
 from impedance_learning import messages
 from impedance_learning.core.arm_model import ArmModel
 from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError
-from impedance_learning.params import Param, declare_all, spin
+from impedance_learning.params import Param, declare_all, run_node
 
 from .environments import CrankConfig, SurfaceConfig
 from .physics import ArmSimulator, EnvironmentKind
@@ -216,23 +214,7 @@ def _package_config() -> Path:
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = SimNode()
-        spin(node)
-    except ConfigError as exc:
-        print(f"sim_node: bad parameter {exc}", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-            rclpy.logging.get_logger("sim_node").info("shut down cleanly")  # not via the node: its context may be gone
-        rclpy.try_shutdown()
-    return code
+    return run_node(SimNode, "sim_node", args)
 
 
 if __name__ == "__main__":
