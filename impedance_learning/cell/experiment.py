@@ -1,9 +1,10 @@
-"""The in-process experiment: simulator, controller and learners in one process, stepped in lockstep.
+"""The in-process experiment: simulator, controller side and learners in one process, in lockstep.
 
-``Cell`` builds every object of the method from a :class:`Scenario`; ``run_scenario`` drives the phases
-(free motion, contact, crank) trial after trial without resetting the arm, and returns per-trial metrics.
-Per-step order (the schedule, docs/method.md): the controller computes tau_k from the state at step k with
-the current weights, the simulator advances to k+1, the learners update the weights from sample k.
+``Cell`` builds every object of the method from a :class:`Scenario`; ``Cell.drive`` runs a controller-side
+program (cell/program.py) against the simulator; ``run_scenario`` runs the no-learning baseline and the
+scenario's phases and returns per-trial metrics. Per step: the weights due at step k are applied
+(core/schedule.py), the program computes tau_k from the state at k, the simulator advances to k + 1, the
+learners learn from sample k.
 """
 
 from __future__ import annotations
@@ -113,8 +114,6 @@ class Cell:
         e = v["estimation"]
         self.estimator = CrankCenterEstimator(v0=float(e["v0"]), v1=float(e["v1"]), gamma=float(e["gamma"]),
                                               min_angle=float(e["min_angle"]))
-        self.steps = 0
-
         k = v["crank"]
         handle = np.asarray(self.crank_cfg.center) + self.crank_cfg.radius * np.array(
             [np.cos(self.crank_cfg.phi0), np.sin(self.crank_cfg.phi0)])
