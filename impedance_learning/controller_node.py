@@ -20,7 +20,6 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
@@ -30,13 +29,7 @@ from impedance_learning.cell.experiment import Cell
 from impedance_learning.cell.program import Command, GraspCreated, Measured, SetEnvironment, TrialDone, scenario_program
 from impedance_learning.core.errors import ImpedanceError, InputError
 from impedance_learning.params import Param, declare_all, run_node
-
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+from impedance_learning.qos import LATCHED_QOS, STATE_QOS, STREAM_QOS
 
 PARAMS = [
     Param("scenario", "smoke", "scenario name (config/scenarios) or YAML path", read_only=True),

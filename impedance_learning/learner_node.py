@@ -19,7 +19,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from impedance_learning import messages
 from impedance_learning.cell import scenario as scenarios
 from impedance_learning.cell.experiment import Cell
-from impedance_learning.controller_node import STREAM_QOS
+from impedance_learning.qos import STREAM_QOS
 from impedance_learning.core.controller import Mode
 from impedance_learning.core.crank import GraspModel
 from impedance_learning.core.errors import InputError

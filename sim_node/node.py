@@ -19,7 +19,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -28,17 +27,10 @@ from impedance_learning import messages
 from impedance_learning.core.arm_model import ArmModel
 from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError
 from impedance_learning.params import Param, declare_all, run_node
+from impedance_learning.qos import CLOCK_QOS, STATE_QOS
 
 from .environments import CrankConfig, SurfaceConfig
 from .physics import ArmSimulator, EnvironmentKind
-
-# Every step's state: reliable so lockstep never loses a step; a short queue is enough because the
-# controller answers each state before the next one exists.
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-# /clock as ros2 bag play and simulators publish it (rclpy's TimeSource subscribes best effort, depth 1).
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
-                       durability=DurabilityPolicy.VOLATILE)
 
 PARAMS = [
     Param("urdf", "", "path of the arm's URDF; empty: config/arm.urdf of the package", read_only=True),

@@ -15,7 +15,7 @@ from sensor_msgs.msg import JointState
 
 from graph_probe import Probe
 from impedance_learning import messages
-from sim_node.node import STATE_QOS
+from impedance_learning.qos import STATE_QOS
 
 NAMES = ["joint1", "joint2", "joint3", "joint4"]
 

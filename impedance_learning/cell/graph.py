@@ -71,7 +71,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
 
-    from impedance_learning.controller_node import LATCHED_QOS
+    from impedance_learning.qos import LATCHED_QOS
 
     from .experiment import format_header, format_row
 
