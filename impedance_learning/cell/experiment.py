@@ -122,7 +122,7 @@ class Cell:
             crank_period=float(k["period"]), crank_inertia_model=float(k["inertia_model"]),
             crank_damping_model=float(k["damping_model"]), eta_d_max_crank=float(r["eta_d_max_crank"]),
             max_push_time=float(v["estimation"]["max_push_time"]), x_switch=self.surface_cfg.x_switch,
-            ein_crank=self.used["ein_crank"], share_grasp=self.share,
+            ein_crank=self.used["ein_crank"],
             truth={"center": np.asarray(self.crank_cfg.center, dtype=float), "radius": self.crank_cfg.radius})
 
     # -- the in-process runner ----------------------------------------------------------------------------

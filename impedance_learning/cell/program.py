@@ -71,7 +71,6 @@ class ControllerSide:
     max_push_time: float
     x_switch: float
     ein_crank: MLP  # the controller's crank EIN
-    share_grasp: bool  # hand the same grasp object to the learner (immediate schedule, shared networks)
     truth: dict | None = None  # crank centre/radius for reporting estimation errors (metrics only)
 
 
