@@ -2,7 +2,7 @@
 reference and virtual trajectories, driven step by step by the scenario program (cell/program.py).
 
 Each ``/joint_states`` + ``/ft_sensor/wrench`` pair of one stamp is answered with a ``/joint_commands``
-message of that stamp. Samples go to the learners on ``~/samples`` in batches of ``schedule_batch`` steps;
+message of that stamp. Samples go to the learners on ``~/samples`` in batches (the greatest common divisor of both learners' batch sizes);
 weights come back on ``/learner/weights`` and ``/env_id/weights`` and are used from the step the schedule
 says (core/schedule.py): the controller waits for them rather than use others, so a lockstep run is
 deterministic. Environment changes are requests to the simulator's ``environment`` parameter, made while
@@ -11,8 +11,10 @@ the simulator waits for the next command.
 
 from __future__ import annotations
 
+import collections
 import json
 import sys
+import time
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, WrenchStamped
@@ -28,20 +30,18 @@ from impedance_learning.cell import scenario as scenarios
 from impedance_learning.cell.experiment import Cell
 from impedance_learning.cell.program import Command, GraspCreated, Measured, SetEnvironment, TrialDone, scenario_program
 from impedance_learning.core.errors import ImpedanceError, InputError
-from impedance_learning.params import Param, declare_all, run_node
+from impedance_learning.core.learner import EnvironmentLearner
+from impedance_learning.fastpath import FastPath
+from impedance_learning.params import SCHEDULE_PARAMS, Param, apply_schedule, declare_all, run_node
 from impedance_learning.qos import LATCHED_QOS, STATE_QOS, STREAM_QOS
 
 PARAMS = [
     Param("scenario", "smoke", "scenario name (config/scenarios) or YAML path", read_only=True),
     Param("seed", -1, "random seed of the networks; -1: the scenario's", read_only=True, range=(-1, 2**31 - 1)),
-    Param("schedule_batch", 1, "steps per batch of samples sent to the learners (N)", read_only=True,
-          range=(1, 10000)),
-    Param("schedule_delay", 1, "steps from a batch's last sample to the use of its weights (D)", read_only=True,
-          range=(1, 10000)),
     Param("publish_period", 10, "publish reference, virtual reference and impedance every this many steps",
           range=(1, 10000)),
     Param("sim_node", "/sim", "name of the simulator node (its 'environment' parameter is set)", read_only=True),
-]
+] + SCHEDULE_PARAMS
 LEARNER_NETS = ("pcn", "vcn", "fcn")
 ENV_NETS = ("ein", "ein_crank", "grasp")
 
@@ -51,10 +51,15 @@ class ControllerNode(Node):
         super().__init__("controller")
         p = declare_all(self, PARAMS)
         sc = scenarios.load(p["scenario"], None if p["seed"] < 0 else p["seed"])
-        sc.values["schedule"] = {"batch": p["schedule_batch"], "delay": p["schedule_delay"]}
+        apply_schedule(sc.values, p)
         # the cell's controller side (its simulator object is not used: the node measures through topics)
         self.cell = Cell(sc, share=False)
-        self.schedule = self.cell.schedule
+        self.schedule, self.env_schedule = self.cell.schedule, self.cell.env_schedule
+        # env_id publishes weights only for batches with a sample it trains on (EnvironmentLearner.trains_on);
+        # the controller knows which ones those are, and waits for exactly them
+        self._env_expected: collections.deque[int] = collections.deque()
+        self._env_arrived: set[int] = set()
+        self._first_step = 0
         self.dt_ns = int(round(self.cell.dt * 1e9))
         self.names = self.cell.model.joint_names
         self.program = scenario_program(self.cell.side, sc.phases)
@@ -69,7 +74,9 @@ class ControllerNode(Node):
         self._waiting: tuple | None = None  # (k, Measured) while a request or weights are outstanding
         self._batch: list = []
         self._flags: list[bool] = []
-        self.counters = {"rejected_states": 0, "steps": 0}
+        self.counters = {"rejected_states": 0, "rejected_weights": 0, "steps": 0, "weight_waits": 0,
+                         "weight_wait_s": 0.0}
+        self._wait_start = 0.0
         self.done = False
 
         self.pub_cmd = self.create_publisher(JointState, "joint_commands", STATE_QOS)
@@ -78,18 +85,26 @@ class ControllerNode(Node):
         self.pub_imp = self.create_publisher(Float64MultiArray, "controller/impedance", 10)
         self.pub_samples = self.create_publisher(Float64MultiArray, "controller/samples", STREAM_QOS)
         self.pub_trials = self.create_publisher(String, "controller/trials", LATCHED_QOS)
-        self.create_subscription(JointState, "joint_states", self.on_joint_states, STATE_QOS)
-        self.create_subscription(WrenchStamped, "ft_sensor/wrench", self.on_wrench, STATE_QOS)
-        self.create_subscription(Float64MultiArray, "learner/weights", lambda m: self.on_weights("learner", m),
-                                 STREAM_QOS)
-        self.create_subscription(Float64MultiArray, "env_id/weights", lambda m: self.on_weights("env_id", m),
-                                 STREAM_QOS)
+        # the step loop's inputs are served by a thread of their own (fastpath.py); the rest by the executor
+        self.loop = FastPath(self)
+        self.wire = messages.JointStateWire(self.names)  # the per-step topics travel as CDR bytes
+        self.loop.create_subscription(JointState, "joint_states", self.on_joint_states, STATE_QOS, raw=True)
+        self.loop.create_subscription(WrenchStamped, "ft_sensor/wrench", self.on_wrench, STATE_QOS, raw=True)
+        self.loop.create_subscription(Float64MultiArray, "learner/weights", lambda m: self.on_weights("learner", m),
+                                      STREAM_QOS, raw=True)
+        self.loop.create_subscription(Float64MultiArray, "env_id/weights", lambda m: self.on_weights("env_id", m),
+                                      STREAM_QOS, raw=True)
         self.sim_params = self.create_client(SetParameters, f"{p['sim_node']}/set_parameters")
+        self.loop.start()
+
+    def destroy_node(self):
+        self.loop.stop()
+        return super().destroy_node()
 
     # -- inputs ---------------------------------------------------------------------------------------
-    def on_joint_states(self, msg: JointState) -> None:
+    def on_joint_states(self, data: bytes) -> None:
         try:
-            ns, q, qdot, _ = messages.joint_state_from_msg(msg, self.names)
+            ns, q, qdot, _ = messages.joint_state_from_wire(self.wire, data)
         except InputError as exc:
             self.counters["rejected_states"] += 1
             self.get_logger().warning(f"dropped /joint_states: {exc}", throttle_duration_sec=1.0)
@@ -97,9 +112,9 @@ class ControllerNode(Node):
         self._js[ns] = (q, qdot)
         self.try_step(ns)
 
-    def on_wrench(self, msg: WrenchStamped) -> None:
+    def on_wrench(self, data: bytes) -> None:
         try:
-            ns, F = messages.wrench_from_msg(msg)
+            ns, F = messages.wrench_from_wire(data)
         except InputError as exc:
             self.counters["rejected_states"] += 1
             self.get_logger().warning(f"dropped /ft_sensor/wrench: {exc}", throttle_duration_sec=1.0)
@@ -107,9 +122,9 @@ class ControllerNode(Node):
         self._wrench[ns] = F
         self.try_step(ns)
 
-    def on_weights(self, source: str, msg: Float64MultiArray) -> None:
+    def on_weights(self, source: str, data: bytes) -> None:
         try:
-            version, nets = messages.weights_bundle_from_msg(msg)
+            version, nets = messages.weights_bundle_from_wire(data)
         except InputError as exc:
             self.get_logger().error(f"dropped {source}/weights: {exc}")
             return
@@ -117,9 +132,12 @@ class ControllerNode(Node):
             if name in self.received:
                 self.received[name][version] = params
         self.versions[source] = max(self.versions[source], version)
+        if source == "env_id":
+            self._env_arrived.add(version)
         if self._waiting is not None and self._waiting[2] == "weights":
             k, m, _ = self._waiting
             self._waiting = None
+            self.counters["weight_wait_s"] += time.monotonic() - self._wait_start
             self.step(k, m)
 
     # -- the step -------------------------------------------------------------------------------------
@@ -136,15 +154,18 @@ class ControllerNode(Node):
 
     def apply_weights(self, k: int) -> bool:
         """Use the weights of the version due at step k; False if they have not arrived yet."""
-        need = self.schedule.batches_used_at(k)
-        if need == 0:
-            return True
-        if min(self.versions.values()) < need:
+        need = {"learner": self.schedule.batches_used_at(k), "env_id": self.env_schedule.batches_used_at(k)}
+        if self.versions["learner"] < need["learner"]:
             return False
+        while self._env_expected and self._env_expected[0] < need["env_id"]:
+            if self._env_expected[0] + 1 not in self._env_arrived:
+                return False
+            self._env_arrived.discard(self._env_expected.popleft() + 1)
         for name, versions in self.received.items():
             latest = None
+            limit = need["learner" if name in LEARNER_NETS else "env_id"]
             for v in sorted(versions):
-                if v > need:
+                if v > limit:
                     break
                 if versions[v] is not None:
                     latest = versions[v]
@@ -158,6 +179,8 @@ class ControllerNode(Node):
     def step(self, k: int, m: Measured) -> None:
         if not self.apply_weights(k):
             self._waiting = (k, m, "weights")
+            self.counters["weight_waits"] += 1
+            self._wait_start = time.monotonic()
             return
         self.advance(k, m)
 
@@ -182,13 +205,21 @@ class ControllerNode(Node):
             self.get_logger().error(f"step {k} failed: {exc}")
             return
         ns = k * self.dt_ns
-        self.pub_cmd.publish(messages.joint_command_msg(ns, self.names, event.tau))
+        self.pub_cmd.publish(self.wire.encode(ns, (), (), event.tau))
         self.counters["steps"] += 1
         s = event.sample
+        if not self._batch:
+            self._first_step = k
         self._batch.append(s)
         self._flags.append(event.learn)
-        if self.schedule.ends_batch(k):
-            self.pub_samples.publish(messages.samples_msg(k // self.schedule.batch, self._batch, self._flags))
+        env_batch = k // self.env_schedule.batch
+        if event.learn and EnvironmentLearner.trains_on(s) and (not self._env_expected
+                                                                 or self._env_expected[-1] != env_batch):
+            self._env_expected.append(env_batch)
+        # send what the learners need now: at the end of a learner batch, and of an env batch env_id trains on
+        if self.schedule.ends_batch(k) or (self.env_schedule.ends_batch(k) and self._env_expected
+                                           and self._env_expected[-1] == env_batch):
+            self.pub_samples.publish(messages.samples_wire(self._first_step, self._batch, self._flags))
             self._batch, self._flags = [], []
         if k % self.publish_period == 0:
             self.pub_ref.publish(messages.pose_msg(ns, s.Xd))
@@ -202,7 +233,8 @@ class ControllerNode(Node):
 
             def retry():
                 timer.cancel()
-                self.request_environment(kind, k, m)
+                with self.loop.lock:
+                    self.request_environment(kind, k, m)
 
             timer = self.create_timer(0.05, retry)
             return
@@ -211,9 +243,10 @@ class ControllerNode(Node):
         future = self.sim_params.call_async(req)
 
         def resume(_):
-            self._waiting = None
-            self.get_logger().info(f"environment -> {kind} at step {k}")
-            self.advance(k, m)
+            with self.loop.lock:
+                self._waiting = None
+                self.get_logger().info(f"environment -> {kind} at step {k}")
+                self.advance(k, m)
 
         future.add_done_callback(resume)
 
@@ -224,7 +257,8 @@ class ControllerNode(Node):
     def finish(self) -> None:
         self.done = True
         self.pub_trials.publish(String(data=json.dumps({"done": True})))
-        self.get_logger().info("scenario done")
+        self.get_logger().info(f"scenario done: {self.counters['steps']} steps, waited for weights "
+                               f"{self.counters['weight_waits']} times, {self.counters['weight_wait_s']:.2f} s")
 
 
 def main(args=None) -> int:

@@ -22,15 +22,19 @@ from impedance_learning.cell.experiment import Cell
 from impedance_learning.qos import STREAM_QOS
 from impedance_learning.core.controller import Mode
 from impedance_learning.core.crank import GraspModel
+from impedance_learning.core.learner import EnvironmentLearner
 from impedance_learning.core.errors import InputError
-from impedance_learning.params import Param, declare_all, run_node
+from impedance_learning.fastpath import FastPath
+from impedance_learning.params import SCHEDULE_PARAMS, Param, apply_schedule, declare_all, run_node
+
+CLOCK_POLL_S = 0.01  # the node's sim time is refreshed at least this often [s wall] (fastpath.py)
 
 PARAMS = [
     Param("scenario", "smoke", "scenario name (config/scenarios) or YAML path (rates, network structure)",
           read_only=True),
     Param("seed", -1, "random seed of the networks; -1: the scenario's (must match the controller's)",
           read_only=True, range=(-1, 2**31 - 1)),
-]
+] + SCHEDULE_PARAMS
 
 
 class LearningNode(Node):
@@ -41,6 +45,7 @@ class LearningNode(Node):
         self.role = role
         p = declare_all(self, PARAMS)
         sc = scenarios.load(p["scenario"], None if p["seed"] < 0 else p["seed"])
+        apply_schedule(sc.values, p)
         cell = Cell(sc, share=True)  # only its trained networks and learners are used here
         self.cell = cell
         self.nets = ({"pcn": cell.nets["pcn"], "vcn": cell.nets["vcn"], "fcn": cell.nets["fcn"]} if role == "learner"
@@ -48,33 +53,55 @@ class LearningNode(Node):
         self.grasp: GraspModel | None = None
         self._sent = {n: net.params.copy() for n, net in self.nets.items()}
         self.version = 0
+        self.schedule = cell.schedule if role == "learner" else cell.env_schedule
+        self.next_step = 0  # the step of the next sample expected
+        self._trained = False  # env_id: the current batch has a sample it trains on
         self.rejected = 0
         self.pub = self.create_publisher(Float64MultiArray, f"{role}/weights", STREAM_QOS)
         self.pub_ee = self.create_publisher(Float64, "env_id/identification_error", 10) if role == "env_id" else None
-        self.create_subscription(Float64MultiArray, "controller/samples", self.on_samples, STREAM_QOS)
+        # samples and /clock are handled by a thread with a fixed wait set (fastpath.py)
+        self.loop = FastPath(self, clock_poll_s=CLOCK_POLL_S)
+        self.loop.create_subscription(Float64MultiArray, "controller/samples", self.on_samples, STREAM_QOS, raw=True)
+        self.loop.start()
 
-    def on_samples(self, msg: Float64MultiArray) -> None:
+    def destroy_node(self):
+        self.loop.stop()
+        return super().destroy_node()
+
+    def on_samples(self, data: bytes) -> None:
         try:
-            batch, samples = messages.samples_from_msg(msg)
+            first, samples = messages.samples_from_wire(data)
         except InputError as exc:
             self.rejected += 1
             self.get_logger().error(f"dropped samples: {exc}")
             return
-        if batch != self.version:
-            self.get_logger().error(f"samples batch {batch} arrived, expected {self.version}: out of order")
+        if first != self.next_step:
+            self.get_logger().error(f"samples from step {first} arrived, expected {self.next_step}: out of order")
+        self.next_step = first + len(samples)
         E_e = None
-        for s, learn in samples:
-            if not learn:
-                continue
-            if self.role == "learner":
-                self.cell.learner.learn(s)
-            else:
-                if s.mode is Mode.CRANK and self.grasp is None:
-                    cfg = self.cell.ccfg
-                    self.grasp = GraspModel(np.diag(cfg.K_model), np.diag(cfg.B_model))
-                    self.cell.env_learner.grasp = self.grasp
-                E_e = self.cell.env_learner.learn(s)
-        self.version = batch + 1
+        for i, (s, learn) in enumerate(samples):
+            k = first + i  # the step of this sample
+            if self.role == "env_id" and learn and EnvironmentLearner.trains_on(s):
+                self._trained = True
+            if learn:
+                if self.role == "learner":
+                    self.cell.learner.learn(s)
+                else:
+                    if s.mode is Mode.CRANK and self.grasp is None:
+                        cfg = self.cell.ccfg
+                        self.grasp = GraspModel(np.diag(cfg.K_model), np.diag(cfg.B_model))
+                        self.cell.env_learner.grasp = self.grasp
+                    E_e = self.cell.env_learner.learn(s)
+            if self.schedule.ends_batch(k):
+                if self.role == "learner" or self._trained:  # env_id: only batches that changed something
+                    self.publish_weights((k + 1) // self.schedule.batch)
+                self._trained = False
+        if E_e is not None:
+            self.pub_ee.publish(Float64(data=float(E_e)))
+
+    def publish_weights(self, version: int) -> None:
+        """The weights after ``version`` batches; a network unchanged since the last bundle is sent as None."""
+        self.version = version
         out = {}
         for name, net in self.nets.items():
             changed = not np.array_equal(net.params, self._sent[name])
@@ -83,9 +110,7 @@ class LearningNode(Node):
                 self._sent[name] = net.params.copy()
         if self.role == "env_id":
             out["grasp"] = None if self.grasp is None else self.grasp.params.copy()
-            if E_e is not None:
-                self.pub_ee.publish(Float64(data=float(E_e)))
-        self.pub.publish(messages.weights_bundle_msg(self.version, out))
+        self.pub.publish(messages.weights_bundle_wire(version, out))
 
 
 def main(args=None) -> int:

@@ -176,8 +176,8 @@ SAMPLE_SIZE = 56
 _MODES = ("track", "contact", "push", "brake", "crank")
 
 
-def samples_msg(batch: int, samples: list, learn_flags: list[bool]) -> Float64MultiArray:
-    """A batch of controller samples: one row of SAMPLE_SIZE floats per step (layout "batch@<b>" x "field").
+def _sample_rows(samples: list, learn_flags: list[bool]) -> np.ndarray:
+    """One row of SAMPLE_SIZE floats per sample.
 
     Row: step, mode, learn, force_active, in_contact, E_e, dX(2), dX-dot(2), PCN/VCN inputs(8), FCN inputs(10),
     force error(2), S(4), EIN inputs(8), F_c(2), environment part(12: F_cm, or X_cm, X_cm-dot, X, X-dot, R).
@@ -199,28 +199,59 @@ def samples_msg(batch: int, samples: list, learn_flags: list[bool]) -> Float64Mu
             row[44:56] = np.concatenate([np.ravel(p) for p in part])
         elif part is not None:
             row[44:46] = part
+    return rows
+
+
+def _sample_dims(first_step: int, n: int) -> list[tuple[str, int, int]]:
+    return [(f"steps@{int(first_step)}", n, n * SAMPLE_SIZE), ("field", SAMPLE_SIZE, SAMPLE_SIZE)]
+
+
+def samples_msg(first_step: int, samples: list, learn_flags: list[bool]) -> Float64MultiArray:
+    """The controller's samples of consecutive steps from ``first_step`` on: one row of SAMPLE_SIZE floats per
+    step (layout "steps@<first step>" x "field"); the row is described in :func:`_sample_rows`."""
+    rows = _sample_rows(samples, learn_flags)
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=f"batch@{int(batch)}", size=len(samples), stride=rows.size),
-                      MultiArrayDimension(label="field", size=SAMPLE_SIZE, stride=SAMPLE_SIZE)]
+    msg.layout.dim = [MultiArrayDimension(label=lb, size=n, stride=st)
+                      for lb, n, st in _sample_dims(first_step, len(rows))]
     msg.data = rows.ravel().tolist()
     return msg
 
 
+def samples_wire(first_step: int, samples: list, learn_flags: list[bool]) -> bytes:
+    """:func:`samples_msg` as CDR bytes."""
+    rows = _sample_rows(samples, learn_flags)
+    return multiarray_wire(_sample_dims(first_step, len(rows)), rows)
+
+
 def samples_from_msg(msg: Float64MultiArray) -> tuple[int, list]:
-    """(batch index, [(Sample, learn)]) from :func:`samples_msg`; raises InputError if malformed."""
+    """(first step, [(Sample, learn)]) from :func:`samples_msg`; raises InputError if malformed."""
+    dims = [(d.label, int(d.size), int(d.stride)) for d in msg.layout.dim]
+    return _samples_parse(dims, np.asarray(msg.data, dtype=float))
+
+
+def samples_from_wire(data: bytes) -> tuple[int, list]:
+    """As :func:`samples_from_msg`, from CDR bytes."""
+    return _samples_parse(*multiarray_from_wire(data))
+
+
+def _samples_parse(dims, data: np.ndarray) -> tuple[int, list]:
     from impedance_learning.core.controller import Mode, Sample
 
-    if len(msg.layout.dim) != 2 or not msg.layout.dim[0].label.startswith("batch@"):
-        raise InputError("samples message needs layout 'batch@<b>' x 'field'")
-    n = int(msg.layout.dim[0].size)
-    data = np.asarray(msg.data, dtype=float)
+    if len(dims) != 2 or not dims[0][0].startswith("steps@"):
+        raise InputError("samples message needs layout 'steps@<first step>' x 'field'")
+    n = int(dims[0][1])
     if data.size != n * SAMPLE_SIZE or not np.all(np.isfinite(data)):
         raise InputError("samples are not finite or do not match the layout")
-    batch = int(msg.layout.dim[0].label.split("@", 1)[1])
+    try:
+        batch = int(dims[0][0].split("@", 1)[1])
+    except ValueError as exc:
+        raise InputError(f"bad samples label {dims[0][0]!r}") from exc
     modes = (Mode.TRACK, Mode.CONTACT, Mode.PUSH, Mode.BRAKE, Mode.CRANK)
     out = []
     z2 = np.zeros(2)
     for row in data.reshape(n, SAMPLE_SIZE):
+        if not 0 <= int(row[1]) < len(modes):
+            raise InputError(f"bad mode code {row[1]}")
         mode = modes[int(row[1])]
         force_active, in_contact = bool(row[3]), bool(row[4])
         if mode is Mode.CRANK:
@@ -237,30 +268,304 @@ def samples_from_msg(msg: Float64MultiArray) -> tuple[int, list]:
     return batch, out
 
 
+def _bundle(version: int, nets: dict) -> tuple[list, np.ndarray]:
+    dims = [(f"{name}@{int(version)}", 0 if p is None else int(p.size), 0 if p is None else int(p.size))
+            for name, p in nets.items()]
+    return dims, np.concatenate([p for p in nets.values() if p is not None] or [np.zeros(0)])
+
+
 def weights_bundle_msg(version: int, nets: dict) -> Float64MultiArray:
     """One learner's weights after ``version`` batches: a layout dimension "<name>@<version>" per network,
     its size the number of parameters (0: unchanged since the previous version)."""
+    dims, data = _bundle(version, nets)
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=f"{name}@{int(version)}", size=0 if p is None else int(p.size),
-                                          stride=0 if p is None else int(p.size)) for name, p in nets.items()]
-    msg.data = np.concatenate([p for p in nets.values() if p is not None] or [np.zeros(0)]).tolist()
+    msg.layout.dim = [MultiArrayDimension(label=lb, size=n, stride=st) for lb, n, st in dims]
+    msg.data = data.tolist()
     return msg
+
+
+def weights_bundle_wire(version: int, nets: dict) -> bytes:
+    """:func:`weights_bundle_msg` as CDR bytes."""
+    return multiarray_wire(*_bundle(version, nets))
 
 
 def weights_bundle_from_msg(msg: Float64MultiArray) -> tuple[int, dict]:
     """(version, {name: params or None if unchanged})."""
-    data = np.asarray(msg.data, dtype=float)
+    dims = [(d.label, int(d.size), int(d.stride)) for d in msg.layout.dim]
+    return _bundle_parse(dims, np.asarray(msg.data, dtype=float))
+
+
+def weights_bundle_from_wire(data: bytes) -> tuple[int, dict]:
+    """As :func:`weights_bundle_from_msg`, from CDR bytes."""
+    return _bundle_parse(*multiarray_from_wire(data))
+
+
+def _bundle_parse(dims, data: np.ndarray) -> tuple[int, dict]:
     if not np.all(np.isfinite(data)):
         raise InputError("weights are not finite")
     out, offset, version = {}, 0, None
-    for dim in msg.layout.dim:
-        name, _, v = dim.label.rpartition("@")
+    for label, n, _ in dims:
+        name, _, v = label.rpartition("@")
         if not name or not v.isdigit() or (version is not None and int(v) != version):
-            raise InputError(f"bad weights label {dim.label!r}")
+            raise InputError(f"bad weights label {label!r}")
         version = int(v)
-        n = int(dim.size)
         out[name] = data[offset:offset + n].copy() if n else None
         offset += n
     if version is None or offset != data.size:
         raise InputError("weights layout does not match the data")
     return version, out
+
+
+# -- the wire format of the per-step topics ------------------------------------------------------------
+# /joint_states, /ft_sensor/wrench, /clock and /joint_commands cross every step. Building and parsing
+# them as rosidl Python objects costs 10-35 us each here (docs/method.md, "Speed"), so the step loop
+# publishes and subscribes them serialized: the functions below write and read the ROS 2 CDR encoding
+# (XCDR1, little endian, as rmw_fastrtps writes it) directly. test_messages.py checks that the bytes
+# equal rclpy.serialization.serialize_message of the same message, and that parsing rclpy's bytes gives
+# the same values; a message published by any other node (ros2 topic pub, a bag) parses the same way.
+import struct
+
+_CDR_LE = b"\x00\x01\x00\x00"  # encapsulation: CDR, little endian
+_STAMP = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+
+
+def _pad(offset: int, align: int) -> int:
+    return (-offset) % align
+
+
+def _cdr_string(s: str, offset: int) -> bytes:
+    data = s.encode() + b"\x00"
+    return b"\x00" * _pad(offset, 4) + _U32.pack(len(data)) + data
+
+
+class _Reader:
+    """Sequential reader of a CDR payload; every overrun or bad value raises InputError."""
+
+    __slots__ = ("buf", "pos")
+
+    def __init__(self, buf: bytes):
+        if len(buf) < 4 or buf[1:2] != b"\x01":
+            raise InputError("not a little-endian CDR message")
+        self.buf = memoryview(buf)[4:]
+        self.pos = 0
+
+    def align(self, n: int) -> None:
+        self.pos += _pad(self.pos, n)
+
+    def u32(self) -> int:
+        self.align(4)
+        if self.pos + 4 > len(self.buf):
+            raise InputError("message truncated")
+        (v,) = _U32.unpack_from(self.buf, self.pos)
+        self.pos += 4
+        return v
+
+    def stamp(self) -> int:
+        self.align(4)
+        if self.pos + 8 > len(self.buf):
+            raise InputError("message truncated")
+        sec, nanosec = _STAMP.unpack_from(self.buf, self.pos)
+        self.pos += 8
+        return sec * 1_000_000_000 + nanosec
+
+    def string(self) -> str:
+        n = self.u32()
+        if n == 0 or self.pos + n > len(self.buf):
+            raise InputError("bad string in message")
+        s = bytes(self.buf[self.pos:self.pos + n - 1])
+        self.pos += n
+        try:
+            return s.decode()
+        except UnicodeDecodeError as exc:
+            raise InputError("string is not UTF-8") from exc
+
+    def doubles(self, n: int | None = None) -> np.ndarray:
+        if n is None:
+            n = self.u32()
+        if n == 0:  # no padding before the elements of an empty sequence
+            return np.zeros(0)
+        self.align(8)
+        end = self.pos + 8 * n
+        if end > len(self.buf):
+            raise InputError("message truncated")
+        out = np.frombuffer(self.buf, dtype="<f8", count=n, offset=self.pos).astype(float)
+        self.pos = end
+        return out
+
+
+class JointStateWire:
+    """sensor_msgs/JointState for a fixed list of joint names, as CDR bytes (both directions)."""
+
+    def __init__(self, names: list[str]):
+        self.names = list(names)
+        head = b""  # after the stamp: frame_id "" and the names; offsets relative to the payload start
+        offset = 8
+        head += _cdr_string("", offset)
+        offset = 8 + len(head)
+        head += b"\x00" * _pad(offset, 4) + _U32.pack(len(self.names))
+        for n in self.names:
+            offset = 8 + len(head)
+            head += _cdr_string(n, offset)
+        self._head = head
+        self._after_names = 8 + len(head)
+        n = len(self.names)
+        # the two layouts the cell writes: a state (n, n, n values) and a command (effort only)
+        self._state = self._layout((n, n, n))
+        self._command = self._layout((0, 0, n))
+
+    def _layout(self, counts) -> struct.Struct:
+        fmt, offset = "<", self._after_names
+        for c in counts:
+            pad = _pad(offset, 4)
+            fmt += "x" * pad + "I"
+            offset += pad + 4
+            if c:
+                pad = _pad(offset, 8)
+                fmt += "x" * pad + f"{c}d"
+                offset += pad + 8 * c
+        return struct.Struct(fmt)
+
+    def decode_fixed(self, data: bytes, command: bool):
+        """Fast path: (stamp ns, position, velocity, effort) if ``data`` has exactly this object's names in
+        order, an empty frame_id and the layout of a state (or a command); else None."""
+        layout = self._command if command else self._state
+        start = 4 + self._after_names
+        if (len(data) < start + layout.size or data[1:2] != b"\x01"
+                or data[12:start] != self._head):
+            return None
+        v = layout.unpack_from(data, start)
+        n = len(self.names)
+        sec, nanosec = _STAMP.unpack_from(data, 4)
+        if command:
+            if v[0] or v[1] or v[2] != n:
+                return None
+            return sec * 1_000_000_000 + nanosec, (), (), v[3:]
+        if v[0] != n or v[n + 1] != n or v[2 * n + 2] != n:
+            return None
+        return sec * 1_000_000_000 + nanosec, v[1:n + 1], v[n + 2:2 * n + 2], v[2 * n + 3:]
+
+    def _sequence(self, values, offset: int) -> bytes:
+        n = len(values)
+        out = b"\x00" * _pad(offset, 4) + _U32.pack(n)
+        offset += len(out)
+        if n == 0:
+            return out
+        return out + b"\x00" * _pad(offset, 8) + struct.pack(f"<{n}d", *values)
+
+    def encode(self, ns: int, position=(), velocity=(), effort=()) -> bytes:
+        """CDR bytes of a JointState stamped ``ns`` with this object's names and the given arrays."""
+        body = _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000)) + self._head
+        n = len(self.names)
+        if len(position) == len(velocity) == len(effort) == n:
+            return body + self._state.pack(n, *map(float, position), n, *map(float, velocity), n, *map(float, effort))
+        if len(position) == len(velocity) == 0 and len(effort) == n:
+            return body + self._command.pack(0, 0, n, *map(float, effort))
+        for values in (position, velocity, effort):
+            body += self._sequence([float(v) for v in values], len(body) - 4)
+        return body
+
+    def decode(self, data: bytes, field: str = "effort"):
+        """(stamp ns, names, position, velocity, effort) of CDR bytes; InputError if malformed."""
+        r = _Reader(data)
+        ns = r.stamp()
+        r.string()  # frame_id
+        count = r.u32()
+        if count > 1024:
+            raise InputError(f"{count} joint names")
+        names = [r.string() for _ in range(count)]
+        return ns, names, r.doubles(), r.doubles(), r.doubles()
+
+
+def _finite(values, field: str) -> np.ndarray:
+    if not all(map(math.isfinite, values)):
+        raise InputError(f"{field} is not finite")
+    return np.array(values, dtype=float)
+
+
+def joint_state_from_wire(wire: JointStateWire, data: bytes) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """As :func:`joint_state_from_msg`, from CDR bytes."""
+    fixed = wire.decode_fixed(data, command=False)
+    if fixed is not None:
+        ns, position, velocity, effort = fixed
+        return ns, _finite(position, "position"), _finite(velocity, "velocity"), _finite(effort, "effort")
+    ns, names, position, velocity, effort = wire.decode(data)
+    q = _ordered(names, position, wire.names, "position")
+    qdot = _ordered(names, velocity, wire.names, "velocity")
+    tau = _ordered(names, effort, wire.names, "effort") if len(effort) else np.zeros(len(wire.names))
+    return ns, q, qdot, tau
+
+
+def joint_command_from_wire(wire: JointStateWire, data: bytes) -> tuple[int, np.ndarray]:
+    """As :func:`joint_command_from_msg`, from CDR bytes."""
+    fixed = wire.decode_fixed(data, command=True)
+    if fixed is not None:
+        return fixed[0], _finite(fixed[3], "effort")
+    ns, names, _, _, effort = wire.decode(data)
+    if len(effort) == 0:
+        raise InputError("command has no effort")
+    return ns, _ordered(names, effort, wire.names, "effort")
+
+
+_WRENCH_HEAD = _cdr_string(WORLD_FRAME, 8)
+_FORCE = struct.Struct("<2d")
+
+
+def wrench_wire(ns: int, F: np.ndarray) -> bytes:
+    """CDR bytes of :func:`wrench_msg` (frame ``world``)."""
+    body = _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000)) + _WRENCH_HEAD
+    body += b"\x00" * _pad(len(body) - 4, 8)
+    return body + struct.pack("<6d", float(F[0]), float(F[1]), 0.0, 0.0, 0.0, 0.0)
+
+
+def wrench_from_wire(data: bytes) -> tuple[int, np.ndarray]:
+    """As :func:`wrench_from_msg`, from CDR bytes (any frame_id)."""
+    if len(data) >= 76 and data[12:22] == _WRENCH_HEAD and data[1:2] == b"\x01":  # frame "world": fixed offsets
+        sec, nanosec = _STAMP.unpack_from(data, 4)
+        fx, fy = _FORCE.unpack_from(data, 28)
+        if not (math.isfinite(fx) and math.isfinite(fy)):
+            raise InputError("wrench is not finite")
+        return sec * 1_000_000_000 + nanosec, np.array((fx, fy))
+    r = _Reader(data)
+    ns = r.stamp()
+    r.string()
+    F = r.doubles(6)[:2]
+    if not np.all(np.isfinite(F)):
+        raise InputError("wrench is not finite")
+    return ns, F
+
+
+def clock_wire(ns: int) -> bytes:
+    """CDR bytes of :func:`clock_msg`."""
+    return _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000))
+
+
+def multiarray_wire(dims: list[tuple[str, int, int]], data: np.ndarray) -> bytes:
+    """CDR bytes of a std_msgs/Float64MultiArray with layout ``dims`` [(label, size, stride)], data_offset 0."""
+    body = bytearray(_CDR_LE)
+    body += _U32.pack(len(dims))
+    for label, size, stride in dims:
+        body += _cdr_string(label, len(body) - 4)
+        body += b"\x00" * _pad(len(body) - 4, 4) + struct.pack("<II", int(size), int(stride))
+    body += b"\x00" * _pad(len(body) - 4, 4) + _U32.pack(0)  # data_offset
+    flat = np.ascontiguousarray(data, dtype="<f8").ravel()
+    body += _U32.pack(flat.size)
+    if flat.size:
+        body += b"\x00" * _pad(len(body) - 4, 8)
+        body += flat.tobytes()
+    return bytes(body)
+
+
+def multiarray_from_wire(data: bytes) -> tuple[list[tuple[str, int, int]], np.ndarray]:
+    """(layout dims, data) of a std_msgs/Float64MultiArray in CDR bytes; InputError if malformed."""
+    r = _Reader(data)
+    count = r.u32()
+    if count > 64:
+        raise InputError(f"{count} layout dimensions")
+    dims = []
+    for _ in range(count):
+        label = r.string()
+        dims.append((label, r.u32(), r.u32()))
+    r.u32()  # data_offset
+    return dims, r.doubles()
+

@@ -58,30 +58,30 @@ def declare_all(node, params: list[Param]) -> dict[str, Any]:
 
 
 def spin(node) -> None:
-    """Spin ``node`` with rclpy's SingleThreadedExecutor, or with the experimental C++ events executor
-    (rclpy.experimental, Jazzy) when IMPEDANCE_EXECUTOR=events. The events executor is not the default:
-    with it the simulator's timers did not run here (its tests failed), so it is an experiment only."""
+    """Spin ``node`` until shutdown with :class:`impedance_learning.executor.StepExecutor`, a
+    single-threaded executor that keeps its wait set between wake-ups (rclpy's SingleThreadedExecutor
+    costs several times more CPU per message; executor.py has the figures). IMPEDANCE_EXECUTOR=rclpy
+    selects rclpy's SingleThreadedExecutor instead, for comparison."""
     import os
 
-    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
 
-    if os.environ.get("IMPEDANCE_EXECUTOR", "single") != "events":
-        rclpy.spin(node)
-        return
-    from rclpy.experimental import EventsExecutor
+    from impedance_learning.executor import StepExecutor
 
-    executor = EventsExecutor(context=node.context)
+    choice = os.environ.get("IMPEDANCE_EXECUTOR", "step")
+    executor = SingleThreadedExecutor(context=node.context) if choice == "rclpy" else StepExecutor(context=node.context)
     executor.add_node(node)
     try:
         executor.spin()
     finally:
-        executor.shutdown()
+        executor.shutdown(timeout_sec=0.0)
 
 
 def run_node(factory, name: str, args=None) -> int:
     """The life of a node process, as ros2/demos do it on Jazzy: init, build, spin until Ctrl-C or an
     external shutdown, destroy, try_shutdown. A ConfigError at start-up (a bad parameter or scenario)
     prints the offending field and returns 2; a clean stop returns 0."""
+    import os
     import sys
 
     import rclpy
@@ -90,6 +90,13 @@ def run_node(factory, name: str, args=None) -> int:
     rclpy.init(args=args)
     node = None
     code = 0
+    profile_dir = os.environ.get("IMPEDANCE_PROFILE")
+    profiler = None
+    if profile_dir:  # a development aid: where every thread of the node spends its time
+        from impedance_learning.sampling_profiler import SamplingProfiler
+
+        profiler = SamplingProfiler()
+        profiler.start()
     try:
         node = factory()
         spin(node)
@@ -103,4 +110,32 @@ def run_node(factory, name: str, args=None) -> int:
             node.destroy_node()
             rclpy.logging.get_logger(name).info("shut down cleanly")  # not via the node: its context may be gone
         rclpy.try_shutdown()
+        if profiler is not None:
+            os.makedirs(profile_dir, exist_ok=True)
+            profiler.dump(os.path.join(profile_dir, f"{name}.txt"))
     return code
+
+
+SCHEDULE_PARAMS = [
+    Param("schedule_batch", -1, "learner (PCN, VCN, FCN): steps per batch of samples (N); -1: the scenario's",
+          read_only=True, range=(-1, 10000)),
+    Param("schedule_delay", -1, "learner: steps from a batch's last sample to the use of its weights (D); -1: the "
+          "scenario's", read_only=True, range=(-1, 10000)),
+    Param("env_batch", -1, "env_id (EINs, grasp): steps per batch (N_e); -1: the scenario's", read_only=True,
+          range=(-1, 10000)),
+    Param("env_delay", -1, "env_id: steps from a batch's last sample to the use of its weights (D_e); -1: the "
+          "scenario's", read_only=True, range=(-1, 10000)),
+]
+
+
+def apply_schedule(values: dict, p: dict) -> None:
+    """Override the scenario's ``schedule`` block with the schedule parameters that are set (not -1)."""
+    sched = dict(values["schedule"])
+    for param, key in (("schedule_batch", "batch"), ("schedule_delay", "delay"), ("env_batch", "env_batch"),
+                       ("env_delay", "env_delay")):
+        if p[param] == 0 or p[param] < -1:
+            raise ConfigError(param, "must be >= 1, or -1 for the scenario's")
+        if p[param] > 0:
+            sched[key] = p[param]
+    values["schedule"] = sched
+

@@ -24,6 +24,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from impedance_learning import messages
+from impedance_learning.fastpath import IDLE_WAKE_NS as IDLE_WAIT_NS
+from impedance_learning.fastpath import FastPath
 from impedance_learning.core.arm_model import ArmModel
 from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError
 from impedance_learning.params import Param, declare_all, run_node
@@ -49,6 +51,8 @@ PARAMS = [
           range=(0.01, 60.0)),
     Param("autostart", True, "start stepping at once; if false, wait for ~/start", read_only=True),
     Param("diagnostics_period", 1.0, "wall-clock period of /diagnostics [s]", range=(0.05, 60.0)),
+    Param("pose_period", 10, "publish /ee_pose every this many steps (10: 100 Hz at dt = 1 ms)",
+          range=(1, 10000)),
 ]
 
 
@@ -73,19 +77,23 @@ class SimNode(Node):
         self.timeout_ns = int(p["command_timeout"] * 1e9)
         self.damping = p["safe_stop_damping"]
         self.counters = {"steps": 0, "rejected_commands": 0, "stale_commands": 0, "republished_states": 0,
-                         "deadline_misses": 0, "safe_stops": 0}
+                         "deadline_misses": 0, "safe_stop_steps": 0}
+        self.safe_stopped = False
         self.last_reason = ""
         self.running = p["autostart"]
         self._tau = np.zeros(arm.n_joints)
         self._tau_wall = time.monotonic()
         self._last_publish_wall = time.monotonic()
+        self.pose_period = p["pose_period"]
+        self.loop = FastPath(self)
 
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
         self.pub_js = self.create_publisher(JointState, "joint_states", STATE_QOS)
         self.pub_wrench = self.create_publisher(WrenchStamped, "ft_sensor/wrench", STATE_QOS)
         self.pub_pose = self.create_publisher(PoseStamped, "ee_pose", STATE_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointState, "joint_commands", self.on_command, STATE_QOS)
+        self.wire = messages.JointStateWire(self.names)  # /joint_states and /joint_commands as CDR bytes
+        self.loop.create_subscription(JointState, "joint_commands", self.on_command, STATE_QOS, raw=True)
         self.create_service(Trigger, "~/start", self.on_start)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.add_on_set_parameters_callback(self.on_parameters)
@@ -93,28 +101,42 @@ class SimNode(Node):
         if self.lockstep:
             self.create_timer(p["republish_period"], self.republish_if_idle)
         else:
-            self._next_wall = time.monotonic()
-            self.create_timer(p["dt"], self.realtime_step)
-        if self.running:
-            self.publish_state()
+            self._deadline_ns = time.monotonic_ns()
+            self.loop.on_idle = self.realtime_tick
+        with self.loop.lock:
+            if self.running:
+                self.start_stepping()
+        self.loop.start()
+
+    def destroy_node(self):
+        self.loop.stop()
+        return super().destroy_node()
 
     # -- stepping -------------------------------------------------------------------------------------
     @property
     def stamp_ns(self) -> int:
         return self.sim.steps * self.dt_ns
 
+    def start_stepping(self) -> None:
+        self.running = True
+        self._deadline_ns = time.monotonic_ns()
+        self._tau_wall = time.monotonic()
+        self.publish_state()
+
     def publish_state(self) -> None:
+        """The state of the current step: what the controller waits for first, then /clock, then the rest."""
         ns = self.stamp_ns
-        self.pub_clock.publish(messages.clock_msg(ns))
-        self.pub_js.publish(messages.joint_state_msg(ns, self.names, self.sim.q, self.sim.qdot, self.sim._tau))
-        self.pub_wrench.publish(messages.wrench_msg(ns, self.sim._F_c))
-        X, _ = self.sim.end_point()
-        self.pub_pose.publish(messages.pose_msg(ns, X, float(np.sum(self.sim.q))))
+        self.pub_wrench.publish(messages.wrench_wire(ns, self.sim._F_c))
+        self.pub_js.publish(self.wire.encode(ns, self.sim.q, self.sim.qdot, self.sim._tau))
+        self.pub_clock.publish(messages.clock_wire(ns))
+        if self.sim.steps % self.pose_period == 0:
+            X, _ = self.sim.end_point()
+            self.pub_pose.publish(messages.pose_msg(ns, X, float(np.sum(self.sim.q))))
         self._last_publish_wall = time.monotonic()
 
-    def on_command(self, msg: JointState) -> None:
+    def on_command(self, data: bytes) -> None:
         try:
-            ns, tau = messages.joint_command_from_msg(msg, self.names)
+            ns, tau = messages.joint_command_from_wire(self.wire, data)
         except InputError as exc:
             self.reject(str(exc))
             return
@@ -135,24 +157,36 @@ class SimNode(Node):
         self.counters["steps"] += 1
         self.publish_state()
 
-    def realtime_step(self) -> None:
+    def realtime_tick(self, now_ns: int) -> int:
+        """Real-time mode (in the step loop's thread): take the step that is due, if one is; returns how long
+        the loop may wait for commands before the next deadline [ns]. A step that starts more than one
+        period after its deadline is a deadline miss; the schedule then restarts from now (sim time slips
+        rather than catching up in a burst the controller could not answer)."""
         if not self.running:
-            return
-        now = time.monotonic()
-        if now - self._next_wall > 1e-9 * self.dt_ns:
+            return IDLE_WAIT_NS
+        if now_ns < self._deadline_ns:
+            return self._deadline_ns - now_ns
+        if now_ns - self._deadline_ns > self.dt_ns:
             self.counters["deadline_misses"] += 1
-        self._next_wall = max(self._next_wall + 1e-9 * self.dt_ns, now)
-        if (now - self._tau_wall) * 1e9 > self.timeout_ns:
-            self.counters["safe_stops"] += 1
+            self._deadline_ns = now_ns
+        self._deadline_ns += self.dt_ns
+        if (time.monotonic() - self._tau_wall) * 1e9 > self.timeout_ns:
+            if not self.safe_stopped:
+                self.get_logger().error("no command for command_timeout: safe stop (zero torque, joint damping)")
+            self.safe_stopped = True
+            self.counters["safe_stop_steps"] += 1
             tau = -self.damping * self.sim.qdot  # safe stop: zero torque plus joint damping
         else:
+            self.safe_stopped = False
             tau = self._tau
         self.advance(tau)
+        return max(0, self._deadline_ns - time.monotonic_ns())
 
     def republish_if_idle(self) -> None:
-        if self.running and time.monotonic() - self._last_publish_wall > 0.5:
-            self.counters["republished_states"] += 1
-            self.publish_state()
+        with self.loop.lock:
+            if self.running and time.monotonic() - self._last_publish_wall > 0.5:
+                self.counters["republished_states"] += 1
+                self.publish_state()
 
     def reject(self, reason: str) -> None:
         self.counters["rejected_commands"] += 1
@@ -161,20 +195,21 @@ class SimNode(Node):
 
     # -- services and parameters ---------------------------------------------------------------------
     def on_start(self, request, response):
-        response.success = not self.running
-        response.message = "started" if not self.running else "already running"
-        if not self.running:
-            self.running = True
-            self.publish_state()
+        with self.loop.lock:
+            response.success = not self.running
+            response.message = "started" if not self.running else "already running"
+            if not self.running:
+                self.start_stepping()
         return response
 
     def on_reset(self, request, response):
-        self.sim.q[:] = self.q0
-        self.sim.qdot[:] = 0.0
-        self.sim.set_environment(self.sim.kind)
-        response.success, response.message = True, "arm reset to the initial posture (sim time continues)"
-        if self.running:
-            self.publish_state()
+        with self.loop.lock:
+            self.sim.q[:] = self.q0
+            self.sim.qdot[:] = 0.0
+            self.sim.set_environment(self.sim.kind)
+            response.success, response.message = True, "arm reset to the initial posture (sim time continues)"
+            if self.running:
+                self.publish_state()
         return response
 
     def on_parameters(self, params) -> SetParametersResult:
@@ -182,11 +217,16 @@ class SimNode(Node):
             if prm.name == "environment":
                 if prm.value not in ("free", "surface", "crank"):
                     return SetParametersResult(successful=False, reason="environment: free, surface or crank")
-                self.sim.set_environment(EnvironmentKind(prm.value))
+                with self.loop.lock:
+                    self.sim.set_environment(EnvironmentKind(prm.value))
                 self.get_logger().info(f"environment set to {prm.value}")
         return SetParametersResult(successful=True)
 
     def publish_diagnostics(self) -> None:
+        with self.loop.lock:
+            self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
         status = DiagnosticStatus(name="sim: physics", hardware_id="impedance_learning")
         bad = self.counters["rejected_commands"] + self.counters["deadline_misses"]
         status.level = DiagnosticStatus.WARN if bad else DiagnosticStatus.OK

@@ -39,7 +39,7 @@ def idle_graph(tmp_path_factory):
     s = sc.load("smoke")
     sup = Supervisor(tmp_path_factory.mktemp("graph_logs"))
     for name, exe in NODES.items():
-        sup.start(ProcessSpec(name, executable(exe) + node_args(exe, s, 1, 1), env=dict(os.environ)))
+        sup.start(ProcessSpec(name, executable(exe) + node_args(exe, s), env=dict(os.environ)))
     probe = Probe("graph_probe")
     yield sup, probe
     probe.close()
@@ -82,7 +82,8 @@ def test_services_are_listed_with_types(idle_graph):
 
 @pytest.mark.parametrize("node, name, field, value", [
     ("sim", "mode", "string_value", "lockstep"),
-    ("controller", "schedule_batch", "integer_value", 1),
+    ("controller", "schedule_batch", "integer_value", 10),
+    ("env_id", "env_delay", "integer_value", 2),
     ("controller", "use_sim_time", "bool_value", True),
     ("learner", "scenario", "string_value", None),
 ])
@@ -133,7 +134,7 @@ def max_difference(a, b) -> float:
 
 @pytest.fixture(scope="module")
 def graph_run(tmp_path_factory):
-    return run_graph_cli(tmp_path_factory.mktemp("graph_run"), "--batch", "10", "--delay", "20")
+    return run_graph_cli(tmp_path_factory.mktemp("graph_run"))
 
 
 def test_graph_run_exits_cleanly_and_learns(graph_run):
@@ -150,6 +151,20 @@ def test_graph_run_exits_cleanly_and_learns(graph_run):
 def test_graph_metrics_equal_in_process_on_the_same_schedule(graph_run):
     """Per-trial metrics of the graph equal the in-process runner's on the same schedule to 1e-9."""
     s = sc.load("smoke")
-    s.values["schedule"] = {"batch": 10, "delay": 20}
+    assert graph_run["schedule"] == s.values["schedule"]
     ip = run_scenario(s, progress=lambda line: None, share=False)["trials"]
     assert max_difference(ip, graph_run["trials"]) <= 1e-9
+
+
+def test_two_lockstep_graph_runs_are_identical(graph_run, tmp_path):
+    """A second lockstep run of the same scenario and seed gives exactly the same per-trial results."""
+    again = run_graph_cli(tmp_path / "again")
+    assert max_difference(again["trials"], graph_run["trials"]) == 0.0
+
+
+def test_graph_run_reports_speed_and_memory(graph_run):
+    """run.json of a graph run has the real-time factor, per-trial wall times and each node's peak RSS."""
+    assert graph_run["real_time_factor"] > 0 and graph_run["stepping_wall_time_s"] > 0
+    assert len(graph_run["trial_wall_time_s"]) == len(graph_run["trials"]) - 1  # before_learning: in-process
+    assert set(graph_run["peak_rss_mib"]) == set(NODES)
+    assert all(50.0 < v < 1500.0 for v in graph_run["peak_rss_mib"].values()), graph_run["peak_rss_mib"]

@@ -96,3 +96,82 @@ def test_samples_roundtrip_feeds_learners_identically():
     for k in nets[0]:
         assert np.array_equal(nets[0][k].params, nets[1][k].params), k
     assert np.array_equal(learners[0][1].grasp.params, learners[1][1].grasp.params)
+
+
+# -- the CDR wire format of the per-step topics ------------------------------------------------------------
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+WIRE = m.JointStateWire(NAMES)
+Q = np.array([0.1, -0.2, 0.3, 1e-9])
+STAMP = 123_456_789_012
+
+
+@pytest.mark.parametrize("arrays", [(Q, Q * 2, Q * 3), ((), (), Q), (Q, (), ()), (Q[:2], Q, ())])
+def test_joint_state_wire_is_what_rclpy_reads(arrays):
+    """Bytes written by JointStateWire deserialize with rclpy to the same stamp, names and values."""
+    msg = deserialize_message(WIRE.encode(STAMP, *arrays), JointState)
+    assert m.time_ns(msg.header.stamp) == STAMP and list(msg.name) == NAMES and msg.header.frame_id == ""
+    for field, values in zip(("position", "velocity", "effort"), arrays):
+        assert list(getattr(msg, field)) == [float(v) for v in values]
+
+
+def test_joint_state_wire_reads_rclpy_bytes_exactly():
+    """rclpy's serialization of a state, in the model's order or another, parses to the exact values."""
+    data = serialize_message(m.joint_state_msg(STAMP, NAMES, Q, Q * 2, Q * 3))
+    ns, q, qd, tau = m.joint_state_from_wire(WIRE, data)
+    assert ns == STAMP and np.array_equal(q, Q) and np.array_equal(qd, Q * 2) and np.array_equal(tau, Q * 3)
+    other = m.joint_state_msg(STAMP, list(reversed(NAMES)), Q[::-1], Q[::-1], Q[::-1])
+    other.header.frame_id = "base"
+    ns, q, _, _ = m.joint_state_from_wire(WIRE, serialize_message(other))
+    assert np.array_equal(q, Q)
+
+
+def test_joint_command_wire_roundtrip():
+    """A command (effort only) written by the controller is read back exactly by the simulator."""
+    ns, tau = m.joint_command_from_wire(WIRE, WIRE.encode(STAMP, (), (), Q))
+    assert ns == STAMP and np.array_equal(tau, Q)
+    ns, tau = m.joint_command_from_wire(WIRE, serialize_message(m.joint_command_msg(STAMP, NAMES, Q)))
+    assert np.array_equal(tau, Q)
+
+
+@pytest.mark.parametrize("mutate, text", [
+    (lambda c: setattr(c, "effort", [1.0, 2.0]), "entries"),
+    (lambda c: setattr(c, "effort", [1.0, float("nan"), 0.0, 0.0]), "not finite"),
+    (lambda c: setattr(c, "name", ["joint1", "joint2", "joint3", "elbow"]), "unknown joint"),
+    (lambda c: setattr(c, "effort", []), "no effort"),
+])
+def test_joint_command_wire_rejects_bad_commands(mutate, text):
+    """Malformed commands raise InputError from the bytes too, with the same reasons."""
+    cmd = m.joint_command_msg(STAMP, NAMES, Q)
+    mutate(cmd)
+    with pytest.raises(InputError, match=text):
+        m.joint_command_from_wire(WIRE, serialize_message(cmd))
+
+
+@pytest.mark.parametrize("cut", [0, 3, 20, 60, -1])
+def test_wire_rejects_truncated_bytes(cut):
+    """Truncated or empty bytes are an InputError, never an IndexError or struct.error."""
+    data = WIRE.encode(STAMP, Q, Q, Q)
+    with pytest.raises(InputError):
+        m.joint_state_from_wire(WIRE, data[:cut])
+    with pytest.raises(InputError):
+        m.wrench_from_wire(m.wrench_wire(STAMP, Q[:2])[:cut] if cut else b"")
+
+
+def test_wrench_and_clock_wire_match_rclpy():
+    """wrench_wire / clock_wire deserialize to wrench_msg / clock_msg; rclpy's wrench bytes parse back."""
+    F = np.array([1.5, -2.5])
+    assert deserialize_message(m.wrench_wire(STAMP, F), WrenchStamped) == m.wrench_msg(STAMP, F)
+    assert deserialize_message(m.clock_wire(STAMP), Clock) == m.clock_msg(STAMP)
+    ns, G = m.wrench_from_wire(serialize_message(m.wrench_msg(STAMP, F)))
+    assert ns == STAMP and np.array_equal(G, F)
+    other = m.wrench_msg(STAMP, F, frame="tool0")
+    assert np.array_equal(m.wrench_from_wire(serialize_message(other))[1], F)
+
+
+def test_wrench_wire_rejects_nan():
+    with pytest.raises(InputError, match="not finite"):
+        m.wrench_from_wire(m.wrench_wire(STAMP, np.array([np.nan, 0.0])))

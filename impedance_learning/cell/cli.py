@@ -21,8 +21,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="do not print the per-trial table")
     run.add_argument("--nodes", default=None, help="graph: start only these nodes (comma-separated: "
                      "sim,controller,learner,env_id), the others run elsewhere on the same domain")
-    run.add_argument("--batch", type=int, default=1, help="graph: steps per batch of samples (N)")
-    run.add_argument("--delay", type=int, default=1, help="graph: steps before learned weights are used (D)")
+    run.add_argument("--batch", type=int, default=None,
+                     help="learner (PCN, VCN, FCN): steps per batch of samples, N (default: the scenario's)")
+    run.add_argument("--delay", type=int, default=None,
+                     help="learner: steps from a batch's last sample to the use of its weights, D")
+    run.add_argument("--env-batch", type=int, default=None, help="env_id (EINs, grasp): steps per batch, N_e")
+    run.add_argument("--env-delay", type=int, default=None, help="env_id: delay of its weights, D_e")
+    run.add_argument("--affinity", default="auto", choices=("auto", "none"),
+                     help="graph: auto (default) runs sim and controller on one CPU and the learners on the "
+                          "others; none leaves placement to the OS")
     bench = sub.add_parser("bench", help="steps per second of the in-process contact-learning loop")
     bench.add_argument("--repeats", type=int, default=3, help="contact trials to time (default 3)")
     return parser
@@ -35,8 +42,10 @@ def main(argv: list[str] | None = None) -> int:
 
         try:
             nodes = None if args.nodes is None else [n.strip() for n in args.nodes.split(",") if n.strip()]
+            schedule = {k: v for k, v in (("batch", args.batch), ("delay", args.delay), ("env_batch", args.env_batch),
+                                          ("env_delay", args.env_delay)) if v is not None}
             return run_command(args.scenario, args.out, args.seed, quiet=args.quiet, graph=not args.in_process,
-                               nodes=nodes, batch=args.batch, delay=args.delay)
+                               nodes=nodes, schedule=schedule, affinity=args.affinity)
         except (ConfigError, ModelError) as exc:
             print(f"impedance_cell run: bad scenario or configuration: {exc}", file=sys.stderr)
             return 2

@@ -64,6 +64,17 @@ class TrialRecord:
     log: TrialLog = field(repr=False)
 
 
+ENV_NETWORKS = ("ein", "ein_crank")  # trained by env_id; PCN, VCN and FCN by the learner
+
+
+def schedules(values: dict) -> tuple[LearningSchedule, LearningSchedule]:
+    """(learner schedule, env_id schedule) of a scenario's ``schedule`` block: ``batch``/``delay`` for the
+    learner (PCN, VCN, FCN), ``env_batch``/``env_delay`` for env_id (EINs, grasp; default: the same)."""
+    learner = LearningSchedule(int(values["batch"]), int(values["delay"]))
+    env = LearningSchedule(int(values.get("env_batch", values["batch"])), int(values.get("env_delay", values["delay"])))
+    return learner, env
+
+
 class Cell:
     """Every object of one experiment, built from a scenario."""
 
@@ -89,14 +100,19 @@ class Cell:
                                      B_grasp=float(k["B_grasp"]))
         self.sim = ArmSimulator(truth, q0, self.dt, self.surface_cfg, self.crank_cfg)
         rng = np.random.default_rng(scenario.seed)
-        self.schedule = LearningSchedule(int(v["schedule"]["batch"]), int(v["schedule"]["delay"]))
-        self.sync = WeightSync(self.schedule)
+        self.schedule, self.env_schedule = schedules(v["schedule"])
+        self.sync = WeightSync(self.schedule)  # PCN, VCN, FCN: the learner's
+        self.env_sync = WeightSync(self.env_schedule)  # the EINs and the grasp model: env_id's
         self.nets = build_networks(v, rng)  # trained by the learners
         # the controller's networks: the same objects on an immediate schedule, else copies kept in sync
         self.share = self.schedule.immediate if share is None else share
-        self.used = dict(self.nets) if self.share else {k: copy_network(n) for k, n in self.nets.items()}
-        for name in self.nets:
-            self.sync.add_pair(self.nets[name], self.used[name])
+        self.env_share = self.env_schedule.immediate if share is None else share
+        self.used = {}
+        for name, net in self.nets.items():
+            env = name in ENV_NETWORKS
+            self.used[name] = net if (self.env_share if env else self.share) else copy_network(net)
+            if self.used[name] is not net:  # shared networks need no hand-over
+                (self.env_sync if env else self.sync).add_pair(net, self.used[name])
         r = v["rates"]
         self.ccfg = ControllerConfig(dt=self.dt, eta_d_max=float(r["eta_d_max"]), p=float(r["p"]),
                                      onset_hold=float(v["onset_hold"]))
@@ -132,12 +148,13 @@ class Cell:
         Per step: apply the weights due at step k, the program computes tau_k from the state at k, the
         simulator advances to k + 1, the learners learn from sample k.
         """
-        sim, learner, env_learner, sync = self.sim, self.learner, self.env_learner, self.sync
+        sim, learner, env_learner, sync, env_sync = self.sim, self.learner, self.env_learner, self.sync, self.env_sync
         event = next(program)
         state = sim.state()
         try:
             while True:
                 sync.before_step(sim.steps)
+                env_sync.before_step(sim.steps)
                 event = program.send(Measured(state.q, state.qdot, state.F_c))
                 while not isinstance(event, Command):
                     if isinstance(event, SetEnvironment):
@@ -154,13 +171,15 @@ class Cell:
                     learner.learn(event.sample)
                     env_learner.learn(event.sample)
                 sync.learned(k)
+                env_sync.learned(k)
         except StopIteration:
             pass
 
     def _add_grasp(self, grasp_used: GraspModel) -> None:
         """The environment learner trains its own grasp model (the same one when sharing)."""
-        trained = grasp_used if self.share else GraspModel(np.diag(grasp_used.K_diag), np.diag(grasp_used.B_diag))
-        self.sync.add_pair(trained, grasp_used)
+        trained = grasp_used if self.env_share else GraspModel(np.diag(grasp_used.K_diag), np.diag(grasp_used.B_diag))
+        if trained is not grasp_used:
+            self.env_sync.add_pair(trained, grasp_used)
         self.env_learner.grasp = trained
 
     def run_motion(self, mode: Mode, trajectory, duration: float, key: str = "", learn: bool = True) -> TrialLog:
@@ -201,7 +220,7 @@ def run_scenario(scenario: Scenario, progress=print, share: bool | None = None) 
         "sim_time_s": sim_time,
         "real_time_factor": sim_time / wall if wall > 0 else None,
         "torque_saturations": cell.sim.saturations,
-        "schedule": {"batch": cell.schedule.batch, "delay": cell.schedule.delay},
+        "schedule": dict(scenario.values["schedule"]),
         "trials": trials,
         "_records": records,
     }

@@ -16,7 +16,7 @@ import threading
 import time
 from pathlib import Path
 
-from impedance_learning.core.errors import ImpedanceError
+from impedance_learning.core.errors import ConfigError, ImpedanceError
 
 from . import scenario as scenarios
 from .supervisor import ProcessSpec, Supervisor, describe_exit, pick_domain_id, release_domain, ros_env
@@ -24,6 +24,39 @@ from .supervisor import ProcessSpec, Supervisor, describe_exit, pick_domain_id, 
 NODES = {"sim": "sim_node", "controller": "controller_node", "learner": "learner_node", "env_id": "env_id_node"}
 MODULES = {"sim_node": "sim_node.node", "controller_node": "impedance_learning.controller_node",
            "learner_node": "impedance_learning.learner_node", "env_id_node": "impedance_learning.learner_node"}
+
+
+# CPU placement (``--affinity auto``): the lockstep exchange runs sim <-> controller, one waking the other
+# every step; on one CPU that hand-over needs no cross-CPU wake-up (measured here: 1.47x real time against
+# 1.06x with the two on different CPUs, docs/method.md "Speed"). The learners get the other CPUs.
+LOOP_NODES = ("sim", "controller")
+
+
+def placement(nodes: list[str], mode: str = "auto") -> dict[str, tuple[int, ...] | None]:
+    """CPUs of each node: ``auto`` puts sim and controller on the last allowed CPU and the learners on the
+    others (everything anywhere if only one CPU is allowed); ``none`` leaves placement to the OS."""
+    if mode not in ("auto", "none"):
+        raise ConfigError("--affinity", f"must be auto or none, got {mode!r}")
+    allowed = sorted(os.sched_getaffinity(0))
+    if mode == "none" or len(allowed) < 2:
+        return {n: None for n in nodes}
+    loop, rest = (allowed[-1],), tuple(allowed[:-1])
+    return {n: loop if n in LOOP_NODES else rest for n in nodes}
+
+
+STATUS_PERIOD_S = 10.0  # a progress line at least this often [s wall]
+
+
+def _peak_rss_mib(pid: int) -> float | None:
+    """Peak resident set size (VmHWM) of a running process [MiB]; None once it is gone."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
 
 
 class GraphError(ImpedanceError):
@@ -44,7 +77,7 @@ def executable(exe: str) -> list[str]:
     return argv + (["--env-id"] if exe == "env_id_node" else [])
 
 
-def node_args(exe: str, sc: scenarios.Scenario, batch: int, delay: int) -> list[str]:
+def node_args(exe: str, sc: scenarios.Scenario) -> list[str]:
     cfg = scenarios.config_dir() / f"{exe}.yaml"
     args = ["--ros-args", "--params-file", str(cfg)]
     if exe == "sim_node":
@@ -58,24 +91,29 @@ def node_args(exe: str, sc: scenarios.Scenario, batch: int, delay: int) -> list[
                  "-p", f"dt:={float(sc.values['dt'])!r}"]
     else:
         args += ["-p", f"scenario:={sc.source}", "-p", f"seed:={sc.seed}", "-p", "use_sim_time:=true"]
-        if exe == "controller_node":
-            args += ["-p", f"schedule_batch:={batch}", "-p", f"schedule_delay:={delay}"]
+        sched = sc.values["schedule"]  # the same schedule for controller, learner and env_id
+        for name, key in (("schedule_batch", "batch"), ("schedule_delay", "delay"), ("env_batch", "env_batch"),
+                          ("env_delay", "env_delay")):
+            args += ["-p", f"{name}:={int(sched[key])}"]
     return args
 
 
 def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = None, progress=print,
-              batch: int = 1, delay: int = 1, timeout: float = 3600.0) -> dict:
+              timeout: float = 3600.0, affinity: str = "auto") -> dict:
     """Run ``sc`` on the node graph; returns the run summary. Raises GraphError naming a failed node."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
 
-    from impedance_learning.qos import LATCHED_QOS
+    from rosgraph_msgs.msg import Clock
+
+    from impedance_learning.qos import CLOCK_QOS, LATCHED_QOS
 
     from .experiment import format_header, format_row
 
     nodes = list(NODES) if nodes is None else nodes
+    cpus = placement(nodes, affinity)
     lock = None
     domain = os.environ.get("ROS_DOMAIN_ID")
     if domain is None:
@@ -83,6 +121,10 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     env = ros_env(int(domain))
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE") if k in env})
     trials: list[dict] = []
+    trial_walls: list[float] = []
+    peak_rss: dict[str, float] = {}
+    planned = {ph.kind: ph.trials for ph in sc.phases}
+    planned.update({"crank_estimation": ph.estimation_trials for ph in sc.phases if ph.kind == "crank"})
     finished = threading.Event()
     wall0 = time.perf_counter()
     sup = Supervisor(out_dir / "logs")
@@ -93,20 +135,34 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     executor.add_node(probe)
     spin = threading.Thread(target=lambda: _spin(executor), daemon=True)
     codes: dict = {}
+    stepping0 = None
+    stepping_wall = None
     try:
         for name in nodes:
             exe = NODES[name]
-            sup.start(ProcessSpec(name, executable(exe) + node_args(exe, sc, batch, delay), env=env))
+            sup.start(ProcessSpec(name, executable(exe) + node_args(exe, sc), env=env, cpus=cpus[name]))
+
+        last = {"wall": None, "sim": 0.0}
 
         def on_trial(msg):
             m = json.loads(msg.data)
             if m.get("done"):
                 finished.set()
-            else:
-                trials.append(m)
-                progress(format_row(m))
+                return
+            now = time.perf_counter()
+            wall = now - (last["wall"] or stepping0 or now)
+            last["wall"] = now
+            trials.append(m)
+            trial_walls.append(wall)
+            rtf = (m["t_end"] - m["t_start"]) / wall if wall > 0 else float("nan")
+            total = planned.get(m["phase"])
+            progress(f"{format_row(m)} {m['trial']:>3}/{total if total else '-':<3} {rtf:5.2f}x")
+
+        def on_clock(msg):
+            last["sim"] = msg.clock.sec + 1e-9 * msg.clock.nanosec
 
         probe.create_subscription(String, "/controller/trials", on_trial, LATCHED_QOS)
+        probe.create_subscription(Clock, "/clock", on_clock, CLOCK_QOS)
         spin.start()
         progress(f"graph: ROS_DOMAIN_ID={domain}, nodes {', '.join(nodes)} (logs in {out_dir / 'logs'})")
         _wait_for_graph(probe, sup, nodes)
@@ -115,9 +171,20 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
             if not client.wait_for_service(timeout_sec=20.0):
                 raise GraphError("sim: ~/start service not available")
             client.call_async(Trigger.Request())
-        progress(format_header())
+        stepping0 = time.perf_counter()
+        progress(f"{format_header()}   k/N    rtf")
         end = time.monotonic() + timeout
+        next_status = time.monotonic() + STATUS_PERIOD_S
         while not finished.is_set():
+            for name in nodes:
+                rss = _peak_rss_mib(sup.pid(name))
+                if rss is not None:
+                    peak_rss[name] = max(peak_rss.get(name, 0.0), rss)
+            if time.monotonic() > next_status:  # a live line between trials (long crank trials)
+                elapsed = time.perf_counter() - stepping0
+                progress(f"  ... sim time {last['sim']:.1f} s after {elapsed:.0f} s wall "
+                         f"({last['sim'] / elapsed:.2f}x real time overall)")
+                next_status = time.monotonic() + STATUS_PERIOD_S
             dead = sup.poll()
             if dead:
                 name, rc = dead[0]
@@ -125,6 +192,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
             if time.monotonic() > end:
                 raise GraphError("timed out")
             finished.wait(0.2)
+        stepping_wall = time.perf_counter() - stepping0
     finally:
         codes = sup.stop()
         executor.shutdown(timeout_sec=1.0)
@@ -134,8 +202,11 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     wall = time.perf_counter() - wall0
     sim_time = max((t["t_end"] for t in trials), default=0.0)
     return {"mode": "graph", "nodes": nodes, "exit_codes": codes, "wall_time_s": wall, "sim_time_s": sim_time,
-            "real_time_factor": sim_time / wall if wall > 0 else None, "schedule": {"batch": batch, "delay": delay},
-            "trials": trials}
+            "stepping_wall_time_s": stepping_wall,
+            "real_time_factor": sim_time / stepping_wall if stepping_wall else None,
+            "schedule": dict(sc.values["schedule"]),
+            "cpus": {n: (list(c) if c else None) for n, c in cpus.items()},
+            "peak_rss_mib": peak_rss, "trial_wall_time_s": trial_walls, "trials": trials}
 
 
 def _spin(executor) -> None:

@@ -30,14 +30,18 @@ def default_out(name: str) -> Path:
 
 
 def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bool = False, graph: bool = False,
-                nodes: list[str] | None = None, batch: int = 1, delay: int = 1) -> int:
+                nodes: list[str] | None = None, schedule: dict | None = None, affinity: str = "auto") -> int:
+    """Run a scenario in-process or on the graph. ``schedule`` overrides entries of the scenario's schedule
+    block (batch, delay, env_batch, env_delay), for both runners alike."""
     sc = scenarios.load(scenario_name, seed)  # raises ConfigError before anything runs
-    if graph:
-        from impedance_learning.core.schedule import LearningSchedule
+    if schedule:
+        from .experiment import schedules
 
+        sc.values["schedule"] = dict(sc.values["schedule"], **schedule)
+        schedules(sc.values["schedule"])  # validates
+    if graph:
         from .graph import NODES
 
-        LearningSchedule(batch, delay)  # validates
         for n in nodes or []:
             if n not in NODES:
                 raise ConfigError("--nodes", f"unknown node {n!r} (known: {', '.join(NODES)})")
@@ -52,7 +56,7 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
         base: list = []
         cell = Cell(sc)
         cell.drive(baseline_program(cell.side), lambda done: base.append(done.metrics))
-        summary = run_graph(sc, out_dir, nodes, printer, batch, delay)
+        summary = run_graph(sc, out_dir, nodes, printer, affinity=affinity)
         summary["trials"] = base + summary["trials"]
         summary.update(scenario=sc.name, scenario_file=sc.source, seed=sc.seed)
     else:
@@ -63,6 +67,8 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
     summary["scenario_values"] = sc.values
     path = out_dir / "run.json"
     path.write_text(json.dumps(summary, indent=2, default=float) + "\n")
-    print(f"wrote {path} (sim {summary['sim_time_s']:.1f} s in {summary['wall_time_s']:.1f} s wall, "
+    stepping = summary.get("stepping_wall_time_s")
+    detail = f", {stepping:.1f} s of it stepping" if stepping else ""
+    print(f"wrote {path} (sim {summary['sim_time_s']:.1f} s in {summary['wall_time_s']:.1f} s wall{detail}, "
           f"{summary['real_time_factor']:.2f}x real time)", file=sys.stderr)
     return 0

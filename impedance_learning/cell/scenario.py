@@ -33,7 +33,7 @@ DEFAULTS: dict[str, Any] = {
     "networks": {"pv_output_gain": 100.0, "f_output_gain": 1.0, "ein_output_gain": 20.0,
                  "ein_crank_output_gain": 0.005, "hidden_gain": 1.0, "init_range": 0.01},
     "estimation": {"v0": 0.45, "v1": 0.15, "gamma": 0.7, "min_angle": 0.8, "max_push_time": 5.0},
-    "schedule": {"batch": 1, "delay": 1},
+    "schedule": {"batch": 10, "delay": 20, "env_batch": 1, "env_delay": 2},
     "onset_hold": 0.1,
     "contact_threshold": 0.05,
     "phases": [],

@@ -56,13 +56,28 @@ class ProcessSpec:
     """A process to run: ``argv`` is executed as is (no shell).
 
     ``env`` is the complete environment of the process (``None``: inherit the orchestrator's);
-    ``cwd`` its working directory (``None``: the orchestrator's).
+    ``cwd`` its working directory (``None``: the orchestrator's); ``cpus`` the CPUs it may run on
+    (``None``: the orchestrator's set), applied as soon as it is started, before it starts threads.
     """
 
     name: str
     argv: list[str]
     env: dict[str, str] | None = None
     cwd: str | None = None
+    cpus: tuple[int, ...] | None = None
+
+
+def set_affinity(pid: int, cpus) -> None:
+    """Restrict every thread of process ``pid`` to ``cpus`` (threads it starts later inherit it)."""
+    try:
+        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        tids = [pid]
+    for tid in tids:
+        try:
+            os.sched_setaffinity(tid, set(cpus))
+        except OSError:  # the thread or process is already gone
+            pass
 
 
 def describe_exit(returncode: int | None) -> str:
@@ -127,6 +142,8 @@ class Supervisor:
                 list(spec.argv), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                 env=spec.env, cwd=spec.cwd, start_new_session=True)
         self._procs[spec.name] = proc
+        if spec.cpus:
+            set_affinity(proc.pid, spec.cpus)
         return proc
 
     def returncode(self, name: str) -> int | None:

@@ -61,9 +61,15 @@ class EnvironmentLearner:
         self.ein, self.ein_crank = ein, ein_crank
         self.grasp: GraspModel | None = None
 
+    @staticmethod
+    def trains_on(s: Sample) -> bool:
+        """Whether :meth:`learn` can change a weight for this sample (contact with the surface or the crank):
+        the one rule by which the controller knows which batches of env_id's weights to wait for."""
+        return s.in_contact and s.mode in (Mode.CONTACT, Mode.CRANK)
+
     def learn(self, s: Sample) -> float:
         """One step; returns E_e at the learner's weights before the step (0 out of contact)."""
-        if not s.in_contact:
+        if not self.trains_on(s):
             return 0.0
         r = self.rates
         if s.mode is Mode.CONTACT:

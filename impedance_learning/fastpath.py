@@ -1,0 +1,183 @@
+"""The 1 kHz loop's subscriptions, served by one thread with a fixed wait set instead of the executor.
+
+rclpy's executors rebuild their wait set from every entity of the node (parameter services, QoS event
+handlers of every publisher and subscription, timers) on each wake-up, which costs a few hundred
+microseconds of Python per message on this machine, more than the whole step budget allows for a
+simulator <-> controller exchange at 1 kHz. A :class:`FastPath` takes the few subscriptions of the step
+loop out of the executor (their callback group never lets the executor run them) and waits on them in a
+thread of its own with one wait set built once, the way ``rclpy.wait_for_message`` does. Measured with
+``/tmp``-style ping-pong between two processes here: 240 us median round trip with the fixed wait set,
+540-850 us with ``SingleThreadedExecutor.spin_once`` (docs/method.md, "Speed").
+
+Everything else of the node (parameters, services, timers, ``/clock`` of ``use_sim_time``) stays with the
+ordinary executor in the main thread. Callbacks of both threads that touch the node's state take
+:attr:`FastPath.lock`. The subscriptions are ordinary rclpy subscriptions: the graph, ``ros2 topic info``
+and QoS matching see them as usual.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from contextlib import ExitStack
+from typing import Callable
+
+from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import InvalidHandle
+from rclpy.guard_condition import GuardCondition
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+# While the executor thread runs Python (a /clock callback, a service), the loop thread waits for the GIL
+# for up to this long; CPython's default of 5 ms would stall a 1 ms loop.
+SWITCH_INTERVAL_S = 0.0002
+IDLE_WAKE_NS = 50_000_000  # wake this often without messages, to notice a shutdown
+
+
+class _LoopOnly(CallbackGroup):
+    """A callback group the executor never runs: its entities belong to the FastPath thread."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+class FastPath:
+    """Subscriptions of the step loop, waited on and dispatched by a dedicated thread.
+
+    ``on_idle(now_ns) -> timeout_ns`` (optional) runs after every wake-up and returns how long the next
+    wait may last; the simulator's real-time mode uses it to step on its wall-clock deadlines.
+    """
+
+    def __init__(self, node, clock_poll_s: float = 0.0):
+        self.node = node
+        self.clock_poll_ns = int(clock_poll_s * 1e9)
+        self.group = _LoopOnly()
+        self.lock = threading.RLock()
+        self._subs: list = []
+        self._stop = False
+        self._thread: threading.Thread | None = None
+        self._wake = GuardCondition(None, None, context=node.context)
+        self.on_idle: Callable[[int], int] | None = None
+        self.errors = 0
+        self.adopt_clock = True
+        self._clock_sub = None
+
+    def create_subscription(self, msg_type, topic: str, callback, qos, raw: bool = False):
+        """A subscription of this loop; with ``raw`` the callback gets the CDR bytes (messages.py parses)."""
+        sub = self.node.create_subscription(msg_type, topic, callback, qos, callback_group=self.group, raw=raw)
+        self._subs.append(sub)
+        return sub
+
+    def start(self) -> None:
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        self._thread = threading.Thread(target=self._run, name=f"{self.node.get_name()}-loop", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop = True
+        try:
+            self._wake.trigger()
+        except Exception:  # the context is already gone: the thread notices on its next wake-up
+            pass
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+
+    def _run(self) -> None:
+        import os
+
+        profile_dir = os.environ.get("IMPEDANCE_PROFILE")
+        if not profile_dir:
+            return self._loop()
+        import cProfile
+
+        profiler = cProfile.Profile()
+        profiler.enable()
+        try:
+            self._loop()
+        finally:
+            profiler.disable()
+            os.makedirs(profile_dir, exist_ok=True)
+            profiler.dump_stats(os.path.join(profile_dir, f"{self.node.get_name()}-loop.prof"))
+
+    def _loop(self) -> None:
+        context = self.node.context
+        wait_set = None
+        subs: list = []
+        timeout_ns = IDLE_WAKE_NS
+        next_clock_ns = 0
+        while not self._stop and context.ok():
+            try:
+                if self.adopt_clock and self._adopt_clock():
+                    wait_set = None
+                if wait_set is None:
+                    self._subs = [s for s in self._subs if _valid(s)]
+                    if self._clock_sub is not None and not _valid(self._clock_sub):
+                        self._clock_sub = None
+                    subs = list(self._subs)
+                    wait_set = _rclpy.WaitSet(len(subs), 1, 0, 0, 0, 0, context.handle)
+                clock = self._clock_sub
+                if clock is not None:  # /clock is polled, not waited on (see the class docstring)
+                    now = time.monotonic_ns()
+                    if now >= next_clock_ns:
+                        self._take(clock)
+                        next_clock_ns = now + self.clock_poll_ns
+                    if self.clock_poll_ns:  # else: on every wake-up, which the loop's own topics cause
+                        timeout_ns = min(timeout_ns, max(0, next_clock_ns - now))
+                with ExitStack() as held:  # handles stay valid under the wait (see executor.py)
+                    for sub in subs:
+                        held.enter_context(sub.handle)
+                    held.enter_context(self._wake.handle)
+                    wait_set.clear_entities()
+                    for sub in subs:
+                        wait_set.add_subscription(sub.handle)
+                    wait_set.add_guard_condition(self._wake.handle)
+                    wait_set.wait(timeout_ns)
+                    ready = wait_set.get_ready_entities("subscription")
+                    for sub in subs:
+                        if sub.handle.pointer in ready:
+                            self._take(sub)
+                timeout_ns = IDLE_WAKE_NS
+                if self.on_idle is not None:
+                    with self.lock:
+                        timeout_ns = self.on_idle(time.monotonic_ns())
+            except InvalidHandle:  # a subscription was destroyed (use_sim_time switched off): rebuild
+                wait_set = None
+            except Exception as exc:  # noqa: BLE001 - shutdown races end the loop; anything else is logged
+                if self._stop or not context.ok():
+                    return
+                self.errors += 1
+                self.node.get_logger().error(f"step loop: {type(exc).__name__}: {exc}", throttle_duration_sec=1.0)
+
+    def _take(self, sub) -> None:
+        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+        if taken is not None:
+            with self.lock:
+                sub.callback(taken[0])
+
+    def _adopt_clock(self) -> bool:
+        """Move the node's /clock subscription (rclpy's TimeSource, present with use_sim_time) into this
+        loop; True if the set of subscriptions changed. Every message arriving on the loop's topics is then
+        handled by one thread, and the executor thread stays idle (no GIL hand-over per /clock message)."""
+        time_source = getattr(self.node, "_time_source", None)
+        sub = getattr(time_source, "_clock_sub", None)
+        if sub is None or sub is self._clock_sub:
+            return False
+        self._clock_sub = sub
+        sub.callback_group = self.group
+        self.group.add_entity(sub)
+        self.node._wake_executor()  # the executor drops it from its wait set
+        return True
+
+
+def _valid(sub) -> bool:
+    try:
+        sub.handle.pointer
+        return True
+    except InvalidHandle:
+        return False
