@@ -31,6 +31,7 @@ from impedance_learning.cell.experiment import Cell
 from impedance_learning.cell.program import Command, GraspCreated, Measured, SetEnvironment, TrialDone, scenario_program
 from impedance_learning.core.errors import ImpedanceError, InputError
 from impedance_learning.core.learner import EnvironmentLearner
+from impedance_learning.diagnostics import Diagnostics
 from impedance_learning.fastpath import FastPath
 from impedance_learning.params import SCHEDULE_PARAMS, Param, apply_schedule, declare_all, run_node
 from impedance_learning.qos import LATCHED_QOS, STATE_QOS, STREAM_QOS
@@ -41,6 +42,7 @@ PARAMS = [
     Param("publish_period", 10, "publish reference, virtual reference and impedance every this many steps",
           range=(1, 10000)),
     Param("sim_node", "/sim", "name of the simulator node (its 'environment' parameter is set)", read_only=True),
+    Param("diagnostics_period", 1.0, "wall-clock period of /diagnostics [s]", range=(0.05, 60.0)),
 ] + SCHEDULE_PARAMS
 LEARNER_NETS = ("pcn", "vcn", "fcn")
 ENV_NETS = ("ein", "ein_crank", "grasp")
@@ -74,9 +76,10 @@ class ControllerNode(Node):
         self._waiting: tuple | None = None  # (k, Measured) while a request or weights are outstanding
         self._batch: list = []
         self._flags: list[bool] = []
-        self.counters = {"rejected_states": 0, "rejected_weights": 0, "steps": 0, "weight_waits": 0,
+        self.counters = {"rejected_states": 0, "rejected_weights": 0, "steps": 0, "repeated_states": 0, "weight_waits": 0,
                          "weight_wait_s": 0.0}
         self._wait_start = 0.0
+        self._answer_ns = 0
         self.done = False
 
         self.pub_cmd = self.create_publisher(JointState, "joint_commands", STATE_QOS)
@@ -95,7 +98,17 @@ class ControllerNode(Node):
         self.loop.create_subscription(Float64MultiArray, "env_id/weights", lambda m: self.on_weights("env_id", m),
                                       STREAM_QOS, raw=True)
         self.sim_params = self.create_client(SetParameters, f"{p['sim_node']}/set_parameters")
+        self.diagnostics = Diagnostics(self, "controller: impedance law", p["diagnostics_period"],
+                                       self.diagnostic_values, warn_on=("rejected_states", "rejected_weights"),
+                                       rates=("steps",), lock=self.loop.lock)
         self.loop.start()
+
+    def diagnostic_values(self) -> dict:
+        r = self.cell.rates
+        return dict(self.counters, weight_wait_s=round(self.counters["weight_wait_s"], 3),
+                    learner_version=self.versions["learner"], env_id_version=self.versions["env_id"],
+                    eta_d_max=self.cell.ccfg.eta_d_max, eta_d_max_crank=self.cell.side.eta_d_max_crank, p=r.p,
+                    done=self.done)
 
     def destroy_node(self):
         self.loop.stop()
@@ -107,6 +120,7 @@ class ControllerNode(Node):
             ns, q, qdot, _ = messages.joint_state_from_wire(self.wire, data)
         except InputError as exc:
             self.counters["rejected_states"] += 1
+            self.diagnostics.last_reason = f"/joint_states: {exc}"
             self.get_logger().warning(f"dropped /joint_states: {exc}", throttle_duration_sec=1.0)
             return
         self._js[ns] = (q, qdot)
@@ -117,6 +131,7 @@ class ControllerNode(Node):
             ns, F = messages.wrench_from_wire(data)
         except InputError as exc:
             self.counters["rejected_states"] += 1
+            self.diagnostics.last_reason = f"/ft_sensor/wrench: {exc}"
             self.get_logger().warning(f"dropped /ft_sensor/wrench: {exc}", throttle_duration_sec=1.0)
             return
         self._wrench[ns] = F
@@ -126,7 +141,9 @@ class ControllerNode(Node):
         try:
             version, nets = messages.weights_bundle_from_wire(data)
         except InputError as exc:
-            self.get_logger().error(f"dropped {source}/weights: {exc}")
+            self.counters["rejected_weights"] += 1
+            self.diagnostics.last_reason = f"/{source}/weights: {exc}"
+            self.get_logger().error(f"dropped {source}/weights: {exc}", throttle_duration_sec=1.0)
             return
         for name, params in nets.items():
             if name in self.received:
@@ -150,7 +167,13 @@ class ControllerNode(Node):
             del self._js[old]
         for old in [t for t in self._wrench if t < ns]:
             del self._wrench[old]
-        self.step(ns // self.dt_ns, Measured(q, qdot, F))
+        # k counts the states answered: the stamp's step in lockstep; in real time the simulator may have
+        # stepped more often (holding a command), and the program, schedule and samples go by k
+        if ns <= self._answer_ns and self.counters["steps"]:  # a state answered already (re-published)
+            self.counters["repeated_states"] += 1
+            return
+        self._answer_ns = ns
+        self.step(self.counters["steps"], Measured(q, qdot, F))
 
     def apply_weights(self, k: int) -> bool:
         """Use the weights of the version due at step k; False if they have not arrived yet."""
@@ -202,9 +225,10 @@ class ControllerNode(Node):
             self.finish()
             return
         except ImpedanceError as exc:
+            self.diagnostics.error = f"step {k} failed: {exc}"
             self.get_logger().error(f"step {k} failed: {exc}")
             return
-        ns = k * self.dt_ns
+        ns = self._answer_ns  # the command answers the state it was computed from
         self.pub_cmd.publish(self.wire.encode(ns, (), (), event.tau))
         self.counters["steps"] += 1
         s = event.sample

@@ -23,6 +23,7 @@ from impedance_learning.qos import STREAM_QOS
 from impedance_learning.core.controller import Mode
 from impedance_learning.core.crank import GraspModel
 from impedance_learning.core.learner import EnvironmentLearner
+from impedance_learning.diagnostics import Diagnostics
 from impedance_learning.core.errors import InputError
 from impedance_learning.fastpath import FastPath
 from impedance_learning.params import SCHEDULE_PARAMS, Param, apply_schedule, declare_all, run_node
@@ -34,6 +35,7 @@ PARAMS = [
           read_only=True),
     Param("seed", -1, "random seed of the networks; -1: the scenario's (must match the controller's)",
           read_only=True, range=(-1, 2**31 - 1)),
+    Param("diagnostics_period", 1.0, "wall-clock period of /diagnostics [s]", range=(0.05, 60.0)),
 ] + SCHEDULE_PARAMS
 
 
@@ -57,12 +59,25 @@ class LearningNode(Node):
         self.next_step = 0  # the step of the next sample expected
         self._trained = False  # env_id: the current batch has a sample it trains on
         self.rejected = 0
+        self.samples = 0
+        self.learned = 0
         self.pub = self.create_publisher(Float64MultiArray, f"{role}/weights", STREAM_QOS)
         self.pub_ee = self.create_publisher(Float64, "env_id/identification_error", 10) if role == "env_id" else None
         # samples and /clock are handled by a thread with a fixed wait set (fastpath.py)
         self.loop = FastPath(self, clock_poll_s=CLOCK_POLL_S)
         self.loop.create_subscription(Float64MultiArray, "controller/samples", self.on_samples, STREAM_QOS, raw=True)
+        title = "learner: PCN, VCN, FCN" if role == "learner" else "env_id: EIN, grasp"
+        self.diagnostics = Diagnostics(self, title, p["diagnostics_period"], self.diagnostic_values,
+                                       warn_on=("rejected_samples",), rates=("samples",), lock=self.loop.lock)
         self.loop.start()
+
+    def diagnostic_values(self) -> dict:
+        r = self.cell.rates
+        rates = ({"eta_p": r.eta_p, "eta_v": r.eta_v, "eta_f_max": r.eta_f_max, "eta_f_max_crank": r.eta_f_max_crank}
+                 if self.role == "learner" else
+                 {"eta_e": r.eta_e, "eta_e_crank": r.eta_e_crank, "eta_kc": r.eta_kc, "eta_bc": r.eta_bc})
+        return dict(samples=self.samples, learned=self.learned, rejected_samples=self.rejected,
+                    weights_version=self.version, next_step=self.next_step, **rates)
 
     def destroy_node(self):
         self.loop.stop()
@@ -73,7 +88,8 @@ class LearningNode(Node):
             first, samples = messages.samples_from_wire(data)
         except InputError as exc:
             self.rejected += 1
-            self.get_logger().error(f"dropped samples: {exc}")
+            self.diagnostics.last_reason = f"/controller/samples: {exc}"
+            self.get_logger().error(f"dropped samples: {exc}", throttle_duration_sec=1.0)
             return
         if first != self.next_step:
             self.get_logger().error(f"samples from step {first} arrived, expected {self.next_step}: out of order")
@@ -81,6 +97,8 @@ class LearningNode(Node):
         E_e = None
         for i, (s, learn) in enumerate(samples):
             k = first + i  # the step of this sample
+            self.samples += 1
+            self.learned += int(learn)
             if self.role == "env_id" and learn and EnvironmentLearner.trains_on(s):
                 self._trained = True
             if learn:

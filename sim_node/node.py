@@ -15,7 +15,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -24,6 +23,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from impedance_learning import messages
+from impedance_learning.diagnostics import Diagnostics
 from impedance_learning.fastpath import IDLE_WAKE_NS as IDLE_WAIT_NS
 from impedance_learning.fastpath import FastPath
 from impedance_learning.core.arm_model import ArmModel
@@ -77,9 +77,10 @@ class SimNode(Node):
         self.timeout_ns = int(p["command_timeout"] * 1e9)
         self.damping = p["safe_stop_damping"]
         self.counters = {"steps": 0, "rejected_commands": 0, "stale_commands": 0, "republished_states": 0,
-                         "deadline_misses": 0, "safe_stop_steps": 0}
+                         "deadline_misses": 0, "safe_stop_steps": 0,
+                         "held_commands": 0}
+        self._tau_step = -1
         self.safe_stopped = False
-        self.last_reason = ""
         self.running = p["autostart"]
         self._tau = np.zeros(arm.n_joints)
         self._tau_wall = time.monotonic()
@@ -91,13 +92,14 @@ class SimNode(Node):
         self.pub_js = self.create_publisher(JointState, "joint_states", STATE_QOS)
         self.pub_wrench = self.create_publisher(WrenchStamped, "ft_sensor/wrench", STATE_QOS)
         self.pub_pose = self.create_publisher(PoseStamped, "ee_pose", STATE_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.wire = messages.JointStateWire(self.names)  # /joint_states and /joint_commands as CDR bytes
         self.loop.create_subscription(JointState, "joint_commands", self.on_command, STATE_QOS, raw=True)
         self.create_service(Trigger, "~/start", self.on_start)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.add_on_set_parameters_callback(self.on_parameters)
-        self.create_timer(p["diagnostics_period"], self.publish_diagnostics)
+        self.diagnostics = Diagnostics(self, "sim: physics", p["diagnostics_period"], self.diagnostic_values,
+                                       warn_on=("rejected_commands", "deadline_misses", "safe_stop_steps"),
+                                       rates=("steps",), lock=self.loop.lock)
         if self.lockstep:
             self.create_timer(p["republish_period"], self.republish_if_idle)
         else:
@@ -146,7 +148,7 @@ class SimNode(Node):
                 return
             self.advance(tau)
         else:
-            self._tau, self._tau_wall = tau, time.monotonic()
+            self._tau, self._tau_wall, self._tau_step = tau, time.monotonic(), ns // self.dt_ns
 
     def advance(self, tau: np.ndarray) -> None:
         try:
@@ -174,11 +176,16 @@ class SimNode(Node):
             if not self.safe_stopped:
                 self.get_logger().error("no command for command_timeout: safe stop (zero torque, joint damping)")
             self.safe_stopped = True
+            self.diagnostics.error = "safe stop: no command within command_timeout"
             self.counters["safe_stop_steps"] += 1
             tau = -self.damping * self.sim.qdot  # safe stop: zero torque plus joint damping
         else:
+            if self.safe_stopped:
+                self.diagnostics.error = ""
             self.safe_stopped = False
             tau = self._tau
+            if self._tau_step != self.sim.steps:  # no command answered this state yet: the last one is held
+                self.counters["held_commands"] += 1
         self.advance(tau)
         return max(0, self._deadline_ns - time.monotonic_ns())
 
@@ -190,7 +197,7 @@ class SimNode(Node):
 
     def reject(self, reason: str) -> None:
         self.counters["rejected_commands"] += 1
-        self.last_reason = reason
+        self.diagnostics.last_reason = reason
         self.get_logger().warning(f"dropped /joint_commands: {reason}", throttle_duration_sec=1.0)
 
     # -- services and parameters ---------------------------------------------------------------------
@@ -222,21 +229,9 @@ class SimNode(Node):
                 self.get_logger().info(f"environment set to {prm.value}")
         return SetParametersResult(successful=True)
 
-    def publish_diagnostics(self) -> None:
-        with self.loop.lock:
-            self._publish_diagnostics()
-
-    def _publish_diagnostics(self) -> None:
-        status = DiagnosticStatus(name="sim: physics", hardware_id="impedance_learning")
-        bad = self.counters["rejected_commands"] + self.counters["deadline_misses"]
-        status.level = DiagnosticStatus.WARN if bad else DiagnosticStatus.OK
-        status.message = self.last_reason or "ok"
-        values = dict(self.counters, sim_time_s=self.stamp_ns * 1e-9, torque_saturations=self.sim.saturations,
-                      environment=self.sim.kind.value, mode="lockstep" if self.lockstep else "realtime")
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = messages.time_msg(self.stamp_ns)
-        self.pub_diag.publish(msg)
+    def diagnostic_values(self) -> dict:
+        return dict(self.counters, sim_time_s=self.stamp_ns * 1e-9, torque_saturations=self.sim.saturations,
+                    environment=self.sim.kind.value, mode="lockstep" if self.lockstep else "realtime")
 
 
 def _package_config() -> Path:

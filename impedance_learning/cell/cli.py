@@ -27,6 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="learner: steps from a batch's last sample to the use of its weights, D")
     run.add_argument("--env-batch", type=int, default=None, help="env_id (EINs, grasp): steps per batch, N_e")
     run.add_argument("--env-delay", type=int, default=None, help="env_id: delay of its weights, D_e")
+    run.add_argument("--realtime", action="store_true",
+                     help="graph: the simulator steps at wall-clock pace (default: lockstep)")
     run.add_argument("--affinity", default="auto", choices=("auto", "none"),
                      help="graph: auto (default) runs sim and controller on one CPU and the learners on the "
                           "others; none leaves placement to the OS")
@@ -45,7 +47,8 @@ def main(argv: list[str] | None = None) -> int:
             schedule = {k: v for k, v in (("batch", args.batch), ("delay", args.delay), ("env_batch", args.env_batch),
                                           ("env_delay", args.env_delay)) if v is not None}
             return run_command(args.scenario, args.out, args.seed, quiet=args.quiet, graph=not args.in_process,
-                               nodes=nodes, schedule=schedule, affinity=args.affinity)
+                               nodes=nodes, schedule=schedule, affinity=args.affinity,
+                               realtime=args.realtime)
         except (ConfigError, ModelError) as exc:
             print(f"impedance_cell run: bad scenario or configuration: {exc}", file=sys.stderr)
             return 2

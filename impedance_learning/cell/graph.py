@@ -77,7 +77,7 @@ def executable(exe: str) -> list[str]:
     return argv + (["--env-id"] if exe == "env_id_node" else [])
 
 
-def node_args(exe: str, sc: scenarios.Scenario) -> list[str]:
+def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep") -> list[str]:
     cfg = scenarios.config_dir() / f"{exe}.yaml"
     args = ["--ros-args", "--params-file", str(cfg)]
     if exe == "sim_node":
@@ -86,7 +86,7 @@ def node_args(exe: str, sc: scenarios.Scenario) -> list[str]:
 
         x0 = [c["center"][0] + c["radius"] * math.cos(c["start_angle"]),
               c["center"][1] + c["radius"] * math.sin(c["start_angle"])]
-        args += ["-p", "autostart:=false", "-p", f"initial_end_point:=[{x0[0]!r}, {x0[1]!r}]",
+        args += ["-p", f"mode:={mode}", "-p", "autostart:=false", "-p", f"initial_end_point:=[{x0[0]!r}, {x0[1]!r}]",
                  "-p", f"initial_positions:={list(map(float, sc.values['q_guess']))!r}",
                  "-p", f"dt:={float(sc.values['dt'])!r}"]
     else:
@@ -99,13 +99,14 @@ def node_args(exe: str, sc: scenarios.Scenario) -> list[str]:
 
 
 def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = None, progress=print,
-              timeout: float = 3600.0, affinity: str = "auto") -> dict:
+              timeout: float = 3600.0, affinity: str = "auto", mode: str = "lockstep") -> dict:
     """Run ``sc`` on the node graph; returns the run summary. Raises GraphError naming a failed node."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
 
+    from diagnostic_msgs.msg import DiagnosticArray
     from rosgraph_msgs.msg import Clock
 
     from impedance_learning.qos import CLOCK_QOS, LATCHED_QOS
@@ -122,6 +123,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE") if k in env})
     trials: list[dict] = []
     trial_walls: list[float] = []
+    diagnostics: dict[str, dict] = {}  # the last status of each node
     peak_rss: dict[str, float] = {}
     planned = {ph.kind: ph.trials for ph in sc.phases}
     planned.update({"crank_estimation": ph.estimation_trials for ph in sc.phases if ph.kind == "crank"})
@@ -140,7 +142,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     try:
         for name in nodes:
             exe = NODES[name]
-            sup.start(ProcessSpec(name, executable(exe) + node_args(exe, sc), env=env, cpus=cpus[name]))
+            sup.start(ProcessSpec(name, executable(exe) + node_args(exe, sc, mode), env=env, cpus=cpus[name]))
 
         last = {"wall": None, "sim": 0.0}
 
@@ -163,6 +165,14 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
 
         probe.create_subscription(String, "/controller/trials", on_trial, LATCHED_QOS)
         probe.create_subscription(Clock, "/clock", on_clock, CLOCK_QOS)
+
+        def on_diagnostics(msg):
+            for st in msg.status:
+                diagnostics[st.name] = {"level": int.from_bytes(st.level, "little") if isinstance(st.level, bytes)
+                                        else int(st.level), "message": st.message,
+                                        "values": {kv.key: kv.value for kv in st.values}}
+
+        probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
         spin.start()
         progress(f"graph: ROS_DOMAIN_ID={domain}, nodes {', '.join(nodes)} (logs in {out_dir / 'logs'})")
         _wait_for_graph(probe, sup, nodes)
@@ -201,12 +211,13 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
         release_domain(lock)
     wall = time.perf_counter() - wall0
     sim_time = max((t["t_end"] for t in trials), default=0.0)
-    return {"mode": "graph", "nodes": nodes, "exit_codes": codes, "wall_time_s": wall, "sim_time_s": sim_time,
+    return {"nodes": nodes, "exit_codes": codes, "wall_time_s": wall, "sim_time_s": sim_time,
             "stepping_wall_time_s": stepping_wall,
             "real_time_factor": sim_time / stepping_wall if stepping_wall else None,
             "schedule": dict(sc.values["schedule"]),
             "cpus": {n: (list(c) if c else None) for n, c in cpus.items()},
-            "peak_rss_mib": peak_rss, "trial_wall_time_s": trial_walls, "trials": trials}
+            "peak_rss_mib": peak_rss, "trial_wall_time_s": trial_walls, "mode": "graph" if mode == "lockstep" else "graph-realtime",
+            "diagnostics": diagnostics, "trials": trials}
 
 
 def _spin(executor) -> None:
