@@ -11,10 +11,13 @@ versioned by the number of batches learned: ``/learner/weights`` (PCN, VCN, FCN)
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import numpy as np
 from rclpy.node import Node
+from geometry_msgs.msg import WrenchStamped
 from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import Trigger
 
 from impedance_learning import messages
 from impedance_learning.cell import scenario as scenarios
@@ -24,7 +27,7 @@ from impedance_learning.core.controller import Mode
 from impedance_learning.core.crank import GraspModel
 from impedance_learning.core.learner import EnvironmentLearner
 from impedance_learning.diagnostics import Diagnostics
-from impedance_learning.core.errors import InputError
+from impedance_learning.core.errors import CheckpointError, InputError
 from impedance_learning.fastpath import FastPath
 from impedance_learning.params import SCHEDULE_PARAMS, Param, apply_schedule, declare_all, run_node
 
@@ -36,6 +39,9 @@ PARAMS = [
     Param("seed", -1, "random seed of the networks; -1: the scenario's (must match the controller's)",
           read_only=True, range=(-1, 2**31 - 1)),
     Param("diagnostics_period", 1.0, "wall-clock period of /diagnostics [s]", range=(0.05, 60.0)),
+    Param("publish_period", 10, "env_id: publish F_c-hat of every this many steps in contact", range=(1, 10000)),
+    Param("checkpoint_dir", "checkpoints", "directory of ~/save_checkpoint and ~/load_checkpoint "
+          "(<dir>/<node>_<network>.npz)"),
 ] + SCHEDULE_PARAMS
 
 
@@ -63,13 +69,52 @@ class LearningNode(Node):
         self.learned = 0
         self.pub = self.create_publisher(Float64MultiArray, f"{role}/weights", STREAM_QOS)
         self.pub_ee = self.create_publisher(Float64, "env_id/identification_error", 10) if role == "env_id" else None
+        self.pub_force = (self.create_publisher(WrenchStamped, "env_id/force_estimate", 10) if role == "env_id"
+                          else None)
+        self.dt_ns = int(round(cell.dt * 1e9))
+        self.publish_period = p["publish_period"]
         # samples and /clock are handled by a thread with a fixed wait set (fastpath.py)
         self.loop = FastPath(self, clock_poll_s=CLOCK_POLL_S)
         self.loop.create_subscription(Float64MultiArray, "controller/samples", self.on_samples, STREAM_QOS, raw=True)
         title = "learner: PCN, VCN, FCN" if role == "learner" else "env_id: EIN, grasp"
         self.diagnostics = Diagnostics(self, title, p["diagnostics_period"], self.diagnostic_values,
                                        warn_on=("rejected_samples",), rates=("samples",), lock=self.loop.lock)
+        self.checkpoint_dir = Path(p["checkpoint_dir"])
+        self.create_service(Trigger, "~/save_checkpoint", self.on_save)
+        self.create_service(Trigger, "~/load_checkpoint", self.on_load)
         self.loop.start()
+
+    # -- checkpoints (std_srvs/Trigger) ---------------------------------------------------------------
+    def _paths(self) -> dict:
+        return {name: self.checkpoint_dir / f"{self.role}_{name}.npz" for name in self.nets}
+
+    def on_save(self, request, response):
+        """Write the networks this node trains, as they are now."""
+        try:
+            self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+            with self.loop.lock:
+                for name, path in self._paths().items():
+                    self.nets[name].save(path)
+        except OSError as exc:
+            response.success, response.message = False, f"cannot write {self.checkpoint_dir}: {exc}"
+            return response
+        response.success = True
+        response.message = f"saved {', '.join(self.nets)} to {self.checkpoint_dir} at version {self.version}"
+        return response
+
+    def on_load(self, request, response):
+        """Replace the networks this node trains by the checkpoint's; they reach the controller with the
+        next weights this node publishes (lockstep runs that load a checkpoint are not comparable with
+        in-process runs)."""
+        try:
+            with self.loop.lock:
+                for name, path in self._paths().items():
+                    self.nets[name].load(path)
+        except (CheckpointError, InputError) as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        response.success, response.message = True, f"loaded {', '.join(self.nets)} from {self.checkpoint_dir}"
+        return response
 
     def diagnostic_values(self) -> dict:
         r = self.cell.rates
@@ -110,6 +155,8 @@ class LearningNode(Node):
                         self.grasp = GraspModel(np.diag(cfg.K_model), np.diag(cfg.B_model))
                         self.cell.env_learner.grasp = self.grasp
                     E_e = self.cell.env_learner.learn(s)
+                    if k % self.publish_period == 0 and self.cell.env_learner.trains_on(s):
+                        self.pub_force.publish(messages.wrench_msg(k * self.dt_ns, self.cell.env_learner.F_hat))
             if self.schedule.ends_batch(k):
                 if self.role == "learner" or self._trained:  # env_id: only batches that changed something
                     self.publish_weights((k + 1) // self.schedule.batch)

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Reproduce the paper's experiment: set up .venv, then run the whole cell in
-# one process; results go to runs/paper. Extra arguments go to `impedance_cell run`.
+# Reproduce the paper's experiment: set up .venv, then run the cell on the node
+# graph (four processes, lockstep); results go to runs/paper. Extra arguments go
+# to `impedance_cell run` (--in-process: the same computation in one process).
 set -euo pipefail
 
 repo=$(cd -- "$(dirname -- "${BASH_SOURCE[0]}")/.." && pwd -P)
@@ -9,4 +10,4 @@ scripts/setup_venv.sh
 
 # The venv is the one ament prefix: its ROS packages and this one.
 export AMENT_PREFIX_PATH="$repo/.venv"
-exec .venv/bin/impedance_cell run --in-process --scenario paper --out runs/paper "$@"
+exec .venv/bin/impedance_cell run --scenario paper --out runs/paper "$@"

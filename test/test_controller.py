@@ -12,7 +12,7 @@ from impedance_learning.core.trajectory import LineTrajectory
 
 @pytest.fixture()
 def cell():
-    return Cell(sc.load("smoke"))
+    return Cell(sc.load("smoke"), share=True)  # controller and learner on the same networks
 
 
 def test_command_rejects_non_finite_state(cell):

@@ -70,7 +70,10 @@ def test_ein_step_on_a_copy_equals_step_on_the_original():
     twin = ein(init=0.3)
     F_c, X = np.array([0.0, 4.0]), np.array([-0.05, -0.092])
     _, x_in, F_cm = m.estimate(F_c, X, np.zeros(2), np.zeros(2))
-    assert surface_ein_step(twin, x_in.copy(), F_cm, F_c, 1e-3) == surface_ein_step(m.ein, x_in, F_cm, F_c, 1e-3)
+    (E_twin, F_twin), (E, F) = surface_ein_step(twin, x_in.copy(), F_cm, F_c, 1e-3), surface_ein_step(
+        m.ein, x_in, F_cm, F_c, 1e-3)
+    assert E_twin == E and np.array_equal(F_twin, F)
+    assert np.array_equal(F, m.estimate(F_c, X, np.zeros(2), np.zeros(2))[0]) is False  # the step changed it
     assert np.array_equal(twin.params, m.ein.params)
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 from rcl_interfaces.srv import GetParameters, ListParameters
+from std_srvs.srv import Trigger
 
 from graph_probe import Probe
 from impedance_learning.cell import scenario as sc
@@ -29,6 +30,7 @@ TOPICS = {
     "/learner/weights": "std_msgs/msg/Float64MultiArray",
     "/env_id/weights": "std_msgs/msg/Float64MultiArray",
     "/env_id/identification_error": "std_msgs/msg/Float64",
+    "/env_id/force_estimate": "geometry_msgs/msg/WrenchStamped",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
 
@@ -38,9 +40,12 @@ def idle_graph(tmp_path_factory):
     """The four nodes started as ros2 run would start them, with the simulator not yet started."""
     s = sc.load("smoke")
     sup = Supervisor(tmp_path_factory.mktemp("graph_logs"))
+    checkpoints = tmp_path_factory.mktemp("checkpoints")
     for name, exe in NODES.items():
-        sup.start(ProcessSpec(name, executable(exe) + node_args(exe, s), env=dict(os.environ)))
+        extra = ["-p", f"checkpoint_dir:={checkpoints}"] if name in ("learner", "env_id") else []
+        sup.start(ProcessSpec(name, executable(exe) + node_args(exe, s) + extra, env=dict(os.environ)))
     probe = Probe("graph_probe")
+    probe.checkpoints = checkpoints
     yield sup, probe
     probe.close()
     sup.stop()
@@ -76,6 +81,10 @@ def test_services_are_listed_with_types(idle_graph):
     assert probe.wait_for(lambda: {"/sim/start", "/sim/reset", "/controller/get_parameters"} <= set(services()),
                           timeout=30)
     assert services()["/sim/start"] == "std_srvs/srv/Trigger"
+    assert probe.wait_for(lambda: "/env_id/load_checkpoint" in services(), timeout=30)
+    for node in ("learner", "env_id"):
+        for srv in ("save_checkpoint", "load_checkpoint"):
+            assert services()[f"/{node}/{srv}"] == "std_srvs/srv/Trigger"
     for node in ("sim", "controller", "learner", "env_id"):
         assert services()[f"/{node}/list_parameters"] == "rcl_interfaces/srv/ListParameters"
 
@@ -100,6 +109,26 @@ def test_parameters_through_parameter_services(idle_graph, node, name, field, va
     assert probe.wait_for(fut.done, timeout=10)
     got = getattr(fut.result().values[0], field)
     assert got == value if value is not None else got.endswith("smoke.yaml")
+
+
+def call_trigger(probe, service):
+    client = probe.node.create_client(Trigger, service)
+    assert client.wait_for_service(timeout_sec=20), service
+    fut = client.call_async(Trigger.Request())
+    assert probe.wait_for(fut.done, timeout=10), service
+    return fut.result()
+
+
+@pytest.mark.parametrize("node, nets", [("learner", ("pcn", "vcn", "fcn")), ("env_id", ("ein", "ein_crank"))])
+def test_checkpoint_save_and_load_services(idle_graph, node, nets):
+    """~/save_checkpoint writes the node's networks; ~/load_checkpoint reads them back; a missing file fails."""
+    _, probe = idle_graph
+    assert call_trigger(probe, f"/{node}/load_checkpoint").success is False  # nothing saved yet
+    saved = call_trigger(probe, f"/{node}/save_checkpoint")
+    assert saved.success, saved.message
+    assert sorted(p.name for p in probe.checkpoints.glob(f"{node}_*.npz")) == sorted(f"{node}_{n}.npz" for n in nets)
+    loaded = call_trigger(probe, f"/{node}/load_checkpoint")
+    assert loaded.success, loaded.message
 
 
 def test_sigint_stops_every_node_cleanly(idle_graph):
@@ -168,3 +197,12 @@ def test_graph_run_reports_speed_and_memory(graph_run):
     assert len(graph_run["trial_wall_time_s"]) == len(graph_run["trials"]) - 1  # before_learning: in-process
     assert set(graph_run["peak_rss_mib"]) == set(NODES)
     assert all(50.0 < v < 1500.0 for v in graph_run["peak_rss_mib"].values()), graph_run["peak_rss_mib"]
+
+
+def test_graph_run_collects_every_nodes_diagnostics(graph_run):
+    """Every node publishes a /diagnostics status; in a clean lockstep run each is OK (level 0)."""
+    diag = graph_run["diagnostics"]
+    assert {"sim: physics", "controller: impedance law", "learner: PCN, VCN, FCN", "env_id: EIN, grasp"} <= set(diag)
+    assert {name: d["level"] for name, d in diag.items()} == {name: 0 for name in diag}, diag
+    assert int(diag["sim: physics"]["values"]["rejected_commands"]) == 0
+    assert int(diag["controller: impedance law"]["values"]["steps"]) > 1000

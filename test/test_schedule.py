@@ -60,6 +60,7 @@ def test_copies_on_an_immediate_schedule_equal_shared_networks():
     """With N = D = 1, controller copies synced every step give exactly the shared-network metrics: the
     learners recompute everything at their own weights."""
     s = sc.load("smoke")
+    s.values["schedule"] = {"batch": 1, "delay": 1, "env_batch": 1, "env_delay": 1}
     shared = run_scenario(s, progress=lambda line: None, share=True)["trials"]
     copies = run_scenario(s, progress=lambda line: None, share=False)["trials"]
     assert shared == copies

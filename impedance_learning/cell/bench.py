@@ -1,4 +1,5 @@
-"""``impedance_cell bench``: steps per second of the full contact-learning loop, in one process.
+"""``impedance_cell bench``: steps per second of the full contact-learning loop, in one process; with
+``--graph`` also the raw rclpy round trip and the node graph's real-time factor and memory.
 
 The loop measured is the one of the contact phase: simulator (surface environment), impedance law with
 PCN/VCN/FCN forward passes, F_c-hat (linear model + EIN), and learning of FCN and EIN and the virtual
@@ -58,7 +59,33 @@ def sliding_contact_rate(scenario_name: str = "contact", seconds: float = 4.0, r
             "best_steps_per_s": rates[-1]}
 
 
-def main(repeats: int = 3) -> int:
+def graph_rate(scenario_name: str = "bench", runs: int = 1) -> list[dict]:
+    """Lockstep graph runs of the ``bench`` scenario (a free-motion trial, two contact trials with every node
+    learning): per-trial real-time factors, overall factor and each node's peak RSS."""
+    import tempfile
+    from pathlib import Path
+
+    from .graph import run_graph
+
+    out = []
+    for _ in range(runs):
+        sc = scenarios.load(scenario_name)
+        with tempfile.TemporaryDirectory() as tmp:
+            summary = run_graph(sc, Path(tmp), progress=lambda line: None)
+        trials = summary["trials"]
+        rtf = [(t["phase"], (t["t_end"] - t["t_start"]) / w) for t, w in zip(trials, summary["trial_wall_time_s"])]
+        out.append({"trial_rtf": rtf, "real_time_factor": summary["real_time_factor"],
+                    "peak_rss_mib": summary["peak_rss_mib"], "cpus": summary["cpus"]})
+    return out
+
+
+def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
+    if graph:
+        from .pingpong import measure
+
+        p = measure(n=2000)
+        print(f"rclpy ping-pong between two processes: median {p['median_us']:.0f} us, p99 {p['p99_us']:.0f} us "
+              f"over {p['round_trips']} round trips")
     r = contact_loop_rate(repeats=repeats)
     print(f"in-process contact trial (circle, surface, all learning on): {r['median_steps_per_s']:.0f} steps/s "
           f"median, {r['best_steps_per_s']:.0f} best, over {r['steps']} steps per run "
@@ -67,4 +94,11 @@ def main(repeats: int = 3) -> int:
     print(f"in-process sliding contact (every step in contact, force loop on "
           f"{100 * s['force_loop_fraction']:.0f} %): {s['median_steps_per_s']:.0f} steps/s median, "
           f"{s['best_steps_per_s']:.0f} best, over {s['steps']} steps per run")
+    if graph:
+        for i, g in enumerate(graph_rate(runs=graph_runs), 1):
+            trials = ", ".join(f"{ph} {r:.2f}x" for ph, r in g["trial_rtf"])
+            rss = ", ".join(f"{n} {v:.0f}" for n, v in g["peak_rss_mib"].items())
+            print(f"graph run {i} (lockstep, 4 nodes, CPUs {g['cpus']}): {g['real_time_factor']:.2f}x real time "
+                  f"overall; per trial: {trials}; peak RSS [MiB]: {rss} "
+                  f"(total {sum(g['peak_rss_mib'].values()):.0f})")
     return 0

@@ -34,10 +34,21 @@ def build_parser() -> argparse.ArgumentParser:
                           "others; none leaves placement to the OS")
     bench = sub.add_parser("bench", help="steps per second of the in-process contact-learning loop")
     bench.add_argument("--repeats", type=int, default=3, help="contact trials to time (default 3)")
+    bench.add_argument("--graph", action="store_true",
+                       help="also the rclpy ping-pong and the node graph's real-time factor and memory")
+    bench.add_argument("--graph-runs", type=int, default=3, help="graph runs of the bench scenario (default 3)")
     return parser
 
 
+def _terminate(signum, frame):
+    """SIGTERM ends the orchestrator as Ctrl-C does: its nodes are stopped (SIGINT, SIGTERM, SIGKILL)."""
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
+    signal.signal(signal.SIGTERM, _terminate)
     args = build_parser().parse_args(argv)
     if args.command == "run":
         from .run import run_command
@@ -58,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "bench":
         from .bench import main as bench_main
 
-        return bench_main(args.repeats)
+        return bench_main(args.repeats, graph=args.graph, graph_runs=args.graph_runs)
     return 2
 
 

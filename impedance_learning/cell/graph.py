@@ -142,7 +142,10 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     try:
         for name in nodes:
             exe = NODES[name]
-            sup.start(ProcessSpec(name, executable(exe) + node_args(exe, sc, mode), env=env, cpus=cpus[name]))
+            argv = executable(exe) + node_args(exe, sc, mode)
+            if name in ("learner", "env_id"):
+                argv += ["-p", f"checkpoint_dir:={(out_dir / 'checkpoints').resolve()}"]
+            sup.start(ProcessSpec(name, argv, env=env, cpus=cpus[name]))
 
         last = {"wall": None, "sim": 0.0}
 

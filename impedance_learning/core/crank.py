@@ -118,16 +118,17 @@ def crank_offsets(X_cm: np.ndarray, X_cm_dot: np.ndarray, X_cn: np.ndarray, X: n
 
 
 def crank_learn_step(ein: MLP, grasp: GraspModel, x_in: np.ndarray, cache: tuple, F_c: np.ndarray,
-                     rate_ein: float, rate_k: float, rate_b: float) -> float:
+                     rate_ein: float, rate_k: float, rate_b: float) -> tuple[float, np.ndarray]:
     """EIN step (eqs. 50-51) and K_c, B_c steps (eqs. 52-53) at the learner's current weights, from the
-    sample's EIN inputs and ``cache`` = (X_cm, X_cm-dot, X, X-dot, R). Returns E_e (eq. 49) before the step."""
+    sample's EIN inputs and ``cache`` = (X_cm, X_cm-dot, X, X-dot, R). Returns E_e (eq. 49) and F_c-hat
+    (eq. 48), both before the step."""
     X_cm, X_cm_dot, X, Xdot, R = cache
     dX, dXdot = crank_offsets(X_cm, X_cm_dot, ein.output_at(x_in), X, Xdot, R)
     F_hat = grasp.force(dX, dXdot, R)
     err_task = R.T @ (F_hat - F_c)
     ein.descend_at(x_in, R @ (grasp.K_diag * err_task), rate_ein)  # dE_e/dX_cn = (F-hat - F_c)^T R K R^T
     grasp.adapt(err_task, dX, dXdot, rate_k, rate_b)
-    return identification_energy(F_hat, F_c)
+    return identification_energy(F_hat, F_c), F_hat
 
 
 class CrankEnvironmentModel:

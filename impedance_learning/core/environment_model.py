@@ -48,12 +48,13 @@ def ein_inputs(F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray, Xddot: np.ndarr
     return np.concatenate((F_c, X - X_origin, Xdot, Xddot))
 
 
-def surface_ein_step(ein: MLP, x_in: np.ndarray, F_cm: np.ndarray, F_c: np.ndarray, rate: float) -> float:
+def surface_ein_step(ein: MLP, x_in: np.ndarray, F_cm: np.ndarray, F_c: np.ndarray,
+                     rate: float) -> tuple[float, np.ndarray]:
     """One EIN step (eqs. 25-26) at ``ein``'s current weights: F_c-hat = F_cm + F_cn (eq. 23),
-    dE_e/dF_cn = F_c-hat - F_c. Returns E_e (eq. 24) before the step."""
+    dE_e/dF_cn = F_c-hat - F_c. Returns E_e (eq. 24) and F_c-hat, both before the step."""
     F_hat = F_cm + ein.output_at(x_in)
     ein.descend_at(x_in, F_hat - F_c, rate)
-    return identification_energy(F_hat, F_c)
+    return identification_energy(F_hat, F_c), F_hat
 
 
 class SurfaceEnvironmentModel:

@@ -60,6 +60,7 @@ class EnvironmentLearner:
         self.rates = rates
         self.ein, self.ein_crank = ein, ein_crank
         self.grasp: GraspModel | None = None
+        self.F_hat: np.ndarray | None = None  # F_c-hat of the last sample learned (eq. 23 or 48)
 
     @staticmethod
     def trains_on(s: Sample) -> bool:
@@ -73,8 +74,8 @@ class EnvironmentLearner:
             return 0.0
         r = self.rates
         if s.mode is Mode.CONTACT:
-            return surface_ein_step(self.ein, s.env_inputs, s.env_part, s.F_c, r.eta_e)
-        if s.mode is Mode.CRANK:
-            return crank_learn_step(self.ein_crank, self.grasp, s.env_inputs, s.env_part, s.F_c, r.eta_e_crank,
-                                    r.eta_kc, r.eta_bc)
-        return 0.0
+            E_e, self.F_hat = surface_ein_step(self.ein, s.env_inputs, s.env_part, s.F_c, r.eta_e)
+        else:
+            E_e, self.F_hat = crank_learn_step(self.ein_crank, self.grasp, s.env_inputs, s.env_part, s.F_c,
+                                               r.eta_e_crank, r.eta_kc, r.eta_bc)
+        return E_e
