@@ -3,6 +3,7 @@
 Each test runs nodes in its own rclpy Context, in this process; the executor spins in a thread.
 """
 
+import contextlib
 import threading
 import time
 
@@ -29,10 +30,27 @@ def context():
     rclpy.try_shutdown(context=ctx)
 
 
-def spin_in_thread(executor):
+@contextlib.contextmanager
+def spinning(context, *nodes, loop=None):
+    """A StepExecutor spinning ``nodes`` in a thread (and ``loop`` started) for the with-block; then both
+    stop, the spin thread must end, and the nodes are destroyed."""
+    executor = StepExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
     thread = threading.Thread(target=executor.spin, daemon=True)
     thread.start()
-    return thread
+    if loop is not None:
+        loop.start()
+    try:
+        yield executor
+    finally:
+        if loop is not None:
+            loop.stop()
+        executor.shutdown()
+        thread.join(timeout=TIMEOUT_S)
+        for node in nodes:
+            node.destroy_node()
+    assert not thread.is_alive()
 
 
 def wait_until(predicate, timeout=TIMEOUT_S):
@@ -53,10 +71,7 @@ def test_step_executor_runs_timers_subscriptions_services_and_clients(context):
     node.create_service(Trigger, "exec_test/trigger", lambda req, res: setattr(res, "success", True) or res)
     client = node.create_client(Trigger, "exec_test/trigger")
     pub = node.create_publisher(JointState, "exec_test/in", STATE_QOS)
-    executor = StepExecutor(context=context)
-    executor.add_node(node)
-    thread = spin_in_thread(executor)
-    try:
+    with spinning(context, node):
         assert wait_until(lambda: len(ticks) >= 3), "timer did not fire"
         assert wait_until(lambda: pub.get_subscription_count() == 1)
         for i in range(5):
@@ -66,11 +81,6 @@ def test_step_executor_runs_timers_subscriptions_services_and_clients(context):
         assert client.wait_for_service(timeout_sec=TIMEOUT_S)
         future = client.call_async(Trigger.Request())
         assert wait_until(future.done) and future.result().success
-    finally:
-        executor.shutdown()
-        thread.join(timeout=TIMEOUT_S)
-        node.destroy_node()
-    assert not thread.is_alive()
 
 
 def test_step_executor_serves_parameter_services(context):
@@ -79,40 +89,24 @@ def test_step_executor_serves_parameter_services(context):
     node.declare_parameter("answer", 42)
     asker = rclpy.create_node("exec_asker", context=context)
     client = asker.create_client(GetParameters, "/exec_params/get_parameters")
-    executor = StepExecutor(context=context)
-    executor.add_node(node)
-    executor.add_node(asker)
-    thread = spin_in_thread(executor)
-    try:
+    with spinning(context, node, asker):
         assert client.wait_for_service(timeout_sec=TIMEOUT_S)
         future = client.call_async(GetParameters.Request(names=["answer"]))
         assert wait_until(future.done)
         assert future.result().values[0].integer_value == 42
-    finally:
-        executor.shutdown()
-        thread.join(timeout=TIMEOUT_S)
-        asker.destroy_node()
-        node.destroy_node()
 
 
 def test_step_executor_sees_entities_created_while_spinning(context):
     """A subscription created after spin started is waited on (the wait set is rebuilt)."""
     node = rclpy.create_node("exec_late", context=context)
-    executor = StepExecutor(context=context)
-    executor.add_node(node)
-    thread = spin_in_thread(executor)
     got = []
-    try:
+    with spinning(context, node):
         time.sleep(0.1)
         node.create_subscription(JointState, "exec_late/in", got.append, STATE_QOS)
         pub = node.create_publisher(JointState, "exec_late/in", STATE_QOS)
         assert wait_until(lambda: pub.get_subscription_count() == 1)
         pub.publish(JointState())
         assert wait_until(lambda: len(got) == 1)
-    finally:
-        executor.shutdown()
-        thread.join(timeout=TIMEOUT_S)
-        node.destroy_node()
 
 
 def test_fast_path_takes_its_subscriptions_away_from_the_executor(context):
@@ -123,21 +117,12 @@ def test_fast_path_takes_its_subscriptions_away_from_the_executor(context):
     loop.create_subscription(JointState, "fast_test/in", lambda m: threads.append(threading.get_ident()),
                              STREAM_QOS)  # deep queue: no message is lost while the loop is busy
     pub = node.create_publisher(JointState, "fast_test/in", STREAM_QOS)
-    executor = StepExecutor(context=context)
-    executor.add_node(node)
-    spin = spin_in_thread(executor)
-    loop.start()
-    try:
+    with spinning(context, node, loop=loop):
         assert wait_until(lambda: pub.get_subscription_count() == 1)
         for _ in range(20):
             pub.publish(JointState())
         assert wait_until(lambda: len(threads) == 20), f"received {len(threads)} of 20"
         assert set(threads) == {loop._thread.ident}
-    finally:
-        loop.stop()
-        executor.shutdown()
-        spin.join(timeout=TIMEOUT_S)
-        node.destroy_node()
 
 
 def test_fast_path_raw_subscription_gets_cdr_bytes(context):
@@ -148,16 +133,12 @@ def test_fast_path_raw_subscription_gets_cdr_bytes(context):
     loop.create_subscription(JointState, "fast_raw/in", got.append, STATE_QOS, raw=True)
     pub = node.create_publisher(JointState, "fast_raw/in", STATE_QOS)
     wire = messages.JointStateWire(["a", "b"])
-    loop.start()
-    try:
+    with spinning(context, node, loop=loop):
         assert wait_until(lambda: pub.get_subscription_count() == 1)
         pub.publish(wire.encode(7_000_000, (), (), [1.0, 2.0]))
         assert wait_until(lambda: len(got) == 1)
         ns, tau = messages.joint_command_from_wire(wire, got[0])
         assert isinstance(got[0], bytes) and ns == 7_000_000 and list(tau) == [1.0, 2.0]
-    finally:
-        loop.stop()
-        node.destroy_node()
 
 
 def test_fast_path_keeps_sim_time_of_a_use_sim_time_node(context):
@@ -167,20 +148,10 @@ def test_fast_path_keeps_sim_time_of_a_use_sim_time_node(context):
     loop = FastPath(node, clock_poll_s=0.005)
     other = rclpy.create_node("clock_source", context=context)
     pub = other.create_publisher(Clock, "/clock", CLOCK_QOS)
-    executor = StepExecutor(context=context)
-    executor.add_node(node)
-    spin = spin_in_thread(executor)
-    loop.start()
-    try:
+    with spinning(context, node, other, loop=loop):
         assert wait_until(lambda: pub.get_subscription_count() == 1)
         for k in range(1, 50):
             pub.publish(messages.clock_msg(k * 1_000_000))
             time.sleep(0.002)
         assert wait_until(lambda: node.get_clock().now().nanoseconds == 49_000_000), node.get_clock().now()
         assert node._time_source._clock_sub.callback_group is loop.group
-    finally:
-        loop.stop()
-        executor.shutdown()
-        spin.join(timeout=TIMEOUT_S)
-        other.destroy_node()
-        node.destroy_node()

@@ -23,13 +23,16 @@ def test_joint_state_roundtrip_and_reordering():
     ns, q, qd, tau = m.joint_state_from_msg(msg, NAMES)
     assert ns == 5_000_000 and np.array_equal(q, np.arange(4.0)) and np.array_equal(tau, np.arange(4.0) + 20)
 
-
-@pytest.mark.parametrize("mutate, text", [
+# malformed commands and the reason each must be refused with (rosidl messages and CDR bytes alike)
+BAD_COMMANDS = [
     (lambda c: setattr(c, "effort", [1.0, 2.0]), "entries"),
     (lambda c: setattr(c, "effort", [1.0, float("nan"), 0.0, 0.0]), "not finite"),
     (lambda c: setattr(c, "name", ["joint1", "joint2", "joint3", "elbow"]), "unknown joint"),
     (lambda c: setattr(c, "effort", []), "no effort"),
-])
+]
+
+
+@pytest.mark.parametrize("mutate, text", BAD_COMMANDS)
 def test_bad_commands_are_refused(mutate, text):
     """Wrong lengths, NaN, unknown names and empty effort raise InputError with a reason."""
     cmd = m.joint_command_msg(0, NAMES, np.zeros(4))
@@ -137,12 +140,7 @@ def test_joint_command_wire_roundtrip():
     assert np.array_equal(tau, Q)
 
 
-@pytest.mark.parametrize("mutate, text", [
-    (lambda c: setattr(c, "effort", [1.0, 2.0]), "entries"),
-    (lambda c: setattr(c, "effort", [1.0, float("nan"), 0.0, 0.0]), "not finite"),
-    (lambda c: setattr(c, "name", ["joint1", "joint2", "joint3", "elbow"]), "unknown joint"),
-    (lambda c: setattr(c, "effort", []), "no effort"),
-])
+@pytest.mark.parametrize("mutate, text", BAD_COMMANDS)
 def test_joint_command_wire_rejects_bad_commands(mutate, text):
     """Malformed commands raise InputError from the bytes too, with the same reasons."""
     cmd = m.joint_command_msg(STAMP, NAMES, Q)
