@@ -159,9 +159,10 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
             last["wall"] = now
             trials.append(m)
             trial_walls.append(wall)
-            rtf = (m["t_end"] - m["t_start"]) / wall if wall > 0 else float("nan")
+            # trials that end together (the crank estimations) have no wall time of their own
+            rtf = f"{(m['t_end'] - m['t_start']) / wall:5.2f}x" if wall > 0.05 else "    -"
             total = planned.get(m["phase"])
-            progress(f"{format_row(m)} {m['trial']:>3}/{total if total else '-':<3} {rtf:5.2f}x")
+            progress(f"{format_row(m)} {m['trial']:>3}/{total if total else '-':<3} {rtf}")
 
         def on_clock(msg):
             last["sim"] = msg.clock.sec + 1e-9 * msg.clock.nanosec
