@@ -209,7 +209,11 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
         stepping_wall = time.perf_counter() - stepping0
     finally:
         codes = sup.stop()
+        # the probe's spin thread must have left rclpy before the node and the context go: a daemon thread
+        # still inside the executor at interpreter exit aborts the process (std::terminate, exit code -6)
         executor.shutdown(timeout_sec=1.0)
+        if spin.is_alive():
+            spin.join(timeout=5.0)
         probe.destroy_node()
         rclpy.try_shutdown(context=ctx)
         release_domain(lock)
