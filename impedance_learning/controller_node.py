@@ -61,7 +61,8 @@ class ControllerNode(Node):
         # the controller knows which ones those are, and waits for exactly them
         self._env_expected: collections.deque[int] = collections.deque()
         self._env_arrived: set[int] = set()
-        self._first_step = 0
+        # samples not sent yet, per learner: {"learner": (first step, samples, learn flags), "env_id": ...}
+        self._unsent = {"learner": (0, [], []), "env_id": (0, [], [])}
         self.dt_ns = int(round(self.cell.dt * 1e9))
         self.names = self.cell.model.joint_names
         self.program = scenario_program(self.cell.side, sc.phases)
@@ -74,8 +75,6 @@ class ControllerNode(Node):
         self._js: dict[int, JointState] = {}
         self._wrench: dict[int, np.ndarray] = {}
         self._waiting: tuple | None = None  # (k, Measured) while a request or weights are outstanding
-        self._batch: list = []
-        self._flags: list[bool] = []
         self.counters = {"rejected_states": 0, "rejected_weights": 0, "steps": 0, "repeated_states": 0, "weight_waits": 0,
                          "weight_wait_s": 0.0}
         self._wait_start = 0.0
@@ -86,7 +85,8 @@ class ControllerNode(Node):
         self.pub_ref = self.create_publisher(PoseStamped, "controller/reference", 10)
         self.pub_vref = self.create_publisher(PoseStamped, "controller/virtual_reference", 10)
         self.pub_imp = self.create_publisher(Float64MultiArray, "controller/impedance", 10)
-        self.pub_samples = self.create_publisher(Float64MultiArray, "controller/samples", STREAM_QOS)
+        self.pub_samples = {"learner": self.create_publisher(Float64MultiArray, "controller/samples", STREAM_QOS),
+                            "env_id": self.create_publisher(Float64MultiArray, "controller/env_samples", STREAM_QOS)}
         self.pub_trials = self.create_publisher(String, "controller/trials", LATCHED_QOS)
         # the step loop's inputs are served by a thread of their own (fastpath.py); the rest by the executor
         self.loop = FastPath(self)
@@ -232,23 +232,30 @@ class ControllerNode(Node):
         self.pub_cmd.publish(self.wire.encode(ns, (), (), event.tau))
         self.counters["steps"] += 1
         s = event.sample
-        if not self._batch:
-            self._first_step = k
-        self._batch.append(s)
-        self._flags.append(event.learn)
+        for first, batch, flags in self._unsent.values():
+            batch.append(s)
+            flags.append(event.learn)
         env_batch = k // self.env_schedule.batch
         if event.learn and EnvironmentLearner.trains_on(s) and (not self._env_expected
                                                                  or self._env_expected[-1] != env_batch):
             self._env_expected.append(env_batch)
         # send what the learners need now: at the end of a learner batch, and of an env batch env_id trains on
+        if self.schedule.ends_batch(k):
+            self.send_samples("learner", k)
         if self.schedule.ends_batch(k) or (self.env_schedule.ends_batch(k) and self._env_expected
                                            and self._env_expected[-1] == env_batch):
-            self.pub_samples.publish(messages.samples_wire(self._first_step, self._batch, self._flags))
-            self._batch, self._flags = [], []
+            self.send_samples("env_id", k)
         if k % self.publish_period == 0:
             self.pub_ref.publish(messages.pose_msg(ns, s.Xd))
             self.pub_vref.publish(messages.pose_msg(ns, s.Xv))
             self.pub_imp.publish(messages.impedance_msg(s.O_p, s.O_v, s.O_f))
+
+    def send_samples(self, to: str, k: int) -> None:
+        """Send ``to`` (learner or env_id) its samples up to step k: the learner at the end of each of its
+        batches; env_id then too, and at once at the end of a batch it trains on (its weights are due soon)."""
+        first, batch, flags = self._unsent[to]
+        self.pub_samples[to].publish(messages.samples_wire(first, batch, flags))
+        self._unsent[to] = (k + 1, [], [])
 
     def request_environment(self, kind: str, k: int, m: Measured) -> None:
         """Set the simulator's environment while it waits for step k's command, then carry on."""

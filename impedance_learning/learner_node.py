@@ -1,7 +1,8 @@
 """``learner_node`` (node ``/learner``) and ``env_id_node`` (node ``/env_id``): on-line learning off the
 controller's critical path.
 
-Both subscribe to ``/controller/samples`` (batches of the controller's samples), learn from every sample in
+The learner subscribes to ``/controller/samples``, env_id to ``/controller/env_samples`` (the controller's
+samples of consecutive steps, sent when each needs them); both learn from every sample in
 order at their own current weights (core/learner.py), and after each batch publish their weights,
 versioned by the number of batches learned: ``/learner/weights`` (PCN, VCN, FCN) and ``/env_id/weights``
 (surface EIN, crank EIN, grasp K_c/B_c). A network that did not change is sent as "unchanged".
@@ -75,7 +76,8 @@ class LearningNode(Node):
         self.publish_period = p["publish_period"]
         # samples and /clock are handled by a thread with a fixed wait set (fastpath.py)
         self.loop = FastPath(self, clock_poll_s=CLOCK_POLL_S)
-        self.loop.create_subscription(Float64MultiArray, "controller/samples", self.on_samples, STREAM_QOS, raw=True)
+        topic = "controller/samples" if role == "learner" else "controller/env_samples"
+        self.loop.create_subscription(Float64MultiArray, topic, self.on_samples, STREAM_QOS, raw=True)
         title = "learner: PCN, VCN, FCN" if role == "learner" else "env_id: EIN, grasp"
         self.diagnostics = Diagnostics(self, title, p["diagnostics_period"], self.diagnostic_values,
                                        warn_on=("rejected_samples",), rates=("samples",), lock=self.loop.lock)
@@ -133,7 +135,7 @@ class LearningNode(Node):
             first, samples = messages.samples_from_wire(data)
         except InputError as exc:
             self.rejected += 1
-            self.diagnostics.last_reason = f"/controller/samples: {exc}"
+            self.diagnostics.last_reason = f"samples: {exc}"
             self.get_logger().error(f"dropped samples: {exc}", throttle_duration_sec=1.0)
             return
         if first != self.next_step:

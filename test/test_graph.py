@@ -26,6 +26,7 @@ TOPICS = {
     "/controller/virtual_reference": "geometry_msgs/msg/PoseStamped",
     "/controller/impedance": "std_msgs/msg/Float64MultiArray",
     "/controller/samples": "std_msgs/msg/Float64MultiArray",
+    "/controller/env_samples": "std_msgs/msg/Float64MultiArray",
     "/controller/trials": "std_msgs/msg/String",
     "/learner/weights": "std_msgs/msg/Float64MultiArray",
     "/env_id/weights": "std_msgs/msg/Float64MultiArray",
@@ -66,7 +67,7 @@ def test_topics_have_their_types_and_ends(idle_graph):
                           and n.count_subscribers("/joint_commands") == 1 and n.count_subscribers("/joint_states") >= 1,
                           timeout=30), sorted(n.get_topic_names_and_types())
     assert n.count_publishers("/joint_states") == 1 and n.count_publishers("/joint_commands") == 1
-    assert n.count_subscribers("/controller/samples") == 2
+    assert n.count_subscribers("/controller/samples") == 1 and n.count_subscribers("/controller/env_samples") == 1
     assert n.count_subscribers("/learner/weights") == 1 and n.count_subscribers("/env_id/weights") == 1
 
 

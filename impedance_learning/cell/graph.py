@@ -240,7 +240,7 @@ def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 6
     need_topics = {"sim": [("/joint_commands", "sub"), ("/joint_states", "pub")],
                    "controller": [("/joint_states", "sub"), ("/joint_commands", "pub"), ("/controller/samples", "pub")],
                    "learner": [("/learner/weights", "pub"), ("/controller/samples", "sub")],
-                   "env_id": [("/env_id/weights", "pub"), ("/controller/samples", "sub")]}
+                   "env_id": [("/env_id/weights", "pub"), ("/controller/env_samples", "sub")]}
     end = time.monotonic() + timeout
     missing = nodes
     while time.monotonic() < end:
