@@ -5,9 +5,14 @@ handlers of every publisher and subscription, timers) on each wake-up, which cos
 microseconds of Python per message on this machine, more than the whole step budget allows for a
 simulator <-> controller exchange at 1 kHz. A :class:`FastPath` takes the few subscriptions of the step
 loop out of the executor (their callback group never lets the executor run them) and waits on them in a
-thread of its own with one wait set built once, the way ``rclpy.wait_for_message`` does. Measured with
-``/tmp``-style ping-pong between two processes here: 240 us median round trip with the fixed wait set,
-540-850 us with ``SingleThreadedExecutor.spin_once`` (docs/method.md, "Speed").
+thread of its own with one wait set built once, the way ``rclpy.wait_for_message`` does. Measured with a
+ping-pong between two processes here: 240 us median round trip with the fixed wait set, 540-850 us with
+``SingleThreadedExecutor.spin_once`` (docs/method.md, "Speed of the node graph").
+
+``/clock``: with ``use_sim_time``, rclpy's TimeSource subscription is moved into this thread too, and
+polled rather than waited on: at every wake-up caused by the loop's own topics (``clock_poll_s`` = 0, the
+controller, which wakes every step), or at least every ``clock_poll_s`` (the learners: 10 ms). The node's
+sim time is then at most that old; no thread wakes up for /clock alone.
 
 Everything else of the node (parameters, services, timers, ``/clock`` of ``use_sim_time``) stays with the
 ordinary executor in the main thread. Callbacks of both threads that touch the node's state take
