@@ -119,20 +119,22 @@ class ControllerNode(Node):
         try:
             ns, q, qdot, _ = messages.joint_state_from_wire(self.wire, data)
         except InputError as exc:
-            self.counters["rejected_states"] += 1
-            self.diagnostics.last_reason = f"/joint_states: {exc}"
-            self.get_logger().warning(f"dropped /joint_states: {exc}", throttle_duration_sec=1.0)
+            self.reject("rejected_states", "/joint_states", exc)
             return
         self._js[ns] = (q, qdot)
         self.try_step(ns)
+
+    def reject(self, counter: str, topic: str, exc: Exception) -> None:
+        """A malformed input: counted in /diagnostics, logged (at most once a second), dropped."""
+        self.counters[counter] += 1
+        self.diagnostics.last_reason = f"{topic}: {exc}"
+        self.get_logger().warning(f"dropped {topic}: {exc}", throttle_duration_sec=1.0)
 
     def on_wrench(self, data: bytes) -> None:
         try:
             ns, F = messages.wrench_from_wire(data)
         except InputError as exc:
-            self.counters["rejected_states"] += 1
-            self.diagnostics.last_reason = f"/ft_sensor/wrench: {exc}"
-            self.get_logger().warning(f"dropped /ft_sensor/wrench: {exc}", throttle_duration_sec=1.0)
+            self.reject("rejected_states", "/ft_sensor/wrench", exc)
             return
         self._wrench[ns] = F
         self.try_step(ns)
@@ -141,9 +143,7 @@ class ControllerNode(Node):
         try:
             version, nets = messages.weights_bundle_from_wire(data)
         except InputError as exc:
-            self.counters["rejected_weights"] += 1
-            self.diagnostics.last_reason = f"/{source}/weights: {exc}"
-            self.get_logger().error(f"dropped {source}/weights: {exc}", throttle_duration_sec=1.0)
+            self.reject("rejected_weights", f"/{source}/weights", exc)
             return
         for name, params in nets.items():
             if name in self.received:

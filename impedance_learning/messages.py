@@ -210,11 +210,7 @@ def samples_msg(first_step: int, samples: list, learn_flags: list[bool]) -> Floa
     """The controller's samples of consecutive steps from ``first_step`` on: one row of SAMPLE_SIZE floats per
     step (layout "steps@<first step>" x "field"); the row is described in :func:`_sample_rows`."""
     rows = _sample_rows(samples, learn_flags)
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=lb, size=n, stride=st)
-                      for lb, n, st in _sample_dims(first_step, len(rows))]
-    msg.data = rows.ravel().tolist()
-    return msg
+    return multiarray_msg(_sample_dims(first_step, len(rows)), rows)
 
 
 def samples_wire(first_step: int, samples: list, learn_flags: list[bool]) -> bytes:
@@ -225,8 +221,7 @@ def samples_wire(first_step: int, samples: list, learn_flags: list[bool]) -> byt
 
 def samples_from_msg(msg: Float64MultiArray) -> tuple[int, list]:
     """(first step, [(Sample, learn)]) from :func:`samples_msg`; raises InputError if malformed."""
-    dims = [(d.label, int(d.size), int(d.stride)) for d in msg.layout.dim]
-    return _samples_parse(dims, np.asarray(msg.data, dtype=float))
+    return _samples_parse(*multiarray_from_msg(msg))
 
 
 def samples_from_wire(data: bytes) -> tuple[int, list]:
@@ -277,11 +272,7 @@ def _bundle(version: int, nets: dict) -> tuple[list, np.ndarray]:
 def weights_bundle_msg(version: int, nets: dict) -> Float64MultiArray:
     """One learner's weights after ``version`` batches: a layout dimension "<name>@<version>" per network,
     its size the number of parameters (0: unchanged since the previous version)."""
-    dims, data = _bundle(version, nets)
-    msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=lb, size=n, stride=st) for lb, n, st in dims]
-    msg.data = data.tolist()
-    return msg
+    return multiarray_msg(*_bundle(version, nets))
 
 
 def weights_bundle_wire(version: int, nets: dict) -> bytes:
@@ -291,8 +282,7 @@ def weights_bundle_wire(version: int, nets: dict) -> bytes:
 
 def weights_bundle_from_msg(msg: Float64MultiArray) -> tuple[int, dict]:
     """(version, {name: params or None if unchanged})."""
-    dims = [(d.label, int(d.size), int(d.stride)) for d in msg.layout.dim]
-    return _bundle_parse(dims, np.asarray(msg.data, dtype=float))
+    return _bundle_parse(*multiarray_from_msg(msg))
 
 
 def weights_bundle_from_wire(data: bytes) -> tuple[int, dict]:
@@ -538,6 +528,19 @@ def wrench_from_wire(data: bytes) -> tuple[int, np.ndarray]:
 def clock_wire(ns: int) -> bytes:
     """CDR bytes of :func:`clock_msg`."""
     return _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000))
+
+
+def multiarray_msg(dims: list[tuple[str, int, int]], data: np.ndarray) -> Float64MultiArray:
+    """std_msgs/Float64MultiArray with layout ``dims`` [(label, size, stride)] and ``data`` (flattened)."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=lb, size=int(n), stride=int(st)) for lb, n, st in dims]
+    msg.data = np.asarray(data, dtype=float).ravel().tolist()
+    return msg
+
+
+def multiarray_from_msg(msg: Float64MultiArray) -> tuple[list[tuple[str, int, int]], np.ndarray]:
+    """(layout dims, data) of a std_msgs/Float64MultiArray, as :func:`multiarray_from_wire` gives them."""
+    return [(d.label, int(d.size), int(d.stride)) for d in msg.layout.dim], np.asarray(msg.data, dtype=float)
 
 
 def multiarray_wire(dims: list[tuple[str, int, int]], data: np.ndarray) -> bytes:
