@@ -99,11 +99,15 @@ def wrench_msg(ns: int, F: np.ndarray, frame: str = WORLD_FRAME) -> WrenchStampe
     return msg
 
 
+def _planar(x: float, y: float, what: str) -> np.ndarray:
+    """(x, y) as an array; InputError naming ``what`` if either is not finite."""
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise InputError(f"{what} is not finite")
+    return np.array((x, y), dtype=float)
+
+
 def wrench_from_msg(msg: WrenchStamped) -> tuple[int, np.ndarray]:
-    F = np.array([msg.wrench.force.x, msg.wrench.force.y], dtype=float)
-    if not np.all(np.isfinite(F)):
-        raise InputError("wrench is not finite")
-    return time_ns(msg.header.stamp), F
+    return time_ns(msg.header.stamp), _planar(msg.wrench.force.x, msg.wrench.force.y, "wrench")
 
 
 def pose_msg(ns: int, X: np.ndarray, yaw: float = 0.0, frame: str = WORLD_FRAME) -> PoseStamped:
@@ -119,10 +123,7 @@ def pose_msg(ns: int, X: np.ndarray, yaw: float = 0.0, frame: str = WORLD_FRAME)
 
 
 def pose_from_msg(msg: PoseStamped) -> tuple[int, np.ndarray]:
-    X = np.array([msg.pose.position.x, msg.pose.position.y], dtype=float)
-    if not np.all(np.isfinite(X)):
-        raise InputError("pose is not finite")
-    return time_ns(msg.header.stamp), X
+    return time_ns(msg.header.stamp), _planar(msg.pose.position.x, msg.pose.position.y, "pose")
 
 
 def impedance_msg(O_p: np.ndarray, O_v: np.ndarray, O_f: np.ndarray) -> Float64MultiArray:
@@ -512,17 +513,12 @@ def wrench_from_wire(data: bytes) -> tuple[int, np.ndarray]:
     """As :func:`wrench_from_msg`, from CDR bytes (any frame_id)."""
     if len(data) >= 76 and data[12:22] == _WRENCH_HEAD and data[1:2] == b"\x01":  # frame "world": fixed offsets
         sec, nanosec = _STAMP.unpack_from(data, 4)
-        fx, fy = _FORCE.unpack_from(data, 28)
-        if not (math.isfinite(fx) and math.isfinite(fy)):
-            raise InputError("wrench is not finite")
-        return sec * 1_000_000_000 + nanosec, np.array((fx, fy))
+        return sec * 1_000_000_000 + nanosec, _planar(*_FORCE.unpack_from(data, 28), "wrench")
     r = _Reader(data)
     ns = r.stamp()
     r.string()
-    F = r.doubles(6)[:2]
-    if not np.all(np.isfinite(F)):
-        raise InputError("wrench is not finite")
-    return ns, F
+    fx, fy = r.doubles(6)[:2]
+    return ns, _planar(fx, fy, "wrench")
 
 
 def clock_wire(ns: int) -> bytes:

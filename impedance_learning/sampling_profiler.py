@@ -11,7 +11,6 @@ import collections
 import os
 import sys
 import threading
-import time
 
 
 class SamplingProfiler:
@@ -59,4 +58,3 @@ class SamplingProfiler:
                 f.write("-- total\n")
                 for key, c in self.total_counts[name].most_common(top):
                     f.write(f"{100.0 * c / n:6.1f}%  {key}\n")
-        _ = time  # keep the import for callers timing around dump
