@@ -2,11 +2,12 @@
 reference and virtual trajectories, driven step by step by the scenario program (cell/program.py).
 
 Each ``/joint_states`` + ``/ft_sensor/wrench`` pair of one stamp is answered with a ``/joint_commands``
-message of that stamp. Samples go to the learners on ``~/samples`` in batches (the greatest common divisor of both learners' batch sizes);
-weights come back on ``/learner/weights`` and ``/env_id/weights`` and are used from the step the schedule
+message of that stamp. Samples go to the learner on ``/controller/samples`` and to env_id on
+``/controller/env_samples``, in batches of consecutive steps; weights come back on ``/learner/weights`` and ``/env_id/weights`` and are used from the step the schedule
 says (core/schedule.py): the controller waits for them rather than use others, so a lockstep run is
 deterministic. Environment changes are requests to the simulator's ``environment`` parameter, made while
-the simulator waits for the next command.
+the simulator waits for the next command. Each phase is announced on ``/controller/phase`` (transient
+local); ``~/next_phase`` (std_srvs/Trigger) ends the current phase after the trial in progress.
 """
 
 from __future__ import annotations
@@ -24,11 +25,13 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
 
 from impedance_learning import messages
 from impedance_learning.cell import scenario as scenarios
 from impedance_learning.cell.experiment import Cell
-from impedance_learning.cell.program import Command, GraspCreated, Measured, SetEnvironment, TrialDone, scenario_program
+from impedance_learning.cell.program import (Command, GraspCreated, Measured, PhaseStarted, SetEnvironment, TrialDone,
+                                             scenario_program)
 from impedance_learning.core.errors import ImpedanceError, InputError
 from impedance_learning.core.learner import EnvironmentLearner
 from impedance_learning.diagnostics import Diagnostics
@@ -43,6 +46,8 @@ PARAMS = [
           range=(1, 10000)),
     Param("sim_node", "/sim", "name of the simulator node (its 'environment' parameter is set)", read_only=True),
     Param("diagnostics_period", 1.0, "wall-clock period of /diagnostics [s]", range=(0.05, 60.0)),
+    Param("wait_for_weights", True, "true (lockstep): wait for the weights the schedule says are due; false "
+          "(real time): never wait, use the newest of those that have arrived", read_only=True),
 ] + SCHEDULE_PARAMS
 LEARNER_NETS = ("pcn", "vcn", "fcn")
 ENV_NETS = ("ein", "ein_crank", "grasp")
@@ -76,7 +81,8 @@ class ControllerNode(Node):
         self._wrench: dict[int, np.ndarray] = {}
         self._waiting: tuple | None = None  # (k, Measured) while a request or weights are outstanding
         self.counters = {"rejected_states": 0, "rejected_weights": 0, "steps": 0, "repeated_states": 0, "weight_waits": 0,
-                         "weight_wait_s": 0.0}
+                         "weight_wait_s": 0.0, "late_weight_steps": 0}
+        self.wait_for_weights = p["wait_for_weights"]
         self._wait_start = 0.0
         self._answer_ns = 0
         self.done = False
@@ -88,6 +94,9 @@ class ControllerNode(Node):
         self.pub_samples = {"learner": self.create_publisher(Float64MultiArray, "controller/samples", STREAM_QOS),
                             "env_id": self.create_publisher(Float64MultiArray, "controller/env_samples", STREAM_QOS)}
         self.pub_trials = self.create_publisher(String, "controller/trials", LATCHED_QOS)
+        self.pub_phase = self.create_publisher(String, "controller/phase", LATCHED_QOS)
+        self.phase = ""
+        self.create_service(Trigger, "~/next_phase", self.on_next_phase)
         # the step loop's inputs are served by a thread of their own (fastpath.py); the rest by the executor
         self.loop = FastPath(self)
         self.wire = messages.JointStateWire(self.names)  # the per-step topics travel as CDR bytes
@@ -176,14 +185,19 @@ class ControllerNode(Node):
         self.step(self.counters["steps"], Measured(q, qdot, F))
 
     def apply_weights(self, k: int) -> bool:
-        """Use the weights of the version due at step k; False if they have not arrived yet."""
+        """Use the weights of the version due at step k; False if they have not arrived yet. Without
+        ``wait_for_weights`` (real time) use the newest arrived version up to the due one, and count the
+        step as late if that is not the due one."""
         need = {"learner": self.schedule.batches_used_at(k), "env_id": self.env_schedule.batches_used_at(k)}
-        if self.versions["learner"] < need["learner"]:
-            return False
+        late = self.versions["learner"] < need["learner"]
         while self._env_expected and self._env_expected[0] < need["env_id"]:
             if self._env_expected[0] + 1 not in self._env_arrived:
-                return False
+                late = True
+                break
             self._env_arrived.discard(self._env_expected.popleft() + 1)
+        if late and self.wait_for_weights:
+            return False
+        self.counters["late_weight_steps"] += int(late)
         for name, versions in self.received.items():
             latest = None
             limit = need["learner" if name in LEARNER_NETS else "env_id"]
@@ -220,6 +234,8 @@ class ControllerNode(Node):
                     self.grasp = event.grasp
                 elif isinstance(event, TrialDone):
                     self.publish_trial(event.metrics)
+                elif isinstance(event, PhaseStarted):
+                    self.announce_phase(event.kind, k)
                 event = self.program.send(m)
         except StopIteration:
             self.finish()
@@ -281,12 +297,31 @@ class ControllerNode(Node):
 
         future.add_done_callback(resume)
 
+    def announce_phase(self, kind: str, k: int) -> None:
+        self.phase = kind
+        self.pub_phase.publish(String(data=kind))
+        self.get_logger().info(f"phase {kind} starts at step {k}")
+
+    def on_next_phase(self, request, response):
+        """End the current phase after the trial in progress (a crank phase after its estimation)."""
+        with self.loop.lock:
+            if self.done or not self.phase:
+                response.success, response.message = False, "no phase is running"
+                return response
+            self.cell.side.end_phase = True
+            response.success = True
+            response.message = f"{self.phase} ends after the trial in progress"
+        self.get_logger().info(response.message)
+        return response
+
     def publish_trial(self, metrics: dict) -> None:
         self.pub_trials.publish(String(data=json.dumps(metrics, default=float)))
         self.get_logger().info(f"{metrics['phase']} trial {metrics['trial']} done")
 
     def finish(self) -> None:
         self.done = True
+        self.phase = "done"
+        self.pub_phase.publish(String(data="done"))
         self.pub_trials.publish(String(data=json.dumps({"done": True})))
         self.get_logger().info(f"scenario done: {self.counters['steps']} steps, waited for weights "
                                f"{self.counters['weight_waits']} times, {self.counters['weight_wait_s']:.2f} s")

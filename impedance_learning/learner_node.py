@@ -6,7 +6,9 @@ samples of consecutive steps, sent when each needs them); both learn from every 
 order at their own current weights (core/learner.py), and after each batch publish their weights,
 versioned by the number of batches learned: ``/learner/weights`` (PCN, VCN, FCN) and ``/env_id/weights``
 (surface EIN, crank EIN, grasp K_c/B_c). A network that did not change is sent as "unchanged".
-``/env_id`` also publishes the identification error E_e (eqs. 24/49) it computes.
+``/env_id`` also publishes the identification error E_e (eqs. 24/49) and F_c-hat it computes, and runs
+the crank estimator (eqs. 36-43) on the samples of the push: each completed estimate i is published on
+``/env_id/crank_center`` and ``/env_id/crank_radius`` (transient local, so a late subscriber gets the last).
 """
 
 from __future__ import annotations
@@ -16,14 +18,14 @@ from pathlib import Path
 
 import numpy as np
 from rclpy.node import Node
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import PointStamped, WrenchStamped
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from impedance_learning import messages
 from impedance_learning.cell import scenario as scenarios
 from impedance_learning.cell.experiment import Cell
-from impedance_learning.qos import STREAM_QOS
+from impedance_learning.qos import LATCHED_QOS, STREAM_QOS
 from impedance_learning.core.controller import Mode
 from impedance_learning.core.crank import GraspModel
 from impedance_learning.core.learner import EnvironmentLearner
@@ -72,6 +74,10 @@ class LearningNode(Node):
         self.pub_ee = self.create_publisher(Float64, "env_id/identification_error", 10) if role == "env_id" else None
         self.pub_force = (self.create_publisher(WrenchStamped, "env_id/force_estimate", 10) if role == "env_id"
                           else None)
+        if role == "env_id":  # the crank estimator of section 5.2.1, fed the push's samples
+            self.estimator = cell.estimator
+            self.pub_center = self.create_publisher(PointStamped, "env_id/crank_center", LATCHED_QOS)
+            self.pub_radius = self.create_publisher(Float64, "env_id/crank_radius", LATCHED_QOS)
         self.dt_ns = int(round(cell.dt * 1e9))
         self.publish_period = p["publish_period"]
         # samples and /clock are handled by a thread with a fixed wait set (fastpath.py)
@@ -146,8 +152,11 @@ class LearningNode(Node):
             k = first + i  # the step of this sample
             self.samples += 1
             self.learned += int(learn)
-            if self.role == "env_id" and learn and EnvironmentLearner.trains_on(s):
-                self._trained = True
+            if self.role == "env_id":
+                if learn and EnvironmentLearner.trains_on(s):
+                    self._trained = True
+                elif s.mode is Mode.PUSH:
+                    self.observe_push(k, s)
             if learn:
                 if self.role == "learner":
                     self.cell.learner.learn(s)
@@ -165,6 +174,15 @@ class LearningNode(Node):
                 self._trained = False
         if E_e is not None:
             self.pub_ee.publish(Float64(data=float(E_e)))
+
+    def observe_push(self, k: int, s) -> None:
+        """Feed the crank estimator (eqs. 36-43) one push sample; publish each completed estimate."""
+        if self.estimator.observe(s.X, s.Xdot):
+            self.pub_center.publish(messages.point_msg(k * self.dt_ns, self.estimator.center))
+            self.pub_radius.publish(Float64(data=float(self.estimator.radius)))
+            self.get_logger().info(f"crank estimate {self.estimator.estimates}: centre "
+                                   f"({self.estimator.center[0]:.4f}, {self.estimator.center[1]:.4f}) m, "
+                                   f"radius {self.estimator.radius:.4f} m")
 
     def publish_weights(self, version: int) -> None:
         """The weights after ``version`` batches; a network unchanged since the last bundle is sent as None."""

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from geometry_msgs.msg import PointStamped, PoseStamped, WrenchStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -110,6 +110,16 @@ def wrench_from_msg(msg: WrenchStamped) -> tuple[int, np.ndarray]:
     return time_ns(msg.header.stamp), _planar(msg.wrench.force.x, msg.wrench.force.y, "wrench")
 
 
+def point_msg(ns: int, X: np.ndarray, frame: str = WORLD_FRAME) -> PointStamped:
+    """geometry_msgs/PointStamped at (x, y, 0)."""
+    msg = PointStamped()
+    msg.header.stamp = time_msg(ns)
+    msg.header.frame_id = frame
+    msg.point.x = float(X[0])
+    msg.point.y = float(X[1])
+    return msg
+
+
 def pose_msg(ns: int, X: np.ndarray, yaw: float = 0.0, frame: str = WORLD_FRAME) -> PoseStamped:
     """geometry_msgs/PoseStamped at (x, y, 0) with a rotation of ``yaw`` about z."""
     msg = PoseStamped()
@@ -181,7 +191,9 @@ def _sample_rows(samples: list, learn_flags: list[bool]) -> np.ndarray:
     """One row of SAMPLE_SIZE floats per sample.
 
     Row: step, mode, learn, force_active, in_contact, E_e, dX(2), dX-dot(2), PCN/VCN inputs(8), FCN inputs(10),
-    force error(2), S(4), EIN inputs(8), F_c(2), environment part(12: F_cm, or X_cm, X_cm-dot, X, X-dot, R).
+    force error(2), S(4), EIN inputs(8), F_c(2), then 12 values: on the crank X_cm(2), X_cm-dot(2), X(2),
+    X-dot(2), R(4); otherwise F_cm(2), 0(2), X(2), X-dot(2), 0(4). X, X-dot are at the same place in every mode
+    (the crank estimator reads them).
     """
     from impedance_learning.core.controller import Mode
 
@@ -198,8 +210,10 @@ def _sample_rows(samples: list, learn_flags: list[bool]) -> np.ndarray:
         part = s.env_part
         if isinstance(part, tuple):  # crank: (X_cm, X_cm-dot, X, X-dot, R)
             row[44:56] = np.concatenate([np.ravel(p) for p in part])
-        elif part is not None:
-            row[44:46] = part
+        else:
+            if part is not None:
+                row[44:46] = part
+            row[48:50], row[50:52] = s.X, s.Xdot
     return rows
 
 
@@ -258,7 +272,8 @@ def _samples_parse(dims, data: np.ndarray) -> tuple[int, list]:
         s = Sample(mode, int(row[0]), row[6:8].copy(), row[8:10].copy(), row[10:18].copy(),
                    row[18:28].copy() if force_active else None, row[28:30].copy() if force_active else None,
                    row[30:34].reshape(2, 2).copy() if force_active else None,
-                   row[34:42].copy() if in_contact else None, z2, row[42:44].copy(), z2, z2, z2, z2, None,
+                   row[34:42].copy() if in_contact else None, z2, row[42:44].copy(), row[48:50].copy(),
+                   row[50:52].copy(), z2, z2, None,
                    np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((2, 2)), in_contact, force_active, part, float(row[5]))
         out.append((s, bool(row[2])))
     return batch, out

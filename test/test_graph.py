@@ -28,10 +28,13 @@ TOPICS = {
     "/controller/samples": "std_msgs/msg/Float64MultiArray",
     "/controller/env_samples": "std_msgs/msg/Float64MultiArray",
     "/controller/trials": "std_msgs/msg/String",
+    "/controller/phase": "std_msgs/msg/String",
     "/learner/weights": "std_msgs/msg/Float64MultiArray",
     "/env_id/weights": "std_msgs/msg/Float64MultiArray",
     "/env_id/identification_error": "std_msgs/msg/Float64",
     "/env_id/force_estimate": "geometry_msgs/msg/WrenchStamped",
+    "/env_id/crank_center": "geometry_msgs/msg/PointStamped",
+    "/env_id/crank_radius": "std_msgs/msg/Float64",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
 
@@ -86,8 +89,16 @@ def test_services_are_listed_with_types(idle_graph):
     for node in ("learner", "env_id"):
         for srv in ("save_checkpoint", "load_checkpoint"):
             assert services()[f"/{node}/{srv}"] == "std_srvs/srv/Trigger"
+    assert services()["/controller/next_phase"] == "std_srvs/srv/Trigger"
     for node in ("sim", "controller", "learner", "env_id"):
         assert services()[f"/{node}/list_parameters"] == "rcl_interfaces/srv/ListParameters"
+
+
+def test_next_phase_is_refused_before_the_scenario_starts(idle_graph):
+    """/controller/next_phase answers success=false while no phase runs (sim time not started)."""
+    _, probe = idle_graph
+    reply = call_trigger(probe, "/controller/next_phase")
+    assert reply.success is False and "no phase" in reply.message
 
 
 @pytest.mark.parametrize("node, name, field, value", [
@@ -190,6 +201,20 @@ def test_two_lockstep_graph_runs_are_identical(graph_run, tmp_path):
     """A second lockstep run of the same scenario and seed gives exactly the same per-trial results."""
     again = run_graph_cli(tmp_path / "again")
     assert max_difference(again["trials"], graph_run["trials"]) == 0.0
+
+
+def test_graph_run_announces_each_phase(graph_run):
+    """/controller/phase carried the scenario's phases in order (transient local: none missed)."""
+    assert [p for p in graph_run["phases"] if p != "done"] == [ph.kind for ph in sc.load("smoke").phases]
+
+
+def test_env_id_publishes_the_controllers_crank_estimate(graph_run):
+    """env_id's estimator, fed the push's samples, publishes every estimate; the last equals the one the
+    controller's program reports for the last estimation trial (bit for bit: same code, same samples)."""
+    est = [t for t in graph_run["trials"] if t["phase"] == "crank_estimation"]
+    got = graph_run["crank_estimate"]
+    assert got is not None and got["centers"] == len(est) == sc.load("smoke").phases[-1].estimation_trials
+    assert got["center"] == est[-1]["center_estimate"] and got["radius"] == est[-1]["radius_estimate"]
 
 
 def test_graph_run_reports_speed_and_memory(graph_run):

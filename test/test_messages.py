@@ -71,7 +71,8 @@ def test_weights_carry_network_and_version():
 
 
 def test_samples_roundtrip_feeds_learners_identically():
-    """Samples packed into a message and unpacked drive the learners to exactly the same weights."""
+    """Samples packed into a message and unpacked drive the learners to exactly the same weights, and
+    carry X and X-dot exactly."""
     from impedance_learning.cell import scenario as sc
     from impedance_learning.cell.experiment import Cell, copy_network
     from impedance_learning.cell.program import scenario_program
@@ -93,6 +94,7 @@ def test_samples_roundtrip_feeds_learners_identically():
     _, unpacked = m.samples_from_msg(m.samples_msg(3, samples, [True] * len(samples)))
     for s, (u, learn) in zip(samples, unpacked):
         assert learn and u.step == s.step
+        assert np.array_equal(u.X, s.X) and np.array_equal(u.Xdot, s.Xdot)  # the crank estimator's inputs
         for (lrn, env), smp in zip(learners, (s, u)):
             lrn.learn(smp)
             env.learn(smp)

@@ -59,9 +59,10 @@ def sliding_contact_rate(scenario_name: str = "contact", seconds: float = 4.0, r
             "best_steps_per_s": rates[-1]}
 
 
-def graph_rate(scenario_name: str = "bench", runs: int = 1) -> list[dict]:
-    """Lockstep graph runs of the ``bench`` scenario (a free-motion trial, two contact trials with every node
-    learning): per-trial real-time factors, overall factor and each node's peak RSS."""
+def graph_rate(scenario_name: str = "bench", runs: int = 1, mode: str = "lockstep") -> list[dict]:
+    """Graph runs of the ``bench`` scenario (a free-motion trial, two contact trials with every node
+    learning): per-trial real-time factors, overall factor, each node's peak RSS, the trials' metrics and
+    the simulator's last /diagnostics values (deadline misses and held commands in real time)."""
     import tempfile
     from pathlib import Path
 
@@ -71,11 +72,13 @@ def graph_rate(scenario_name: str = "bench", runs: int = 1) -> list[dict]:
     for _ in range(runs):
         sc = scenarios.load(scenario_name)
         with tempfile.TemporaryDirectory() as tmp:
-            summary = run_graph(sc, Path(tmp), progress=lambda line: None)
+            summary = run_graph(sc, Path(tmp), progress=lambda line: None, mode=mode)
         trials = summary["trials"]
         rtf = [(t["phase"], (t["t_end"] - t["t_start"]) / w) for t, w in zip(trials, summary["trial_wall_time_s"])]
         out.append({"trial_rtf": rtf, "real_time_factor": summary["real_time_factor"],
-                    "peak_rss_mib": summary["peak_rss_mib"], "cpus": summary["cpus"]})
+                    "peak_rss_mib": summary["peak_rss_mib"], "cpus": summary["cpus"], "trials": trials,
+                    "sim": summary["diagnostics"].get("sim: physics", {}).get("values", {}),
+                    "controller": summary["diagnostics"].get("controller: impedance law", {}).get("values", {})})
     return out
 
 
@@ -101,4 +104,15 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
             print(f"graph run {i} (lockstep, 4 nodes, CPUs {g['cpus']}): {g['real_time_factor']:.2f}x real time "
                   f"overall; per trial: {trials}; peak RSS [MiB]: {rss} "
                   f"(total {sum(g['peak_rss_mib'].values()):.0f})")
+        lock_force = [t["rms_force_error"] for t in g["trials"] if t["phase"] == "contact"]
+        for g in graph_rate(mode="realtime"):
+            sim, ctrl = g["sim"], g["controller"]
+            steps = max(1, int(sim.get("steps", 0)))
+            force = [t["rms_force_error"] for t in g["trials"] if t["phase"] == "contact"]
+            print(f"graph run (real time): {g['real_time_factor']:.2f}x; sim steps {steps}, deadline misses "
+                  f"{sim.get('deadline_misses')} ({100 * int(sim.get('deadline_misses', 0)) / steps:.2f} %), "
+                  f"held commands {sim.get('held_commands')} ({100 * int(sim.get('held_commands', 0)) / steps:.1f} %), "
+                  f"safe-stop steps {sim.get('safe_stop_steps')}, controller steps on late weights "
+                  f"{ctrl.get('late_weight_steps')}; contact RMS force error "
+                  f"{', '.join(f'{f:.3f}' for f in force)} N (lockstep {', '.join(f'{f:.3f}' for f in lock_force)} N)")
     return 0

@@ -95,6 +95,8 @@ def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep") -> list[
         for name, key in (("schedule_batch", "batch"), ("schedule_delay", "delay"), ("env_batch", "env_batch"),
                           ("env_delay", "env_delay")):
             args += ["-p", f"{name}:={int(sched[key])}"]
+        if exe == "controller_node":  # real time: the loop never waits for weights
+            args += ["-p", f"wait_for_weights:={'true' if mode == 'lockstep' else 'false'}"]
     return args
 
 
@@ -107,7 +109,9 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     from std_srvs.srv import Trigger
 
     from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped
     from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
 
     from impedance_learning.qos import CLOCK_QOS, LATCHED_QOS
 
@@ -124,6 +128,8 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     trials: list[dict] = []
     trial_walls: list[float] = []
     diagnostics: dict[str, dict] = {}  # the last status of each node
+    phases: list[str] = []  # /controller/phase as announced
+    crank: dict = {}  # env_id's last crank estimate
     peak_rss: dict[str, float] = {}
     planned = {ph.kind: ph.trials for ph in sc.phases}
     planned.update({"crank_estimation": ph.estimation_trials for ph in sc.phases if ph.kind == "crank"})
@@ -177,6 +183,18 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
                                         "values": {kv.key: kv.value for kv in st.values}}
 
         probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+
+        def on_phase(msg):
+            phases.append(msg.data)
+            if msg.data != "done":
+                progress(f"phase {msg.data} (sim time {last['sim']:.3f} s)")
+
+        probe.create_subscription(String, "/controller/phase", on_phase, LATCHED_QOS)
+        # env_id's crank estimates (eqs. 36-43): the last one of each topic
+        probe.create_subscription(PointStamped, "/env_id/crank_center",
+                                  lambda m: crank.update(center=[m.point.x, m.point.y],
+                                                         centers=crank.get("centers", 0) + 1), LATCHED_QOS)
+        probe.create_subscription(Float64, "/env_id/crank_radius", lambda m: crank.update(radius=m.data), LATCHED_QOS)
         spin.start()
         progress(f"graph: ROS_DOMAIN_ID={domain}, nodes {', '.join(nodes)} (logs in {out_dir / 'logs'})")
         _wait_for_graph(probe, sup, nodes)
@@ -225,7 +243,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
             "schedule": dict(sc.values["schedule"]),
             "cpus": {n: (list(c) if c else None) for n, c in cpus.items()},
             "peak_rss_mib": peak_rss, "trial_wall_time_s": trial_walls, "mode": "graph" if mode == "lockstep" else "graph-realtime",
-            "diagnostics": diagnostics, "trials": trials}
+            "diagnostics": diagnostics, "phases": phases, "crank_estimate": crank or None, "trials": trials}
 
 
 def _spin(executor) -> None:

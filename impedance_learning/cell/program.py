@@ -7,7 +7,11 @@ side does next:
 - :class:`Command`: a torque answering that state, and the sample the learners learn from;
 - :class:`SetEnvironment`: a request to the simulator to select an environment before the next step;
 - :class:`GraspCreated`: the crank task's grasp model, which the environment learner must also train;
-- :class:`TrialDone`: a finished trial's metrics.
+- :class:`TrialDone`: a finished trial's metrics;
+- :class:`PhaseStarted`: the next phase of the scenario begins.
+
+Setting :attr:`ControllerSide.end_phase` (the controller node's ``~/next_phase`` service) ends the current
+phase after the trial in progress; a crank phase still completes its centre and radius estimation.
 
 The in-process runner (:mod:`experiment`) drives it against the simulator object; a controller node can
 drive it against topics. It never reads the simulator's truth: only what a real controller measures.
@@ -48,6 +52,11 @@ class TrialDone(NamedTuple):
     log: TrialLog
 
 
+class PhaseStarted(NamedTuple):
+    kind: str  # "free_motion", "contact" or "crank"
+    trials: int  # the phase's planned number of trials
+
+
 class Measured(NamedTuple):
     """What the controller side receives each step (from /joint_states and /ft_sensor/wrench)."""
 
@@ -72,6 +81,12 @@ class ControllerSide:
     x_switch: float
     ein_crank: MLP  # the controller's crank EIN
     truth: dict | None = None  # crank centre/radius for reporting estimation errors (metrics only)
+    end_phase: bool = False  # set from outside: end the current phase after the trial in progress
+
+    def take_end_phase(self) -> bool:
+        """True once per request to end the phase."""
+        asked, self.end_phase = self.end_phase, False
+        return asked
 
 
 Program = Generator[Any, Measured, list]
@@ -128,6 +143,8 @@ def scenario_program(side: ControllerSide, phases) -> Program:
         return log
 
     for phase in phases:
+        side.end_phase = False  # a request made between phases applies to none
+        yield PhaseStarted(phase.kind, phase.trials)
         if phase.kind == "free_motion":
             prev = None
             for k in range(1, phase.trials + 1):
@@ -137,12 +154,16 @@ def scenario_program(side: ControllerSide, phases) -> Program:
                 rms = done.metrics["rms_tracking_error"]
                 if k >= phase.min_trials and prev is not None and rms > phase.converge_ratio * prev:
                     break
+                if side.take_end_phase():
+                    break
                 prev = rms
         elif phase.kind == "contact":
             yield SetEnvironment("surface")
             for k in range(1, phase.trials + 1):
                 log = yield from run(Mode.CONTACT, side.circle, side.circle.period, key="contact")
                 yield _metrics(side, "contact", k, log)
+                if side.take_end_phase():
+                    break
             yield SetEnvironment("free")
         elif phase.kind == "crank":
             yield from crank_phase(side, phase, run, state)
@@ -199,3 +220,5 @@ def crank_phase(side: ControllerSide, phase, run, state) -> Program:
             extra.update(center_error=float(np.linalg.norm(est.center - truth["center"])),
                          radius_error=abs(est.radius - truth["radius"]))
         yield _metrics(side, "crank", k, log, extra)
+        if side.take_end_phase():
+            break
