@@ -22,6 +22,7 @@ from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -50,6 +51,9 @@ PARAMS = [
           "(real time): never wait, use the newest of those that have arrived", read_only=True),
 ] + SCHEDULE_PARAMS
 LEARNER_NETS = ("pcn", "vcn", "fcn")
+# The node's sim time (its log stamps) is refreshed from /clock this often [s wall]; the step itself goes
+# by the stamps of /joint_states, so /clock need not be taken every step (fastpath.py).
+CLOCK_POLL_S = 0.01
 ENV_NETS = ("ein", "ein_crank", "grasp")
 
 
@@ -98,7 +102,7 @@ class ControllerNode(Node):
         self.phase = ""
         self.create_service(Trigger, "~/next_phase", self.on_next_phase)
         # the step loop's inputs are served by a thread of their own (fastpath.py); the rest by the executor
-        self.loop = FastPath(self)
+        self.loop = FastPath(self, clock_poll_s=CLOCK_POLL_S)
         self.wire = messages.JointStateWire(self.names)  # the per-step topics travel as CDR bytes
         self.loop.create_subscription(JointState, "joint_states", self.on_joint_states, STATE_QOS, raw=True)
         self.loop.create_subscription(WrenchStamped, "ft_sensor/wrench", self.on_wrench, STATE_QOS, raw=True)
@@ -283,7 +287,8 @@ class ControllerNode(Node):
                 with self.loop.lock:
                     self.request_environment(kind, k, m)
 
-            timer = self.create_timer(0.05, retry)
+            # on the steady clock: sim time stands still while the simulator waits for this step's command
+            timer = self.create_timer(0.05, retry, clock=Clock(clock_type=ClockType.STEADY_TIME))
             return
         value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=kind)
         req = SetParameters.Request(parameters=[ParameterMsg(name="environment", value=value)])

@@ -10,9 +10,9 @@ ping-pong between two processes here: 240 us median round trip with the fixed wa
 ``SingleThreadedExecutor.spin_once`` (docs/method.md, "Speed of the node graph").
 
 ``/clock``: with ``use_sim_time``, rclpy's TimeSource subscription is moved into this thread too, and
-polled rather than waited on: at every wake-up caused by the loop's own topics (``clock_poll_s`` = 0, the
-controller, which wakes every step), or at least every ``clock_poll_s`` (the learners: 10 ms). The node's
-sim time is then at most that old; no thread wakes up for /clock alone.
+polled rather than waited on: at every wake-up caused by the loop's own topics (``clock_poll_s`` = 0), or
+at most every ``clock_poll_s`` (controller, learner and env_id: 10 ms). The node's sim time is then at
+most that old; no thread wakes up for /clock alone.
 
 Everything else of the node (parameters, services, timers, ``/clock`` of ``use_sim_time``) stays with the
 ordinary executor in the main thread. Callbacks of both threads that touch the node's state take

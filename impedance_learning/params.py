@@ -87,6 +87,9 @@ def run_node(factory, name: str, args=None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    from impedance_learning.dds import prefer_synchronous_publication
+
+    prefer_synchronous_publication()  # before rclpy.init, which reads it (dds.py)
     rclpy.init(args=args)
     node = None
     code = 0

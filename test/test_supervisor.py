@@ -259,12 +259,16 @@ def test_ros_env_sets_domain_and_localhost_discovery():
     """ros_env sets ROS_DOMAIN_ID and LOCALHOST discovery on a copy of its base."""
     base = {"PATH": "/bin", "ROS_DOMAIN_ID": "7"}
     env = ros_env(42, base=base)
-    assert env == {"PATH": "/bin", "ROS_DOMAIN_ID": "42", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    assert env == {"PATH": "/bin", "ROS_DOMAIN_ID": "42", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+                   "RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"}
     assert base == {"PATH": "/bin", "ROS_DOMAIN_ID": "7"}
 
 
 def test_ros_env_keeps_an_explicit_discovery_range():
-    """ros_env keeps a discovery range the base already sets, and a domain id when given None."""
-    env = ros_env(None, base={"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7"})
-    assert env == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7"}
+    """ros_env keeps a discovery range and a publication mode the base already sets, and a domain id when
+    given None."""
+    env = ros_env(None, base={"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7",
+                              "RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"})
+    assert env == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7",
+                   "RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}
     assert "ROS_AUTOMATIC_DISCOVERY_RANGE" not in ros_env(3, localhost=False, base={})

@@ -82,13 +82,18 @@ def graph_rate(scenario_name: str = "bench", runs: int = 1, mode: str = "lockste
     return out
 
 
+def _values(xs) -> str:
+    return ", ".join("-" if x is None else f"{x:.3f}" for x in xs)
+
+
 def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
     if graph:
         from .pingpong import measure
 
-        p = measure(n=2000)
-        print(f"rclpy ping-pong between two processes: median {p['median_us']:.0f} us, p99 {p['p99_us']:.0f} us "
-              f"over {p['round_trips']} round trips")
+        for mode in ("ASYNCHRONOUS", "SYNCHRONOUS"):  # rclpy's default, and the cell's (dds.py)
+            p = measure(n=2000, publication_mode=mode)
+            print(f"rclpy ping-pong between two processes ({mode.lower()} publication): median "
+                  f"{p['median_us']:.0f} us, p99 {p['p99_us']:.0f} us over {p['round_trips']} round trips")
     r = contact_loop_rate(repeats=repeats)
     print(f"in-process contact trial (circle, surface, all learning on): {r['median_steps_per_s']:.0f} steps/s "
           f"median, {r['best_steps_per_s']:.0f} best, over {r['steps']} steps per run "
@@ -114,5 +119,5 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
                   f"held commands {sim.get('held_commands')} ({100 * int(sim.get('held_commands', 0)) / steps:.1f} %), "
                   f"safe-stop steps {sim.get('safe_stop_steps')}, controller steps on late weights "
                   f"{ctrl.get('late_weight_steps')}; contact RMS force error "
-                  f"{', '.join(f'{f:.3f}' for f in force)} N (lockstep {', '.join(f'{f:.3f}' for f in lock_force)} N)")
+                  f"{_values(force)} N (lockstep {_values(lock_force)} N)")
     return 0

@@ -110,10 +110,9 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
 
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped
-    from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64
 
-    from impedance_learning.qos import CLOCK_QOS, LATCHED_QOS
+    from impedance_learning.qos import LATCHED_QOS
 
     from .experiment import format_header, format_row
 
@@ -124,7 +123,8 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     if domain is None:
         domain, lock = pick_domain_id()
     env = ros_env(int(domain))
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE") if k in env})
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                           "RMW_FASTRTPS_PUBLICATION_MODE") if k in env})
     trials: list[dict] = []
     trial_walls: list[float] = []
     diagnostics: dict[str, dict] = {}  # the last status of each node
@@ -170,17 +170,15 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
             total = planned.get(m["phase"])
             progress(f"{format_row(m)} {m['trial']:>3}/{total if total else '-':<3} {rtf}")
 
-        def on_clock(msg):
-            last["sim"] = msg.clock.sec + 1e-9 * msg.clock.nanosec
-
         probe.create_subscription(String, "/controller/trials", on_trial, LATCHED_QOS)
-        probe.create_subscription(Clock, "/clock", on_clock, CLOCK_QOS)
 
         def on_diagnostics(msg):
             for st in msg.status:
                 diagnostics[st.name] = {"level": int.from_bytes(st.level, "little") if isinstance(st.level, bytes)
                                         else int(st.level), "message": st.message,
                                         "values": {kv.key: kv.value for kv in st.values}}
+                if st.name == "sim: physics":  # sim time for the status line, without /clock at 1 kHz
+                    last["sim"] = float(diagnostics[st.name]["values"].get("sim_time_s", last["sim"]))
 
         probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
 

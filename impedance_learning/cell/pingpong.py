@@ -29,6 +29,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 
 from impedance_learning import messages
+from impedance_learning.dds import PUBLICATION_MODE_VAR
 
 PING_TOPIC = "pingpong/ping"
 PONG_TOPIC = "pingpong/pong"
@@ -123,8 +124,10 @@ def _echo_stderr(log) -> str:
     return f"; its stderr:\n{text}" if text else ""
 
 
-def measure(n: int = 2000, warmup: int = 200, payload_joints: int = 4) -> dict:
+def measure(n: int = 2000, warmup: int = 200, payload_joints: int = 4, publication_mode: str | None = None) -> dict:
     """Round-trip times of ``n`` sequential pings to a separate echo process (after ``warmup`` unrecorded).
+    ``publication_mode`` sets RMW_FASTRTPS_PUBLICATION_MODE for both processes (None: as inherited,
+    rclpy's default ASYNCHRONOUS unless set).
 
     Returns the round-trip statistics in microseconds, the bound on lockstep steps per second this implies
     (1e6 / median), and the peak RSS of the echo process and of this one, in MiB.
@@ -133,6 +136,16 @@ def measure(n: int = 2000, warmup: int = 200, payload_joints: int = 4) -> dict:
         raise ValueError(f"need n >= 1, warmup >= 0, payload_joints >= 0 (got {n}, {warmup}, {payload_joints})")
     # This process's node must discover the echo the same way the echo discovers it.
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if publication_mode is not None:
+        previous = os.environ.get(PUBLICATION_MODE_VAR)
+        os.environ[PUBLICATION_MODE_VAR] = publication_mode
+        try:
+            return measure(n, warmup, payload_joints)
+        finally:
+            if previous is None:
+                os.environ.pop(PUBLICATION_MODE_VAR, None)
+            else:
+                os.environ[PUBLICATION_MODE_VAR] = previous
     names = [f"joint{i + 1}" for i in range(payload_joints)]
     log = tempfile.TemporaryFile()
     proc = _start_echo(log)

@@ -308,9 +308,13 @@ def ros_env(domain_id: int | None, localhost: bool = True, base: Mapping[str, st
     """A copy of ``base`` (default ``os.environ``) for ROS processes.
 
     Sets ``ROS_DOMAIN_ID`` if ``domain_id`` is given, and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
-    (discovery on this machine only) if ``localhost`` is true and ``base`` does not set it already.
+    (discovery on this machine only) if ``localhost`` is true and ``base`` does not set it already, and the
+    synchronous Fast DDS publication mode unless ``base`` sets one (impedance_learning/dds.py).
     """
+    from impedance_learning.dds import prefer_synchronous_publication
+
     env = dict(os.environ if base is None else base)
+    prefer_synchronous_publication(env)
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
     if localhost and "ROS_AUTOMATIC_DISCOVERY_RANGE" not in env:
