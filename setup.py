@@ -32,6 +32,7 @@ CONSOLE_SCRIPTS = [
     'controller_node = impedance_learning.controller_node:main',
     'learner_node = impedance_learning.learner_node:main',
     'env_id_node = impedance_learning.learner_node:env_id_main',
+    'recorder = impedance_learning.recorder_node:main',
 ]
 
 _LAUNCHER = """#!/bin/sh

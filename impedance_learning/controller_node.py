@@ -38,7 +38,7 @@ from impedance_learning.core.learner import EnvironmentLearner
 from impedance_learning.diagnostics import Diagnostics
 from impedance_learning.fastpath import FastPath
 from impedance_learning.params import SCHEDULE_PARAMS, Param, apply_schedule, declare_all, run_node
-from impedance_learning.qos import LATCHED_QOS, STATE_QOS, STREAM_QOS
+from impedance_learning.qos import LATCHED_QOS, STATE_PUB_QOS, STATE_QOS, STREAM_QOS
 
 PARAMS = [
     Param("scenario", "smoke", "scenario name (config/scenarios) or YAML path", read_only=True),
@@ -91,7 +91,7 @@ class ControllerNode(Node):
         self._answer_ns = 0
         self.done = False
 
-        self.pub_cmd = self.create_publisher(JointState, "joint_commands", STATE_QOS)
+        self.pub_cmd = self.create_publisher(JointState, "joint_commands", STATE_PUB_QOS)
         self.pub_ref = self.create_publisher(PoseStamped, "controller/reference", 10)
         self.pub_vref = self.create_publisher(PoseStamped, "controller/virtual_reference", 10)
         self.pub_imp = self.create_publisher(Float64MultiArray, "controller/impedance", 10)

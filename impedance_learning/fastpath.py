@@ -72,11 +72,15 @@ class FastPath:
         self.errors = 0
         self.adopt_clock = True
         self._clock_sub = None
+        self._dirty = False
 
     def create_subscription(self, msg_type, topic: str, callback, qos, raw: bool = False):
         """A subscription of this loop; with ``raw`` the callback gets the CDR bytes (messages.py parses)."""
         sub = self.node.create_subscription(msg_type, topic, callback, qos, callback_group=self.group, raw=raw)
         self._subs.append(sub)
+        self._dirty = True  # a running loop rebuilds its wait set on its next wake-up
+        if self._thread is not None:
+            self._wake.trigger()
         return sub
 
     def start(self) -> None:
@@ -120,7 +124,8 @@ class FastPath:
             try:
                 if self.adopt_clock and self._adopt_clock():
                     wait_set = None
-                if wait_set is None:
+                if wait_set is None or self._dirty:
+                    self._dirty = False
                     self._subs = [s for s in self._subs if _valid(s)]
                     if self._clock_sub is not None and not _valid(self._clock_sub):
                         self._clock_sub = None

@@ -541,6 +541,27 @@ def clock_wire(ns: int) -> bytes:
     return _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000))
 
 
+def clock_from_wire(data: bytes) -> int:
+    """Sim time [ns] of rosgraph_msgs/Clock CDR bytes; raises InputError if they are too short."""
+    if len(data) < 12:
+        raise InputError(f"/clock message of {len(data)} bytes, want 12")
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+def message_class(type_name: str):
+    """The rosidl Python class of ``pkg/msg/Type`` (what rosidl_runtime_py's get_message returns)."""
+    import importlib
+
+    parts = type_name.split("/")
+    if len(parts) != 3 or parts[1] != "msg":
+        raise InputError(f"not a message type: {type_name!r}")
+    try:
+        return getattr(importlib.import_module(f"{parts[0]}.msg"), parts[2])
+    except (ImportError, AttributeError) as exc:
+        raise InputError(f"message type {type_name} is not installed") from exc
+
+
 def multiarray_msg(dims: list[tuple[str, int, int]], data: np.ndarray) -> Float64MultiArray:
     """std_msgs/Float64MultiArray with layout ``dims`` [(label, size, stride)] and ``data`` (flattened)."""
     msg = Float64MultiArray()

@@ -6,6 +6,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 # because each state is answered before the next one exists.
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+# The publishers of those topics keep a deeper history, so a reader that falls behind for a while (the
+# recorder, on the learners' CPU) still gets every message: reliable KEEP_LAST drops what the writer no
+# longer holds. The controller and the simulator subscribe with STATE_QOS (they want the latest state).
+STATE_PUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
 # /clock as ros2 bag play and simulators publish it (rclpy's TimeSource subscribes best effort, depth 1).
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)

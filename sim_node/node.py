@@ -29,7 +29,7 @@ from impedance_learning.fastpath import FastPath
 from impedance_learning.core.arm_model import ArmModel
 from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError
 from impedance_learning.params import Param, declare_all, run_node
-from impedance_learning.qos import CLOCK_QOS, STATE_QOS
+from impedance_learning.qos import CLOCK_QOS, STATE_PUB_QOS, STATE_QOS
 
 from .environments import CrankConfig, SurfaceConfig
 from .physics import ArmSimulator, EnvironmentKind
@@ -89,9 +89,9 @@ class SimNode(Node):
         self.loop = FastPath(self)
 
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
-        self.pub_js = self.create_publisher(JointState, "joint_states", STATE_QOS)
-        self.pub_wrench = self.create_publisher(WrenchStamped, "ft_sensor/wrench", STATE_QOS)
-        self.pub_pose = self.create_publisher(PoseStamped, "ee_pose", STATE_QOS)
+        self.pub_js = self.create_publisher(JointState, "joint_states", STATE_PUB_QOS)
+        self.pub_wrench = self.create_publisher(WrenchStamped, "ft_sensor/wrench", STATE_PUB_QOS)
+        self.pub_pose = self.create_publisher(PoseStamped, "ee_pose", STATE_PUB_QOS)
         self.wire = messages.JointStateWire(self.names)  # /joint_states and /joint_commands as CDR bytes
         self.loop.create_subscription(JointState, "joint_commands", self.on_command, STATE_QOS, raw=True)
         self.create_service(Trigger, "~/start", self.on_start)

@@ -13,7 +13,7 @@ from std_srvs.srv import Trigger
 from graph_probe import Probe
 from impedance_learning.cell import scenario as sc
 from impedance_learning.cell.experiment import run_scenario
-from impedance_learning.cell.graph import NODES, executable, node_args
+from impedance_learning.cell.graph import CELL_TOPICS, NODES, RECORDER, executable, node_args
 from impedance_learning.cell.supervisor import ProcessSpec, Supervisor
 
 TOPICS = {
@@ -152,12 +152,70 @@ def test_sigint_stops_every_node_cleanly(idle_graph):
         assert "shut down cleanly" in sup.log_path(name).read_text()
 
 
+def bag_messages(directory: Path) -> dict[str, list]:
+    """Every message of the bag, decoded by rosbags (the outside reader): {topic: [(log time, msg)]}."""
+    from rosbags.highlevel import AnyReader
+
+    out: dict[str, list] = {}
+    with AnyReader([directory]) as reader:
+        for conn, t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((t, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def graph_bag(graph_run):
+    return bag_messages(Path(graph_run["out_dir"]))
+
+
+def test_the_recorder_records_every_cell_topic(graph_bag):
+    """The bag has every topic of the cell, each with messages, all decoded by rosbags."""
+    assert set(CELL_TOPICS) <= set(graph_bag), sorted(set(CELL_TOPICS) - set(graph_bag))
+    assert all(len(graph_bag[t]) > 0 for t in CELL_TOPICS)
+
+
+def test_the_bag_holds_one_joint_state_per_step_and_every_command(graph_bag, graph_run):
+    """Lockstep loses nothing: /joint_states has the states of steps 0..N (the last one may be re-published
+    while unanswered), /joint_commands one command per step 0..N-1, in order."""
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in graph_bag["/joint_states"]]
+    n = round(graph_run["sim_time_s"] / 0.001)
+    assert sorted(set(stamps)) == [k * 1_000_000 for k in range(n + 1)]
+    assert all(s == n * 1_000_000 for s in stamps[n + 1:])  # only the final, unanswered state repeats
+    commands = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in graph_bag["/joint_commands"]]
+    assert commands == [k * 1_000_000 for k in range(n)]
+    assert len(graph_bag["/ft_sensor/wrench"]) >= n + 1
+
+
+def test_the_bag_holds_every_trial_and_matches_its_metadata(graph_bag, graph_run):
+    """/controller/trials in the bag carries the graph's trials (run.json minus the in-process baseline), and
+    metadata.yaml counts what the file holds."""
+    import yaml
+
+    trials = [json.loads(m.data) for _, m in graph_bag["/controller/trials"]]
+    assert trials[:-1] == graph_run["trials"][1:] and trials[-1] == {"done": True}
+    info = yaml.safe_load((Path(graph_run["out_dir"]) / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
+    assert {t: len(v) for t, v in graph_bag.items()} == {t: c for t, c in counts.items() if c}
+
+
+def test_mcap_ros2_decodes_every_message_of_the_graph_bag(graph_bag, graph_run):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    path = Path(graph_run["out_dir"]) / f"{Path(graph_run['out_dir']).name}_0.mcap"
+    counts: dict[str, int] = {}
+    with open(path, "rb") as f:
+        for _, channel, _, _ in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert counts == {t: len(v) for t, v in graph_bag.items()}
+
+
 def run_graph_cli(out: Path, *extra):
     env = dict(os.environ)
     proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
                            "--out", str(out), *extra], capture_output=True, text=True, timeout=900, env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    return json.loads((out / "run.json").read_text())
+    return dict(json.loads((out / "run.json").read_text()), out_dir=str(out))
 
 
 def max_difference(a, b) -> float:
@@ -221,7 +279,7 @@ def test_graph_run_reports_speed_and_memory(graph_run):
     """run.json of a graph run has the real-time factor, per-trial wall times and each node's peak RSS."""
     assert graph_run["real_time_factor"] > 0 and graph_run["stepping_wall_time_s"] > 0
     assert len(graph_run["trial_wall_time_s"]) == len(graph_run["trials"]) - 1  # before_learning: in-process
-    assert set(graph_run["peak_rss_mib"]) == set(NODES)
+    assert set(graph_run["peak_rss_mib"]) == set(NODES) | set(RECORDER)
     assert all(50.0 < v < 1500.0 for v in graph_run["peak_rss_mib"].values()), graph_run["peak_rss_mib"]
 
 

@@ -16,7 +16,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--in-process", action="store_true",
                      help="run simulator, controller and learners in this one process")
     run.add_argument("--scenario", required=True, help="scenario name (config/scenarios/NAME.yaml) or YAML path")
-    run.add_argument("--out", default=None, help="output directory (default: runs/<scenario>-<UTC time>)")
+    run.add_argument("--out", default=None, help="output directory: the bag, run.json and logs (default: bags/<scenario>-<UTC time>)")
     run.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
     run.add_argument("--quiet", action="store_true", help="do not print the per-trial table")
     run.add_argument("--nodes", default=None, help="graph: start only these nodes (comma-separated: "

@@ -22,8 +22,16 @@ from . import scenario as scenarios
 from .supervisor import ProcessSpec, Supervisor, describe_exit, pick_domain_id, release_domain, ros_env
 
 NODES = {"sim": "sim_node", "controller": "controller_node", "learner": "learner_node", "env_id": "env_id_node"}
+RECORDER = {"recorder": "recorder"}  # started with the cell unless --no-record (it records, it is not the cell)
 MODULES = {"sim_node": "sim_node.node", "controller_node": "impedance_learning.controller_node",
-           "learner_node": "impedance_learning.learner_node", "env_id_node": "impedance_learning.learner_node"}
+           "learner_node": "impedance_learning.learner_node", "env_id_node": "impedance_learning.learner_node",
+           "recorder": "impedance_learning.recorder_node"}
+# The topics of the cell the recorder must have subscribed to before sim time starts (when they exist).
+CELL_TOPICS = ("/clock", "/joint_states", "/ft_sensor/wrench", "/ee_pose", "/joint_commands",
+               "/controller/reference", "/controller/virtual_reference", "/controller/impedance",
+               "/controller/samples", "/controller/env_samples", "/controller/trials", "/controller/phase",
+               "/learner/weights", "/env_id/weights", "/env_id/force_estimate", "/env_id/identification_error",
+               "/env_id/crank_center", "/env_id/crank_radius", "/diagnostics")
 
 
 # CPU placement (``--affinity auto``): the lockstep exchange runs sim <-> controller, one waking the other
@@ -77,9 +85,11 @@ def executable(exe: str) -> list[str]:
     return argv + (["--env-id"] if exe == "env_id_node" else [])
 
 
-def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep") -> list[str]:
+def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep", bag: Path | None = None) -> list[str]:
     cfg = scenarios.config_dir() / f"{exe}.yaml"
     args = ["--ros-args", "--params-file", str(cfg)]
+    if exe == "recorder":
+        return args + ["-p", f"output:={Path(bag).resolve()}", "-p", "use_sim_time:=true"]
     if exe == "sim_node":
         c = sc.values["circle"]
         import math
@@ -116,7 +126,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
 
     from .experiment import format_header, format_row
 
-    nodes = list(NODES) if nodes is None else nodes
+    nodes = list(NODES) + list(RECORDER) if nodes is None else nodes
     cpus = placement(nodes, affinity)
     lock = None
     domain = os.environ.get("ROS_DOMAIN_ID")
@@ -147,8 +157,8 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     stepping_wall = None
     try:
         for name in nodes:
-            exe = NODES[name]
-            argv = executable(exe) + node_args(exe, sc, mode)
+            exe = {**NODES, **RECORDER}[name]
+            argv = executable(exe) + node_args(exe, sc, mode, bag=out_dir)
             if name in ("learner", "env_id"):
                 argv += ["-p", f"checkpoint_dir:={(out_dir / 'checkpoints').resolve()}"]
             sup.start(ProcessSpec(name, argv, env=env, cpus=cpus[name]))
@@ -185,7 +195,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
         def on_phase(msg):
             phases.append(msg.data)
             if msg.data != "done":
-                progress(f"phase {msg.data} (sim time {last['sim']:.3f} s)")
+                progress(f"phase {msg.data}")
 
         probe.create_subscription(String, "/controller/phase", on_phase, LATCHED_QOS)
         # env_id's crank estimates (eqs. 36-43): the last one of each topic
@@ -253,7 +263,8 @@ def _spin(executor) -> None:
 
 def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 60.0) -> None:
     """Every node discovered and the step loop's topics matched, or GraphError naming what is missing."""
-    need_topics = {"sim": [("/joint_commands", "sub"), ("/joint_states", "pub")],
+    need_topics = {"recorder": [],
+                   "sim": [("/joint_commands", "sub"), ("/joint_states", "pub")],
                    "controller": [("/joint_states", "sub"), ("/joint_commands", "pub"), ("/controller/samples", "pub")],
                    "learner": [("/learner/weights", "pub"), ("/controller/samples", "sub")],
                    "env_id": [("/env_id/weights", "pub"), ("/controller/env_samples", "sub")]}
@@ -269,6 +280,9 @@ def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 6
         if not missing:
             unmatched = [(t, k) for n in nodes for t, k in need_topics[n]
                          if (probe.count_subscribers(t) if k == "sub" else probe.count_publishers(t)) == 0]
+            if "recorder" in nodes:  # the recorder subscribes to each cell topic that has a publisher
+                unmatched += [(t, "recorded") for t in CELL_TOPICS if probe.count_publishers(t)
+                              and not any(i.node_name == "recorder" for i in probe.get_subscriptions_info_by_topic(t))]
             if not unmatched:
                 return
             missing = [f"{t} ({k})" for t, k in unmatched]

@@ -26,7 +26,7 @@ def versions() -> dict:
 
 def default_out(name: str) -> Path:
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    return Path("runs") / f"{name}-{stamp}"
+    return Path("bags") / f"{name}-{stamp}"
 
 
 def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bool = False, graph: bool = False,
@@ -41,11 +41,11 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
         sc.values["schedule"] = dict(sc.values["schedule"], **schedule)
         schedules(sc.values["schedule"])  # validates
     if graph:
-        from .graph import NODES
+        from .graph import NODES, RECORDER
 
         for n in nodes or []:
-            if n not in NODES:
-                raise ConfigError("--nodes", f"unknown node {n!r} (known: {', '.join(NODES)})")
+            if n not in NODES and n not in RECORDER:
+                raise ConfigError("--nodes", f"unknown node {n!r} (known: {', '.join([*NODES, *RECORDER])})")
     out_dir = Path(out) if out else default_out(sc.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     printer = (lambda line: None) if quiet else (lambda line: print(line, flush=True))

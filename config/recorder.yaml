@@ -1,0 +1,4 @@
+# Parameters of the recorder node (/recorder). The orchestrator sets output to the run's directory.
+recorder:
+  ros__parameters:
+    diagnostics_period: 1.0

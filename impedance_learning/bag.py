@@ -1,0 +1,227 @@
+"""rosbag2 bags in MCAP: the directory Jazzy's ``ros2 bag record -s mcap`` writes, from CDR bytes.
+
+A bag is a directory ``<dir>/`` with ``metadata.yaml`` (rosbag2 version 9, storage ``mcap``) and one file
+``<name>_0.mcap``: header profile ``ros2``; one schema per message type, encoding ``ros2msg``, holding the
+type's ``.msg`` text followed by every dependency (a line of 80 ``=``, ``MSG: pkg/Type``, its text;
+depth first, each level sorted, each type once), as rosbag2_storage_mcap writes it; channels with message
+encoding ``cdr`` and the metadata ``offered_qos_profiles`` (YAML) and ``topic_type_hash`` (``RIHS01_...``);
+chunked, with message indexes, statistics and a summary. Log times are sim time [ns].
+
+The ``.msg`` texts and type hashes come from the installed interface packages
+(``<prefix>/share/<pkg>/msg/<Type>.msg`` and ``.json``, the prefixes of AMENT_PREFIX_PATH, then this
+Python's prefix). No rclpy: messages are given as CDR bytes (a raw subscription's, or
+``rclpy.serialization.serialize_message``'s).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+from mcap.writer import CompressionType, Writer
+
+from impedance_learning.core.errors import ConfigError
+
+METADATA_VERSION = 9
+CHUNK_SIZE = 768 * 1024  # rosbag2_storage_mcap's default chunk size [bytes]
+SEPARATOR = "=" * 80
+INFINITE = {"sec": 9223372036, "nsec": 854775807}  # rmw's infinite duration, as rosbag2 writes it
+_PRIMITIVES = {"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
+               "uint32", "int64", "uint64", "string", "wstring"}
+
+
+class BagError(ConfigError):
+    """A bag that cannot be written or read as asked."""
+
+    def __init__(self, message: str):
+        super().__init__("bag", message)
+
+
+def share_prefixes() -> list[Path]:
+    prefixes = [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    return prefixes + [Path(sys.prefix)]
+
+
+def _interface_file(type_name: str, suffix: str) -> Path:
+    pkg, kind, name = _split(type_name)
+    for prefix in share_prefixes():
+        path = prefix / "share" / pkg / kind / f"{name}{suffix}"
+        if path.is_file():
+            return path
+    raise BagError(f"no {kind}/{name}{suffix} of package {pkg} under {', '.join(map(str, share_prefixes()))}")
+
+
+def _split(type_name: str) -> tuple[str, str, str]:
+    parts = type_name.split("/")
+    if len(parts) == 2:
+        parts = [parts[0], "msg", parts[1]]
+    if len(parts) != 3 or not all(parts):
+        raise BagError(f"not a message type name: {type_name!r} (want pkg/msg/Type)")
+    return parts[0], parts[1], parts[2]
+
+
+def _dependencies(text: str, pkg: str) -> set[str]:
+    """The message types the fields of a .msg text refer to, as ``pkg/Type``."""
+    deps = set()
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        base = re.split(r"[\s\[<]", line, maxsplit=1)[0]  # float64[9] x, string<=8 s, pkg/Type[] v
+        if base in _PRIMITIVES:  # constants are always of primitive types
+            continue
+        if base == "Header":  # the ROS 1 short form, still accepted by rosidl
+            deps.add("std_msgs/Header")
+        elif "/" in base:
+            p, _, t = base.rpartition("/")
+            deps.add(f"{p.split('/')[0]}/{t}")
+        else:
+            deps.add(f"{pkg}/{base}")
+    return deps
+
+
+def message_definition(type_name: str) -> str:
+    """The complete ``ros2msg`` definition of ``pkg/msg/Type``: its text, then each dependency once."""
+    pkg, _, _ = _split(type_name)
+    root = _interface_file(type_name, ".msg").read_text()
+    out = [root]
+    seen: set[str] = set()
+
+    def append(text: str, context: str) -> None:
+        for dep in sorted(_dependencies(text, context)):
+            if dep in seen:
+                continue
+            seen.add(dep)
+            dep_pkg, dep_name = dep.split("/")
+            dep_text = _interface_file(f"{dep_pkg}/msg/{dep_name}", ".msg").read_text()
+            out.append(f"{SEPARATOR}\nMSG: {dep}\n{dep_text}")
+            append(dep_text, dep_pkg)
+
+    append(root, pkg)
+    return "\n".join(text.rstrip("\n") for text in out) + "\n"
+
+
+def type_hash(type_name: str) -> str:
+    """The type description hash (``RIHS01_<hex>``) rosidl generated for ``pkg/msg/Type``."""
+    data = json.loads(_interface_file(type_name, ".json").read_text())
+    full = "/".join(_split(type_name))
+    for entry in data.get("type_hashes", []):
+        if entry.get("type_name") == full:
+            return entry["hash_string"]
+    raise BagError(f"no type hash for {full} in its .json")
+
+
+def qos_dict(reliability: str, durability: str, depth: int, history: str = "keep_last") -> dict:
+    """One offered QoS profile as rosbag2 (metadata version 9) writes it."""
+    return {"history": history, "depth": int(depth), "reliability": reliability, "durability": durability,
+            "deadline": dict(INFINITE), "lifespan": dict(INFINITE), "liveliness": "automatic",
+            "liveliness_lease_duration": dict(INFINITE), "avoid_ros_namespace_conventions": False}
+
+
+@dataclass
+class _Topic:
+    name: str
+    type: str
+    qos: list[dict]
+    type_hash: str
+    channel: int
+    count: int = 0
+
+
+@dataclass
+class BagWriter:
+    """Write one rosbag2 bag directory. ``add_topic`` each topic, ``write`` CDR bytes, ``close`` (always:
+    an unfinished MCAP file has no summary, and readers refuse it)."""
+
+    directory: Path
+    topics: dict[str, _Topic] = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.directory = Path(self.directory)
+        self.file_name = f"{self.directory.name}_0.mcap"
+        for name in ("metadata.yaml", self.file_name):  # other files (run.json, logs/) may sit beside a bag
+            if (self.directory / name).exists():
+                raise BagError(f"{self.directory} already holds a bag ({name})")
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self._stream = open(self.directory / self.file_name, "wb")
+        self._writer = Writer(self._stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        self._writer.start(profile="ros2", library="impedance_learning")
+        self._schemas: dict[str, int] = {}
+        self._first: int | None = None
+        self._last: int | None = None
+        self.closed = False
+
+    def add_topic(self, name: str, type_name: str, qos: list[dict]) -> None:
+        """Declare a topic (once; a second call with the same type is ignored)."""
+        if name in self.topics:
+            if self.topics[name].type != type_name:
+                raise BagError(f"{name} added as {self.topics[name].type} and as {type_name}")
+            return
+        if type_name not in self._schemas:
+            self._schemas[type_name] = self._writer.register_schema(
+                name=type_name, encoding="ros2msg", data=message_definition(type_name).encode())
+        h = type_hash(type_name)
+        channel = self._writer.register_channel(
+            topic=name, message_encoding="cdr", schema_id=self._schemas[type_name],
+            metadata={"offered_qos_profiles": _qos_yaml(qos), "topic_type_hash": h})
+        self.topics[name] = _Topic(name, type_name, qos, h, channel)
+
+    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+        t = self.topics[topic]
+        self._writer.add_message(t.channel, log_time=int(log_time_ns), data=bytes(data),
+                                 publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns))
+        t.count += 1
+        self._first = log_time_ns if self._first is None else min(self._first, log_time_ns)
+        self._last = log_time_ns if self._last is None else max(self._last, log_time_ns)
+
+    @property
+    def message_count(self) -> int:
+        return sum(t.count for t in self.topics.values())
+
+    def close(self) -> None:
+        """Finish the MCAP file (summary, indexes, end magic) and write metadata.yaml."""
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._stream.close()
+        start = self._first or 0
+        duration = (self._last - self._first) if self._first is not None else 0
+        info = {
+            "version": METADATA_VERSION,
+            "storage_identifier": "mcap",
+            "duration": {"nanoseconds": int(duration)},
+            "starting_time": {"nanoseconds_since_epoch": int(start)},
+            "message_count": self.message_count,
+            "topics_with_message_count": [
+                {"topic_metadata": {"name": t.name, "type": t.type, "serialization_format": "cdr",
+                                    "offered_qos_profiles": t.qos, "type_description_hash": t.type_hash},
+                 "message_count": t.count}
+                for t in self.topics.values()],
+            "compression_format": "",
+            "compression_mode": "",
+            "relative_file_paths": [self.file_name],
+            "files": [{"path": self.file_name, "starting_time": {"nanoseconds_since_epoch": int(start)},
+                       "duration": {"nanoseconds": int(duration)}, "message_count": self.message_count}],
+            "custom_data": {},
+            "ros_distro": "jazzy",
+        }
+        text = yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False)
+        (self.directory / "metadata.yaml").write_text(text)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _qos_yaml(qos: list[dict]) -> str:
+    return yaml.safe_dump(qos, sort_keys=False) if qos else "[]"

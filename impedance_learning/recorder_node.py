@@ -1,0 +1,143 @@
+"""``recorder`` (node ``/recorder``): every topic of the cell into a rosbag2 MCAP bag (bag.py).
+
+What ``ros2 bag record -a -s mcap`` does, for a cell that cannot install rosbag2: every topic the graph
+shows is subscribed to as soon as it has a publisher, with raw subscriptions (the CDR bytes are written
+as they arrive, nothing is deserialised) and a QoS matched to its publishers (reliable unless one of them
+is best effort; transient local if all are, so latched topics are recorded whole; a deep queue). Log times
+are the node's sim time, taken from the ``/clock`` it records (as rosbag2 uses the node clock under
+``use_sim_time``); publish times equal them. The bag is finished when the node
+stops (Ctrl-C, SIGTERM or an external shutdown); ``~/split`` is not offered.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from impedance_learning import messages
+from impedance_learning.bag import INFINITE, BagError, BagWriter
+from impedance_learning.core.errors import ConfigError, InputError
+from impedance_learning.diagnostics import Diagnostics
+from impedance_learning.fastpath import FastPath
+from impedance_learning.params import Param, declare_all, run_node
+
+DEPTH = 1000  # the recorder's queue per topic: it falls behind rather than lose a message
+SCAN_PERIOD_S = 0.1  # wall-clock period of the topic discovery
+
+PARAMS = [
+    Param("output", "", "bag directory to write (must not exist or be empty)", read_only=True),
+    Param("diagnostics_period", 1.0, "wall-clock period of /diagnostics [s]", range=(0.05, 60.0)),
+]
+
+
+def _duration(d) -> dict:
+    ns = int(d.nanoseconds)
+    return dict(INFINITE) if ns <= 0 or ns >= INFINITE["sec"] * 10**9 else {"sec": ns // 10**9, "nsec": ns % 10**9}
+
+
+def offered_qos(info) -> dict:
+    """One publisher's QoS (rclpy TopicEndpointInfo) as rosbag2 writes it in metadata version 9."""
+    q = info.qos_profile
+    return {"history": q.history.name.lower(), "depth": int(q.depth), "reliability": q.reliability.name.lower(),
+            "durability": q.durability.name.lower(), "deadline": _duration(q.deadline),
+            "lifespan": _duration(q.lifespan), "liveliness": q.liveliness.name.lower(),
+            "liveliness_lease_duration": _duration(q.liveliness_lease_duration),
+            "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions)}
+
+
+def matching_qos(offered: list[dict]) -> QoSProfile:
+    """A subscription QoS that matches every offered profile and keeps as much as they offer."""
+    best_effort = any(o["reliability"] == "best_effort" for o in offered)
+    latched = all(o["durability"] == "transient_local" for o in offered)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+                      reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+class RecorderNode(Node):
+    def __init__(self):
+        super().__init__("recorder")
+        p = declare_all(self, PARAMS)
+        if not p["output"]:
+            raise ConfigError("output", "give the bag directory to write")
+        try:
+            self.bag = BagWriter(Path(p["output"]))
+        except (BagError, OSError) as exc:
+            raise ConfigError("output", str(exc)) from exc
+        self.now_ns = 0  # sim time of the last /clock recorded
+        # rclpy's own /clock subscription (use_sim_time) is polled every 10 ms; the recorder's raw one, like
+        # every other topic it records, is served at once
+        self.loop = FastPath(self, clock_poll_s=0.01)
+        self.recorded: dict[str, int] = {}
+        self.skipped: dict[str, str] = {}
+        self.counters = {"messages": 0, "topics": 0, "rejected_clock": 0}
+        self.diagnostics = Diagnostics(self, "recorder: bag", p["diagnostics_period"], self.diagnostic_values,
+                                       rates=("messages",), lock=self.loop.lock)
+        self.create_timer(SCAN_PERIOD_S, self.scan, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f"recording every topic to {self.bag.directory}")
+        self.scan()
+        self.loop.start()
+
+    def diagnostic_values(self) -> dict:
+        return dict(self.counters, bag=str(self.bag.directory), sim_time_s=self.now_ns * 1e-9)
+
+    def scan(self) -> None:
+        """Subscribe to each topic that has publishers and is not recorded yet."""
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.recorded or topic in self.skipped:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            if len(types) != 1:
+                self.skipped[topic] = f"several types {types}"
+                self.get_logger().warning(f"not recording {topic}: {self.skipped[topic]}")
+                continue
+            offered = [offered_qos(i) for i in infos]
+            try:
+                msg_type = messages.message_class(types[0])
+                with self.loop.lock:
+                    self.bag.add_topic(topic, types[0], offered)
+            except (BagError, InputError) as exc:
+                self.skipped[topic] = str(exc)
+                self.get_logger().warning(f"not recording {topic}: {exc}")
+                continue
+            self.recorded[topic] = 0
+            self.counters["topics"] += 1
+            self.loop.create_subscription(msg_type, topic, self._callback(topic), matching_qos(offered), raw=True)
+            self.get_logger().info(f"recording {topic} ({types[0]})")
+
+    def _callback(self, topic: str):
+        is_clock = topic == "/clock"
+
+        def record(data: bytes) -> None:
+            if is_clock:
+                try:
+                    self.now_ns = messages.clock_from_wire(data)
+                except InputError:
+                    self.counters["rejected_clock"] += 1
+            self.bag.write(topic, data, self.now_ns)
+            self.recorded[topic] += 1
+            self.counters["messages"] += 1
+
+        return record
+
+    def destroy_node(self):
+        self.loop.stop()
+        with self.loop.lock:
+            self.bag.close()
+        self.get_logger().info(f"bag finished: {self.bag.message_count} messages on {len(self.recorded)} topics "
+                               f"in {self.bag.directory}")
+        return super().destroy_node()
+
+
+def main(args=None) -> int:
+    return run_node(RecorderNode, "recorder", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
