@@ -247,12 +247,62 @@ def test_graph_run_exits_cleanly_and_learns(graph_run):
     assert c[-1]["rms_force_error"] < c[0]["rms_force_error"]
 
 
-def test_graph_metrics_equal_in_process_on_the_same_schedule(graph_run):
+@pytest.fixture(scope="module")
+def in_process_run(tmp_path_factory):
+    """The smoke scenario in-process on the graph's schedule, with its bag."""
+    out = tmp_path_factory.mktemp("in_process") / "smoke_ip"
+    return dict(run_scenario(sc.load("smoke"), progress=lambda line: None, share=False, bag=out), out_dir=str(out))
+
+
+def test_graph_metrics_equal_in_process_on_the_same_schedule(graph_run, in_process_run):
     """Per-trial metrics of the graph equal the in-process runner's on the same schedule to 1e-9."""
-    s = sc.load("smoke")
-    assert graph_run["schedule"] == s.values["schedule"]
-    ip = run_scenario(s, progress=lambda line: None, share=False)["trials"]
-    assert max_difference(ip, graph_run["trials"]) <= 1e-9
+    assert graph_run["schedule"] == sc.load("smoke").values["schedule"]
+    assert max_difference(in_process_run["trials"], graph_run["trials"]) <= 1e-9
+
+
+@pytest.fixture(scope="module")
+def in_process_bag(in_process_run):
+    return bag_messages(Path(in_process_run["out_dir"]))
+
+
+def raw_messages(directory: str, topic: str) -> list[bytes]:
+    from mcap.reader import make_reader
+
+    path = Path(directory) / f"{Path(directory).name}_0.mcap"
+    with open(path, "rb") as f:
+        return [m.data for _, _, m in make_reader(f).iter_messages(topics=[topic])]
+
+
+@pytest.mark.parametrize("topic", ["/joint_commands", "/ft_sensor/wrench"])
+def test_in_process_bag_has_the_graphs_bytes(graph_run, in_process_run, topic):
+    """The per-step topics (CDR written by messages.py) are byte for byte the graph's."""
+    graph, ip = raw_messages(graph_run["out_dir"], topic), raw_messages(in_process_run["out_dir"], topic)
+    assert len(ip) > 0 and ip == graph
+
+
+def plain(value):
+    """A rosbags message as nested Python values (numpy arrays as lists), for comparisons."""
+    if hasattr(value, "__dataclass_fields__"):
+        return {k: plain(getattr(value, k)) for k in value.__dataclass_fields__}
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    return value
+
+
+@pytest.mark.parametrize("topic", ["/ee_pose", "/controller/reference", "/controller/virtual_reference",
+                                   "/controller/impedance", "/controller/phase"])
+def test_in_process_bag_has_the_graphs_messages(graph_bag, in_process_bag, topic):
+    """The in-process runner writes the same messages to the same topics (rosidl-serialised ones compared
+    decoded: rclpy leaves the padding after a message's last field uninitialised)."""
+    ip = in_process_bag
+    assert len(ip[topic]) > 0 and [plain(m) for _, m in ip[topic]] == [plain(m) for _, m in graph_bag[topic]]
+
+
+def test_in_process_bag_has_one_joint_state_per_step_as_the_graph(graph_run, in_process_run):
+    graph = list(dict.fromkeys(raw_messages(graph_run["out_dir"], "/joint_states")))  # without re-publications
+    assert raw_messages(in_process_run["out_dir"], "/joint_states") == graph
 
 
 def test_two_lockstep_graph_runs_are_identical(graph_run, tmp_path):

@@ -59,20 +59,21 @@ def sliding_contact_rate(scenario_name: str = "contact", seconds: float = 4.0, r
             "best_steps_per_s": rates[-1]}
 
 
-def graph_rate(scenario_name: str = "bench", runs: int = 1, mode: str = "lockstep") -> list[dict]:
+def graph_rate(scenario_name: str = "bench", runs: int = 1, mode: str = "lockstep", record: bool = True) -> list[dict]:
     """Graph runs of the ``bench`` scenario (a free-motion trial, two contact trials with every node
     learning): per-trial real-time factors, overall factor, each node's peak RSS, the trials' metrics and
     the simulator's last /diagnostics values (deadline misses and held commands in real time)."""
     import tempfile
     from pathlib import Path
 
-    from .graph import run_graph
+    from .graph import NODES, RECORDER, run_graph
 
     out = []
     for _ in range(runs):
         sc = scenarios.load(scenario_name)
         with tempfile.TemporaryDirectory() as tmp:
-            summary = run_graph(sc, Path(tmp), progress=lambda line: None, mode=mode)
+            summary = run_graph(sc, Path(tmp), progress=lambda line: None, mode=mode,
+                                nodes=list(NODES) + (list(RECORDER) if record else []))
         trials = summary["trials"]
         rtf = [(t["phase"], (t["t_end"] - t["t_start"]) / w) for t, w in zip(trials, summary["trial_wall_time_s"])]
         out.append({"trial_rtf": rtf, "real_time_factor": summary["real_time_factor"],
@@ -103,12 +104,19 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
           f"{100 * s['force_loop_fraction']:.0f} %): {s['median_steps_per_s']:.0f} steps/s median, "
           f"{s['best_steps_per_s']:.0f} best, over {s['steps']} steps per run")
     if graph:
-        for i, g in enumerate(graph_rate(runs=graph_runs), 1):
-            trials = ", ".join(f"{ph} {r:.2f}x" for ph, r in g["trial_rtf"])
-            rss = ", ".join(f"{n} {v:.0f}" for n, v in g["peak_rss_mib"].items())
-            print(f"graph run {i} (lockstep, 4 nodes, CPUs {g['cpus']}): {g['real_time_factor']:.2f}x real time "
-                  f"overall; per trial: {trials}; peak RSS [MiB]: {rss} "
-                  f"(total {sum(g['peak_rss_mib'].values()):.0f})")
+        factors = {True: [], False: []}
+        for i in range(graph_runs):  # alternated, so both see the same phases of a noisy machine
+            for record in (False, True):
+                g = graph_rate(record=record)[0]
+                factors[record].append(g["real_time_factor"])
+                trials = ", ".join(f"{ph} {r:.2f}x" for ph, r in g["trial_rtf"])
+                rss = ", ".join(f"{n} {v:.0f}" for n, v in g["peak_rss_mib"].items())
+                print(f"graph run {i + 1} (lockstep, {'with' if record else 'without'} the recorder, CPUs "
+                      f"{g['cpus']}): {g['real_time_factor']:.2f}x real time overall; per trial: {trials}; "
+                      f"peak RSS [MiB]: {rss} (total {sum(g['peak_rss_mib'].values()):.0f})")
+        cost = 1.0 - sum(factors[True]) / sum(factors[False])
+        print(f"recording costs {100 * cost:.0f} % of the real-time factor (mean "
+              f"{sum(factors[False]) / graph_runs:.2f}x without, {sum(factors[True]) / graph_runs:.2f}x with)")
         lock_force = [t["rms_force_error"] for t in g["trials"] if t["phase"] == "contact"]
         for g in graph_rate(mode="realtime"):
             sim, ctrl = g["sim"], g["controller"]

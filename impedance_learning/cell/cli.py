@@ -29,6 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--env-delay", type=int, default=None, help="env_id: delay of its weights, D_e")
     run.add_argument("--realtime", action="store_true",
                      help="graph: the simulator steps at wall-clock pace (default: lockstep)")
+    run.add_argument("--no-record", action="store_true",
+                     help="do not write the bag (graph: do not start the recorder)")
     run.add_argument("--affinity", default="auto", choices=("auto", "none"),
                      help="graph: auto (default) runs sim and controller on one CPU and the learners on the "
                           "others; none leaves placement to the OS")
@@ -59,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
                                           ("env_delay", args.env_delay)) if v is not None}
             return run_command(args.scenario, args.out, args.seed, quiet=args.quiet, graph=not args.in_process,
                                nodes=nodes, schedule=schedule, affinity=args.affinity,
-                               realtime=args.realtime)
+                               realtime=args.realtime, record=not args.no_record)
         except (ConfigError, ModelError) as exc:
             print(f"impedance_cell run: bad scenario or configuration: {exc}", file=sys.stderr)
             return 2

@@ -27,7 +27,7 @@ from impedance_learning.core.trajectory import CircleTrajectory
 from sim_node.environments import CrankConfig, SurfaceConfig
 from sim_node.physics import ArmSimulator, EnvironmentKind
 
-from .program import (Command, ControllerSide, GraspCreated, Measured, SetEnvironment, TrialDone,
+from .program import (Command, ControllerSide, GraspCreated, Measured, PhaseStarted, SetEnvironment, TrialDone,
                       baseline_program, motion, scenario_program)
 from .scenario import Scenario, config_dir
 
@@ -142,17 +142,20 @@ class Cell:
             truth={"center": np.asarray(self.crank_cfg.center, dtype=float), "radius": self.crank_cfg.radius})
 
     # -- the in-process runner ----------------------------------------------------------------------------
-    def drive(self, program, on_trial=None):
+    def drive(self, program, on_trial=None, recorder=None):
         """Run a controller-side program against the simulator, learning on the schedule.
 
         Per step: apply the weights due at step k, the program computes tau_k from the state at k, the
-        simulator advances to k + 1, the learners learn from sample k.
+        simulator advances to k + 1, the learners learn from sample k. A ``recorder``
+        (recording.InProcessRecorder) is given each state, command, trial and phase as the nodes publish them.
         """
         sim, learner, env_learner, sync, env_sync = self.sim, self.learner, self.env_learner, self.sync, self.env_sync
         event = next(program)
         state = sim.state()
         try:
             while True:
+                if recorder is not None:
+                    recorder.state(sim.steps, sim)
                 sync.before_step(sim.steps)
                 env_sync.before_step(sim.steps)
                 event = program.send(Measured(state.q, state.qdot, state.F_c))
@@ -162,17 +165,24 @@ class Cell:
                         state = sim.state()
                     elif isinstance(event, GraspCreated):
                         self._add_grasp(event.grasp)
-                    elif isinstance(event, TrialDone) and on_trial is not None:
-                        on_trial(event)
+                    elif isinstance(event, TrialDone):
+                        if on_trial is not None:
+                            on_trial(event)
+                        if recorder is not None:
+                            recorder.trial(event.metrics)
+                    elif isinstance(event, PhaseStarted) and recorder is not None:
+                        recorder.text("/controller/phase", event.kind)
                     event = program.send(Measured(state.q, state.qdot, state.F_c))
                 k = sim.steps
+                if recorder is not None:
+                    recorder.command(k, event.tau, event.sample)
                 state = sim.step(event.tau)
                 if event.learn:
                     learner.learn(event.sample)
                     env_learner.learn(event.sample)
                 sync.learned(k)
                 env_sync.learned(k)
-        except StopIteration:
+        except StopIteration:  # (the state after the last step was recorded before the program ended)
             pass
 
     def _add_grasp(self, grasp_used: GraspModel) -> None:
@@ -194,8 +204,9 @@ class Cell:
         return out[0]
 
 
-def run_scenario(scenario: Scenario, progress=print, share: bool | None = None) -> dict:
-    """Run every phase of the scenario; returns the run summary (the content of run.json)."""
+def run_scenario(scenario: Scenario, progress=print, share: bool | None = None, bag: Path | None = None) -> dict:
+    """Run every phase of the scenario; returns the run summary (the content of run.json). With ``bag``,
+    the messages the node graph would publish are written there as a rosbag2 bag (recording.py)."""
     wall0 = time.perf_counter()
     trials: list[dict] = []
     records: list[TrialRecord] = []
@@ -209,7 +220,16 @@ def run_scenario(scenario: Scenario, progress=print, share: bool | None = None) 
     base = Cell(scenario, share)  # before learning: the same start on a separate copy of the cell
     base.drive(baseline_program(base.side), on_trial)
     cell = Cell(scenario, share)
-    cell.drive(scenario_program(cell.side, scenario.phases), on_trial)
+    recorder = None
+    if bag is not None:
+        from .recording import InProcessRecorder
+
+        recorder = InProcessRecorder(bag, cell.model.joint_names, cell.dt)
+    try:
+        cell.drive(scenario_program(cell.side, scenario.phases), on_trial, recorder)
+    finally:
+        if recorder is not None:
+            recorder.close()
     wall = time.perf_counter() - wall0
     sim_time = cell.sim.t
     return {

@@ -31,7 +31,7 @@ def default_out(name: str) -> Path:
 
 def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bool = False, graph: bool = False,
                 nodes: list[str] | None = None, schedule: dict | None = None, affinity: str = "auto",
-                realtime: bool = False) -> int:
+                realtime: bool = False, record: bool = True) -> int:
     """Run a scenario in-process or on the graph. ``schedule`` overrides entries of the scenario's schedule
     block (batch, delay, env_batch, env_delay), for both runners alike."""
     sc = scenarios.load(scenario_name, seed)  # raises ConfigError before anything runs
@@ -57,12 +57,16 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
         base: list = []
         cell = Cell(sc)
         cell.drive(baseline_program(cell.side), lambda done: base.append(done.metrics))
+        if nodes is None:
+            from .graph import NODES, RECORDER
+
+            nodes = list(NODES) + (list(RECORDER) if record else [])
         summary = run_graph(sc, out_dir, nodes, printer, affinity=affinity,
                             mode="realtime" if realtime else "lockstep")
         summary["trials"] = base + summary["trials"]
         summary.update(scenario=sc.name, scenario_file=sc.source, seed=sc.seed)
     else:
-        summary = run_scenario(sc, progress=printer)
+        summary = run_scenario(sc, progress=printer, bag=out_dir if record else None)
         summary.pop("_records", None)
         summary["mode"] = "in-process"
     summary["versions"] = versions()
