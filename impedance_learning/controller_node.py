@@ -36,7 +36,7 @@ from impedance_learning.cell.program import (Command, GraspCreated, Measured, Ph
 from impedance_learning.core.errors import ImpedanceError, InputError
 from impedance_learning.core.learner import EnvironmentLearner
 from impedance_learning.diagnostics import Diagnostics
-from impedance_learning.fastpath import FastPath
+from impedance_learning.fastpath import IDLE_WAKE_NS, FastPath
 from impedance_learning.params import SCHEDULE_PARAMS, Param, apply_schedule, declare_all, run_node
 from impedance_learning.qos import LATCHED_QOS, STATE_PUB_QOS, STATE_QOS, STREAM_QOS
 
@@ -102,7 +102,11 @@ class ControllerNode(Node):
         self.phase = ""
         self.create_service(Trigger, "~/next_phase", self.on_next_phase)
         # the step loop's inputs are served by a thread of their own (fastpath.py); the rest by the executor
-        self.loop = FastPath(self, clock_poll_s=CLOCK_POLL_S)
+        # real time: every queued state is taken first and only the newest answered (a late controller
+        # catches up instead of answering states the simulator has left); lockstep answers each in turn
+        self.loop = FastPath(self, clock_poll_s=CLOCK_POLL_S, drain=not self.wait_for_weights)
+        if not self.wait_for_weights:
+            self.loop.on_idle = self.answer_newest
         self.wire = messages.JointStateWire(self.names)  # the per-step topics travel as CDR bytes
         self.loop.create_subscription(JointState, "joint_states", self.on_joint_states, STATE_QOS, raw=True)
         self.loop.create_subscription(WrenchStamped, "ft_sensor/wrench", self.on_wrench, STATE_QOS, raw=True)
@@ -135,7 +139,8 @@ class ControllerNode(Node):
             self.reject("rejected_states", "/joint_states", exc)
             return
         self._js[ns] = (q, qdot)
-        self.try_step(ns)
+        if self.wait_for_weights:
+            self.try_step(ns)
 
     def reject(self, counter: str, topic: str, exc: Exception) -> None:
         """A malformed input: counted in /diagnostics, logged (at most once a second), dropped."""
@@ -150,7 +155,8 @@ class ControllerNode(Node):
             self.reject("rejected_states", "/ft_sensor/wrench", exc)
             return
         self._wrench[ns] = F
-        self.try_step(ns)
+        if self.wait_for_weights:
+            self.try_step(ns)
 
     def on_weights(self, source: str, data: bytes) -> None:
         try:
@@ -169,6 +175,14 @@ class ControllerNode(Node):
             self._waiting = None
             self.counters["weight_wait_s"] += time.monotonic() - self._wait_start
             self.step(k, m)
+
+    def answer_newest(self, now_ns: int) -> int:
+        """Real time (FastPath.on_idle, after the queued messages were taken): answer the newest state
+        that has both its joint state and its wrench; older ones are dropped by try_step."""
+        both = self._js.keys() & self._wrench.keys()
+        if both:
+            self.try_step(max(both))
+        return IDLE_WAKE_NS
 
     # -- the step -------------------------------------------------------------------------------------
     def try_step(self, ns: int) -> None:

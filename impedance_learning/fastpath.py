@@ -56,10 +56,12 @@ class FastPath:
     """Subscriptions of the step loop, waited on and dispatched by a dedicated thread.
 
     ``on_idle(now_ns) -> timeout_ns`` (optional) runs after every wake-up and returns how long the next
-    wait may last; the simulator's real-time mode uses it to step on its wall-clock deadlines.
+    wait may last; the simulator's real-time mode uses it to step on its wall-clock deadlines, the
+    controller's to answer only the newest state. With ``drain``, a wake-up takes every message queued on
+    a ready subscription before ``on_idle`` runs.
     """
 
-    def __init__(self, node, clock_poll_s: float = 0.0):
+    def __init__(self, node, clock_poll_s: float = 0.0, drain: bool = False):
         self.node = node
         self.clock_poll_ns = int(clock_poll_s * 1e9)
         self.group = _LoopOnly()
@@ -73,6 +75,7 @@ class FastPath:
         self.adopt_clock = True
         self._clock_sub = None
         self._dirty = False
+        self.drain = drain  # take every queued message of a ready subscription, not one per wake-up
 
     def create_subscription(self, msg_type, topic: str, callback, qos, raw: bool = False):
         """A subscription of this loop; with ``raw`` the callback gets the CDR bytes (messages.py parses)."""
@@ -151,7 +154,8 @@ class FastPath:
                     ready = wait_set.get_ready_entities("subscription")
                     for sub in subs:
                         if sub.handle.pointer in ready:
-                            self._take(sub)
+                            while self._take(sub) and self.drain:
+                                pass
                 timeout_ns = IDLE_WAKE_NS
                 if self.on_idle is not None:
                     with self.lock:
@@ -164,11 +168,13 @@ class FastPath:
                 self.errors += 1
                 self.node.get_logger().error(f"step loop: {type(exc).__name__}: {exc}", throttle_duration_sec=1.0)
 
-    def _take(self, sub) -> None:
+    def _take(self, sub) -> bool:
         taken = sub.handle.take_message(sub.msg_type, sub.raw)
-        if taken is not None:
-            with self.lock:
-                sub.callback(taken[0])
+        if taken is None:
+            return False
+        with self.lock:
+            sub.callback(taken[0])
+        return True
 
     def _adopt_clock(self) -> bool:
         """Move the node's /clock subscription (rclpy's TimeSource, present with use_sim_time) into this

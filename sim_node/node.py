@@ -10,6 +10,7 @@ and dropped; they never reach the physics.
 
 from __future__ import annotations
 
+import collections
 import sys
 import time
 from pathlib import Path
@@ -85,6 +86,7 @@ class SimNode(Node):
         self._tau = np.zeros(arm.n_joints)
         self._tau_wall = time.monotonic()
         self._last_publish_wall = time.monotonic()
+        self._latency = collections.deque(maxlen=1000)  # wall time from a state to its command [s]
         self.pose_period = p["pose_period"]
         self.loop = FastPath(self)
 
@@ -142,6 +144,8 @@ class SimNode(Node):
         except InputError as exc:
             self.reject(str(exc))
             return
+        if ns == self.stamp_ns:
+            self._latency.append(time.monotonic() - self._last_publish_wall)
         if self.lockstep:
             if not self.running or ns != self.stamp_ns:
                 self.counters["stale_commands"] += 1
@@ -230,7 +234,10 @@ class SimNode(Node):
         return SetParametersResult(successful=True)
 
     def diagnostic_values(self) -> dict:
-        return dict(self.counters, sim_time_s=self.stamp_ns * 1e-9, torque_saturations=self.sim.saturations,
+        lat = sorted(self._latency)
+        pct = {f"command_latency_{name}_us": round(1e6 * lat[min(len(lat) - 1, int(q * len(lat)))])
+               for name, q in (("p50", 0.5), ("p90", 0.9), ("p99", 0.99))} if lat else {}
+        return dict(self.counters, **pct, sim_time_s=self.stamp_ns * 1e-9, torque_saturations=self.sim.saturations,
                     environment=self.sim.kind.value, mode="lockstep" if self.lockstep else "realtime")
 
 
