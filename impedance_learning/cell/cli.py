@@ -34,6 +34,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--affinity", default="auto", choices=("auto", "none"),
                      help="graph: auto (default) runs sim and controller on one CPU and the learners on the "
                           "others; none leaves placement to the OS")
+    play = sub.add_parser("play", help="republish a bag as ros2 bag play does")
+    play.add_argument("bag", help="bag directory (with metadata.yaml) or .mcap file")
+    play.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
+    play.add_argument("--loop", action="store_true", help="start again at the end")
+    play.add_argument("--topics", nargs="+", default=None, help="play only these topics")
+    play.add_argument("--start", type=float, default=0.0, help="start this many seconds into the bag")
+    play.add_argument("--clock", type=float, nargs="?", const=40.0, default=None, metavar="HZ",
+                      help="publish the playback time on /clock at HZ (default 40) instead of the recorded /clock")
+    play.add_argument("--delay", type=float, default=0.0, help="wait this long [s] after creating the publishers")
     bench = sub.add_parser("bench", help="steps per second of the in-process contact-learning loop")
     bench.add_argument("--repeats", type=int, default=3, help="contact trials to time (default 3)")
     bench.add_argument("--graph", action="store_true",
@@ -68,6 +77,18 @@ def main(argv: list[str] | None = None) -> int:
         except ImpedanceError as exc:
             print(f"impedance_cell run: failed: {exc}", file=sys.stderr)
             return 1
+    if args.command == "play":
+        from .play import play
+
+        try:
+            n = play(args.bag, args.rate, args.loop, args.topics, args.start, args.clock, args.delay)
+        except ConfigError as exc:
+            print(f"impedance_cell play: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            return 0
+        print(f"played {n} messages", file=sys.stderr)
+        return 0
     if args.command == "bench":
         from .bench import main as bench_main
 

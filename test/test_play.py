@@ -1,0 +1,69 @@
+"""Tests of impedance_cell play: a bag republished to a subscriber in another process."""
+
+import subprocess
+import sys
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from std_msgs.msg import String
+
+from graph_probe import Probe
+from impedance_learning.bag import BagWriter, qos_dict
+from impedance_learning.cell.play import PlayError, qos_from_offered, read_bag
+
+N = 300
+
+
+def chatter_bag(directory):
+    with BagWriter(directory) as w:
+        w.add_topic("/chatter", "std_msgs/msg/String", [qos_dict("reliable", "volatile", 1000)])
+        w.add_topic("/latched", "std_msgs/msg/String", [qos_dict("reliable", "transient_local", 1)])
+        w.write("/latched", serialize_message(String(data="hello")), 0)
+        for k in range(N):  # 1 kHz for 0.3 s
+            w.write("/chatter", serialize_message(String(data=f"m{k}")), k * 1_000_000)
+    return directory
+
+
+def play_cli(*args):
+    return subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "play", *map(str, args)],
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_a_subscriber_in_another_process_receives_every_message_in_order(tmp_path):
+    bag = chatter_bag(tmp_path / "chatter")
+    probe = Probe("play_probe")
+    got = []
+    try:
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        probe.node.create_subscription(String, "/chatter", lambda m: got.append(m.data), qos)
+        proc = play_cli(bag, "--delay", "2.0")
+        assert proc.returncode == 0, proc.stderr
+        assert probe.wait_for(lambda: len(got) == N, timeout=10), len(got)
+    finally:
+        probe.close()
+    assert got == [f"m{k}" for k in range(N)]
+
+
+def test_the_recorded_qos_is_offered_again(tmp_path):
+    info, messages = read_bag(chatter_bag(tmp_path / "chatter"))
+    assert qos_from_offered(info["/latched"][1]).durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert [t for _, t, _ in messages][:2] == ["/latched", "/chatter"]  # log-time order
+
+
+def test_a_bad_bag_is_refused_with_exit_code_2(tmp_path):
+    (tmp_path / "junk.mcap").write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 100)
+    proc = play_cli(tmp_path / "junk.mcap")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr and "junk.mcap" in proc.stderr
+    proc = play_cli(tmp_path / "nothing")
+    assert proc.returncode == 2 and "metadata.yaml" in proc.stderr
+
+
+def test_unknown_topics_are_refused(tmp_path):
+    bag = chatter_bag(tmp_path / "chatter")
+    try:
+        read_bag(bag, ["/nope"])
+    except PlayError as exc:
+        assert "/nope" in str(exc)
+    else:
+        raise AssertionError("no PlayError")
