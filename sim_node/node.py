@@ -21,6 +21,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from impedance_learning import messages
@@ -30,7 +31,7 @@ from impedance_learning.fastpath import FastPath
 from impedance_learning.core.arm_model import ArmModel
 from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError
 from impedance_learning.params import Param, declare_all, run_node
-from impedance_learning.qos import CLOCK_QOS, STATE_PUB_QOS, STATE_QOS
+from impedance_learning.qos import CLOCK_QOS, DESCRIPTION_QOS, STATE_PUB_QOS, STATE_QOS
 
 from .environments import CrankConfig, SurfaceConfig
 from .physics import ArmSimulator, EnvironmentKind
@@ -94,6 +95,9 @@ class SimNode(Node):
         self.pub_js = self.create_publisher(JointState, "joint_states", STATE_PUB_QOS)
         self.pub_wrench = self.create_publisher(WrenchStamped, "ft_sensor/wrench", STATE_PUB_QOS)
         self.pub_pose = self.create_publisher(PoseStamped, "ee_pose", STATE_PUB_QOS)
+        # the arm's URDF, latched as robot_state_publisher offers it (Foxglove, RViz and the bag read it)
+        self.pub_description = self.create_publisher(String, "robot_description", DESCRIPTION_QOS)
+        self.pub_description.publish(String(data=urdf.read_text()))
         self.wire = messages.JointStateWire(self.names)  # /joint_states and /joint_commands as CDR bytes
         self.loop.create_subscription(JointState, "joint_commands", self.on_command, STATE_QOS, raw=True)
         self.create_service(Trigger, "~/start", self.on_start)

@@ -36,6 +36,7 @@ TOPICS = {
     "/env_id/crank_center": "geometry_msgs/msg/PointStamped",
     "/env_id/crank_radius": "std_msgs/msg/Float64",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/robot_description": "std_msgs/msg/String",
 }
 
 
@@ -291,7 +292,7 @@ def plain(value):
     return value
 
 
-@pytest.mark.parametrize("topic", ["/ee_pose", "/controller/reference", "/controller/virtual_reference",
+@pytest.mark.parametrize("topic", ["/robot_description", "/ee_pose", "/controller/reference", "/controller/virtual_reference",
                                    "/controller/impedance", "/controller/phase"])
 def test_in_process_bag_has_the_graphs_messages(graph_bag, in_process_bag, topic):
     """The in-process runner writes the same messages to the same topics (rosidl-serialised ones compared

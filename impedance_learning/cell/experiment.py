@@ -84,6 +84,7 @@ class Cell:
         self.scenario = scenario
         self.dt = float(v["dt"])
         urdf = Path(v["urdf"]) if Path(v["urdf"]).is_absolute() else config_dir() / v["urdf"]
+        self.urdf = urdf
         truth = ArmModel(urdf)
         err = v["model_error"]
         self.model = ArmModel(urdf, ModelErrorConfig(float(err["mass_scale"]), bool(err["friction_known"])))
@@ -224,7 +225,7 @@ def run_scenario(scenario: Scenario, progress=print, share: bool | None = None, 
     if bag is not None:
         from .recording import InProcessRecorder
 
-        recorder = InProcessRecorder(bag, cell.model.joint_names, cell.dt)
+        recorder = InProcessRecorder(bag, cell.model.joint_names, cell.dt, cell.urdf.read_text())
     try:
         cell.drive(scenario_program(cell.side, scenario.phases), on_trial, recorder)
     finally:

@@ -4,7 +4,8 @@
 simulator node publishes for state k (``/clock``, ``/ft_sensor/wrench``, ``/joint_states``, every
 ``pose_period`` steps ``/ee_pose``), then what the controller node publishes in answer
 (``/joint_commands``, every ``publish_period`` steps ``/controller/reference``, ``virtual_reference`` and
-``impedance``), and the trials and phases (``/controller/trials``, ``/controller/phase``), serialised
+``impedance``), the trials and phases (``/controller/trials``, ``/controller/phase``) and, first,
+``/robot_description``, serialised
 exactly as the nodes serialise them (messages.py), with the topics' QoS (qos.py). Log times are sim time:
 k dt for everything of step k. Not written in-process: the learners' topics (weights, samples, F_c-hat,
 E_e, crank estimates) and ``/diagnostics``; the report needs none of them.
@@ -20,7 +21,7 @@ from std_msgs.msg import String
 
 from impedance_learning import messages
 from impedance_learning.bag import BagWriter, qos_dict
-from impedance_learning.qos import CLOCK_QOS, LATCHED_QOS, STATE_PUB_QOS
+from impedance_learning.qos import CLOCK_QOS, DESCRIPTION_QOS, LATCHED_QOS, STATE_PUB_QOS
 
 POSE_PERIOD = 10  # the simulator node's default pose_period
 PUBLISH_PERIOD = 10  # the controller node's default publish_period
@@ -42,14 +43,16 @@ TOPICS = {
     "/controller/impedance": ("std_msgs/msg/Float64MultiArray", _DEFAULT_QOS),
     "/controller/trials": ("std_msgs/msg/String", _qos(LATCHED_QOS)),
     "/controller/phase": ("std_msgs/msg/String", _qos(LATCHED_QOS)),
+    "/robot_description": ("std_msgs/msg/String", _qos(DESCRIPTION_QOS)),
 }
 
 
 class InProcessRecorder:
-    def __init__(self, directory: Path, joint_names: list[str], dt: float):
+    def __init__(self, directory: Path, joint_names: list[str], dt: float, urdf: str):
         self.bag = BagWriter(Path(directory))
         for name, (type_name, qos) in TOPICS.items():
             self.bag.add_topic(name, type_name, qos)
+        self.bag.write("/robot_description", serialize_message(String(data=urdf)), 0)
         self.wire = messages.JointStateWire(joint_names)
         self.dt_ns = int(round(dt * 1e9))
         self._ns = 0
