@@ -541,6 +541,87 @@ def clock_wire(ns: int) -> bytes:
     return _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000))
 
 
+def cell_markers(ns: int, joints: np.ndarray, environment: str, surface: tuple[float, float] | None = None,
+                 crank: tuple[np.ndarray, float, np.ndarray] | None = None, X_d: np.ndarray | None = None,
+                 X_v: np.ndarray | None = None, frame: str = WORLD_FRAME):
+    """visualization_msgs/MarkerArray of the cell (namespace "cell", frame ``frame``, z = 0):
+
+    0 the links (line strip through ``joints``: joint origins, then the tool point), 1 the joints (spheres),
+    2 the environment (the surface y = y_s as a line, green where the linear model holds, x < x_switch,
+    orange beyond; or the crank's circle), 3 the end-effector, 4 X_d, 5 the virtual X_d, 6 the crank's
+    handle. Markers of what is absent (environment, X_d, X_v, handle) are sent as DELETE.
+    ``surface`` = (y_surface, x_switch); ``crank`` = (centre, radius, handle position).
+    """
+    from geometry_msgs.msg import Point
+    from std_msgs.msg import ColorRGBA
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    def marker(mid: int, kind: int, rgba: tuple, scale: float) -> Marker:
+        m = Marker()
+        m.header.stamp = time_msg(ns)
+        m.header.frame_id = frame
+        m.ns, m.id, m.type, m.action = "cell", mid, kind, Marker.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = m.scale.z = scale
+        m.color = ColorRGBA(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+        return m
+
+    def delete(mid: int) -> Marker:
+        m = Marker()
+        m.header.stamp = time_msg(ns)
+        m.header.frame_id = frame
+        m.ns, m.id, m.action = "cell", mid, Marker.DELETE
+        return m
+
+    def point(xy) -> Point:
+        return Point(x=float(xy[0]), y=float(xy[1]), z=0.0)
+
+    out = MarkerArray()
+    links = marker(0, Marker.LINE_STRIP, (0.6, 0.6, 0.65, 1.0), 0.02)
+    links.points = [point(p) for p in joints]
+    joint_marks = marker(1, Marker.SPHERE_LIST, (0.1, 0.2, 0.6, 1.0), 0.035)
+    joint_marks.points = [point(p) for p in joints[:-1]]
+    out.markers += [links, joint_marks]
+    if environment == "surface" and surface is not None:
+        y_s, x_switch = surface
+        env = marker(2, Marker.LINE_LIST, (1.0, 1.0, 1.0, 1.0), 0.006)
+        green, orange = ColorRGBA(r=0.2, g=0.7, b=0.2, a=1.0), ColorRGBA(r=1.0, g=0.55, b=0.0, a=1.0)
+        env.points = [point((-0.5, y_s)), point((x_switch, y_s)), point((x_switch, y_s)), point((0.5, y_s))]
+        env.colors = [green, green, orange, orange]
+        out.markers.append(env)
+    elif environment == "crank" and crank is not None:
+        centre, radius, _ = crank
+        env = marker(2, Marker.LINE_STRIP, (0.8, 0.5, 0.2, 1.0), 0.006)
+        angles = np.linspace(0.0, 2.0 * np.pi, 65)
+        env.points = [point(centre + radius * np.array([np.cos(a), np.sin(a)])) for a in angles]
+        out.markers.append(env)
+    else:
+        out.markers.append(delete(2))
+    ee = marker(3, Marker.SPHERE, (0.85, 0.1, 0.1, 1.0), 0.03)
+    ee.pose.position = point(joints[-1])
+    out.markers.append(ee)
+    for mid, X, rgba in ((4, X_d, (0.1, 0.7, 0.1, 0.8)), (5, X_v, (0.8, 0.1, 0.8, 0.8))):
+        if X is None:
+            out.markers.append(delete(mid))
+        else:
+            m = marker(mid, Marker.SPHERE, rgba, 0.02)
+            m.pose.position = point(X)
+            out.markers.append(m)
+    if environment == "crank" and crank is not None:
+        handle = marker(6, Marker.SPHERE, (0.8, 0.5, 0.2, 1.0), 0.025)
+        handle.pose.position = point(crank[2])
+        out.markers.append(handle)
+    else:
+        out.markers.append(delete(6))
+    return out
+
+
+def pose_xy(msg: PoseStamped) -> np.ndarray | None:
+    """(x, y) of a PoseStamped, or None if not finite."""
+    X = np.array([msg.pose.position.x, msg.pose.position.y])
+    return X if np.all(np.isfinite(X)) else None
+
+
 def clock_from_wire(data: bytes) -> int:
     """Sim time [ns] of rosgraph_msgs/Clock CDR bytes; raises InputError if they are too short."""
     if len(data) < 12:

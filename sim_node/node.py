@@ -22,6 +22,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
 from std_srvs.srv import Trigger
 
 from impedance_learning import messages
@@ -55,6 +56,8 @@ PARAMS = [
     Param("diagnostics_period", 1.0, "wall-clock period of /diagnostics [s]", range=(0.05, 60.0)),
     Param("pose_period", 10, "publish /ee_pose every this many steps (10: 100 Hz at dt = 1 ms)",
           range=(1, 10000)),
+    Param("marker_period", 40, "publish /cell/markers every this many steps (40: 25 Hz at dt = 1 ms)",
+          range=(1, 100000)),
 ]
 
 
@@ -98,6 +101,13 @@ class SimNode(Node):
         # the arm's URDF, latched as robot_state_publisher offers it (Foxglove, RViz and the bag read it)
         self.pub_description = self.create_publisher(String, "robot_description", DESCRIPTION_QOS)
         self.pub_description.publish(String(data=urdf.read_text()))
+        # the cell for Foxglove's 3D panel: arm, environment, end-effector, X_d and virtual X_d (messages.py)
+        self.marker_period = p["marker_period"]
+        self.pub_markers = self.create_publisher(MarkerArray, "cell/markers", STATE_PUB_QOS)
+        self._refs: dict[str, np.ndarray | None] = {"reference": None, "virtual_reference": None}
+        for name in self._refs:
+            self.create_subscription(PoseStamped, f"controller/{name}",
+                                     lambda m, n=name: self._refs.__setitem__(n, messages.pose_xy(m)), 1)
         self.wire = messages.JointStateWire(self.names)  # /joint_states and /joint_commands as CDR bytes
         self.loop.create_subscription(JointState, "joint_commands", self.on_command, STATE_QOS, raw=True)
         self.create_service(Trigger, "~/start", self.on_start)
@@ -140,7 +150,19 @@ class SimNode(Node):
         if self.sim.steps % self.pose_period == 0:
             X, _ = self.sim.end_point()
             self.pub_pose.publish(messages.pose_msg(ns, X, float(np.sum(self.sim.q))))
+        if self.sim.steps % self.marker_period == 0:
+            self.publish_markers(ns)
         self._last_publish_wall = time.monotonic()
+
+    def publish_markers(self, ns: int) -> None:
+        sim = self.sim
+        crank = None
+        if sim.crank is not None:
+            crank = (sim.crank.center, sim.crank.cfg.radius, sim.crank.handle()[0])
+        self.pub_markers.publish(messages.cell_markers(
+            ns, sim.arm.joint_positions(sim.q), sim.kind.value,
+            (sim.surface_cfg.y_surface, sim.surface_cfg.x_switch), crank,
+            self._refs["reference"], self._refs["virtual_reference"]))
 
     def on_command(self, data: bytes) -> None:
         try:

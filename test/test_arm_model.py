@@ -67,3 +67,18 @@ def test_missing_urdf_is_a_model_error(tmp_path):
     """A missing file raises ModelError naming it."""
     with pytest.raises(ModelError, match="not found"):
         ArmModel(tmp_path / "nope.urdf")
+
+
+def test_joint_positions_start_at_the_base_and_end_at_the_tool():
+    """joint_positions: n joint origins then the tool point; the last equals position(q) to 1e-12."""
+    import numpy as np
+
+    from impedance_learning.cell.scenario import config_dir
+    from impedance_learning.core.arm_model import ArmModel
+
+    arm = ArmModel(config_dir() / "arm.urdf")
+    q = np.array([1.2, 0.6, 0.6, 0.6])
+    pts = arm.joint_positions(q)
+    assert pts.shape == (arm.n_joints + 1, 2)
+    assert np.allclose(pts[-1], arm.position(q), atol=1e-12, rtol=0)
+    assert np.allclose(pts[0], arm.joint_positions(np.zeros(4))[0], atol=1e-12)  # the base does not move

@@ -37,6 +37,7 @@ TOPICS = {
     "/env_id/crank_radius": "std_msgs/msg/Float64",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "/robot_description": "std_msgs/msg/String",
+    "/cell/markers": "visualization_msgs/msg/MarkerArray",
 }
 
 
@@ -173,6 +174,21 @@ def test_the_recorder_records_every_cell_topic(graph_bag):
     """The bag has every topic of the cell, each with messages, all decoded by rosbags."""
     assert set(CELL_TOPICS) <= set(graph_bag), sorted(set(CELL_TOPICS) - set(graph_bag))
     assert all(len(graph_bag[t]) > 0 for t in CELL_TOPICS)
+
+
+def test_markers_draw_the_arm_to_the_end_effector(graph_bag):
+    """/cell/markers every 40 steps: the link strip ends at the end-effector of /ee_pose at that stamp,
+    and the environment marker is the surface during contact."""
+    poses = {(m.header.stamp.sec, m.header.stamp.nanosec): m.pose.position for _, m in graph_bag["/ee_pose"]}
+    kinds = set()
+    for _, arr in graph_bag["/cell/markers"]:
+        links = {m.id: m for m in arr.markers}[0]
+        stamp = (links.header.stamp.sec, links.header.stamp.nanosec)
+        tip, pose = links.points[-1], poses[stamp]
+        assert len(links.points) == 5 and abs(tip.x - pose.x) < 1e-12 and abs(tip.y - pose.y) < 1e-12
+        env = {m.id: m for m in arr.markers}[2]
+        kinds.add((env.action, env.type))
+    assert kinds == {(2, 0), (0, 5), (0, 4)}  # DELETE (free), LINE_LIST (surface), LINE_STRIP (crank)
 
 
 def test_the_bag_holds_one_joint_state_per_step_and_every_command(graph_bag, graph_run):

@@ -31,7 +31,8 @@ CELL_TOPICS = ("/clock", "/joint_states", "/ft_sensor/wrench", "/ee_pose", "/joi
                "/controller/reference", "/controller/virtual_reference", "/controller/impedance",
                "/controller/samples", "/controller/env_samples", "/controller/trials", "/controller/phase",
                "/learner/weights", "/env_id/weights", "/env_id/force_estimate", "/env_id/identification_error",
-               "/env_id/crank_center", "/env_id/crank_radius", "/diagnostics", "/robot_description")
+               "/env_id/crank_center", "/env_id/crank_radius", "/diagnostics", "/robot_description",
+               "/cell/markers")
 
 
 # CPU placement (``--affinity auto``): the lockstep exchange runs sim <-> controller, one waking the other

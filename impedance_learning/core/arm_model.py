@@ -122,6 +122,15 @@ class ArmModel:
         """theta-ddot of eq. 1 for a joint torque tau (external forces folded into tau), by ABA [rad/s^2]."""
         return pin.aba(self.model, self.data, q, qdot, tau - self.friction * qdot)
 
+    def joint_positions(self, q: np.ndarray) -> np.ndarray:
+        """(x, y) of every joint origin, base first, then the tool point: an (n + 1) x 2 array [m] (for
+        drawing the arm; forward kinematics only)."""
+        pin.forwardKinematics(self.model, self.data, q)
+        pin.updateFramePlacement(self.model, self.data, self.tool)
+        points = [self.data.oMi[i].translation[:2] for i in range(1, self.model.njoints)]
+        points.append(self.data.oMf[self.tool].translation[:2])
+        return np.array(points, dtype=float)
+
     def position(self, q: np.ndarray) -> np.ndarray:
         """Tool point X(theta), (2,) [m]."""
         pin.framesForwardKinematics(self.model, self.data, q)
