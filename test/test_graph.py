@@ -227,6 +227,18 @@ def test_mcap_ros2_decodes_every_message_of_the_graph_bag(graph_bag, graph_run):
     assert counts == {t: len(v) for t, v in graph_bag.items()}
 
 
+def test_render_draws_the_markers_of_a_graph_bag(graph_run, in_process_run, tmp_path):
+    """impedance_cell render writes a PNG from a graph bag; an in-process bag has no markers: exit code 2."""
+    cli = [sys.executable, "-m", "impedance_learning.cell.cli", "render"]
+    proc = subprocess.run(cli + [graph_run["out_dir"], str(tmp_path / "m.png")], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "m.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    proc = subprocess.run(cli + [in_process_run["out_dir"], str(tmp_path / "n.png")], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 2 and "/cell/markers" in proc.stderr and not (tmp_path / "n.png").exists()
+
+
 def run_graph_cli(out: Path, *extra):
     env = dict(os.environ)
     proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",

@@ -43,6 +43,11 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument("--clock", type=float, nargs="?", const=40.0, default=None, metavar="HZ",
                       help="publish the playback time on /clock at HZ (default 40) instead of the recorded /clock")
     play.add_argument("--delay", type=float, default=0.0, help="wait this long [s] after creating the publishers")
+    render = sub.add_parser("render", help="draw a bag's /cell/markers to a PNG (Foxglove's 3D view, from above)")
+    render.add_argument("bag", help="bag directory or .mcap file recorded on the node graph")
+    render.add_argument("out", help="PNG file to write")
+    render.add_argument("--times", type=float, nargs="+", default=None,
+                        help="sim times [s] to draw (default: the middle of each phase)")
     bench = sub.add_parser("bench", help="steps per second of the in-process contact-learning loop")
     bench.add_argument("--repeats", type=int, default=3, help="contact trials to time (default 3)")
     bench.add_argument("--graph", action="store_true",
@@ -88,6 +93,15 @@ def main(argv: list[str] | None = None) -> int:
         except KeyboardInterrupt:
             return 0
         print(f"played {n} messages", file=sys.stderr)
+        return 0
+    if args.command == "render":
+        from .render import render
+
+        try:
+            print(f"wrote {render(args.bag, args.out, args.times)}", file=sys.stderr)
+        except ConfigError as exc:
+            print(f"impedance_cell render: {exc}", file=sys.stderr)
+            return 2
         return 0
     if args.command == "bench":
         from .bench import main as bench_main
