@@ -67,3 +67,30 @@ def test_unknown_topics_are_refused(tmp_path):
         assert "/nope" in str(exc)
     else:
         raise AssertionError("no PlayError")
+
+
+def test_clock_publishes_the_playback_time_instead_of_the_recorded_clock(tmp_path):
+    """--clock: /clock comes from the player (best effort), rising over the bag's span; a recorded
+    /clock is not replayed."""
+    from rosgraph_msgs.msg import Clock
+
+    from impedance_learning import messages
+    from impedance_learning.qos import CLOCK_QOS
+
+    with BagWriter(tmp_path / "c") as w:
+        w.add_topic("/clock", "rosgraph_msgs/msg/Clock", [qos_dict("best_effort", "volatile", 1)])
+        w.add_topic("/chatter", "std_msgs/msg/String", [qos_dict("reliable", "volatile", 1000)])
+        for k in range(50):  # a recorded /clock that jumps by 1000 s: must not be replayed
+            w.write("/clock", messages.clock_wire(1000 * 10**9 + k * 10_000_000), k * 10_000_000)
+            w.write("/chatter", serialize_message(String(data=f"m{k}")), k * 10_000_000)
+    probe = Probe("clock_probe")
+    stamps = []
+    try:
+        probe.node.create_subscription(Clock, "/clock", lambda m: stamps.append(m.clock.sec * 10**9 + m.clock.nanosec),
+                                       CLOCK_QOS)
+        proc = play_cli(tmp_path / "c", "--clock", "100", "--delay", "2.0")
+        assert proc.returncode == 0, proc.stderr
+    finally:
+        probe.close()
+    assert len(stamps) >= 10, stamps
+    assert stamps == sorted(stamps) and max(stamps) <= 0.5e9 and all(s < 1000 * 10**9 for s in stamps)
