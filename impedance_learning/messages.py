@@ -616,6 +616,13 @@ def cell_markers(ns: int, joints: np.ndarray, environment: str, surface: tuple[f
     return out
 
 
+def simulator_markers(ns: int, sim, X_d: np.ndarray | None, X_v: np.ndarray | None):
+    """:func:`cell_markers` of a simulator (sim_node.physics.ArmSimulator) in its current state."""
+    crank = None if sim.crank is None else (sim.crank.center, sim.crank.cfg.radius, sim.crank.handle()[0])
+    return cell_markers(ns, sim.arm.joint_positions(sim.q), sim.kind.value,
+                        (sim.surface_cfg.y_surface, sim.surface_cfg.x_switch), crank, X_d, X_v)
+
+
 def pose_xy(msg: PoseStamped) -> np.ndarray | None:
     """(x, y) of a PoseStamped, or None if not finite."""
     X = np.array([msg.pose.position.x, msg.pose.position.y])

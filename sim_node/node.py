@@ -155,14 +155,8 @@ class SimNode(Node):
         self._last_publish_wall = time.monotonic()
 
     def publish_markers(self, ns: int) -> None:
-        sim = self.sim
-        crank = None
-        if sim.crank is not None:
-            crank = (sim.crank.center, sim.crank.cfg.radius, sim.crank.handle()[0])
-        self.pub_markers.publish(messages.cell_markers(
-            ns, sim.arm.joint_positions(sim.q), sim.kind.value,
-            (sim.surface_cfg.y_surface, sim.surface_cfg.x_switch), crank,
-            self._refs["reference"], self._refs["virtual_reference"]))
+        self.pub_markers.publish(messages.simulator_markers(ns, self.sim, self._refs["reference"],
+                                                            self._refs["virtual_reference"]))
 
     def on_command(self, data: bytes) -> None:
         try:

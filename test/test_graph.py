@@ -228,15 +228,27 @@ def test_mcap_ros2_decodes_every_message_of_the_graph_bag(graph_bag, graph_run):
 
 
 def test_render_draws_the_markers_of_a_graph_bag(graph_run, in_process_run, tmp_path):
-    """impedance_cell render writes a PNG from a graph bag; an in-process bag has no markers: exit code 2."""
+    """impedance_cell render writes a PNG from a graph bag; a path without a bag: exit code 2, no file."""
     cli = [sys.executable, "-m", "impedance_learning.cell.cli", "render"]
     proc = subprocess.run(cli + [graph_run["out_dir"], str(tmp_path / "m.png")], capture_output=True, text=True,
                           timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "m.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    proc = subprocess.run(cli + [in_process_run["out_dir"], str(tmp_path / "n.png")], capture_output=True,
+    proc = subprocess.run(cli + [str(tmp_path / "nothing"), str(tmp_path / "n.png")], capture_output=True,
                           text=True, timeout=300)
-    assert proc.returncode == 2 and "/cell/markers" in proc.stderr and not (tmp_path / "n.png").exists()
+    assert proc.returncode == 2 and "metadata.yaml" in proc.stderr and not (tmp_path / "n.png").exists()
+
+
+def test_in_process_markers_draw_the_same_arm(graph_bag, in_process_bag):
+    """The in-process bag's /cell/markers have the graph's links and environment at every stamp (X_d may
+    differ by the reference message the simulator node had received)."""
+    def geometry(arr):
+        by_id = {m.id: m for m in arr.markers}
+        return [plain(by_id[0].points), plain(by_id[2].points), by_id[2].action]
+
+    ip, graph = in_process_bag["/cell/markers"], graph_bag["/cell/markers"]
+    assert len(ip) == len(graph) > 0
+    assert [geometry(a) for _, a in ip] == [geometry(a) for _, a in graph]
 
 
 def run_graph_cli(out: Path, *extra):

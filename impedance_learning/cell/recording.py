@@ -5,7 +5,8 @@ simulator node publishes for state k (``/clock``, ``/ft_sensor/wrench``, ``/join
 ``pose_period`` steps ``/ee_pose``), then what the controller node publishes in answer
 (``/joint_commands``, every ``publish_period`` steps ``/controller/reference``, ``virtual_reference`` and
 ``impedance``), the trials and phases (``/controller/trials``, ``/controller/phase``) and, first,
-``/robot_description``, serialised
+``/robot_description``, and every ``marker_period`` steps ``/cell/markers`` (with the X_d and virtual X_d
+of the last reference message, as the simulator node shows the last it received), serialised
 exactly as the nodes serialise them (messages.py), with the topics' QoS (qos.py). Log times are sim time:
 k dt for everything of step k. Not written in-process: the learners' topics (weights, samples, F_c-hat,
 E_e, crank estimates) and ``/diagnostics``; the report needs none of them.
@@ -24,6 +25,7 @@ from impedance_learning.bag import BagWriter, qos_dict
 from impedance_learning.qos import CLOCK_QOS, DESCRIPTION_QOS, LATCHED_QOS, STATE_PUB_QOS
 
 POSE_PERIOD = 10  # the simulator node's default pose_period
+MARKER_PERIOD = 40  # the simulator node's default marker_period
 PUBLISH_PERIOD = 10  # the controller node's default publish_period
 
 
@@ -44,6 +46,7 @@ TOPICS = {
     "/controller/trials": ("std_msgs/msg/String", _qos(LATCHED_QOS)),
     "/controller/phase": ("std_msgs/msg/String", _qos(LATCHED_QOS)),
     "/robot_description": ("std_msgs/msg/String", _qos(DESCRIPTION_QOS)),
+    "/cell/markers": ("visualization_msgs/msg/MarkerArray", _qos(STATE_PUB_QOS)),
 }
 
 
@@ -56,6 +59,7 @@ class InProcessRecorder:
         self.wire = messages.JointStateWire(joint_names)
         self.dt_ns = int(round(dt * 1e9))
         self._ns = 0
+        self._refs = (None, None)  # X_d and the virtual X_d of the last command, for the markers
 
     def state(self, k: int, sim) -> None:
         """The simulator node's messages for state k."""
@@ -66,12 +70,15 @@ class InProcessRecorder:
         if k % POSE_PERIOD == 0:
             X, _ = sim.end_point()
             self.bag.write("/ee_pose", serialize_message(messages.pose_msg(ns, X, float(sim.q.sum()))), ns)
+        if k % MARKER_PERIOD == 0:
+            self.bag.write("/cell/markers", serialize_message(messages.simulator_markers(ns, sim, *self._refs)), ns)
 
     def command(self, k: int, tau, sample) -> None:
         """The controller node's answer to state k."""
         ns = k * self.dt_ns
         self.bag.write("/joint_commands", self.wire.encode(ns, (), (), tau), ns)
-        if k % PUBLISH_PERIOD == 0:
+        if k % PUBLISH_PERIOD == 0:  # the simulator node's markers show the last reference it received
+            self._refs = (sample.Xd, sample.Xv)
             self.bag.write("/controller/reference", serialize_message(messages.pose_msg(ns, sample.Xd)), ns)
             self.bag.write("/controller/virtual_reference", serialize_message(messages.pose_msg(ns, sample.Xv)), ns)
             self.bag.write("/controller/impedance",
