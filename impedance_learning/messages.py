@@ -541,6 +541,9 @@ def clock_wire(ns: int) -> bytes:
     return _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000))
 
 
+_ENVIRONMENT_MARKERS: dict = {}  # cell_markers' environment marker per environment (a few entries)
+
+
 def cell_markers(ns: int, joints: np.ndarray, environment: str, surface: tuple[float, float] | None = None,
                  crank: tuple[np.ndarray, float, np.ndarray] | None = None, X_d: np.ndarray | None = None,
                  X_v: np.ndarray | None = None, frame: str = WORLD_FRAME):
@@ -576,27 +579,34 @@ def cell_markers(ns: int, joints: np.ndarray, environment: str, surface: tuple[f
     def point(xy) -> Point:
         return Point(x=float(xy[0]), y=float(xy[1]), z=0.0)
 
+    def environment_marker() -> Marker:
+        """Marker 2; its points depend on the environment only, so it is built once per environment."""
+        key = (environment, surface, None if crank is None else (tuple(crank[0]), float(crank[1])), frame)
+        env = _ENVIRONMENT_MARKERS.get(key)
+        if env is None:
+            if environment == "surface" and surface is not None:
+                y_s, x_switch = surface
+                env = marker(2, Marker.LINE_LIST, (1.0, 1.0, 1.0, 1.0), 0.006)
+                green, orange = ColorRGBA(r=0.2, g=0.7, b=0.2, a=1.0), ColorRGBA(r=1.0, g=0.55, b=0.0, a=1.0)
+                env.points = [point((-0.5, y_s)), point((x_switch, y_s)), point((x_switch, y_s)), point((0.5, y_s))]
+                env.colors = [green, green, orange, orange]
+            elif environment == "crank" and crank is not None:
+                centre, radius, _ = crank
+                env = marker(2, Marker.LINE_STRIP, (0.8, 0.5, 0.2, 1.0), 0.006)
+                angles = np.linspace(0.0, 2.0 * np.pi, 65)
+                env.points = [point(centre + radius * np.array([np.cos(a), np.sin(a)])) for a in angles]
+            else:
+                env = delete(2)
+            _ENVIRONMENT_MARKERS[key] = env
+        env.header.stamp = time_msg(ns)
+        return env
+
     out = MarkerArray()
     links = marker(0, Marker.LINE_STRIP, (0.6, 0.6, 0.65, 1.0), 0.02)
     links.points = [point(p) for p in joints]
     joint_marks = marker(1, Marker.SPHERE_LIST, (0.1, 0.2, 0.6, 1.0), 0.035)
     joint_marks.points = [point(p) for p in joints[:-1]]
-    out.markers += [links, joint_marks]
-    if environment == "surface" and surface is not None:
-        y_s, x_switch = surface
-        env = marker(2, Marker.LINE_LIST, (1.0, 1.0, 1.0, 1.0), 0.006)
-        green, orange = ColorRGBA(r=0.2, g=0.7, b=0.2, a=1.0), ColorRGBA(r=1.0, g=0.55, b=0.0, a=1.0)
-        env.points = [point((-0.5, y_s)), point((x_switch, y_s)), point((x_switch, y_s)), point((0.5, y_s))]
-        env.colors = [green, green, orange, orange]
-        out.markers.append(env)
-    elif environment == "crank" and crank is not None:
-        centre, radius, _ = crank
-        env = marker(2, Marker.LINE_STRIP, (0.8, 0.5, 0.2, 1.0), 0.006)
-        angles = np.linspace(0.0, 2.0 * np.pi, 65)
-        env.points = [point(centre + radius * np.array([np.cos(a), np.sin(a)])) for a in angles]
-        out.markers.append(env)
-    else:
-        out.markers.append(delete(2))
+    out.markers += [links, joint_marks, environment_marker()]
     ee = marker(3, Marker.SPHERE, (0.85, 0.1, 0.1, 1.0), 0.03)
     ee.pose.position = point(joints[-1])
     out.markers.append(ee)

@@ -56,7 +56,7 @@ PARAMS = [
     Param("diagnostics_period", 1.0, "wall-clock period of /diagnostics [s]", range=(0.05, 60.0)),
     Param("pose_period", 10, "publish /ee_pose every this many steps (10: 100 Hz at dt = 1 ms)",
           range=(1, 10000)),
-    Param("marker_period", 40, "publish /cell/markers every this many steps (40: 25 Hz at dt = 1 ms)",
+    Param("marker_period", 100, "publish /cell/markers every this many steps (100: 10 Hz at dt = 1 ms)",
           range=(1, 100000)),
 ]
 

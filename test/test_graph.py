@@ -177,7 +177,7 @@ def test_the_recorder_records_every_cell_topic(graph_bag):
 
 
 def test_markers_draw_the_arm_to_the_end_effector(graph_bag):
-    """/cell/markers every 40 steps: the link strip ends at the end-effector of /ee_pose at that stamp,
+    """/cell/markers every 100 steps: the link strip ends at the end-effector of /ee_pose at that stamp,
     and the environment marker is the surface during contact."""
     poses = {(m.header.stamp.sec, m.header.stamp.nanosec): m.pose.position for _, m in graph_bag["/ee_pose"]}
     kinds = set()

@@ -25,7 +25,7 @@ from impedance_learning.bag import BagWriter, qos_dict
 from impedance_learning.qos import CLOCK_QOS, DESCRIPTION_QOS, LATCHED_QOS, STATE_PUB_QOS
 
 POSE_PERIOD = 10  # the simulator node's default pose_period
-MARKER_PERIOD = 40  # the simulator node's default marker_period
+MARKER_PERIOD = 100  # the simulator node's default marker_period
 PUBLISH_PERIOD = 10  # the controller node's default publish_period
 
 
