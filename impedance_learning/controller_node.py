@@ -85,7 +85,7 @@ class ControllerNode(Node):
         self._wrench: dict[int, np.ndarray] = {}
         self._waiting: tuple | None = None  # (k, Measured) while a request or weights are outstanding
         self.counters = {"rejected_states": 0, "rejected_weights": 0, "steps": 0, "repeated_states": 0, "weight_waits": 0,
-                         "weight_wait_s": 0.0, "late_weight_steps": 0}
+                         "weight_wait_s": 0.0, "late_weight_steps": 0, "failed_steps": 0}
         self.wait_for_weights = p["wait_for_weights"]
         self._wait_start = 0.0
         self._answer_ns = 0
@@ -259,6 +259,7 @@ class ControllerNode(Node):
             self.finish()
             return
         except ImpedanceError as exc:
+            self.counters["failed_steps"] += 1
             self.diagnostics.error = f"step {k} failed: {exc}"
             self.get_logger().error(f"step {k} failed: {exc}")
             return

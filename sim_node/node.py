@@ -83,7 +83,7 @@ class SimNode(Node):
         self.damping = p["safe_stop_damping"]
         self.counters = {"steps": 0, "rejected_commands": 0, "stale_commands": 0, "republished_states": 0,
                          "deadline_misses": 0, "safe_stop_steps": 0,
-                         "held_commands": 0}
+                         "held_commands": 0, "failed_steps": 0}
         self._tau_step = -1
         self.safe_stopped = False
         self.running = p["autostart"]
@@ -177,8 +177,10 @@ class SimNode(Node):
     def advance(self, tau: np.ndarray) -> None:
         try:
             self.sim.step(tau)
-        except ImpedanceError as exc:  # never let one step take the node down
-            self.reject(f"step failed: {exc}")
+        except ImpedanceError as exc:  # never let one step take the node down; the state is unchanged
+            self.counters["failed_steps"] += 1
+            self.diagnostics.error = f"step failed: {exc}"
+            self.get_logger().error(f"step failed: {exc}", throttle_duration_sec=1.0)
             return
         self.counters["steps"] += 1
         self.publish_state()

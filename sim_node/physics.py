@@ -15,6 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from impedance_learning.core.arm_model import ArmModel
+from impedance_learning.core.errors import SimulationError
 
 from .environments import Crank, CrankConfig, SurfaceConfig, surface_force
 
@@ -81,7 +82,8 @@ class ArmSimulator:
         return self.arm.tool_state(self.q, self.qdot)
 
     def step(self, tau: np.ndarray) -> SimState:
-        """Apply tau (clipped to the effort limits) for one step dt and return the new state."""
+        """Apply tau (clipped to the effort limits) for one step dt and return the new state. Raises
+        SimulationError, leaving the state as it was, if the new state would not be finite."""
         limit = self.arm.effort_limit
         if float(np.max(np.abs(tau) - limit)) > 0.0:
             clipped = np.minimum(np.maximum(tau, -limit), limit)
@@ -113,10 +115,14 @@ class ArmSimulator:
                 u = dyn.Minv @ J[1]
                 qddot -= u * (m_c * float(J[1] @ qddot) / (1.0 + m_c * float(J[1] @ u)))
                 F_c = f0 + A @ (J @ qddot + dyn.kin.Jdot_qdot)
+        qdot_new = self.qdot + self.dt * qddot
+        q_new = self.q + self.dt * qdot_new
+        if not (np.all(np.isfinite(q_new)) and np.all(np.isfinite(qdot_new)) and np.all(np.isfinite(F_c))):
+            raise SimulationError(f"step {self.steps}: the state would become non-finite (the loop diverged)")
         if self.crank is not None:
             self.crank.step(F_c, self.dt)
-        self.qdot += self.dt * qddot
-        self.q += self.dt * self.qdot
+        self.qdot[:] = qdot_new
+        self.q[:] = q_new
         self.steps += 1
         self.t = self.steps * self.dt
         self._tau = clipped

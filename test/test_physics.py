@@ -100,3 +100,24 @@ def test_crank_handle_stays_on_circle_and_arm_is_held():
     Xc, _ = sim.crank.handle()
     assert np.hypot(*(Xc - sim.end_point()[0])) < 5e-3
     assert abs(np.hypot(*(Xc - np.array(cfg.center))) - cfg.radius) < 1e-12
+
+
+def test_a_step_that_would_go_non_finite_raises_and_leaves_the_state():
+    """SimulationError, and q, q-dot, the step count and time exactly as before the step."""
+    import numpy as np
+    import pytest
+
+    from impedance_learning.cell.scenario import config_dir
+    from impedance_learning.core.arm_model import ArmModel
+    from impedance_learning.core.errors import SimulationError
+    from sim_node.physics import ArmSimulator
+
+    arm = ArmModel(config_dir() / "arm.urdf")
+    sim = ArmSimulator(arm, np.array([1.2, 0.6, 0.6, 0.6]), 0.001)
+    sim.step(np.zeros(4))
+    before = (sim.q.copy(), sim.qdot.copy(), sim.steps, sim.t)
+    arm.forward_dynamics = lambda q, qdot, tau: np.full(4, np.nan)  # a diverged model
+    with pytest.raises(SimulationError, match="non-finite"):
+        sim.step(np.zeros(4))
+    assert np.array_equal(sim.q, before[0]) and np.array_equal(sim.qdot, before[1])
+    assert (sim.steps, sim.t) == before[2:]

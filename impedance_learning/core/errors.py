@@ -30,3 +30,7 @@ class InputError(ImpedanceError, ValueError):
 
 class CheckpointError(ImpedanceError):
     """A network checkpoint could not be read or does not match the network's structure."""
+
+
+class SimulationError(ImpedanceError):
+    """A simulation step would leave the state non-finite (a diverged loop); the state is left unchanged."""
