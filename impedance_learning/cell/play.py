@@ -5,6 +5,8 @@ messages as recorded (CDR bytes, no deserialising), in log-time order, at their 
 ``--rate`` from the start of the bag (or ``--start`` seconds into it). ``--clock [HZ]`` publishes the
 playback time on ``/clock`` (keep last 1, best effort, volatile) at HZ (default 40, as rosbag2), for
 ``use_sim_time`` nodes; a recorded ``/clock`` is then not replayed. ``--loop`` starts again at the end.
+At the end the player waits (at most 2 s per topic) until reliable subscribers have acknowledged every
+message, so the last ones are not lost when it exits.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import yaml
 from impedance_learning.core.errors import ConfigError
 
 CLOCK_TOPIC = "/clock"
+ACK_TIMEOUT_S = 2.0  # at the end, wait at most this long per topic for reliable subscribers to acknowledge
 
 
 class PlayError(ConfigError):
@@ -144,6 +147,12 @@ def play(bag: Path, rate: float = 1.0, loop: bool = False, topics: list[str] | N
                 sent += 1
             if not loop or not ctx.ok():
                 break
+        # as the recorder's side needs them: the last messages may still be unacknowledged by reliable
+        # subscribers when the loop ends, and destroying the publishers would drop them
+        from rclpy.duration import Duration
+
+        for pub in pubs.values():
+            pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
