@@ -37,7 +37,7 @@ def test_a_subscriber_in_another_process_receives_every_message_in_order(tmp_pat
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
         probe.node.create_subscription(String, "/chatter", lambda m: got.append(m.data), qos)
-        proc = play_cli(bag, "--delay", "3.0")  # discovery, under a loaded CI machine
+        proc = play_cli(bag, "--topics", "/chatter", "--wait-for-subscribers", "60")  # discovery can take seconds
         assert proc.returncode == 0, proc.stderr
         assert probe.wait_for(lambda: len(got) == N, timeout=10), (len(got), got[:3], got[-3:])
     finally:

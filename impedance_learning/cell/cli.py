@@ -43,6 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument("--clock", type=float, nargs="?", const=40.0, default=None, metavar="HZ",
                       help="publish the playback time on /clock at HZ (default 40) instead of the recorded /clock")
     play.add_argument("--delay", type=float, default=0.0, help="wait this long [s] after creating the publishers")
+    play.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
+                      help="then wait up to S seconds until every topic has a subscriber")
     render = sub.add_parser("render", help="draw a bag's /cell/markers to a PNG (Foxglove's 3D view, from above)")
     render.add_argument("bag", help="bag directory or .mcap file recorded on the node graph")
     render.add_argument("out", help="PNG file to write")
@@ -86,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         from .play import play
 
         try:
-            n = play(args.bag, args.rate, args.loop, args.topics, args.start, args.clock, args.delay)
+            n = play(args.bag, args.rate, args.loop, args.topics, args.start, args.clock, args.delay,
+                     wait_for_subscribers=args.wait_for_subscribers)
         except ConfigError as exc:
             print(f"impedance_cell play: {exc}", file=sys.stderr)
             return 2

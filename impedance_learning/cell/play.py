@@ -5,7 +5,8 @@ messages as recorded (CDR bytes, no deserialising), in log-time order, at their 
 ``--rate`` from the start of the bag (or ``--start`` seconds into it). ``--clock [HZ]`` publishes the
 playback time on ``/clock`` (keep last 1, best effort, volatile) at HZ (default 40, as rosbag2), for
 ``use_sim_time`` nodes; a recorded ``/clock`` is then not replayed. ``--loop`` starts again at the end.
-At the end the player waits (at most 2 s per topic) until reliable subscribers have acknowledged every
+``--wait-for-subscribers S`` waits up to S seconds until every topic has a subscriber before the first
+message. At the end the player waits (at most 2 s per topic) until reliable subscribers have acknowledged every
 message, so the last ones are not lost when it exits.
 """
 
@@ -90,7 +91,7 @@ def read_bag(bag: Path, topics: list[str] | None = None) -> tuple[dict, list]:
 
 
 def play(bag: Path, rate: float = 1.0, loop: bool = False, topics: list[str] | None = None, start: float = 0.0,
-         clock_hz: float | None = None, delay: float = 0.0, progress=print) -> int:
+         clock_hz: float | None = None, delay: float = 0.0, progress=print, wait_for_subscribers: float = 0.0) -> int:
     """Publish the bag's messages on their topics; returns the number published."""
     if rate <= 0:
         raise PlayError(f"--rate must be > 0, got {rate}")
@@ -129,6 +130,9 @@ def play(bag: Path, rate: float = 1.0, loop: bool = False, topics: list[str] | N
         todo = [m for m in messages if m[0] >= t0]
         progress(f"playing {len(todo)} messages on {len(pubs)} topics from {mcap_path(bag)} at {rate}x")
         time.sleep(delay)
+        deadline = time.monotonic() + wait_for_subscribers
+        while time.monotonic() < deadline and any(p.get_subscription_count() == 0 for p in pubs.values()):
+            time.sleep(0.05)  # --wait-for-subscribers: every topic matched (or the time is up)
         while True:
             wall0 = time.monotonic()
             next_clock = wall0
