@@ -239,7 +239,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
             finished.wait(0.2)
         stepping_wall = time.perf_counter() - stepping0
     finally:
-        codes = sup.stop()
+        codes = sup.stop(last=tuple(RECORDER))  # the recorder last: it writes what is still queued
         # the probe's spin thread must have left rclpy before the node and the context go: a daemon thread
         # still inside the executor at interpreter exit aborts the process (std::terminate, exit code -6)
         executor.shutdown(timeout_sec=1.0)

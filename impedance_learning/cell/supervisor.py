@@ -186,8 +186,10 @@ class Supervisor:
 
     # -- stopping --------------------------------------------------------------------------
 
-    def stop(self, grace_int: float = 5.0, grace_term: float = 5.0) -> dict[str, int | None]:
+    def stop(self, grace_int: float = 5.0, grace_term: float = 5.0, last: tuple[str, ...] = ()) -> dict[str, int | None]:
         """Stop every running process; return ``{name: returncode}`` for all processes started.
+
+        The processes named in ``last`` (a recorder) are stopped only after all the others have exited.
 
         SIGINT goes to the process group of each running process; those still running after
         ``grace_int`` seconds get SIGTERM, those still running ``grace_term`` seconds later get
@@ -199,7 +201,23 @@ class Supervisor:
         SIGKILL is reported as ``None``.
         """
         interrupted = False
-        running = [p for p in self._procs.values() if _returncode(p) is None]
+        first = [p for n, p in self._procs.items() if n not in last]
+        for group in ((first, [p for n, p in self._procs.items() if n in last]) if last else (first,)):
+            interrupted |= self._stop_group(group, grace_int, grace_term)
+        for proc in self._procs.values():
+            if proc.returncode is None and _returncode(proc) is not None:
+                # The exited leader is an unreaped zombie, so its pid (the group id) cannot have
+                # been reused: the group holds only the leader's leftovers, if any.
+                _signal_group(proc, signal.SIGKILL)
+                proc.poll()  # reap
+        if interrupted:
+            raise KeyboardInterrupt
+        return {name: _returncode(proc) for name, proc in self._procs.items()}
+
+    def _stop_group(self, procs: list, grace_int: float, grace_term: float) -> bool:
+        """SIGINT, SIGTERM, SIGKILL to ``procs`` with the grace periods; True if interrupted."""
+        interrupted = False
+        running = [p for p in procs if _returncode(p) is None]
         for sig, grace in ((signal.SIGINT, grace_int), (signal.SIGTERM, grace_term), (signal.SIGKILL, 5.0)):
             if not running:
                 break
@@ -213,15 +231,7 @@ class Supervisor:
             except KeyboardInterrupt:
                 interrupted = True
             running = [p for p in running if _returncode(p) is None]
-        for proc in self._procs.values():
-            if proc.returncode is None and _returncode(proc) is not None:
-                # The exited leader is an unreaped zombie, so its pid (the group id) cannot have
-                # been reused: the group holds only the leader's leftovers, if any.
-                _signal_group(proc, signal.SIGKILL)
-                proc.poll()  # reap
-        if interrupted:
-            raise KeyboardInterrupt
-        return {name: _returncode(proc) for name, proc in self._procs.items()}
+        return interrupted
 
 
 def _returncode(proc: subprocess.Popen) -> int | None:
