@@ -168,6 +168,15 @@ class FastPath:
                 self.errors += 1
                 self.node.get_logger().error(f"step loop: {type(exc).__name__}: {exc}", throttle_duration_sec=1.0)
 
+    def take_remaining(self) -> int:
+        """After :meth:`stop`: hand every message still queued on the loop's subscriptions to its callback
+        (a recorder finishing its bag); returns how many there were."""
+        taken = 0
+        for sub in [s for s in self._subs if _valid(s)]:
+            while self._take(sub):
+                taken += 1
+        return taken
+
     def _take(self, sub) -> bool:
         taken = sub.handle.take_message(sub.msg_type, sub.raw)
         if taken is None:

@@ -129,14 +129,7 @@ class RecorderNode(Node):
     def destroy_node(self):
         self.loop.stop()
         with self.loop.lock:
-            drained = 0
-            for sub in list(self.loop._subs):  # what arrived but was not written yet (a recorder behind)
-                try:
-                    while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
-                        sub.callback(taken[0])
-                        drained += 1
-                except Exception:  # noqa: BLE001 - a handle already gone: nothing more to take
-                    pass
+            drained = self.loop.take_remaining()  # what arrived but was not written yet (a recorder behind)
             self.bag.close()
         if drained:
             self.get_logger().info(f"wrote {drained} queued messages at shutdown")
