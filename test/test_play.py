@@ -88,7 +88,8 @@ def test_clock_publishes_the_playback_time_instead_of_the_recorded_clock(tmp_pat
     try:
         probe.node.create_subscription(Clock, "/clock", lambda m: stamps.append(m.clock.sec * 10**9 + m.clock.nanosec),
                                        CLOCK_QOS)
-        proc = play_cli(tmp_path / "c", "--clock", "100", "--delay", "2.0")
+        probe.node.create_subscription(String, "/chatter", lambda m: None, 10)
+        proc = play_cli(tmp_path / "c", "--clock", "100", "--wait-for-subscribers", "60")
         assert proc.returncode == 0, proc.stderr
     finally:
         probe.close()

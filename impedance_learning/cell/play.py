@@ -131,7 +131,8 @@ def play(bag: Path, rate: float = 1.0, loop: bool = False, topics: list[str] | N
         progress(f"playing {len(todo)} messages on {len(pubs)} topics from {mcap_path(bag)} at {rate}x")
         time.sleep(delay)
         deadline = time.monotonic() + wait_for_subscribers
-        while time.monotonic() < deadline and any(p.get_subscription_count() == 0 for p in pubs.values()):
+        waited = list(pubs.values()) + ([clock_pub] if clock_pub is not None else [])
+        while time.monotonic() < deadline and any(p.get_subscription_count() == 0 for p in waited):
             time.sleep(0.05)  # --wait-for-subscribers: every topic matched (or the time is up)
         while True:
             wall0 = time.monotonic()
