@@ -165,7 +165,9 @@ class LearningNode(Node):
                         cfg = self.cell.ccfg
                         self.grasp = GraspModel(np.diag(cfg.K_model), np.diag(cfg.B_model))
                         self.cell.env_learner.grasp = self.grasp
-                    E_e = self.cell.env_learner.learn(s)
+                    E = self.cell.env_learner.learn(s)
+                    if self.cell.env_learner.trains_on(s):  # E_e is defined in contact only
+                        E_e = E
                     if k % self.publish_period == 0 and self.cell.env_learner.trains_on(s):
                         self.pub_force.publish(messages.wrench_msg(k * self.dt_ns, self.cell.env_learner.F_hat))
             if self.schedule.ends_batch(k):

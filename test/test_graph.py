@@ -239,6 +239,18 @@ def test_render_draws_the_markers_of_a_graph_bag(graph_run, in_process_run, tmp_
     assert proc.returncode == 2 and "metadata.yaml" in proc.stderr and not (tmp_path / "n.png").exists()
 
 
+def test_report_of_a_graph_bag_matches_its_run_json(graph_run, tmp_path):
+    """impedance_cell report reads the graph's bag as it reads an in-process one: the recomputed metrics
+    match the graph's run.json, and every figure is written."""
+    from test_report import FIGURES, assert_metrics_match, report_cli, run_trials
+
+    proc = report_cli(graph_run["out_dir"], "--out", tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert assert_metrics_match(metrics, run_trials(Path(graph_run["out_dir"]))) >= 30
+    assert FIGURES <= {p.name for p in tmp_path.iterdir()}
+
+
 def test_in_process_markers_draw_the_same_arm(graph_bag, in_process_bag):
     """The in-process bag's /cell/markers have the graph's links and environment at every stamp (X_d may
     differ by the reference message the simulator node had received)."""

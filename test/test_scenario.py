@@ -9,7 +9,7 @@ from impedance_learning.cell import scenario as sc
 from impedance_learning.core.errors import ConfigError
 
 
-@pytest.mark.parametrize("name", ["paper", "smoke", "free_motion", "contact", "crank"])
+@pytest.mark.parametrize("name", ["paper", "smoke", "reference", "free_motion", "contact", "crank"])
 def test_shipped_scenarios_load(name):
     """Every scenario in config/scenarios loads and starts with free motion."""
     s = sc.load(name)

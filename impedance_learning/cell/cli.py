@@ -50,12 +50,23 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("out", help="PNG file to write")
     render.add_argument("--times", type=float, nargs="+", default=None,
                         help="sim times [s] to draw (default: the middle of each phase)")
+    rep = sub.add_parser("report", help="the paper's figures, metrics.json and report.md from a bag alone")
+    rep.add_argument("bag", help="bag directory or .mcap file")
+    rep.add_argument("--out", default=None, help="output directory (default: BAG/report)")
     bench = sub.add_parser("bench", help="steps per second of the in-process contact-learning loop")
     bench.add_argument("--repeats", type=int, default=3, help="contact trials to time (default 3)")
     bench.add_argument("--graph", action="store_true",
                        help="also the rclpy ping-pong and the node graph's real-time factor and memory")
     bench.add_argument("--graph-runs", type=int, default=3, help="graph runs of the bench scenario (default 3)")
     return parser
+
+
+def _bag_error(command: str, exc: ConfigError) -> None:
+    """One line on stderr: 'impedance_cell <command>: <what is wrong>'."""
+    from .play import PlayError
+
+    print(f"impedance_cell {exc}" if isinstance(exc, PlayError) else f"impedance_cell {command}: {exc}",
+          file=sys.stderr)
 
 
 def _terminate(signum, frame):
@@ -91,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
             n = play(args.bag, args.rate, args.loop, args.topics, args.start, args.clock, args.delay,
                      wait_for_subscribers=args.wait_for_subscribers)
         except ConfigError as exc:
-            print(f"impedance_cell play: {exc}", file=sys.stderr)
+            _bag_error(args.command, exc)
             return 2
         except KeyboardInterrupt:
             return 0
@@ -103,7 +114,16 @@ def main(argv: list[str] | None = None) -> int:
         try:
             print(f"wrote {render(args.bag, args.out, args.times)}", file=sys.stderr)
         except ConfigError as exc:
-            print(f"impedance_cell render: {exc}", file=sys.stderr)
+            _bag_error(args.command, exc)
+            return 2
+        return 0
+    if args.command == "report":
+        from .report import report
+
+        try:
+            print(f"wrote {report(args.bag, args.out) / 'report.md'}", file=sys.stderr)
+        except ConfigError as exc:
+            _bag_error(args.command, exc)
             return 2
         return 0
     if args.command == "bench":

@@ -180,7 +180,9 @@ class Cell:
                 state = sim.step(event.tau)
                 if event.learn:
                     learner.learn(event.sample)
-                    env_learner.learn(event.sample)
+                    E_e = env_learner.learn(event.sample)
+                    if recorder is not None and env_learner.trains_on(event.sample):
+                        recorder.identification_error(k, E_e)
                 sync.learned(k)
                 env_sync.learned(k)
         except StopIteration:  # (the state after the last step was recorded before the program ended)

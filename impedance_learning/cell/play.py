@@ -24,23 +24,25 @@ ACK_TIMEOUT_S = 2.0  # at the end, wait at most this long per topic for reliable
 
 
 class PlayError(ConfigError):
-    def __init__(self, message: str):
-        super().__init__("play", message)
+    """A bag that cannot be read or played (also raised by render, report and recover)."""
+
+    def __init__(self, message: str, where: str = "play"):
+        super().__init__(where, message)
 
 
-def mcap_path(bag: Path) -> Path:
+def mcap_path(bag: Path, where: str = "play") -> Path:
     """The .mcap file of a bag directory (its metadata.yaml's first file), or the file itself."""
     bag = Path(bag)
     if bag.is_file():
         return bag
     meta = bag / "metadata.yaml"
     if not meta.is_file():
-        raise PlayError(f"{bag}: neither an .mcap file nor a bag directory with metadata.yaml")
+        raise PlayError(f"{bag}: neither an .mcap file nor a bag directory with metadata.yaml", where)
     try:
         info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
         return bag / info["relative_file_paths"][0]
     except (yaml.YAMLError, KeyError, IndexError, TypeError) as exc:
-        raise PlayError(f"{meta}: not rosbag2 metadata ({exc})") from exc
+        raise PlayError(f"{meta}: not rosbag2 metadata ({exc})", where) from exc
 
 
 def qos_from_offered(text: str):
@@ -62,32 +64,37 @@ def qos_from_offered(text: str):
                     else DurabilityPolicy.VOLATILE))
 
 
-def read_bag(bag: Path, topics: list[str] | None = None) -> tuple[dict, list]:
-    """({topic: (type, QoS YAML)}, [(log_time, topic, bytes)] in log-time order); PlayError if unreadable."""
+def read_bag(bag: Path, topics: list[str] | None = None, ordered: bool = True,
+             where: str = "play") -> tuple[dict, list]:
+    """({topic: (type, QoS YAML)}, [(log_time, topic, bytes)] in log-time order, or in file order when not
+    ``ordered``) of ``topics`` (all when None; an empty list reads only the topics); PlayError if
+    unreadable or a topic is missing."""
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
-    path = mcap_path(bag)
+    path = mcap_path(bag, where)
     try:
         with open(path, "rb") as f:
             reader = make_reader(f)
             summary = reader.get_summary()
             if summary is None:
-                raise PlayError(f"{path}: no summary (an unfinished recording?)")
+                raise PlayError(f"{path}: no summary (an unfinished recording?)", where)
             channels = {c.id: c for c in summary.channels.values()}
             schemas = summary.schemas
-            info = {c.topic: (schemas[c.schema_id].name, c.metadata.get("offered_qos_profiles", "[]"))
-                    for c in channels.values() if topics is None or c.topic in topics}
-            messages = [(m.log_time, channels[m.channel_id].topic, m.data)
-                        for _, _, m in reader.iter_messages(topics=list(info), log_time_order=True)]
+            every = {c.topic: (schemas[c.schema_id].name, c.metadata.get("offered_qos_profiles", "[]"))
+                     for c in channels.values()}
+            missing = sorted(set(topics or []) - set(every))
+            if missing:
+                raise PlayError(f"topics not in the bag: {', '.join(missing)}", where)
+            info = every if topics is None else {t: every[t] for t in topics}
+            messages = [] if not info else [
+                (m.log_time, channels[m.channel_id].topic, m.data)
+                for _, _, m in reader.iter_messages(topics=list(info), log_time_order=ordered)]
     except OSError as exc:
-        raise PlayError(f"cannot read {path}: {exc}") from exc
+        raise PlayError(f"cannot read {path}: {exc}", where) from exc
     except (McapError, KeyError, ValueError, EOFError) as exc:
-        raise PlayError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})") from exc
-    missing = sorted(set(topics or []) - set(info))
-    if missing:
-        raise PlayError(f"topics not in the bag: {', '.join(missing)}")
-    return info, messages
+        raise PlayError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})", where) from exc
+    return (every, messages) if topics == [] else (info, messages)
 
 
 def play(bag: Path, rate: float = 1.0, loop: bool = False, topics: list[str] | None = None, start: float = 0.0,

@@ -4,12 +4,13 @@
 simulator node publishes for state k (``/clock``, ``/ft_sensor/wrench``, ``/joint_states``, every
 ``pose_period`` steps ``/ee_pose``), then what the controller node publishes in answer
 (``/joint_commands``, every ``publish_period`` steps ``/controller/reference``, ``virtual_reference`` and
-``impedance``), the trials and phases (``/controller/trials``, ``/controller/phase``) and, first,
+``impedance``), the trials and phases (``/controller/trials``, ``/controller/phase``), env_id's E_e of each sample it trains on
+(``/env_id/identification_error``) and, first,
 ``/robot_description``, and every ``marker_period`` steps ``/cell/markers`` (with the X_d and virtual X_d
 of the last reference message, as the simulator node shows the last it received), serialised
 exactly as the nodes serialise them (messages.py), with the topics' QoS (qos.py). Log times are sim time:
-k dt for everything of step k. Not written in-process: the learners' topics (weights, samples, F_c-hat,
-E_e, crank estimates) and ``/diagnostics``; the report needs none of them.
+k dt for everything of step k. Not written in-process: the learners' other topics (weights, samples,
+F_c-hat, crank estimates) and ``/diagnostics``; the report needs none of them.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import json
 from pathlib import Path
 
 from rclpy.serialization import serialize_message
-from std_msgs.msg import String
+from std_msgs.msg import Float64, String
 
 from impedance_learning import messages
 from impedance_learning.bag import BagWriter, qos_dict
@@ -47,6 +48,7 @@ TOPICS = {
     "/controller/phase": ("std_msgs/msg/String", _qos(LATCHED_QOS)),
     "/robot_description": ("std_msgs/msg/String", _qos(DESCRIPTION_QOS)),
     "/cell/markers": ("visualization_msgs/msg/MarkerArray", _qos(STATE_PUB_QOS)),
+    "/env_id/identification_error": ("std_msgs/msg/Float64", _DEFAULT_QOS),
 }
 
 
@@ -83,6 +85,10 @@ class InProcessRecorder:
             self.bag.write("/controller/virtual_reference", serialize_message(messages.pose_msg(ns, sample.Xv)), ns)
             self.bag.write("/controller/impedance",
                            serialize_message(messages.impedance_msg(sample.O_p, sample.O_v, sample.O_f)), ns)
+
+    def identification_error(self, k: int, E_e: float) -> None:
+        """env_id's E_e (eq. 24 / 49) of a sample it trained on (in contact)."""
+        self.bag.write("/env_id/identification_error", serialize_message(Float64(data=float(E_e))), k * self.dt_ns)
 
     def text(self, topic: str, data: str) -> None:
         self.bag.write(topic, serialize_message(String(data=data)), self._ns)

@@ -1,0 +1,149 @@
+"""Tests of impedance_cell report on the committed reference bag (test/data/reference/)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+
+from impedance_learning.bag import BagWriter, qos_dict
+from impedance_learning.cell.report import RECOMPUTED, report
+
+REFERENCE = Path(__file__).parent / "data" / "reference"
+FIGURES = {"fig07_free_motion_trajectories.png", "fig08_impedance_free_motion.png",
+           "fig09_identification_error_contact.png", "fig10_force_contact.png", "fig11_inertia_contact.png",
+           "fig12_virtual_trajectories.png", "fig15_crank_estimation.png", "fig16_identification_error_crank.png",
+           "fig17_force_crank.png", "fig18_inertia_crank.png"}
+# relative tolerances of the recomputed metrics against run.json (the controller's per-step logs): the
+# tracking errors are sampled every 10th step from the bag, the rest use every step
+REL_TOL = {"rms_tracking_error": 0.02, "max_tracking_error": 0.02, "peak_force": 1e-9, "contact_time": 1e-9,
+           "rms_force_error": 0.01}
+
+
+def report_cli(*args):
+    return subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "report", *map(str, args)],
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def reference_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    proc = report_cli(REFERENCE, "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    return out, json.loads((out / "metrics.json").read_text())
+
+
+def run_trials(directory: Path) -> dict:
+    run = json.loads((directory / "run.json").read_text())
+    return {(t["phase"], t["trial"]): t for t in run["trials"]}
+
+
+def test_the_reference_bag_is_small_and_readable_by_rosbags():
+    """Under 5 MB, and rosbags opens the directory and decodes every message of every topic."""
+    from rosbags.highlevel import AnyReader
+
+    assert sum(f.stat().st_size for f in REFERENCE.iterdir()) < 5_000_000
+    n = 0
+    with AnyReader([REFERENCE]) as reader:
+        for conn, _, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)
+            n += 1
+    assert n > 20_000 * 4
+
+
+def assert_metrics_match(metrics: dict, expected: dict) -> int:
+    """Every recomputed metric of metrics.json against run.json's trials; returns how many were compared."""
+    assert {(t["phase"], t["trial"]) for t in metrics["trials"]} == set(expected) - {("before_learning", 0)}
+    checked = 0
+    for t in metrics["trials"]:
+        want = expected[(t["phase"], t["trial"])]
+        for key in RECOMPUTED:
+            if t["phase"] == "crank_estimation" and key.endswith("tracking_error"):
+                assert t[key] is None  # a push has no reference
+                continue
+            if want[key] is None:
+                assert t[key] is None, (t["phase"], t["trial"], key)
+                continue
+            assert t[key] == pytest.approx(want[key], rel=REL_TOL[key], abs=1e-12), (t["phase"], t["trial"], key)
+            checked += 1
+    return checked
+
+
+def test_recomputed_metrics_match_run_json(reference_report):
+    """Each trial's tracking errors, peak force, contact time and force error, recomputed from the bag's
+    signals, match run.json within REL_TOL."""
+    assert assert_metrics_match(reference_report[1], run_trials(REFERENCE)) >= 25
+
+
+def test_controller_only_values_are_copied_from_the_trials_topic(reference_report):
+    """mean E_e and the crank estimates' errors equal run.json exactly (they come from /controller/trials)."""
+    _, metrics = reference_report
+    expected = run_trials(REFERENCE)
+    for t in metrics["trials"]:
+        want = expected[(t["phase"], t["trial"])]
+        for key in ("mean_E_e", "center_error", "radius_error"):
+            if key in want:
+                assert t[key] == want[key]
+
+
+def test_report_writes_every_figure_and_the_table(reference_report):
+    """Every paper figure is a PNG, report.md shows each with its caption and has one row per trial."""
+    out, metrics = reference_report
+    for name in FIGURES:
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, name
+    text = (out / "report.md").read_text()
+    assert {line.split("(")[-1].rstrip(")") for line in text.splitlines() if line.startswith("![")} == FIGURES
+    rows = [line for line in text.splitlines() if line.startswith("| ") and not line.startswith("| phase")]
+    assert len(rows) == len(metrics["trials"])
+
+
+def test_force_errors_are_reported_for_every_contact_trial(reference_report):
+    """Every contact and crank trial with force-loop steps has a finite, positive RMS force error."""
+    _, metrics = reference_report
+    contact = [t for t in metrics["trials"] if t["phase"] in ("contact", "crank") and t["rms_force_error"]]
+    assert contact and all(0.0 < t["rms_force_error"] < 50.0 for t in contact)
+
+
+def clock_only_bag(directory: Path) -> Path:
+    with BagWriter(directory) as w:
+        w.add_topic("/clock", "rosgraph_msgs/msg/Clock", [qos_dict("best_effort", "volatile", 1)])
+        w.write("/clock", serialize_message(Clock()), 0)
+    return directory
+
+
+@pytest.mark.parametrize("case", ["missing", "truncated", "junk", "no_signals"])
+def test_a_bad_bag_is_refused_in_one_line(tmp_path, case):
+    """Exit code 2, one line naming the problem, no traceback, no report directory."""
+    if case == "missing":
+        bag = tmp_path / "nothing"
+    elif case == "truncated":
+        bag = tmp_path / "cut.mcap"
+        data = (REFERENCE / "reference_0.mcap").read_bytes()
+        bag.write_bytes(data[: len(data) // 2])
+    elif case == "junk":
+        bag = tmp_path / "junk.mcap"
+        bag.write_bytes(b"not an mcap file at all" * 100)
+    else:
+        bag = clock_only_bag(tmp_path / "clock_only")
+    out = tmp_path / "out"
+    proc = report_cli(bag, "--out", out)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert proc.stderr.startswith("impedance_cell report: ")
+    assert not out.exists()
+    if case == "no_signals":
+        assert "/robot_description" in proc.stderr
+
+
+def test_report_writes_into_the_bag_directory_by_default(tmp_path):
+    """Without --out, report() writes BAG/report."""
+    import shutil
+
+    bag = tmp_path / "reference"
+    shutil.copytree(REFERENCE, bag)
+    out = report(bag)
+    assert out == bag / "report" and FIGURES <= {p.name for p in out.iterdir()}
