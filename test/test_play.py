@@ -1,10 +1,11 @@
 """Tests of impedance_cell play: a bag republished to a subscriber in another process."""
 
 import subprocess
+from pathlib import Path
 import sys
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import String
 
 from graph_probe import Probe
@@ -95,3 +96,33 @@ def test_clock_publishes_the_playback_time_instead_of_the_recorded_clock(tmp_pat
         probe.close()
     assert len(stamps) >= 10, stamps
     assert stamps == sorted(stamps) and max(stamps) <= 0.5e9 and all(s < 1000 * 10**9 for s in stamps)
+
+
+def test_the_reference_bag_is_played_whole_and_in_order():
+    """The committed reference bag: a subscriber in another process receives every /controller/trials
+    message and every /ft_sensor/wrench message (one per step) in stamp order, at 4x."""
+    from geometry_msgs.msg import WrenchStamped
+
+    from impedance_learning.messages import wrench_from_wire
+    from impedance_learning.qos import LATCHED_QOS, STATE_PUB_QOS
+
+    bag = Path(__file__).parent / "data" / "reference"
+    info, recorded = read_bag(bag, ["/ft_sensor/wrench", "/controller/trials"])
+    n_wrench = sum(1 for _, t, _ in recorded if t == "/ft_sensor/wrench")
+    n_trials = sum(1 for _, t, _ in recorded if t == "/controller/trials")
+    probe = Probe("reference_probe")
+    stamps, trials = [], []
+    try:
+        probe.node.create_subscription(WrenchStamped, "/ft_sensor/wrench", stamps.append, STATE_PUB_QOS,
+                                       raw=True)  # CDR bytes: the Python probe keeps up
+        probe.node.create_subscription(String, "/controller/trials", lambda m: trials.append(m.data), LATCHED_QOS)
+        proc = play_cli(bag, "--topics", "/ft_sensor/wrench", "/controller/trials", "--rate", "4",
+                        "--wait-for-subscribers", "60")
+        assert proc.returncode == 0, proc.stderr
+        assert probe.wait_for(lambda: len(stamps) == n_wrench and len(trials) == n_trials, timeout=10), \
+            (len(stamps), n_wrench, len(trials), n_trials)
+    finally:
+        probe.close()
+    stamps = [wrench_from_wire(d)[0] for d in stamps]
+    assert n_wrench > 20_000 and stamps == sorted(stamps) and len(set(stamps)) == n_wrench
+    assert trials == [deserialize_message(d, String).data for _, t, d in recorded if t == "/controller/trials"]
