@@ -2,3 +2,4 @@
 recorder:
   ros__parameters:
     diagnostics_period: 1.0
+    flush_period: 0.5

@@ -179,6 +179,12 @@ class BagWriter:
         self._first = log_time_ns if self._first is None else min(self._first, log_time_ns)
         self._last = log_time_ns if self._last is None else max(self._last, log_time_ns)
 
+    def flush(self) -> None:
+        """Finish the chunk in progress and hand everything to the OS: a kill -9 after this loses nothing
+        written so far (``impedance_cell recover`` rebuilds the summary and metadata.yaml)."""
+        if not self.closed:
+            self._writer.flush()
+
     @property
     def message_count(self) -> int:
         return sum(t.count for t in self.topics.values())

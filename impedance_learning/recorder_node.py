@@ -31,6 +31,8 @@ SCAN_PERIOD_S = 0.1  # wall-clock period of the topic discovery
 PARAMS = [
     Param("output", "", "bag directory to write (must not exist or be empty)", read_only=True),
     Param("diagnostics_period", 1.0, "wall-clock period of /diagnostics [s]", range=(0.05, 60.0)),
+    Param("flush_period", 0.5, "wall-clock period at which the chunk in progress is written out; a kill -9 "
+          "loses at most this much [s]", read_only=True, range=(0.05, 60.0)),
 ]
 
 
@@ -74,16 +76,23 @@ class RecorderNode(Node):
         self.loop = FastPath(self, clock_poll_s=0.01)
         self.recorded: dict[str, int] = {}
         self.skipped: dict[str, str] = {}
-        self.counters = {"messages": 0, "topics": 0, "rejected_clock": 0}
+        self.counters = {"messages": 0, "topics": 0, "rejected_clock": 0, "flushes": 0}
         self.diagnostics = Diagnostics(self, "recorder: bag", p["diagnostics_period"], self.diagnostic_values,
                                        rates=("messages",), lock=self.loop.lock)
         self.create_timer(SCAN_PERIOD_S, self.scan, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(p["flush_period"], self.flush, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"recording every topic to {self.bag.directory}")
         self.scan()
         self.loop.start()
 
     def diagnostic_values(self) -> dict:
         return dict(self.counters, bag=str(self.bag.directory), sim_time_s=self.now_ns * 1e-9)
+
+    def flush(self) -> None:
+        """Close the chunk in progress and write it out, so a kill -9 loses at most ``flush_period``."""
+        with self.loop.lock:
+            self.bag.flush()
+        self.counters["flushes"] += 1
 
     def scan(self) -> None:
         """Subscribe to each topic that has publishers and is not recorded yet."""

@@ -53,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="the paper's figures, metrics.json and report.md from a bag alone")
     rep.add_argument("bag", help="bag directory or .mcap file")
     rep.add_argument("--out", default=None, help="output directory (default: BAG/report)")
+    rec = sub.add_parser("recover", help="finish an unfinished bag (recorder killed): no complete chunk is lost")
+    rec.add_argument("bag", help="bag directory holding <name>_0.mcap without metadata.yaml")
     bench = sub.add_parser("bench", help="steps per second of the in-process contact-learning loop")
     bench.add_argument("--repeats", type=int, default=3, help="contact trials to time (default 3)")
     bench.add_argument("--graph", action="store_true",
@@ -95,6 +97,9 @@ def main(argv: list[str] | None = None) -> int:
         except ImpedanceError as exc:
             print(f"impedance_cell run: failed: {exc}", file=sys.stderr)
             return 1
+        except KeyboardInterrupt:  # in-process (the graph's runner handles its own): the bag is finished
+            print("impedance_cell run: interrupted", file=sys.stderr)
+            return 130
     if args.command == "play":
         from .play import play
 
@@ -125,6 +130,17 @@ def main(argv: list[str] | None = None) -> int:
         except ConfigError as exc:
             _bag_error(args.command, exc)
             return 2
+        return 0
+    if args.command == "recover":
+        from .recover import recover
+
+        try:
+            r = recover(args.bag)
+        except ConfigError as exc:
+            _bag_error(args.command, exc)
+            return 2
+        print(f"recovered {r['messages']} messages on {r['topics']} topics up to log time "
+              f"{r['last_log_time_s']:.3f} s into {args.bag} (the original is kept as {r['kept']})", file=sys.stderr)
         return 0
     if args.command == "bench":
         from .bench import main as bench_main

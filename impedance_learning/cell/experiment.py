@@ -228,11 +228,13 @@ def run_scenario(scenario: Scenario, progress=print, share: bool | None = None, 
         from .recording import InProcessRecorder
 
         recorder = InProcessRecorder(bag, cell.model.joint_names, cell.dt, cell.urdf.read_text())
+    done = False
     try:
         cell.drive(scenario_program(cell.side, scenario.phases), on_trial, recorder)
-    finally:
+        done = True
+    finally:  # an interrupted run's bag is finished too, without the "done" phase
         if recorder is not None:
-            recorder.close()
+            recorder.close(done)
     wall = time.perf_counter() - wall0
     sim_time = cell.sim.t
     return {

@@ -69,7 +69,17 @@ def _peak_rss_mib(pid: int) -> float | None:
 
 
 class GraphError(ImpedanceError):
-    """A node died or did not come up."""
+    """A node died or did not come up. ``summary`` holds the run summary up to the failure (status
+    ``failed``), once the nodes are stopped."""
+
+    status = "failed"
+    summary: dict | None = None
+
+
+class RunInterrupted(GraphError):
+    """SIGINT or SIGTERM reached the orchestrator; the nodes were stopped and the bag finished."""
+
+    status = "interrupted"
 
 
 def executable(exe: str) -> list[str]:
@@ -156,6 +166,8 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     codes: dict = {}
     stepping0 = None
     stepping_wall = None
+    last = {"wall": None, "sim": 0.0}
+    failure: GraphError | None = None
     try:
         for name in nodes:
             exe = {**NODES, **RECORDER}[name]
@@ -163,8 +175,6 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
             if name in ("learner", "env_id"):
                 argv += ["-p", f"checkpoint_dir:={(out_dir / 'checkpoints').resolve()}"]
             sup.start(ProcessSpec(name, argv, env=env, cpus=cpus[name]))
-
-        last = {"wall": None, "sim": 0.0}
 
         def on_trial(msg):
             m = json.loads(msg.data)
@@ -238,8 +248,16 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
                 raise GraphError("timed out")
             finished.wait(0.2)
         stepping_wall = time.perf_counter() - stepping0
+    except GraphError as exc:
+        failure = exc
+    except KeyboardInterrupt:
+        failure = RunInterrupted("interrupted by SIGINT or SIGTERM")
     finally:
-        codes = sup.stop(last=tuple(RECORDER))  # the recorder last: it writes what is still queued
+        try:
+            codes = sup.stop(last=tuple(RECORDER))  # the recorder last: it writes what is still queued
+        except KeyboardInterrupt:  # a second Ctrl-C: stop() still finished the escalation
+            codes = sup.stop()
+            failure = failure or RunInterrupted("interrupted by SIGINT or SIGTERM")
         # the probe's spin thread must have left rclpy before the node and the context go: a daemon thread
         # still inside the executor at interpreter exit aborts the process (std::terminate, exit code -6)
         executor.shutdown(timeout_sec=1.0)
@@ -250,13 +268,21 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
         release_domain(lock)
     wall = time.perf_counter() - wall0
     sim_time = max((t["t_end"] for t in trials), default=0.0)
-    return {"nodes": nodes, "exit_codes": codes, "wall_time_s": wall, "sim_time_s": sim_time,
+    where = {"phase": next((p for p in reversed(phases) if p != "done"), None), "trials_done": len(trials),
+             "last_trial": ({k: trials[-1][k] for k in ("phase", "trial")} if trials else None),
+             "sim_time_s": last["sim"]}
+    summary = {"status": failure.status if failure else "completed", "error": str(failure) if failure else None,
+               "where": None if failure is None else where, "nodes": nodes, "exit_codes": codes, "wall_time_s": wall, "sim_time_s": sim_time,
             "stepping_wall_time_s": stepping_wall,
             "real_time_factor": sim_time / stepping_wall if stepping_wall else None,
             "schedule": dict(sc.values["schedule"]),
             "cpus": {n: (list(c) if c else None) for n, c in cpus.items()},
             "peak_rss_mib": peak_rss, "trial_wall_time_s": trial_walls, "mode": "graph" if mode == "lockstep" else "graph-realtime",
             "diagnostics": diagnostics, "phases": phases, "crank_estimate": crank or None, "trials": trials}
+    if failure is not None:
+        failure.summary = summary
+        raise failure
+    return summary
 
 
 def _spin(executor) -> None:

@@ -61,14 +61,32 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
             from .graph import NODES, RECORDER
 
             nodes = list(NODES) + (list(RECORDER) if record else [])
-        summary = run_graph(sc, out_dir, nodes, printer, affinity=affinity,
-                            mode="realtime" if realtime else "lockstep")
+        from .graph import GraphError
+
+        failure = None
+        try:
+            summary = run_graph(sc, out_dir, nodes, printer, affinity=affinity,
+                                mode="realtime" if realtime else "lockstep")
+        except GraphError as exc:
+            if exc.summary is None:
+                raise
+            failure, summary = exc, exc.summary
         summary["trials"] = base + summary["trials"]
         summary.update(scenario=sc.name, scenario_file=sc.source, seed=sc.seed)
+        if failure is not None:  # run.json says what happened and where; the bag was finished
+            summary["versions"] = versions()
+            summary["scenario_values"] = sc.values
+            path = out_dir / "run.json"
+            path.write_text(json.dumps(summary, indent=2, default=float) + "\n")
+            w = summary["where"]
+            print(f"impedance_cell run: {failure.status}: {failure} (phase {w['phase']}, {w['trials_done']} trials "
+                  f"done, sim time {w['sim_time_s']:.1f} s); wrote {path}", file=sys.stderr)
+            return 130 if failure.status == "interrupted" else 1
     else:
         summary = run_scenario(sc, progress=printer, bag=out_dir if record else None)
         summary.pop("_records", None)
         summary["mode"] = "in-process"
+        summary.update(status="completed", error=None, where=None)
     summary["versions"] = versions()
     summary["scenario_values"] = sc.values
     path = out_dir / "run.json"
