@@ -52,6 +52,9 @@ PARAMS = [
     Param("safe_stop_damping", 2.0, "joint damping of the safe stop [N m s/rad]", range=(0.0, 100.0)),
     Param("republish_period", 1.0, "lockstep: re-publish an unanswered state after this wall time [s]",
           range=(0.01, 60.0)),
+    Param("lockstep_timeout", 5.0, "lockstep: a state unanswered for this wall time is reported as a missing "
+          "command (ERROR in /diagnostics, command_timeouts); the simulator keeps waiting [s]",
+          range=(0.1, 3600.0)),
     Param("autostart", True, "start stepping at once; if false, wait for ~/start", read_only=True),
     Param("diagnostics_period", 1.0, "wall-clock period of /diagnostics [s]", range=(0.05, 60.0)),
     Param("pose_period", 10, "publish /ee_pose every this many steps (10: 100 Hz at dt = 1 ms)",
@@ -83,7 +86,10 @@ class SimNode(Node):
         self.damping = p["safe_stop_damping"]
         self.counters = {"steps": 0, "rejected_commands": 0, "stale_commands": 0, "republished_states": 0,
                          "deadline_misses": 0, "safe_stop_steps": 0,
-                         "held_commands": 0, "failed_steps": 0}
+                         "held_commands": 0, "failed_steps": 0, "command_timeouts": 0}
+        self.lockstep_timeout = p["lockstep_timeout"]
+        self._step_wall = time.monotonic()  # wall time of the last step (lockstep: the wait for its answer)
+        self._stalled = False
         self._tau_step = -1
         self.safe_stopped = False
         self.running = p["autostart"]
@@ -138,7 +144,7 @@ class SimNode(Node):
     def start_stepping(self) -> None:
         self.running = True
         self._deadline_ns = time.monotonic_ns()
-        self._tau_wall = time.monotonic()
+        self._tau_wall = self._step_wall = time.monotonic()
         self.publish_state()
 
     def publish_state(self) -> None:
@@ -183,6 +189,11 @@ class SimNode(Node):
             self.get_logger().error(f"step failed: {exc}", throttle_duration_sec=1.0)
             return
         self.counters["steps"] += 1
+        self._step_wall = time.monotonic()
+        if self._stalled:
+            self._stalled = False
+            self.diagnostics.error = ""
+            self.get_logger().info("commands again: stepping resumed")
         self.publish_state()
 
     def realtime_tick(self, now_ns: int) -> int:
@@ -220,6 +231,13 @@ class SimNode(Node):
             if self.running and time.monotonic() - self._last_publish_wall > 0.5:
                 self.counters["republished_states"] += 1
                 self.publish_state()
+            waited = time.monotonic() - self._step_wall
+            if self.running and not self._stalled and waited > self.lockstep_timeout:
+                self._stalled = True
+                self.counters["command_timeouts"] += 1
+                self.diagnostics.error = (f"no command for step {self.sim.steps} within lockstep_timeout "
+                                          f"({self.lockstep_timeout:g} s): is the controller running?")
+                self.get_logger().error(self.diagnostics.error)
 
     def reject(self, reason: str) -> None:
         self.counters["rejected_commands"] += 1

@@ -136,3 +136,77 @@ def test_bad_parameter_stops_start_up_naming_it():
     finally:
         code, _, err = stop(proc)
     assert code == 2 and "dt" in err
+
+
+def watch(proc_params, topic_types):
+    """Start a sim with ``proc_params`` and a probe subscribed to {topic: (type, qos)}; returns
+    (proc, probe, {topic: [messages]})."""
+    proc = start_sim(*proc_params)
+    probe = Probe("fault_probe")
+    got = {t: [] for t in topic_types}
+    for t, (typ, qos) in topic_types.items():
+        probe.node.create_subscription(typ, t, got[t].append, qos)
+    return proc, probe, got
+
+
+def sim_status(diags):
+    for d in reversed(diags):
+        for st in d.status:
+            if st.name == "sim: physics":
+                return st, {v.key: v.value for v in st.values}
+    return None, {}
+
+
+def test_lockstep_reports_a_missing_command_after_lockstep_timeout():
+    """No controller: sim time stays at 0, and after lockstep_timeout /diagnostics carries an ERROR naming
+    the missing command, command_timeouts = 1 (once per stall); the node still exits 0 on SIGINT."""
+    proc, probe, got = watch(["lockstep_timeout:=0.3", "republish_period:=0.1", "diagnostics_period:=0.1"],
+                             {"/diagnostics": (DiagnosticArray, 10)})
+    try:
+        def timed_out():
+            st, kv = sim_status(got["/diagnostics"])
+            return st is not None and kv.get("command_timeouts") == "1"
+
+        assert probe.wait_for(timed_out, timeout=30)
+        time.sleep(0.5)
+        st, kv = sim_status(got["/diagnostics"])
+        assert st.level == b"\x02" and "lockstep_timeout" in st.message, st.message
+        assert kv["command_timeouts"] == "1" and float(kv["sim_time_s"]) == 0.0 and kv["steps"] == "0"
+    finally:
+        probe.close()
+        code, _, err = stop(proc)
+    assert code == 0, err
+
+
+def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout():
+    """Real time: commands stop; the simulator applies zero torque plus joint damping (-d qdot) from a step
+    at most command_timeout + 10 ms of sim time after the last command it applied, and reports it."""
+    proc, probe, got = watch(["mode:=realtime", "command_timeout:=0.05", "safe_stop_damping:=2.0",
+                              "diagnostics_period:=0.1"],
+                             {"/joint_states": (JointState, STATE_QOS), "/diagnostics": (DiagnosticArray, 10)})
+    tau = np.array([0.3, -0.2, 0.1, 0.05])
+    try:
+        pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS)
+        assert probe.wait_for(lambda: pub.get_subscription_count() == 1 and got["/joint_states"], timeout=30)
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:  # ~1 kHz of the same torque
+            pub.publish(messages.joint_command_msg(0, NAMES, tau))
+            time.sleep(0.001)
+        assert probe.wait_for(lambda: int(sim_status(got["/diagnostics"])[1].get("safe_stop_steps", 0)) > 50,
+                              timeout=10)
+    finally:
+        probe.close()
+        code, _, err = stop(proc)
+    assert code == 0, err
+    states = list(got["/joint_states"])
+    commanded = [i for i, s in enumerate(states) if np.allclose(s.effort, tau)]
+    assert commanded, "no state carried the commanded torque"
+    last = commanded[-1]
+    # the state after a safe-stop step carries tau = -d qdot of the state before it
+    stopped = next(i for i in range(last + 1, len(states))
+                   if np.allclose(states[i].effort, -2.0 * np.asarray(states[i - 1].velocity), atol=1e-9))
+    gap = messages.time_ns(states[stopped].header.stamp) - messages.time_ns(states[last].header.stamp)
+    assert gap <= (0.05 + 0.010) * 1e9, gap * 1e-6
+    assert np.all(np.isfinite([s.position for s in states]))
+    st, _ = sim_status(got["/diagnostics"])
+    assert st.level == b"\x02" and "safe stop" in st.message
