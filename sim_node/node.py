@@ -134,6 +134,7 @@ class SimNode(Node):
 
     def destroy_node(self):
         self.loop.stop()
+        self.get_logger().info(f"stopped at step {self.sim.steps} (sim time {self.stamp_ns * 1e-9:.3f} s)")
         return super().destroy_node()
 
     # -- stepping -------------------------------------------------------------------------------------

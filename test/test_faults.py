@@ -1,0 +1,172 @@
+"""Faults of the node graph: the orchestrator interrupted, a node or the recorder killed with SIGKILL.
+
+Each test runs a short contact scenario on the graph with ``impedance_cell run``, acts one second into
+the contact phase, and checks the exit code, run.json, the nodes' exit codes and the bag."""
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SCENARIO = """name: faults
+seed: 1
+circle: {period: 4.0}
+phases:
+  - {kind: free_motion, trials: 1, min_trials: 1}
+  - {kind: contact, trials: 4}
+"""
+
+
+def start_run(tmp_path):
+    scenario = tmp_path / "faults.yaml"
+    scenario.write_text(SCENARIO)
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", str(scenario),
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ))
+    return proc, out
+
+
+def wait_for_line(proc, text, timeout=180.0):
+    """Read the orchestrator's stdout until a line holds ``text``."""
+    end = time.monotonic() + timeout
+    seen = []
+    while time.monotonic() < end:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        seen.append(line)
+        if text in line:
+            return
+    raise AssertionError(f"no line with {text!r}: {''.join(seen)[-2000:]}")
+
+
+def child_pid(parent: int, exe: str) -> int:
+    """The pid of the orchestrator's child running ``exe``."""
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            cmd = (entry / "cmdline").read_bytes().split(b"\0")
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == parent and any(Path(c.decode(errors="replace")).name == exe for c in cmd):
+            return int(entry.name)
+    raise AssertionError(f"no child {exe} of {parent}")
+
+
+def finish(proc, timeout=60.0):
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def bag_joint_states(directory: Path):
+    """(stamps [s], positions, velocities) of every /joint_states in the bag, read by rosbags."""
+    from rosbags.highlevel import AnyReader
+
+    stamps, q, qdot = [], [], []
+    with AnyReader([directory]) as reader:
+        for conn, _, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)  # every message of every topic decodes
+            if conn.topic == "/joint_states":
+                stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+                q.append(msg.position)
+                qdot.append(msg.velocity)
+    return np.array(stamps), np.array(q), np.array(qdot)
+
+
+def sim_final_time(out: Path) -> float:
+    """The sim time at which the simulator stopped, from its log."""
+    text = (out / "logs" / "sim.log").read_text()
+    return float(re.search(r"stopped at step \d+ \(sim time ([0-9.]+) s\)", text)[1])
+
+
+def check_bag_up_to(out: Path, run: dict, whole: bool = True):
+    """A finished bag holding one /joint_states per step up to the fault, a stable arm in it; with
+    ``whole``, up to the last state the simulator published, or the one before it: the state published
+    as the simulator stops can be lost in flight."""
+    stamps, q, qdot = bag_joint_states(out)
+    assert len(stamps) > 1000 and np.all(np.diff(stamps) > 0)
+    assert np.allclose(np.diff(stamps), 1e-3, atol=1e-9)  # no step missing
+    assert stamps[-1] >= run["where"]["sim_time_s"] - 1.0
+    assert np.all(np.isfinite(q)) and np.abs(qdot).max() < 20.0
+    if whole:
+        assert sim_final_time(out) - stamps[-1] < 1.5e-3, (sim_final_time(out), stamps[-1])
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_to_the_orchestrator_stops_every_node_cleanly(tmp_path, sig):
+    """SIGINT or SIGTERM during contact learning: exit code 130, every node exits 0 (within the 5 s before
+    the supervisor would escalate), run.json says interrupted and where, the bag is finished."""
+    proc, out = start_run(tmp_path)
+    try:
+        wait_for_line(proc, "phase contact")
+        time.sleep(1.0)
+        t0 = time.monotonic()
+        proc.send_signal(sig)
+        code, _, err = finish(proc)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert code == 130, err[-3000:]
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "interrupted" and run["where"]["phase"] == "contact", run["where"]
+    assert set(run["exit_codes"].values()) == {0}, run["exit_codes"]
+    assert took < 15.0
+    check_bag_up_to(out, run)
+
+
+@pytest.mark.parametrize("node, exe", [("learner", "learner_node"), ("env_id", "env_id_node"),
+                                       ("controller", "controller_node")])
+def test_a_killed_node_stops_the_run_naming_it(tmp_path, node, exe):
+    """kill -9 of a node during contact learning: exit code 1 naming it, the other nodes exit 0, run.json
+    says failed and where, and the bag holds every step up to the fault and is finished."""
+    proc, out = start_run(tmp_path)
+    try:
+        wait_for_line(proc, "phase contact")
+        time.sleep(1.0)
+        os.kill(child_pid(proc.pid, exe), signal.SIGKILL)
+        code, _, err = finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert code == 1 and node in err.splitlines()[-1], err[-3000:]
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "failed" and node in run["error"] and run["where"]["phase"] == "contact"
+    codes = run["exit_codes"]
+    assert codes.pop(node) == -signal.SIGKILL and set(codes.values()) == {0}, run["exit_codes"]
+    check_bag_up_to(out, run)
+
+
+def test_a_killed_recorder_loses_at_most_a_second_and_recover_finishes_the_bag(tmp_path):
+    """kill -9 of the recorder: the run stops naming it; the unfinished bag is not readable, and
+    impedance_cell recover makes it a finished bag that holds every step up to the last flush."""
+    proc, out = start_run(tmp_path)
+    try:
+        wait_for_line(proc, "phase contact")
+        time.sleep(1.0)
+        os.kill(child_pid(proc.pid, "recorder"), signal.SIGKILL)
+        code, _, err = finish(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert code == 1 and "recorder" in err.splitlines()[-1], err[-3000:]
+    run = json.loads((out / "run.json").read_text())
+    assert not (out / "metadata.yaml").exists()
+    rec = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "recover", str(out)],
+                         capture_output=True, text=True, timeout=300)
+    assert rec.returncode == 0, rec.stderr
+    check_bag_up_to(out, run, whole=False)
+    stamps, _, _ = bag_joint_states(out)
+    lost = sim_final_time(out) - stamps[-1]  # sim seconds the simulator stepped that the recovered bag lacks
+    print(f"recorder killed: the recovered bag ends {lost:.3f} s of sim time before the simulator stopped")
+    assert 0.0 <= lost <= 1.0
