@@ -79,8 +79,9 @@ def spin(node) -> None:
 
 def run_node(factory, name: str, args=None) -> int:
     """The life of a node process, as ros2/demos do it on Jazzy: init, build, spin until Ctrl-C or an
-    external shutdown, destroy, try_shutdown. A ConfigError at start-up (a bad parameter or scenario)
-    prints the offending field and returns 2; a clean stop returns 0."""
+    external shutdown, destroy, try_shutdown. A ConfigError at start-up (a bad parameter or scenario), or
+    arguments rcl refuses (a missing or malformed parameter file), print one line and return 2; a clean
+    stop returns 0."""
     import os
     import sys
 
@@ -90,7 +91,12 @@ def run_node(factory, name: str, args=None) -> int:
     from impedance_learning.dds import prefer_synchronous_publication
 
     prefer_synchronous_publication()  # before rclpy.init, which reads it (dds.py)
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # RCLError: a bad --ros-args (a missing or malformed --params-file, a bad -p)
+        print(f"{name}: cannot start: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
+              file=sys.stderr)
+        return 2
     node = None
     code = 0
     profile_dir = os.environ.get("IMPEDANCE_PROFILE")

@@ -170,3 +170,31 @@ def test_a_killed_recorder_loses_at_most_a_second_and_recover_finishes_the_bag(t
     lost = sim_final_time(out) - stamps[-1]  # sim seconds the simulator stepped that the recovered bag lacks
     print(f"recorder killed: the recovered bag ends {lost:.3f} s of sim time before the simulator stopped")
     assert 0.0 <= lost <= 1.0
+
+
+@pytest.mark.parametrize("case", ["missing", "malformed"])
+def test_a_node_failing_at_start_up_stops_the_cell_with_its_own_message(tmp_path, case):
+    """A parameter file of the learner missing or malformed: the learner's own one-line message in the
+    orchestrator's error, exit code 2, every other node stopped (exit 0), no trial run."""
+    import shutil
+
+    from impedance_learning.cell.scenario import config_dir
+
+    params = tmp_path / "params"
+    shutil.copytree(config_dir(), params, ignore=shutil.ignore_patterns("scenarios", "*.urdf"))
+    if case == "missing":
+        (params / "learner_node.yaml").unlink()
+    else:
+        (params / "learner_node.yaml").write_text("learner:\n  ros__parameters: [unclosed\n")
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
+                           "--out", str(out), "--params-dir", str(params)],
+                          capture_output=True, text=True, timeout=120, env=dict(os.environ))
+    last = proc.stderr.strip().splitlines()[-1]
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert "learner exited with code 2 during start-up: learner_node: cannot start" in last
+    assert "Couldn't parse params file" in last and "Traceback" not in proc.stderr
+    run = json.loads((out / "run.json").read_text())
+    codes = run["exit_codes"]
+    assert run["status"] == "failed" and codes.pop("learner") == 2 and set(codes.values()) == {0}
+    assert [t["phase"] for t in run["trials"]] == ["before_learning"]  # the in-process baseline only

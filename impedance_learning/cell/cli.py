@@ -34,6 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--affinity", default="auto", choices=("auto", "none"),
                      help="graph: auto (default) runs sim and controller on one CPU and the learners on the "
                           "others; none leaves placement to the OS")
+    run.add_argument("--params-dir", default=None,
+                     help="graph: the nodes' parameter files (<executable>.yaml) from this directory "
+                          "(default: the package's config/)")
     play = sub.add_parser("play", help="republish a bag as ros2 bag play does")
     play.add_argument("bag", help="bag directory (with metadata.yaml) or .mcap file")
     play.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
@@ -90,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
                                           ("env_delay", args.env_delay)) if v is not None}
             return run_command(args.scenario, args.out, args.seed, quiet=args.quiet, graph=not args.in_process,
                                nodes=nodes, schedule=schedule, affinity=args.affinity,
-                               realtime=args.realtime, record=not args.no_record)
+                               realtime=args.realtime, record=not args.no_record, params_dir=args.params_dir)
         except (ConfigError, ModelError) as exc:
             print(f"impedance_cell run: bad scenario or configuration: {exc}", file=sys.stderr)
             return 2

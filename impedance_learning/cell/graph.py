@@ -74,6 +74,7 @@ class GraphError(ImpedanceError):
 
     status = "failed"
     summary: dict | None = None
+    exit_code = 1  # of the orchestrator: 2 when a node refused its configuration at start-up
 
 
 class RunInterrupted(GraphError):
@@ -96,8 +97,9 @@ def executable(exe: str) -> list[str]:
     return argv + (["--env-id"] if exe == "env_id_node" else [])
 
 
-def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep", bag: Path | None = None) -> list[str]:
-    cfg = scenarios.config_dir() / f"{exe}.yaml"
+def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep", bag: Path | None = None,
+              params_dir: Path | None = None) -> list[str]:
+    cfg = Path(params_dir or scenarios.config_dir()) / f"{exe}.yaml"
     args = ["--ros-args", "--params-file", str(cfg)]
     if exe == "recorder":
         return args + ["-p", f"output:={Path(bag).resolve()}", "-p", "use_sim_time:=true"]
@@ -122,7 +124,8 @@ def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep", bag: Pat
 
 
 def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = None, progress=print,
-              timeout: float = 3600.0, affinity: str = "auto", mode: str = "lockstep") -> dict:
+              timeout: float = 3600.0, affinity: str = "auto", mode: str = "lockstep",
+              params_dir: Path | None = None) -> dict:
     """Run ``sc`` on the node graph; returns the run summary. Raises GraphError naming a failed node."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -171,7 +174,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     try:
         for name in nodes:
             exe = {**NODES, **RECORDER}[name]
-            argv = executable(exe) + node_args(exe, sc, mode, bag=out_dir)
+            argv = executable(exe) + node_args(exe, sc, mode, bag=out_dir, params_dir=params_dir)
             if name in ("learner", "env_id"):
                 argv += ["-p", f"checkpoint_dir:={(out_dir / 'checkpoints').resolve()}"]
             sup.start(ProcessSpec(name, argv, env=env, cpus=cpus[name]))
@@ -285,6 +288,15 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     return summary
 
 
+def last_words(log: Path, lines: int = 2) -> str:
+    """The last non-empty lines of a node's log, joined: its own message of why it stopped."""
+    try:
+        text = [ln.strip() for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return "(no log)"
+    return " | ".join(text[-lines:]) or "(empty log)"
+
+
 def _spin(executor) -> None:
     try:
         executor.spin()
@@ -305,7 +317,10 @@ def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 6
         dead = sup.poll()
         if dead:
             name, rc = dead[0]
-            raise GraphError(f"{name} {describe_exit(rc)} during start-up (see {sup.log_path(name)})")
+            err = GraphError(f"{name} {describe_exit(rc)} during start-up: {last_words(sup.log_path(name), 1)} "
+                             f"(see {sup.log_path(name)})")
+            err.exit_code = 2 if rc == 2 else 1
+            raise err
         present = {n for n, ns in probe.get_node_names_and_namespaces()}
         missing = [n for n in nodes if n not in present]
         if not missing:

@@ -31,7 +31,7 @@ def default_out(name: str) -> Path:
 
 def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bool = False, graph: bool = False,
                 nodes: list[str] | None = None, schedule: dict | None = None, affinity: str = "auto",
-                realtime: bool = False, record: bool = True) -> int:
+                realtime: bool = False, record: bool = True, params_dir: str | None = None) -> int:
     """Run a scenario in-process or on the graph. ``schedule`` overrides entries of the scenario's schedule
     block (batch, delay, env_batch, env_delay), for both runners alike."""
     sc = scenarios.load(scenario_name, seed)  # raises ConfigError before anything runs
@@ -46,6 +46,8 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
         for n in nodes or []:
             if n not in NODES and n not in RECORDER:
                 raise ConfigError("--nodes", f"unknown node {n!r} (known: {', '.join([*NODES, *RECORDER])})")
+    if params_dir is not None and not Path(params_dir).is_dir():
+        raise ConfigError("--params-dir", f"{params_dir} is not a directory")
     out_dir = Path(out) if out else default_out(sc.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     printer = (lambda line: None) if quiet else (lambda line: print(line, flush=True))
@@ -66,7 +68,7 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
         failure = None
         try:
             summary = run_graph(sc, out_dir, nodes, printer, affinity=affinity,
-                                mode="realtime" if realtime else "lockstep")
+                                mode="realtime" if realtime else "lockstep", params_dir=params_dir)
         except GraphError as exc:
             if exc.summary is None:
                 raise
@@ -81,7 +83,7 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
             w = summary["where"]
             print(f"impedance_cell run: {failure.status}: {failure} (phase {w['phase']}, {w['trials_done']} trials "
                   f"done, sim time {w['sim_time_s']:.1f} s); wrote {path}", file=sys.stderr)
-            return 130 if failure.status == "interrupted" else 1
+            return 130 if failure.status == "interrupted" else failure.exit_code
     else:
         summary = run_scenario(sc, progress=printer, bag=out_dir if record else None)
         summary.pop("_records", None)
