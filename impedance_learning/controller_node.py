@@ -85,7 +85,8 @@ class ControllerNode(Node):
         self._wrench: dict[int, np.ndarray] = {}
         self._waiting: tuple | None = None  # (k, Measured) while a request or weights are outstanding
         self.counters = {"rejected_states": 0, "rejected_weights": 0, "steps": 0, "repeated_states": 0, "weight_waits": 0,
-                         "weight_wait_s": 0.0, "late_weight_steps": 0, "failed_steps": 0}
+                         "weight_wait_s": 0.0, "late_weight_steps": 0, "failed_steps": 0, "resent_commands": 0}
+        self._last_cmd: tuple[int, bytes] | None = None  # (stamp, CDR bytes) of the last command sent
         self.wait_for_weights = p["wait_for_weights"]
         self._wait_start = 0.0
         self._answer_ns = 0
@@ -198,6 +199,9 @@ class ControllerNode(Node):
         # stepped more often (holding a command), and the program, schedule and samples go by k
         if ns <= self._answer_ns and self.counters["steps"]:  # a state answered already (re-published)
             self.counters["repeated_states"] += 1
+            if self._last_cmd is not None and self._last_cmd[0] == ns:  # our answer was lost (a queue
+                self.pub_cmd.publish(self._last_cmd[1])  # flooded by another publisher): send it again
+                self.counters["resent_commands"] += 1
             return
         self._answer_ns = ns
         self.step(self.counters["steps"], Measured(q, qdot, F))
@@ -264,7 +268,8 @@ class ControllerNode(Node):
             self.get_logger().error(f"step {k} failed: {exc}")
             return
         ns = self._answer_ns  # the command answers the state it was computed from
-        self.pub_cmd.publish(self.wire.encode(ns, (), (), event.tau))
+        self._last_cmd = (ns, self.wire.encode(ns, (), (), event.tau))
+        self.pub_cmd.publish(self._last_cmd[1])
         self.counters["steps"] += 1
         s = event.sample
         for first, batch, flags in self._unsent.values():

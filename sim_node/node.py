@@ -120,7 +120,8 @@ class SimNode(Node):
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.add_on_set_parameters_callback(self.on_parameters)
         self.diagnostics = Diagnostics(self, "sim: physics", p["diagnostics_period"], self.diagnostic_values,
-                                       warn_on=("rejected_commands", "deadline_misses", "safe_stop_steps"),
+                                       warn_on=("rejected_commands", "deadline_misses", "safe_stop_steps",
+                                                "extra_command_publishers"),
                                        rates=("steps",), lock=self.loop.lock)
         if self.lockstep:
             self.create_timer(p["republish_period"], self.republish_if_idle)
@@ -278,7 +279,11 @@ class SimNode(Node):
         lat = sorted(self._latency)
         pct = {f"command_latency_{name}_us": round(1e6 * lat[min(len(lat) - 1, int(q * len(lat)))])
                for name, q in (("p50", 0.5), ("p90", 0.9), ("p99", 0.99))} if lat else {}
-        return dict(self.counters, **pct, sim_time_s=self.stamp_ns * 1e-9, torque_saturations=self.sim.saturations,
+        # rclpy gives no publisher identity with a message, so commands cannot be filtered by source: a second
+        # publisher on /joint_commands is reported (WARN) instead
+        extra = max(0, self.count_publishers("joint_commands") - 1)
+        return dict(self.counters, **pct, extra_command_publishers=extra, sim_time_s=self.stamp_ns * 1e-9,
+                    torque_saturations=self.sim.saturations,
                     environment=self.sim.kind.value, mode="lockstep" if self.lockstep else "realtime")
 
 

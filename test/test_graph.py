@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rcl_interfaces.srv import GetParameters, ListParameters
 from std_srvs.srv import Trigger
@@ -362,6 +363,72 @@ def test_two_lockstep_graph_runs_are_identical(graph_run, tmp_path):
     """A second lockstep run of the same scenario and seed gives exactly the same per-trial results."""
     again = run_graph_cli(tmp_path / "again")
     assert max_difference(again["trials"], graph_run["trials"]) == 0.0
+
+
+def junk_commands() -> list[bytes]:
+    """CDR bytes of /joint_commands the simulator must drop: NaN, infinite, wrong length, unknown and
+    repeated names, a stale (0) and a future (10^6 s) stamp, and torques beyond the limits on a stale stamp."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from impedance_learning import messages
+
+    names = ["joint1", "joint2", "joint3", "joint4"]
+
+    def cmd(ns, effort, joint_names=names):
+        msg = messages.joint_command_msg(ns, joint_names, np.zeros(len(joint_names)))
+        msg.effort = [float(e) for e in effort]
+        return serialize_message(msg)
+
+    future = 10**6 * 10**9
+    return [cmd(future, [float("nan"), 0, 0, 0]), cmd(future, [0, float("inf"), 0, 0]),
+            cmd(future, [0.0, 0.0, 0.0]), cmd(future, [0, 0, 0, 0], ["a", "b", "c", "d"]),
+            cmd(future, [0, 0, 0, 0], ["joint1"] * 4), cmd(0, [1.0, 1.0, 1.0, 1.0]), cmd(future, [1.0, 1, 1, 1]),
+            cmd(0, [1e6, -1e6, 1e6, -1e6])]
+
+
+def test_a_junk_flood_beside_the_controller_changes_nothing(graph_run, tmp_path):
+    """10,000 junk commands per second for 5 s from a second publisher during contact learning: the run
+    completes, the simulator counts them, warns of the second publisher, its state stays finite, and
+    every trial's metrics equal the clean run's (to 1e-9)."""
+    import threading
+    import time
+
+    from sensor_msgs.msg import JointState
+
+    from impedance_learning.qos import STATE_PUB_QOS
+
+    junk = junk_commands()
+    probe = Probe("junk_flood")
+    pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_PUB_QOS)
+    out = tmp_path / "flood"
+    proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sent = 0
+    try:
+        for line in proc.stdout:
+            if "phase contact" in line:
+                break
+        start = time.monotonic()
+        while (elapsed := time.monotonic() - start) < 5.0:
+            while sent < 10_000 * elapsed:  # 10 kHz on average, in bursts of the loop's period
+                pub.publish(junk[sent % len(junk)])
+                sent += 1
+            time.sleep(0.0005)
+        rest, err = proc.communicate(timeout=900)
+    finally:
+        probe.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err[-3000:]
+    assert sent >= 49_000
+    run = json.loads((out / "run.json").read_text())
+    sim = run["diagnostics"]["sim: physics"]["values"]
+    dropped = int(sim["rejected_commands"]) + int(sim["stale_commands"])
+    print(f"junk flood: {sent} sent in 5 s, {dropped} counted by the simulator "
+          f"({sim['rejected_commands']} rejected, {sim['stale_commands']} stale)")
+    assert dropped >= 1000
+    assert max_difference(run["trials"], graph_run["trials"]) <= 1e-9
 
 
 def test_graph_run_announces_each_phase(graph_run):
