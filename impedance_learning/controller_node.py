@@ -165,9 +165,12 @@ class ControllerNode(Node):
         except InputError as exc:
             self.reject("rejected_weights", f"/{source}/weights", exc)
             return
+        problem = self.bad_bundle(source, version, nets)
+        if problem:
+            self.reject("rejected_weights", f"/{source}/weights", InputError(problem))
+            return
         for name, params in nets.items():
-            if name in self.received:
-                self.received[name][version] = params
+            self.received[name][version] = params
         self.versions[source] = max(self.versions[source], version)
         if source == "env_id":
             self._env_arrived.add(version)
@@ -176,6 +179,21 @@ class ControllerNode(Node):
             self._waiting = None
             self.counters["weight_wait_s"] += time.monotonic() - self._wait_start
             self.step(k, m)
+
+    def bad_bundle(self, source: str, version: int, nets: dict) -> str:
+        """Why a weights bundle must be dropped (empty if it is fine): an old version (at most the newest
+        received from that source: it would overwrite newer weights), a network this source does not
+        train, or a parameter vector of the wrong size."""
+        if version <= self.versions[source]:
+            return f"old version {version} (have {self.versions[source]})"
+        own = LEARNER_NETS if source == "learner" else ENV_NETS
+        for name, params in nets.items():
+            if name not in own:
+                return f"unknown network {name!r}"
+            target = self.grasp if name == "grasp" else self.used.get(name)
+            if params is not None and target is not None and params.size != target.params.size:
+                return f"{name}: {params.size} parameters, expected {target.params.size}"
+        return ""
 
     def answer_newest(self, now_ns: int) -> int:
         """Real time (FastPath.on_idle, after the queued messages were taken): answer the newest state

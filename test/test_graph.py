@@ -387,11 +387,50 @@ def junk_commands() -> list[bytes]:
             cmd(0, [1e6, -1e6, 1e6, -1e6])]
 
 
-def test_a_junk_flood_beside_the_controller_changes_nothing(graph_run, tmp_path):
-    """10,000 junk commands per second for 5 s from a second publisher during contact learning: the run
-    completes, the simulator counts them, warns of the second publisher, its state stays finite, and
-    every trial's metrics equal the clean run's (to 1e-9)."""
-    import threading
+def junk_inputs() -> dict:
+    """{topic: (type, qos, [CDR bytes])} of malformed inputs to the controller and the learners: states
+    and wrenches with NaN or the wrong joints, weights of the wrong size, NaN or an old version, samples
+    that are NaN, of the wrong size or old (step 0)."""
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from impedance_learning import messages
+    from impedance_learning.qos import STATE_QOS, STREAM_QOS
+
+    future = 10**6 * 10**9
+    wire = messages.JointStateWire(["joint1", "joint2", "joint3", "joint4"])
+    states = [wire.encode(future, [float("nan")] * 4, [0.0] * 4, [0.0] * 4),
+              messages.JointStateWire(["a", "b", "c", "d"]).encode(future, [0.0] * 4, [0.0] * 4, [0.0] * 4)]
+    wrenches = [messages.wrench_wire(future, [float("nan"), 0.0])]
+    nan = float("nan")
+    weights = [messages.multiarray_wire([("pcn@1000000", 3, 3)], np.zeros(3)),  # wrong size
+               messages.multiarray_wire([("pcn@1000000", 1, 1)], np.array([nan])),
+               messages.multiarray_wire([("vcn@0", 0, 0)], np.zeros(0))]  # old version
+    env_weights = [messages.multiarray_wire([("ein@1000000", 3, 3)], np.zeros(3)),
+                   messages.multiarray_wire([("ein@1000000", 1, 1)], np.array([nan])),
+                   messages.multiarray_wire([("ein@0", 0, 0)], np.zeros(0))]
+    samples = [messages.multiarray_wire([("steps@999999999", 1, messages.SAMPLE_SIZE), ("field", messages.SAMPLE_SIZE, 1)],
+                                        np.full(messages.SAMPLE_SIZE, nan)),
+               messages.multiarray_wire([("steps@999999999", 1, 3), ("field", 3, 1)], np.zeros(3)),
+               messages.multiarray_wire([("steps@0", 1, messages.SAMPLE_SIZE), ("field", messages.SAMPLE_SIZE, 1)],
+                                        np.zeros(messages.SAMPLE_SIZE))]  # old: step 0 was learned long ago
+    return {"/joint_states": (JointState, STATE_QOS, states), "/ft_sensor/wrench": (WrenchStamped, STATE_QOS, wrenches),
+            "/learner/weights": (Float64MultiArray, STREAM_QOS, weights),
+            "/env_id/weights": (Float64MultiArray, STREAM_QOS, env_weights),
+            "/controller/samples": (Float64MultiArray, STREAM_QOS, samples),
+            "/controller/env_samples": (Float64MultiArray, STREAM_QOS, samples)}
+
+
+def status_values(run: dict, prefix: str) -> dict:
+    return next(d["values"] for name, d in run["diagnostics"].items() if name.startswith(prefix))
+
+
+def test_a_junk_flood_beside_the_graph_changes_nothing(graph_run, tmp_path):
+    """During contact learning, for 5 s: 10,000 junk commands per second from a second publisher, and
+    100 malformed messages per second on each input of the controller and the learners (states,
+    wrenches, weights, samples). The run completes, every node counts what it dropped, and every trial's
+    metrics equal the clean run's (to 1e-9): no junk reached the physics or a network."""
     import time
 
     from sensor_msgs.msg import JointState
@@ -399,12 +438,14 @@ def test_a_junk_flood_beside_the_controller_changes_nothing(graph_run, tmp_path)
     from impedance_learning.qos import STATE_PUB_QOS
 
     junk = junk_commands()
+    others = junk_inputs()
     probe = Probe("junk_flood")
     pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_PUB_QOS)
+    other_pubs = {t: (probe.node.create_publisher(typ, t, qos), data) for t, (typ, qos, data) in others.items()}
     out = tmp_path / "flood"
     proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
                              "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    sent = 0
+    sent = other = 0
     try:
         for line in proc.stdout:
             if "phase contact" in line:
@@ -414,6 +455,10 @@ def test_a_junk_flood_beside_the_controller_changes_nothing(graph_run, tmp_path)
             while sent < 10_000 * elapsed:  # 10 kHz on average, in bursts of the loop's period
                 pub.publish(junk[sent % len(junk)])
                 sent += 1
+            while other < 100 * elapsed:
+                for p, data in other_pubs.values():
+                    p.publish(data[other % len(data)])
+                other += 1
             time.sleep(0.0005)
         rest, err = proc.communicate(timeout=900)
     finally:
@@ -421,13 +466,19 @@ def test_a_junk_flood_beside_the_controller_changes_nothing(graph_run, tmp_path)
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, err[-3000:]
-    assert sent >= 49_000
+    assert sent >= 49_000 and other >= 490
     run = json.loads((out / "run.json").read_text())
-    sim = run["diagnostics"]["sim: physics"]["values"]
+    sim = status_values(run, "sim")
     dropped = int(sim["rejected_commands"]) + int(sim["stale_commands"])
-    print(f"junk flood: {sent} sent in 5 s, {dropped} counted by the simulator "
-          f"({sim['rejected_commands']} rejected, {sim['stale_commands']} stale)")
+    ctl = status_values(run, "controller")
+    learner, env_id = status_values(run, "learner"), status_values(run, "env_id")
+    print(f"junk flood: {sent} commands sent in 5 s, {dropped} counted by the simulator "
+          f"({sim['rejected_commands']} rejected, {sim['stale_commands']} stale); controller rejected "
+          f"{ctl['rejected_states']} states and {ctl['rejected_weights']} weights, learner "
+          f"{learner['rejected_samples']} and env_id {env_id['rejected_samples']} samples")
     assert dropped >= 1000
+    assert int(ctl["rejected_states"]) >= 400 and int(ctl["rejected_weights"]) >= 400
+    assert int(learner["rejected_samples"]) >= 200 and int(env_id["rejected_samples"]) >= 200
     assert max_difference(run["trials"], graph_run["trials"]) <= 1e-9
 
 
