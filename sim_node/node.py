@@ -36,6 +36,7 @@ from impedance_learning.qos import CLOCK_QOS, DESCRIPTION_QOS, STATE_PUB_QOS, ST
 
 from .environments import CrankConfig, SurfaceConfig
 from .physics import ArmSimulator, EnvironmentKind
+from .safety import SafetyLimits, safe_stop_torque, violation
 
 PARAMS = [
     Param("urdf", "", "path of the arm's URDF; empty: config/arm.urdf of the package", read_only=True),
@@ -50,6 +51,10 @@ PARAMS = [
     Param("command_timeout", 0.05, "real-time mode: a command older than this triggers a safe stop [s]",
           read_only=True, range=(0.001, 10.0)),
     Param("safe_stop_damping", 2.0, "joint damping of the safe stop [N m s/rad]", range=(0.0, 100.0)),
+    Param("workspace", list(SafetyLimits.workspace), "x_min, x_max, y_min, y_max [m]: an end point outside "
+          "trips the latched safe stop (cleared by ~/reset)", read_only=True),
+    Param("max_joint_velocity", SafetyLimits.max_joint_velocity, "a joint faster than this [rad/s] trips the "
+          "latched safe stop (divergence)", read_only=True, range=(0.1, 1000.0)),
     Param("republish_period", 1.0, "lockstep: re-publish an unanswered state after this wall time [s]",
           range=(0.01, 60.0)),
     Param("lockstep_timeout", 5.0, "lockstep: a state unanswered for this wall time is reported as a missing "
@@ -86,7 +91,12 @@ class SimNode(Node):
         self.damping = p["safe_stop_damping"]
         self.counters = {"steps": 0, "rejected_commands": 0, "stale_commands": 0, "republished_states": 0,
                          "deadline_misses": 0, "safe_stop_steps": 0,
-                         "held_commands": 0, "failed_steps": 0, "command_timeouts": 0}
+                         "held_commands": 0, "failed_steps": 0, "command_timeouts": 0, "safety_trips": 0}
+        ws = [float(v) for v in p["workspace"]]
+        if len(ws) != 4 or not (ws[0] < ws[1] and ws[2] < ws[3]):
+            raise ConfigError("workspace", f"must be [x_min, x_max, y_min, y_max] with min < max, got {ws}")
+        self.limits = SafetyLimits(tuple(ws), p["max_joint_velocity"])
+        self.tripped = ""  # why the latched safe stop holds, if it does
         self.lockstep_timeout = p["lockstep_timeout"]
         self._step_wall = time.monotonic()  # wall time of the last step (lockstep: the wait for its answer)
         self._stalled = False
@@ -182,7 +192,20 @@ class SimNode(Node):
         else:
             self._tau, self._tau_wall, self._tau_step = tau, time.monotonic(), ns // self.dt_ns
 
-    def advance(self, tau: np.ndarray) -> None:
+    def advance(self, tau: np.ndarray, safe_stop: bool = False) -> None:
+        """One step with tau, or with the safe-stop torque (``safe_stop``, or the latched trip of the
+        workspace and divergence check, made on the state before the step)."""
+        if not self.tripped:
+            X, _ = self.sim.end_point()
+            reason = violation(self.limits, X, self.sim.qdot)
+            if reason:
+                self.tripped = reason
+                self.counters["safety_trips"] += 1
+                self.diagnostics.error = f"safe stop: {reason}"
+                self.get_logger().error(f"safe stop (zero torque, joint damping) until ~/reset: {reason}")
+        if self.tripped or safe_stop:
+            self.counters["safe_stop_steps"] += 1
+            tau = safe_stop_torque(self.damping, self.sim.qdot)
         try:
             self.sim.step(tau)
         except ImpedanceError as exc:  # never let one step take the node down; the state is unchanged
@@ -216,16 +239,15 @@ class SimNode(Node):
                 self.get_logger().error("no command for command_timeout: safe stop (zero torque, joint damping)")
             self.safe_stopped = True
             self.diagnostics.error = "safe stop: no command within command_timeout"
-            self.counters["safe_stop_steps"] += 1
-            tau = -self.damping * self.sim.qdot  # safe stop: zero torque plus joint damping
+            tau, safe = self._tau, True  # advance() applies zero torque plus joint damping
         else:
-            if self.safe_stopped:
+            if self.safe_stopped and not self.tripped:
                 self.diagnostics.error = ""
             self.safe_stopped = False
-            tau = self._tau
+            tau, safe = self._tau, False
             if self._tau_step != self.sim.steps:  # no command answered this state yet: the last one is held
                 self.counters["held_commands"] += 1
-        self.advance(tau)
+        self.advance(tau, safe)
         return max(0, self._deadline_ns - time.monotonic_ns())
 
     def republish_if_idle(self) -> None:
@@ -260,6 +282,9 @@ class SimNode(Node):
             self.sim.q[:] = self.q0
             self.sim.qdot[:] = 0.0
             self.sim.set_environment(self.sim.kind)
+            if self.tripped:
+                self.get_logger().info(f"safe stop cleared by ~/reset (was: {self.tripped})")
+            self.tripped, self.diagnostics.error = "", ""
             response.success, response.message = True, "arm reset to the initial posture (sim time continues)"
             if self.running:
                 self.publish_state()

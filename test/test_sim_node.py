@@ -210,3 +210,51 @@ def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout()
     assert np.all(np.isfinite([s.position for s in states]))
     st, _ = sim_status(got["/diagnostics"])
     assert st.level == b"\x02" and "safe stop" in st.message
+
+
+@pytest.mark.parametrize("case", ["divergence", "workspace"])
+def test_the_workspace_and_divergence_check_trips_a_latched_safe_stop(case):
+    """Lockstep: commands that spin the arm past max_joint_velocity, or a workspace that excludes the
+    start, trip the safe stop: from then on every step applies -d qdot whatever is commanded, and
+    /diagnostics is ERROR naming the reason, safety_trips = 1; ~/reset clears it."""
+    from std_srvs.srv import Trigger
+
+    params = (["max_joint_velocity:=1.0"] if case == "divergence" else ["workspace:=[0.5, 0.6, 0.5, 0.6]"])
+    proc, probe, got = watch(params + ["diagnostics_period:=0.1", "safe_stop_damping:=2.0"],
+                             {"/joint_states": (JointState, STATE_QOS), "/diagnostics": (DiagnosticArray, 10)})
+    tau = np.array([5.0, -5.0, 5.0, -5.0])  # spins the free arm up within a few hundred steps
+    try:
+        pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS)
+        assert probe.wait_for(lambda: pub.get_subscription_count() == 1 and got["/joint_states"], timeout=30)
+        answered = set()
+        end = time.monotonic() + 20
+        while time.monotonic() < end and len(answered) < 1500:  # answer each state, lockstep
+            last = got["/joint_states"][-1]
+            ns = messages.time_ns(last.header.stamp)
+            if ns not in answered:
+                answered.add(ns)
+                pub.publish(messages.joint_command_msg(ns, NAMES, tau))
+            time.sleep(0.0002)
+        assert probe.wait_for(lambda: sim_status(got["/diagnostics"])[1].get("safety_trips") == "1", timeout=10)
+        time.sleep(0.3)
+        st, kv = sim_status(got["/diagnostics"])
+        client = probe.node.create_client(Trigger, "/sim/reset")
+        assert client.wait_for_service(timeout_sec=10)
+        future = client.call_async(Trigger.Request())
+        assert probe.wait_for(future.done, timeout=10)
+        cleared = probe.wait_for(lambda: sim_status(got["/diagnostics"])[0].level != b"\x02", timeout=10)
+    finally:
+        probe.close()
+        code, _, err = stop(proc)
+    assert code == 0, err
+    assert st.level == b"\x02" and "safe stop" in st.message
+    assert ("max_joint_velocity" if case == "divergence" else "workspace") in st.message
+    states = list(got["/joint_states"])
+    tripped = [i for i in range(1, len(states))
+               if np.allclose(states[i].effort, -2.0 * np.asarray(states[i - 1].velocity), atol=1e-9)
+               and not np.allclose(states[i].effort, tau)]
+    assert tripped and int(kv["safe_stop_steps"]) >= 100
+    after = states[tripped[0]:]
+    assert all(not np.allclose(s.effort, tau) for s in after)  # the commanded torque never again
+    assert np.all(np.isfinite([s.position for s in states]))
+    assert cleared

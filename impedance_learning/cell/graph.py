@@ -244,8 +244,9 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
                 name, rc = dead[0]
                 raise GraphError(f"{name} {describe_exit(rc)} (see {sup.log_path(name)})")
             failed = [(n, d["message"]) for n, d in list(diagnostics.items())
-                      if int(d["values"].get("failed_steps", 0) or 0) > 0]
-            if failed:  # a diverged loop cannot go on: stop instead of waiting for the timeout
+                      if int(d["values"].get("failed_steps", 0) or 0) > 0
+                      or int(d["values"].get("safety_trips", 0) or 0) > 0]
+            if failed:  # a diverged loop or a safe stop: stop instead of waiting for the timeout
                 raise GraphError("; ".join(f"{n}: {msg}" for n, msg in failed))
             if time.monotonic() > end:
                 raise GraphError("timed out")
