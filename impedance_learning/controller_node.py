@@ -117,7 +117,8 @@ class ControllerNode(Node):
                                       STREAM_QOS, raw=True)
         self.sim_params = self.create_client(SetParameters, f"{p['sim_node']}/set_parameters")
         self.diagnostics = Diagnostics(self, "controller: impedance law", p["diagnostics_period"],
-                                       self.diagnostic_values, warn_on=("rejected_states", "rejected_weights"),
+                                       self.diagnostic_values, warn_on=("rejected_states", "rejected_weights",
+                                                                        "impedance_fallbacks"),
                                        rates=("steps",), lock=self.loop.lock)
         self.loop.start()
 
@@ -126,7 +127,8 @@ class ControllerNode(Node):
         return dict(self.counters, weight_wait_s=round(self.counters["weight_wait_s"], 3),
                     learner_version=self.versions["learner"], env_id_version=self.versions["env_id"],
                     eta_d_max=self.cell.ccfg.eta_d_max, eta_d_max_crank=self.cell.side.eta_d_max_crank, p=r.p,
-                    done=self.done)
+                    impedance_shifted=self.cell.controller.impedance_checks["shifted"],
+                    impedance_fallbacks=self.cell.controller.impedance_checks["fallback"], done=self.done)
 
     def destroy_node(self):
         self.loop.stop()

@@ -29,8 +29,8 @@ from impedance_learning import messages
 from impedance_learning.diagnostics import Diagnostics
 from impedance_learning.fastpath import IDLE_WAKE_NS as IDLE_WAIT_NS
 from impedance_learning.fastpath import FastPath
-from impedance_learning.core.arm_model import ArmModel
-from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError
+from impedance_learning.core.arm_model import ArmModel, check_planar_arm
+from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError, ModelError
 from impedance_learning.params import Param, declare_all, run_node
 from impedance_learning.qos import CLOCK_QOS, DESCRIPTION_QOS, STATE_PUB_QOS, STATE_QOS
 
@@ -74,7 +74,11 @@ class SimNode(Node):
         super().__init__("sim")
         p = declare_all(self, PARAMS)
         urdf = Path(p["urdf"]) if p["urdf"] else _package_config() / "arm.urdf"
-        arm = ArmModel(urdf)
+        try:
+            arm = ArmModel(urdf)
+            check_planar_arm(arm)
+        except ModelError as exc:
+            raise ConfigError("urdf", str(exc)) from exc
         if len(p["initial_positions"]) != arm.n_joints:
             raise ConfigError("initial_positions", f"needs {arm.n_joints} values")
         if len(p["initial_end_point"]) != 2:

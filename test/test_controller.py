@@ -64,3 +64,17 @@ def test_push_mode_pushes_with_the_configured_force(cell):
     J = cell.model.tool_jacobian(q)
     F = np.linalg.lstsq(J.T, tau, rcond=None)[0]
     assert np.allclose(F, [5.0, -5.0], atol=1e-6)
+
+
+def test_non_finite_network_weights_never_reach_the_torque(cell):
+    """PCN weights that became NaN (set_params refuses them, so written in place, as a diverged learning
+    step would): the controller renders the last finite gains instead (counted), and the torque stays
+    finite."""
+    ctrl = cell.controller
+    ctrl.start_motion(Mode.TRACK, cell.circle, 4.0)
+    tau0, s0 = ctrl.command(cell.sim.q, np.zeros(4), np.zeros(2), 0)
+    ctrl.pcn.params[:] = np.nan
+    ctrl.pcn._last_x = None
+    tau, s = ctrl.command(cell.sim.q, np.zeros(4), np.zeros(2), 1)
+    assert np.all(np.isfinite(tau)) and ctrl.impedance_checks["fallback"] == 1
+    assert np.array_equal(s.O_p, s0.O_p)

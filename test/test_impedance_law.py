@@ -7,7 +7,7 @@ import pytest
 
 from impedance_learning.core.arm_model import ArmModel
 from impedance_learning.core.errors import SingularityError
-from impedance_learning.core.impedance_law import (impedance_force, operational_space_torque,
+from impedance_learning.core.impedance_law import (impedance_force, passive_gain, operational_space_torque,
                                                    null_space_posture, rotation)
 from sim_node.physics import ArmSimulator
 
@@ -79,3 +79,32 @@ def test_singular_posture_raises():
     with pytest.raises(SingularityError):
         operational_space_torque(model.mass_matrix(q), np.zeros(4), kin.J, kin.Jdot_qdot, np.zeros(2),
                                  np.zeros(2))
+
+
+def test_passive_gain_keeps_a_passive_matrix():
+    """A gain whose symmetric part is positive semi-definite is rendered unchanged, even if asymmetric."""
+    O = np.array([[7.24, -1.02], [-1.14, 14.24]])
+    out, what = passive_gain(O, np.zeros((2, 2)))
+    assert what == "" and out is O
+
+
+def test_passive_gain_shifts_an_active_matrix_by_its_smallest_eigenvalue():
+    """A symmetric part with eigenvalue -0.3: shifted by 0.3 I, so x^T O x >= 0 for every x (to 1e-12),
+    and its smallest eigenvalue is then 0."""
+    rng = np.random.default_rng(0)
+    O = np.array([[0.2, 0.9], [0.1, 0.4]])  # symmetric part [[0.2, 0.5], [0.5, 0.4]]: eigenvalues -0.21, 0.81
+    out, what = passive_gain(O, np.zeros((2, 2)))
+    sym = 0.5 * (out + out.T)
+    assert what == "shifted"
+    assert np.linalg.eigvalsh(sym)[0] == pytest.approx(0.0, abs=1e-12)
+    x = rng.normal(size=(1000, 2))
+    assert np.all(np.einsum("ni,ij,nj->n", x, out, x) >= -1e-12)
+    assert np.allclose(out - O, (out[0, 0] - O[0, 0]) * np.eye(2))  # a pure shift
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_passive_gain_falls_back_on_a_non_finite_matrix(bad):
+    """NaN or inf anywhere: the fallback (the last rendered gain) is returned."""
+    fallback = np.diag([3.0, 4.0])
+    out, what = passive_gain(np.array([[1.0, bad], [0.0, 1.0]]), fallback)
+    assert what == "fallback" and out is fallback

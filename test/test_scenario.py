@@ -57,3 +57,49 @@ def test_unknown_scenario_name_is_refused():
     """A name with no file is a ConfigError on 'scenario'."""
     with pytest.raises(ConfigError, match="scenario"):
         sc.load("no_such_scenario")
+
+
+@pytest.mark.parametrize("text, field", [
+    ("phases: [{kind: free_motion, trials: 1}]\nrates: {eta_p: -1.0}\n", "rates.eta_p"),
+    ("phases: [{kind: free_motion, trials: 1}]\ncircle: {period: 0.0}\n", "circle.period"),
+    ("phases: [{kind: free_motion, trials: 1}]\nnetworks: {init_range: -0.1}\n", "networks.init_range"),
+])
+def test_out_of_range_values_are_refused(tmp_path, text, field):
+    """A negative learning rate, a zero period, a negative initial weight range: ConfigError naming it."""
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as info:
+        sc.load(str(path))
+    assert info.value.field == field
+
+
+def run_cli_refused(tmp_path, text):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--in-process",
+                           "--scenario", str(path), "--out", str(out)], capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert not out.exists()
+    return proc.stderr
+
+
+def test_malformed_yaml_is_refused_in_one_line(tmp_path):
+    """Malformed YAML: exit 2, one line with the file, line and column, nothing written."""
+    err = run_cli_refused(tmp_path, "phases: [{kind: free_motion, trials: 1}\nrates: {eta_p: \n")
+    assert "bad.yaml is not valid YAML at line" in err
+
+
+@pytest.mark.parametrize("edit, text", [
+    (lambda u: u.replace('type="revolute"', 'type="prismatic"', 1), "revolute about z"),
+    (lambda u: u.replace('<axis xyz="0 0 1"/>', '<axis xyz="1 0 0"/>', 1), "revolute about z"),
+])
+def test_a_urdf_that_is_not_the_planar_4_joint_arm_is_refused(tmp_path, edit, text):
+    """A URDF with a prismatic joint or a joint about x: exit 2, one line naming the urdf and the joint."""
+    urdf = sc.config_dir() / "arm.urdf"
+    changed = edit(urdf.read_text())
+    assert changed != urdf.read_text()
+    (tmp_path / "arm.urdf").write_text(changed)
+    err = run_cli_refused(tmp_path, f"urdf: {tmp_path / 'arm.urdf'}\nphases: [{{kind: free_motion, trials: 1}}]\n")
+    assert "urdf:" in err and text in err and "joint1" in err

@@ -40,6 +40,12 @@ DEFAULTS: dict[str, Any] = {
 }
 
 PHASE_KINDS = {"free_motion", "contact", "crank"}
+# (dotted key, lower bound, strict): learning rates cannot be negative, sizes and periods must be positive
+RANGES = ([(f"rates.{k}", 0.0, False) for k in DEFAULTS["rates"]]
+          + [(f"networks.{k}", 0.0, True) for k in DEFAULTS["networks"]]
+          + [("circle.radius", 0.0, True), ("circle.period", 0.0, True), ("crank.radius", 0.0, True),
+             ("crank.period", 0.0, True), ("crank.inertia", 0.0, True), ("crank.damping", 0.0, False),
+             ("onset_hold", 0.0, False), ("contact_threshold", 0.0, False)])
 
 
 @dataclass(frozen=True)
@@ -143,8 +149,10 @@ def load(name_or_path: str, seed: int | None = None) -> Scenario:
     path = resolve(name_or_path)
     try:
         raw = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError("scenario", f"{path} is not valid YAML: {exc}") from exc
+    except yaml.YAMLError as exc:  # one line: where and what, not PyYAML's multi-line report
+        mark, problem = getattr(exc, "problem_mark", None), getattr(exc, "problem", None) or type(exc).__name__
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        raise ConfigError("scenario", f"{path} is not valid YAML{where}: {problem}") from exc
     if not isinstance(raw, dict):
         raise ConfigError("scenario", f"{path} must hold a mapping")
     values = _merge(DEFAULTS, raw)
@@ -156,9 +164,22 @@ def load(name_or_path: str, seed: int | None = None) -> Scenario:
         raise ConfigError("phases[0].kind", "the first phase must be free_motion (PCN/VCN must be trained first)")
     if values["dt"] <= 0 or values["dt"] > 0.01:
         raise ConfigError("dt", "must be in (0, 0.01] s")
+    for key, low, strict in RANGES:
+        v = values
+        for part in key.split("."):
+            v = v[part]
+        if v < low or (strict and v == low):
+            raise ConfigError(key, f"must be {'>' if strict else '>='} {low:g}, got {v!r}")
     urdf = Path(values["urdf"]) if Path(values["urdf"]).is_absolute() else config_dir() / values["urdf"]
     if not urdf.is_file():
         raise ConfigError("urdf", f"no such file: {urdf}")
+    from impedance_learning.core.arm_model import ArmModel, check_planar_arm
+    from impedance_learning.core.errors import ModelError
+
+    try:
+        check_planar_arm(ArmModel(urdf))
+    except ModelError as exc:
+        raise ConfigError("urdf", str(exc)) from exc
     if seed is not None:
         values["seed"] = int(seed)
     return Scenario(str(values["name"]), int(values["seed"]), values, phases, str(path))

@@ -161,3 +161,13 @@ class ArmModel:
         if np.linalg.norm(np.asarray(X) - self.position(q)) > 1e-9:
             raise ModelError(f"inverse kinematics did not converge to X={X}")
         return q
+
+
+def check_planar_arm(arm: ArmModel, n_joints: int = 4) -> None:
+    """ModelError unless the URDF is the paper's arm: ``n_joints`` revolute joints, all about z (planar)."""
+    kinds = [arm.model.joints[i].shortname() for i in range(1, arm.model.njoints)]
+    if len(kinds) != n_joints:
+        raise ModelError(f"the arm must have {n_joints} joints, this URDF has {len(kinds)} ({', '.join(kinds)})")
+    bad = [f"{arm.joint_names[i]} ({k})" for i, k in enumerate(kinds) if k != "JointModelRZ"]
+    if bad:
+        raise ModelError(f"every joint must be revolute about z (a planar arm); not: {', '.join(bad)}")

@@ -16,7 +16,7 @@ from .arm_model import ArmModel
 from .crank import CrankEnvironmentModel, task_rotation_angle
 from .environment_model import SurfaceEnvironmentModel, identification_energy
 from .errors import InputError
-from .impedance_law import (impedance_force, null_space_posture, null_space_projection,
+from .impedance_law import (impedance_force, passive_gain, null_space_posture, null_space_projection,
                             operational_space_torque, rotation)
 from .learning import force_sensitivity, trajectory_modification, scheduled_rate
 from .networks import MLP
@@ -104,6 +104,9 @@ class ImpedanceController:
         self._key = ""
         self._prev_Xdot: np.ndarray | None = None
         self.O_f_zero = np.zeros((2, 2))
+        # the last rendered gains (the fallback for a non-finite output: zero gains, passive, at first)
+        self._rendered = {k: np.zeros((2, 2)) for k in "pvf"}
+        self.impedance_checks = {"shifted": 0, "fallback": 0}
 
     def start_motion(self, mode: Mode, trajectory, duration: float, key: str = "") -> None:
         """Begin a motion (one trial). ``key`` names the virtual trajectory carried from trial to trial."""
@@ -129,6 +132,15 @@ class ImpedanceController:
 
     def virtual_offsets(self) -> np.ndarray | None:
         return self.offsets.get(self._key)
+
+    def render(self, which: str, O: np.ndarray) -> np.ndarray:
+        """The gain matrix the law uses this step: the network's output after the safety check
+        (impedance_law.passive_gain; docs/method.md "Safety"), counted in ``impedance_checks``."""
+        out, what = passive_gain(O, self._rendered[which])
+        if what:
+            self.impedance_checks[what] += 1
+        self._rendered[which] = out
+        return out
 
     def command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray, step: int) -> tuple[np.ndarray, Sample]:
         """Torque for the state at ``step`` of the current motion (t = step * dt), and the step's sample."""
@@ -166,8 +178,8 @@ class ImpedanceController:
             Xv, Xv_dot = ref.X + offs[n, :2], ref.Xdot + offs[n, 2:]
         dX, dXdot = Xv - X, Xv_dot - Xdot
         pv_in = np.concatenate((X - self.center, Xdot, dX, dXdot))
-        O_p = self.pcn.forward(pv_in).reshape(2, 2)
-        O_v = self.vcn.forward(pv_in).reshape(2, 2)
+        O_p = self.render("p", self.pcn.forward(pv_in).reshape(2, 2))
+        O_v = self.render("v", self.vcn.forward(pv_in).reshape(2, 2))
 
         R = None
         force_error = f_in = S = env_in = env_part = None
@@ -207,7 +219,7 @@ class ImpedanceController:
             f_in = np.concatenate((X - self.center, Xdot, dX, dXdot, F_c))
             if R is not None:  # FCN inputs in the task frame: R^T applied to each 2-vector
                 f_in = (f_in.reshape(5, 2) @ R).ravel()
-            O_f = self.fcn.forward(f_in).reshape(2, 2)
+            O_f = self.render("f", self.fcn.forward(f_in).reshape(2, 2))
 
         F_act = impedance_force(O_p, O_v, O_f, dX, dXdot, ref.Xddot, force_error, R)
         tau = operational_space_torque(M_hat, h_hat, kin.J, kin.Jdot_qdot, F_act, F_c, tau_null, dyn.Minv)

@@ -23,6 +23,21 @@ def rotation(alpha: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
+def passive_gain(O: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, str]:
+    """The safety check of each step on one rendered gain matrix (M^-1 K, M^-1 B or M^-1, 2 x 2): a
+    non-finite matrix is replaced by ``fallback`` (the last one rendered); a matrix whose symmetric part
+    has a negative eigenvalue lambda_min (a stiffness or damping that could inject energy, x^T O x < 0 for
+    some x) is shifted by -lambda_min I, the smallest change that makes x^T O x >= 0 for every x.
+    Returns (the matrix to render, "" / "fallback" / "shifted")."""
+    if not np.all(np.isfinite(O)):
+        return fallback, "fallback"
+    a, b, d = O[0, 0], 0.5 * (O[0, 1] + O[1, 0]), O[1, 1]
+    lam_min = 0.5 * (a + d) - np.hypot(0.5 * (a - d), b)  # smallest eigenvalue of the symmetric part
+    if lam_min < 0.0:
+        return O - lam_min * np.eye(2), "shifted"
+    return O, ""
+
+
 def impedance_force(O_p: np.ndarray, O_v: np.ndarray, O_f: np.ndarray | None, dX: np.ndarray,
                     dXdot: np.ndarray, Xd_ddot: np.ndarray, force_error: np.ndarray | None,
                     R: np.ndarray | None = None) -> np.ndarray:
