@@ -24,13 +24,25 @@ phases:
 """
 
 
+_BASE = int(os.environ.get("ROS_DOMAIN_ID", "1"))
+_DOMAINS = iter([(_BASE + i) % 100 + 1 for i in range(1, 40)])
+
+
+def fresh_env() -> dict:
+    """The environment of one faulted run: its own domain. After a SIGKILL, Fast DDS's shared-memory
+    ports of the dead process can stall a new participant of the same domain for minutes (seen here:
+    the next run stopped at step 29 for 3 minutes), so no two runs of this module share a domain, nor
+    with the other tests."""
+    return dict(os.environ, ROS_DOMAIN_ID=str(next(_DOMAINS)))
+
+
 def start_run(tmp_path):
     scenario = tmp_path / "faults.yaml"
     scenario.write_text(SCENARIO)
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", str(scenario),
                              "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ))
+                            env=fresh_env())
     return proc, out
 
 
@@ -61,6 +73,16 @@ def child_pid(parent: int, exe: str) -> int:
         if ppid == parent and any(Path(c.decode(errors="replace")).name == exe for c in cmd):
             return int(entry.name)
     raise AssertionError(f"no child {exe} of {parent}")
+
+
+def kill_tree(proc) -> None:
+    """SIGKILL the orchestrator and its nodes (each in its own session), so nothing outlives a test."""
+    for exe in ("sim_node", "controller_node", "learner_node", "env_id_node", "recorder"):
+        try:
+            os.kill(child_pid(proc.pid, exe), signal.SIGKILL)
+        except (AssertionError, ProcessLookupError):
+            pass
+    proc.kill()
 
 
 def finish(proc, timeout=60.0):
@@ -116,11 +138,12 @@ def test_a_signal_to_the_orchestrator_stops_every_node_cleanly(tmp_path, sig):
         took = time.monotonic() - t0
     finally:
         if proc.poll() is None:
-            proc.kill()
+            kill_tree(proc)
     assert code == 130, err[-3000:]
     run = json.loads((out / "run.json").read_text())
     assert run["status"] == "interrupted" and run["where"]["phase"] == "contact", run["where"]
     assert set(run["exit_codes"].values()) == {0}, run["exit_codes"]
+    print(f"{sig.name}: the orchestrator exited {took:.2f} s after the signal")
     assert took < 15.0
     check_bag_up_to(out, run)
 
@@ -138,7 +161,7 @@ def test_a_killed_node_stops_the_run_naming_it(tmp_path, node, exe):
         code, _, err = finish(proc)
     finally:
         if proc.poll() is None:
-            proc.kill()
+            kill_tree(proc)
     assert code == 1 and node in err.splitlines()[-1], err[-3000:]
     run = json.loads((out / "run.json").read_text())
     assert run["status"] == "failed" and node in run["error"] and run["where"]["phase"] == "contact"
@@ -158,7 +181,7 @@ def test_a_killed_recorder_loses_at_most_a_second_and_recover_finishes_the_bag(t
         code, _, err = finish(proc)
     finally:
         if proc.poll() is None:
-            proc.kill()
+            kill_tree(proc)
     assert code == 1 and "recorder" in err.splitlines()[-1], err[-3000:]
     run = json.loads((out / "run.json").read_text())
     assert not (out / "metadata.yaml").exists()
@@ -189,7 +212,7 @@ def test_a_node_failing_at_start_up_stops_the_cell_with_its_own_message(tmp_path
     out = tmp_path / "run"
     proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
                            "--out", str(out), "--params-dir", str(params)],
-                          capture_output=True, text=True, timeout=120, env=dict(os.environ))
+                          capture_output=True, text=True, timeout=120, env=fresh_env())
     last = proc.stderr.strip().splitlines()[-1]
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert "learner exited with code 2 during start-up: learner_node: cannot start" in last
@@ -198,3 +221,28 @@ def test_a_node_failing_at_start_up_stops_the_cell_with_its_own_message(tmp_path
     codes = run["exit_codes"]
     assert run["status"] == "failed" and codes.pop("learner") == 2 and set(codes.values()) == {0}
     assert [t["phase"] for t in run["trials"]] == ["before_learning"]  # the in-process baseline only
+
+
+def test_a_killed_process_tree_leaves_a_bag_that_recover_finishes(tmp_path):
+    """kill -9 of the orchestrator and every node at once (a power cut, an OOM kill of the session): the
+    bag on disk is unfinished, no run.json is written; recover makes it readable by rosbags, one
+    /joint_states per step up to the recorder's last flush."""
+    proc, out = start_run(tmp_path)
+    try:
+        wait_for_line(proc, "phase contact")
+        time.sleep(1.0)
+        children = [child_pid(proc.pid, exe) for exe in ("sim_node", "controller_node", "learner_node",
+                                                          "env_id_node", "recorder")]
+        for pid in [proc.pid] + children:
+            os.kill(pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            kill_tree(proc)
+    assert not (out / "metadata.yaml").exists() and not (out / "run.json").exists()
+    rec = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "recover", str(out)],
+                         capture_output=True, text=True, timeout=300)
+    assert rec.returncode == 0, rec.stderr
+    stamps, q, _ = bag_joint_states(out)
+    assert len(stamps) > 1000 and np.allclose(np.diff(stamps), 1e-3, atol=1e-9) and np.all(np.isfinite(q))
+    print(f"process tree killed: recovered {len(stamps)} steps, up to sim time {stamps[-1]:.3f} s")
