@@ -15,7 +15,7 @@ from sensor_msgs.msg import JointState
 
 from graph_probe import Probe
 from impedance_learning import messages
-from impedance_learning.qos import STATE_QOS
+from impedance_learning.qos import STATE_PUB_QOS, STATE_QOS
 
 NAMES = ["joint1", "joint2", "joint3", "joint4"]
 
@@ -120,6 +120,23 @@ def test_bad_commands_are_counted_and_dropped(sim):
     assert all(np.all(np.isfinite(s.position)) for s in states)
 
 
+def test_a_second_command_publisher_is_reported(sim):
+    """Two publishers on /joint_commands: /diagnostics WARNs with extra_command_publishers = 1."""
+    _, probe, states, diags, cmd_pub = sim
+    second = probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS)
+
+    def reported():
+        st, kv = sim_status(diags)
+        return st is not None and kv.get("extra_command_publishers") == "1"
+
+    try:
+        assert probe.wait_for(reported, timeout=10)
+        st, _ = sim_status(diags)
+        assert st.level == b"\x01" and "extra_command_publishers=1" in st.message
+    finally:
+        probe.node.destroy_publisher(second)
+
+
 def test_sigint_exits_cleanly(sim):
     """SIGINT ends the node with exit code 0 and a clean shutdown line."""
     proc, *_ = sim
@@ -147,6 +164,11 @@ def watch(proc_params, topic_types):
     for t, (typ, qos) in topic_types.items():
         probe.node.create_subscription(typ, t, got[t].append, qos)
     return proc, probe, got
+
+
+def consecutive(states, i) -> bool:
+    """States i - 1 and i are one step apart (1 ms)."""
+    return messages.time_ns(states[i].header.stamp) - messages.time_ns(states[i - 1].header.stamp) == 1_000_000
 
 
 def sim_status(diags):
@@ -183,7 +205,7 @@ def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout()
     at most command_timeout + 10 ms of sim time after the last command it applied, and reports it."""
     proc, probe, got = watch(["mode:=realtime", "command_timeout:=0.05", "safe_stop_damping:=2.0",
                               "diagnostics_period:=0.1"],
-                             {"/joint_states": (JointState, STATE_QOS), "/diagnostics": (DiagnosticArray, 10)})
+                             {"/joint_states": (JointState, STATE_PUB_QOS), "/diagnostics": (DiagnosticArray, 10)})
     tau = np.array([0.3, -0.2, 0.1, 0.05])
     try:
         pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS)
@@ -202,9 +224,11 @@ def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout()
     commanded = [i for i, s in enumerate(states) if np.allclose(s.effort, tau)]
     assert commanded, "no state carried the commanded torque"
     last = commanded[-1]
-    # the state after a safe-stop step carries tau = -d qdot of the state before it
-    stopped = next(i for i in range(last + 1, len(states))
-                   if np.allclose(states[i].effort, -2.0 * np.asarray(states[i - 1].velocity), atol=1e-9))
+    # the state after a safe-stop step carries tau = -d qdot of the state before it (consecutive stamps:
+    # a busy probe may miss messages)
+    stopped = next((i for i in range(last + 1, len(states)) if consecutive(states, i)
+                    and np.allclose(states[i].effort, -2.0 * np.asarray(states[i - 1].velocity), atol=1e-9)), None)
+    assert stopped is not None, "no safe-stop torque after the last command"
     gap = messages.time_ns(states[stopped].header.stamp) - messages.time_ns(states[last].header.stamp)
     assert gap <= (0.05 + 0.010) * 1e9, gap * 1e-6
     assert np.all(np.isfinite([s.position for s in states]))
@@ -221,7 +245,7 @@ def test_the_workspace_and_divergence_check_trips_a_latched_safe_stop(case):
 
     params = (["max_joint_velocity:=1.0"] if case == "divergence" else ["workspace:=[0.5, 0.6, 0.5, 0.6]"])
     proc, probe, got = watch(params + ["diagnostics_period:=0.1", "safe_stop_damping:=2.0"],
-                             {"/joint_states": (JointState, STATE_QOS), "/diagnostics": (DiagnosticArray, 10)})
+                             {"/joint_states": (JointState, STATE_PUB_QOS), "/diagnostics": (DiagnosticArray, 10)})
     tau = np.array([5.0, -5.0, 5.0, -5.0])  # spins the free arm up within a few hundred steps
     try:
         pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS)
@@ -250,8 +274,8 @@ def test_the_workspace_and_divergence_check_trips_a_latched_safe_stop(case):
     assert st.level == b"\x02" and "safe stop" in st.message
     assert ("max_joint_velocity" if case == "divergence" else "workspace") in st.message
     states = list(got["/joint_states"])
-    tripped = [i for i in range(1, len(states))
-               if np.allclose(states[i].effort, -2.0 * np.asarray(states[i - 1].velocity), atol=1e-9)
+    tripped = [i for i in range(1, len(states)) if consecutive(states, i)
+               and np.allclose(states[i].effort, -2.0 * np.asarray(states[i - 1].velocity), atol=1e-9)
                and not np.allclose(states[i].effort, tau)]
     assert tripped and int(kv["safe_stop_steps"]) >= 100
     after = states[tripped[0]:]

@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 20939000000
+    nanoseconds: 20938000000
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 95650
+  message_count: 95651
   topics_with_message_count:
   - topic_metadata:
       name: /clock
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-    message_count: 20940
+    message_count: 20939
   - topic_metadata:
       name: /ft_sensor/wrench
       type: geometry_msgs/msg/WrenchStamped
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
-    message_count: 20940
+    message_count: 20939
   - topic_metadata:
       name: /joint_states
       type: sensor_msgs/msg/JointState
@@ -72,7 +72,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 20940
+    message_count: 20939
   - topic_metadata:
       name: /ee_pose
       type: geometry_msgs/msg/PoseStamped
@@ -116,7 +116,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 20939
+    message_count: 20938
   - topic_metadata:
       name: /controller/reference
       type: geometry_msgs/msg/PoseStamped
@@ -247,7 +247,7 @@ rosbag2_bagfile_information:
       serialization_format: cdr
       offered_qos_profiles: *id001
       type_description_hash: RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a
-    message_count: 3292
+    message_count: 3297
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -257,7 +257,7 @@ rosbag2_bagfile_information:
     starting_time:
       nanoseconds_since_epoch: 0
     duration:
-      nanoseconds: 20939000000
-    message_count: 95650
+      nanoseconds: 20938000000
+    message_count: 95651
   custom_data: {}
   ros_distro: jazzy
