@@ -49,6 +49,8 @@ PARAMS = [
     Param("diagnostics_period", 1.0, "wall-clock period of /diagnostics [s]", range=(0.05, 60.0)),
     Param("wait_for_weights", True, "true (lockstep): wait for the weights the schedule says are due; false "
           "(real time): never wait, use the newest of those that have arrived", read_only=True),
+    Param("weight_timeout", 5.0, "lockstep: after waiting this long [s, wall] for due weights (a learner "
+          "died), go on with the last weights and stop waiting (weight_timeouts, WARN)", range=(0.1, 3600.0)),
 ] + SCHEDULE_PARAMS
 LEARNER_NETS = ("pcn", "vcn", "fcn")
 # The node's sim time (its log stamps) is refreshed from /clock this often [s wall]; the step itself goes
@@ -85,9 +87,12 @@ class ControllerNode(Node):
         self._wrench: dict[int, np.ndarray] = {}
         self._waiting: tuple | None = None  # (k, Measured) while a request or weights are outstanding
         self.counters = {"rejected_states": 0, "rejected_weights": 0, "steps": 0, "repeated_states": 0, "weight_waits": 0,
-                         "weight_wait_s": 0.0, "late_weight_steps": 0, "failed_steps": 0, "resent_commands": 0}
+                         "weight_wait_s": 0.0, "late_weight_steps": 0, "failed_steps": 0, "resent_commands": 0,
+                         "weight_timeouts": 0}
         self._last_cmd: tuple[int, bytes] | None = None  # (stamp, CDR bytes) of the last command sent
         self.wait_for_weights = p["wait_for_weights"]
+        self.weight_timeout = p["weight_timeout"]
+        self.gave_up_waiting = False  # set once a wait for weights timed out
         self._wait_start = 0.0
         self._answer_ns = 0
         self.done = False
@@ -118,9 +123,27 @@ class ControllerNode(Node):
         self.sim_params = self.create_client(SetParameters, f"{p['sim_node']}/set_parameters")
         self.diagnostics = Diagnostics(self, "controller: impedance law", p["diagnostics_period"],
                                        self.diagnostic_values, warn_on=("rejected_states", "rejected_weights",
-                                                                        "impedance_fallbacks"),
+                                                                        "impedance_fallbacks", "weight_timeouts"),
                                        rates=("steps",), lock=self.loop.lock)
+        self.create_timer(0.1, self.check_weight_wait, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.loop.start()
+
+    def check_weight_wait(self) -> None:
+        """Lockstep: a wait for due weights longer than weight_timeout means a learner is gone; go on with the
+        weights at hand from now on (as in real time), rather than hold the cell forever."""
+        with self.loop.lock:
+            if self._waiting is None or self._waiting[2] != "weights":
+                return
+            if time.monotonic() - self._wait_start <= self.weight_timeout:
+                return
+            k, m, _ = self._waiting
+            self._waiting = None
+            self.counters["weight_timeouts"] += 1
+            self.counters["weight_wait_s"] += time.monotonic() - self._wait_start
+            self.gave_up_waiting = True  # (not wait_for_weights: that also selects the real-time answer path)
+            self.get_logger().warning(f"no due weights for {self.weight_timeout:g} s at step {k}: going on with "
+                                      "the last weights (a learner died?); no longer waiting for weights")
+            self.step(k, m)
 
     def diagnostic_values(self) -> dict:
         r = self.cell.rates
@@ -237,7 +260,7 @@ class ControllerNode(Node):
                 late = True
                 break
             self._env_arrived.discard(self._env_expected.popleft() + 1)
-        if late and self.wait_for_weights:
+        if late and self.wait_for_weights and not self.gave_up_waiting:
             return False
         self.counters["late_weight_steps"] += int(late)
         for name, versions in self.received.items():

@@ -246,3 +246,26 @@ def test_a_killed_process_tree_leaves_a_bag_that_recover_finishes(tmp_path):
     stamps, q, _ = bag_joint_states(out)
     assert len(stamps) > 1000 and np.allclose(np.diff(stamps), 1e-3, atol=1e-9) and np.all(np.isfinite(q))
     print(f"process tree killed: recovered {len(stamps)} steps, up to sim time {stamps[-1]:.3f} s")
+
+
+def test_without_its_learner_the_controller_goes_on_with_the_last_weights(tmp_path):
+    """No learner on the graph (started without it, as after a crash when nobody stops the cell): in
+    lockstep the controller waits weight_timeout (5 s) for the due weights, then goes on with the ones it
+    has, counted and warned; the run completes and the arm stays finite and in its workspace."""
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text("name: short\nseed: 1\ncircle: {period: 2.0}\n"
+                        "phases:\n  - {kind: free_motion, trials: 1, min_trials: 1}\n")
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", str(scenario),
+                           "--out", str(out), "--nodes", "sim,controller,env_id,recorder"],
+                          capture_output=True, text=True, timeout=300, env=fresh_env())
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    run = json.loads((out / "run.json").read_text())
+    ctl = next(d for name, d in run["diagnostics"].items() if name.startswith("controller"))
+    assert ctl["values"]["weight_timeouts"] == "1" and int(ctl["values"]["late_weight_steps"]) > 1000
+    assert ctl["level"] == 1 and "weight_timeouts=1" in ctl["message"]
+    assert "going on with the last weights" in (out / "logs" / "controller.log").read_text()
+    stamps, q, qdot = bag_joint_states(out)
+    assert len(stamps) >= 2000 and np.all(np.isfinite(q)) and np.abs(qdot).max() < 10.0
+    sim = next(d for name, d in run["diagnostics"].items() if name.startswith("sim"))
+    assert sim["values"]["safety_trips"] == "0"

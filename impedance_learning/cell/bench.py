@@ -118,7 +118,16 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
         print(f"recording costs {100 * cost:.0f} % of the real-time factor (mean "
               f"{sum(factors[False]) / graph_runs:.2f}x without, {sum(factors[True]) / graph_runs:.2f}x with)")
         lock_force = [t["rms_force_error"] for t in g["trials"] if t["phase"] == "contact"]
-        for g in graph_rate(mode="realtime"):
+        from .graph import GraphError
+
+        try:
+            realtime = graph_rate(mode="realtime")
+        except GraphError as exc:  # e.g. the simulator's divergence check stopped it
+            w = (exc.summary or {}).get("where") or {}
+            print(f"graph run (real time): stopped: {exc} (phase {w.get('phase')}, sim time "
+                  f"{w.get('sim_time_s', 0.0):.1f} s)")
+            realtime = []
+        for g in realtime:
             sim, ctrl = g["sim"], g["controller"]
             steps = max(1, int(sim.get("steps", 0)))
             force = [t["rms_force_error"] for t in g["trials"] if t["phase"] == "contact"]
