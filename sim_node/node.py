@@ -193,7 +193,10 @@ class SimNode(Node):
                 self.counters["stale_commands"] += 1
                 return
             self.advance(tau)
-        else:
+        else:  # real time: the newest answer is applied, unless it answers no state yet or is too old
+            if ns > self.stamp_ns or self.stamp_ns - ns > self.timeout_ns:
+                self.counters["stale_commands"] += 1
+                return
             self._tau, self._tau_wall, self._tau_step = tau, time.monotonic(), ns // self.dt_ns
 
     def advance(self, tau: np.ndarray, safe_stop: bool = False) -> None:

@@ -31,9 +31,13 @@ def test_paper_scenario_has_the_papers_trial_counts():
     ("phases: [{kind: contact, trials: 2}]\n", "phases[0].kind"),
     ("phases: []\n", "phases"),
     ("dt: 0.5\nphases: [{kind: free_motion, trials: 1}]\n", "dt"),
+    ("phases: [{kind: free_motion, trials: 1}]\nrates: {eta_p: -1.0}\n", "rates.eta_p"),
+    ("phases: [{kind: free_motion, trials: 1}]\ncircle: {period: 0.0}\n", "circle.period"),
+    ("phases: [{kind: free_motion, trials: 1}]\nnetworks: {init_range: -0.1}\n", "networks.init_range"),
 ])
 def test_bad_scenario_names_the_field(tmp_path, text, field):
-    """A bad value raises ConfigError whose field is the offending key."""
+    """A bad value (a wrong type, an unknown key or kind, a negative learning rate, a zero period, ...)
+    raises ConfigError whose field is the offending key."""
     path = tmp_path / "bad.yaml"
     path.write_text(text)
     with pytest.raises(ConfigError) as info:
@@ -57,20 +61,6 @@ def test_unknown_scenario_name_is_refused():
     """A name with no file is a ConfigError on 'scenario'."""
     with pytest.raises(ConfigError, match="scenario"):
         sc.load("no_such_scenario")
-
-
-@pytest.mark.parametrize("text, field", [
-    ("phases: [{kind: free_motion, trials: 1}]\nrates: {eta_p: -1.0}\n", "rates.eta_p"),
-    ("phases: [{kind: free_motion, trials: 1}]\ncircle: {period: 0.0}\n", "circle.period"),
-    ("phases: [{kind: free_motion, trials: 1}]\nnetworks: {init_range: -0.1}\n", "networks.init_range"),
-])
-def test_out_of_range_values_are_refused(tmp_path, text, field):
-    """A negative learning rate, a zero period, a negative initial weight range: ConfigError naming it."""
-    path = tmp_path / "bad.yaml"
-    path.write_text(text)
-    with pytest.raises(ConfigError) as info:
-        sc.load(str(path))
-    assert info.value.field == field
 
 
 def run_cli_refused(tmp_path, text):

@@ -210,9 +210,12 @@ def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout()
     try:
         pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS)
         assert probe.wait_for(lambda: pub.get_subscription_count() == 1 and got["/joint_states"], timeout=30)
+        for ns in (0, 10**15):  # a stale and a future stamp: dropped (stale_commands)
+            pub.publish(messages.joint_command_msg(ns, NAMES, tau))
         end = time.monotonic() + 0.3
-        while time.monotonic() < end:  # ~1 kHz of the same torque
-            pub.publish(messages.joint_command_msg(0, NAMES, tau))
+        while time.monotonic() < end:  # ~1 kHz of the same torque, answering the newest state
+            now = messages.time_ns(got["/joint_states"][-1].header.stamp)
+            pub.publish(messages.joint_command_msg(now, NAMES, tau))
             time.sleep(0.001)
         assert probe.wait_for(lambda: int(sim_status(got["/diagnostics"])[1].get("safe_stop_steps", 0)) > 50,
                               timeout=10)
@@ -232,8 +235,9 @@ def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout()
     gap = messages.time_ns(states[stopped].header.stamp) - messages.time_ns(states[last].header.stamp)
     assert gap <= (0.05 + 0.010) * 1e9, gap * 1e-6
     assert np.all(np.isfinite([s.position for s in states]))
-    st, _ = sim_status(got["/diagnostics"])
+    st, kv = sim_status(got["/diagnostics"])
     assert st.level == b"\x02" and "safe stop" in st.message
+    assert int(kv["stale_commands"]) >= 2
 
 
 @pytest.mark.parametrize("case", ["divergence", "workspace"])

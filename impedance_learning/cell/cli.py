@@ -74,6 +74,39 @@ def _bag_error(command: str, exc: ConfigError) -> None:
           file=sys.stderr)
 
 
+def _bag_command(args) -> int:
+    """play, render, report, recover: a bag that cannot be used is one line on stderr and exit code 2."""
+    try:
+        if args.command == "play":
+            from .play import play
+
+            try:
+                n = play(args.bag, args.rate, args.loop, args.topics, args.start, args.clock, args.delay,
+                         wait_for_subscribers=args.wait_for_subscribers)
+            except KeyboardInterrupt:
+                return 0
+            message = f"played {n} messages"
+        elif args.command == "render":
+            from .render import render
+
+            message = f"wrote {render(args.bag, args.out, args.times)}"
+        elif args.command == "report":
+            from .report import report
+
+            message = f"wrote {report(args.bag, args.out) / 'report.md'}"
+        else:
+            from .recover import recover
+
+            r = recover(args.bag)
+            message = (f"recovered {r['messages']} messages on {r['topics']} topics up to log time "
+                       f"{r['last_log_time_s']:.3f} s into {args.bag} (the original is kept as {r['kept']})")
+    except ConfigError as exc:
+        _bag_error(args.command, exc)
+        return 2
+    print(message, file=sys.stderr)
+    return 0
+
+
 def _terminate(signum, frame):
     """SIGTERM ends the orchestrator as Ctrl-C does: its nodes are stopped (SIGINT, SIGTERM, SIGKILL)."""
     raise KeyboardInterrupt
@@ -103,48 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         except KeyboardInterrupt:  # in-process (the graph's runner handles its own): the bag is finished
             print("impedance_cell run: interrupted", file=sys.stderr)
             return 130
-    if args.command == "play":
-        from .play import play
-
-        try:
-            n = play(args.bag, args.rate, args.loop, args.topics, args.start, args.clock, args.delay,
-                     wait_for_subscribers=args.wait_for_subscribers)
-        except ConfigError as exc:
-            _bag_error(args.command, exc)
-            return 2
-        except KeyboardInterrupt:
-            return 0
-        print(f"played {n} messages", file=sys.stderr)
-        return 0
-    if args.command == "render":
-        from .render import render
-
-        try:
-            print(f"wrote {render(args.bag, args.out, args.times)}", file=sys.stderr)
-        except ConfigError as exc:
-            _bag_error(args.command, exc)
-            return 2
-        return 0
-    if args.command == "report":
-        from .report import report
-
-        try:
-            print(f"wrote {report(args.bag, args.out) / 'report.md'}", file=sys.stderr)
-        except ConfigError as exc:
-            _bag_error(args.command, exc)
-            return 2
-        return 0
-    if args.command == "recover":
-        from .recover import recover
-
-        try:
-            r = recover(args.bag)
-        except ConfigError as exc:
-            _bag_error(args.command, exc)
-            return 2
-        print(f"recovered {r['messages']} messages on {r['topics']} topics up to log time "
-              f"{r['last_log_time_s']:.3f} s into {args.bag} (the original is kept as {r['kept']})", file=sys.stderr)
-        return 0
+    if args.command in ("play", "render", "report", "recover"):
+        return _bag_command(args)
     if args.command == "bench":
         from .bench import main as bench_main
 
