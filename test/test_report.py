@@ -42,16 +42,20 @@ def run_trials(directory: Path) -> dict:
 
 
 def test_the_reference_bag_is_small_and_readable_by_rosbags():
-    """Under 5 MB, and rosbags opens the directory and decodes every message of every topic."""
+    """Under 5 MB, and rosbags opens the directory and the bare .mcap and decodes every message of every
+    topic, the same number each way."""
     from rosbags.highlevel import AnyReader
 
     assert sum(f.stat().st_size for f in REFERENCE.iterdir()) < 5_000_000
-    n = 0
-    with AnyReader([REFERENCE]) as reader:
-        for conn, _, raw in reader.messages():
-            reader.deserialize(raw, conn.msgtype)
-            n += 1
-    assert n > 20_000 * 4
+    counts = []
+    for path in (REFERENCE, REFERENCE / "reference_0.mcap"):
+        n = 0
+        with AnyReader([path]) as reader:
+            for conn, _, raw in reader.messages():
+                reader.deserialize(raw, conn.msgtype)
+                n += 1
+        counts.append(n)
+    assert counts[0] == counts[1] > 20_000 * 4
 
 
 def assert_metrics_match(metrics: dict, expected: dict) -> int:
