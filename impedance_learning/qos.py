@@ -14,9 +14,12 @@ STATE_PUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliabil
 # /clock as ros2 bag play and simulators publish it (rclpy's TimeSource subscribes best effort, depth 1).
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
-# Samples and weights: reliable with a deep queue, so a busy learner falls behind instead of losing data.
+# Samples and weights: reliable with a deep queue, so a busy learner falls behind instead of losing data;
+# transient local, so a reader the writer matches late (discovery is per pair of endpoints: the orchestrator
+# seeing the learner's subscription does not mean the controller has matched it yet) still gets the first
+# batches. With volatile durability a CI run lost the first two samples messages and stalled at step 29.
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # Per-trial results: transient local, so a late subscriber (the orchestrator, a user) still gets them.
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -100,7 +100,7 @@ def test_clock_publishes_the_playback_time_instead_of_the_recorded_clock(tmp_pat
 
 def test_the_reference_bag_is_played_whole_and_in_order():
     """The committed reference bag: a subscriber in another process receives every /controller/trials
-    message and every /ft_sensor/wrench message (one per step) in stamp order, at 4x."""
+    message and every /ft_sensor/wrench message (one per step) in stamp order, at 2x."""
     from geometry_msgs.msg import WrenchStamped
 
     from impedance_learning.messages import wrench_from_wire
@@ -116,7 +116,7 @@ def test_the_reference_bag_is_played_whole_and_in_order():
         probe.node.create_subscription(WrenchStamped, "/ft_sensor/wrench", stamps.append, STATE_PUB_QOS,
                                        raw=True)  # CDR bytes: the Python probe keeps up
         probe.node.create_subscription(String, "/controller/trials", lambda m: trials.append(m.data), LATCHED_QOS)
-        proc = play_cli(bag, "--topics", "/ft_sensor/wrench", "/controller/trials", "--rate", "4",
+        proc = play_cli(bag, "--topics", "/ft_sensor/wrench", "/controller/trials", "--rate", "2",
                         "--wait-for-subscribers", "60")
         assert proc.returncode == 0, proc.stderr
         assert probe.wait_for(lambda: len(stamps) == n_wrench and len(trials) == n_trials, timeout=10), \

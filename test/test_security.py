@@ -4,6 +4,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
@@ -64,8 +65,11 @@ def test_an_outsider_neither_sees_nor_commands_the_simulator(case):
         assert probe.wait_for(lambda: len(diags) > n + 1, timeout=10)  # a status after the outsider's commands
         _, kv = sim_status(diags)
     finally:
-        probe.close()
+        # the sim first, then time for discovery to drop its endpoints and the outsider's: Fast DDS 2.14 can
+        # deadlock destroying a participant while it processes an endpoint removal (seen once in CI)
         code, _, err = stop(proc)
+        time.sleep(1.5)
+        probe.close()
     assert code == 0, err
     if case == "insider":
         assert "/joint_states" in got["topics"] and got["subscribers"] == 1 and kv["steps"] == "1", (got, kv)
