@@ -171,6 +171,18 @@ def consecutive(states, i) -> bool:
     return messages.time_ns(states[i].header.stamp) - messages.time_ns(states[i - 1].header.stamp) == 1_000_000
 
 
+def first_safe_stop(states, tau):
+    """(index of the last state carrying the commanded ``tau``, index of the first later state whose torque
+    is the safe stop's -2 qdot of the state one step before it), None where there is none."""
+    commanded = [i for i, s in enumerate(states) if np.allclose(s.effort, tau)]
+    if not commanded:
+        return None, None
+    last = commanded[-1]
+    stopped = next((i for i in range(last + 1, len(states)) if consecutive(states, i)
+                    and np.allclose(states[i].effort, -2.0 * np.asarray(states[i - 1].velocity), atol=1e-9)), None)
+    return last, stopped
+
+
 def sim_status(diags):
     for d in reversed(diags):
         for st in d.status:
@@ -210,7 +222,10 @@ def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout()
     try:
         pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS)
         assert probe.wait_for(lambda: pub.get_subscription_count() == 1 and got["/joint_states"], timeout=30)
-        for ns in (0, 10**15):  # a stale and a future stamp: dropped (stale_commands)
+        assert probe.wait_for(lambda: messages.time_ns(got["/joint_states"][-1].header.stamp) > 300_000_000,
+                              timeout=30)
+        now = messages.time_ns(got["/joint_states"][-1].header.stamp)
+        for ns in (now - 200_000_000, now + 10**12):  # older than command_timeout, and a future stamp: dropped
             pub.publish(messages.joint_command_msg(ns, NAMES, tau))
         end = time.monotonic() + 0.3
         while time.monotonic() < end:  # ~1 kHz of the same torque, answering the newest state
@@ -219,18 +234,17 @@ def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout()
             time.sleep(0.001)
         assert probe.wait_for(lambda: int(sim_status(got["/diagnostics"])[1].get("safe_stop_steps", 0)) > 50,
                               timeout=10)
+        # the probe may still be behind on /joint_states: wait until it has seen the first safe-stop state
+        assert probe.wait_for(lambda: first_safe_stop(list(got["/joint_states"]), tau)[1] is not None, timeout=20)
+        # (a stall of this loop can trip a short safe stop while commanding; the last one holds)
+        assert probe.wait_for(lambda: sim_status(got["/diagnostics"])[0].level == b"\x02", timeout=10)
     finally:
         probe.close()
         code, _, err = stop(proc)
     assert code == 0, err
     states = list(got["/joint_states"])
-    commanded = [i for i, s in enumerate(states) if np.allclose(s.effort, tau)]
-    assert commanded, "no state carried the commanded torque"
-    last = commanded[-1]
-    # the state after a safe-stop step carries tau = -d qdot of the state before it (consecutive stamps:
-    # a busy probe may miss messages)
-    stopped = next((i for i in range(last + 1, len(states)) if consecutive(states, i)
-                    and np.allclose(states[i].effort, -2.0 * np.asarray(states[i - 1].velocity), atol=1e-9)), None)
+    last, stopped = first_safe_stop(states, tau)
+    assert last is not None, "no state carried the commanded torque"
     assert stopped is not None, "no safe-stop torque after the last command"
     gap = messages.time_ns(states[stopped].header.stamp) - messages.time_ns(states[last].header.stamp)
     assert gap <= (0.05 + 0.010) * 1e9, gap * 1e-6
