@@ -1,6 +1,5 @@
 """Tests of impedance_cell recover: an unfinished bag (writer killed) becomes a finished one."""
 
-import shutil
 import subprocess
 import sys
 
