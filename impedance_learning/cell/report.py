@@ -128,10 +128,10 @@ def load(bag: Path) -> Signals:
                          if _stamp(m.header) in vrefs else (np.nan, np.nan) for _, m in refs])
     imp = decoded("/controller/impedance")
     if imp:
-        # the impedance message has no stamp: it is published with the reference of the same step
-        s.imp_k = np.array([int(round(t / dt_ns)) for t, _ in imp])
-        if refs and len(refs) == len(imp):
-            s.imp_k = s.ref_k.copy()
+        # the impedance message has no stamp: it is published with the reference of the same step, whose
+        # stamp is exact (a graph bag's log times may lag a step); without that pairing, the log time
+        paired = bool(refs) and len(refs) == len(imp)
+        s.imp_k = s.ref_k.copy() if paired else np.array([int(round(t / dt_ns)) for t, _ in imp])
         s.impedance = np.array([list(m.data) for _, m in imp], dtype=float)
     ee = decoded("/env_id/identification_error") if "/env_id/identification_error" in info else []
     s.E_t = np.array([t * 1e-9 for t, _ in ee])
