@@ -40,6 +40,9 @@ from impedance_learning.fastpath import IDLE_WAKE_NS, FastPath
 from impedance_learning.params import SCHEDULE_PARAMS, Param, apply_schedule, declare_all, run_node
 from impedance_learning.qos import LATCHED_QOS, STATE_PUB_QOS, STATE_QOS, STREAM_QOS
 
+WRENCH_POLL_NS = 100_000  # a joint state without its wrench: look for the wrench again after this long,
+WRENCH_POLL_LIMIT_NS = 10_000_000  # for at most this long after the joint state came
+
 PARAMS = [
     Param("scenario", "smoke", "scenario name (config/scenarios) or YAML path", read_only=True),
     Param("seed", -1, "random seed of the networks; -1: the scenario's", read_only=True, range=(-1, 2**31 - 1)),
@@ -85,10 +88,11 @@ class ControllerNode(Node):
         self.versions = {"learner": 0, "env_id": 0}
         self._js: dict[int, JointState] = {}
         self._wrench: dict[int, np.ndarray] = {}
+        self._wrench_poll_until_ns = 0  # wrench_due looks for a missing wrench until then
         self._waiting: tuple | None = None  # (k, Measured) while a request or weights are outstanding
         self.counters = {"rejected_states": 0, "rejected_weights": 0, "steps": 0, "repeated_states": 0, "weight_waits": 0,
                          "weight_wait_s": 0.0, "late_weight_steps": 0, "failed_steps": 0, "resent_commands": 0,
-                         "weight_timeouts": 0}
+                         "weight_timeouts": 0, "late_wrenches": 0}
         self._last_cmd: tuple[int, bytes] | None = None  # (stamp, CDR bytes) of the last command sent
         self.wait_for_weights = p["wait_for_weights"]
         self.weight_timeout = p["weight_timeout"]
@@ -111,11 +115,12 @@ class ControllerNode(Node):
         # real time: every queued state is taken first and only the newest answered (a late controller
         # catches up instead of answering states the simulator has left); lockstep answers each in turn
         self.loop = FastPath(self, clock_poll_s=CLOCK_POLL_S, drain=not self.wait_for_weights)
-        if not self.wait_for_weights:
-            self.loop.on_idle = self.answer_newest
+        self.loop.on_idle = self.answer_newest if not self.wait_for_weights else self.wrench_due
         self.wire = messages.JointStateWire(self.names)  # the per-step topics travel as CDR bytes
         self.loop.create_subscription(JointState, "joint_states", self.on_joint_states, STATE_QOS, raw=True)
-        self.loop.create_subscription(WrenchStamped, "ft_sensor/wrench", self.on_wrench, STATE_QOS, raw=True)
+        # the wrench comes just before its joint state and is taken when that wakes the loop (passive)
+        self.loop.create_subscription(WrenchStamped, "ft_sensor/wrench", self.on_wrench, STATE_QOS, raw=True,
+                                      passive=True)
         self.loop.create_subscription(Float64MultiArray, "learner/weights", lambda m: self.on_weights("learner", m),
                                       STREAM_QOS, raw=True)
         self.loop.create_subscription(Float64MultiArray, "env_id/weights", lambda m: self.on_weights("env_id", m),
@@ -165,6 +170,7 @@ class ControllerNode(Node):
             self.reject("rejected_states", "/joint_states", exc)
             return
         self._js[ns] = (q, qdot)
+        self._wrench_poll_until_ns = time.monotonic_ns() + WRENCH_POLL_LIMIT_NS
         if self.wait_for_weights:
             self.try_step(ns)
 
@@ -181,6 +187,8 @@ class ControllerNode(Node):
             self.reject("rejected_states", "/ft_sensor/wrench", exc)
             return
         self._wrench[ns] = F
+        if ns in self._js:  # its joint state came first: the loop had to look again (wrench_due)
+            self.counters["late_wrenches"] += 1
         if self.wait_for_weights:
             self.try_step(ns)
 
@@ -226,7 +234,15 @@ class ControllerNode(Node):
         both = self._js.keys() & self._wrench.keys()
         if both:
             self.try_step(max(both))
-        return IDLE_WAKE_NS
+        return self.wrench_due(now_ns)
+
+    def wrench_due(self, now_ns: int) -> int:
+        """FastPath.on_idle: how long the loop may wait. The wrench subscription is not waited on; if a
+        joint state came without its wrench (not yet delivered), look again after WRENCH_POLL_NS."""
+        newest = max(self._js, default=None)
+        if newest is None or newest in self._wrench or now_ns > self._wrench_poll_until_ns:
+            return IDLE_WAKE_NS  # (a wrench lost for good: the next wake-up or state looks again)
+        return WRENCH_POLL_NS
 
     # -- the step -------------------------------------------------------------------------------------
     def try_step(self, ns: int) -> None:

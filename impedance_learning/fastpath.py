@@ -67,6 +67,7 @@ class FastPath:
         self.group = _LoopOnly()
         self.lock = threading.RLock()
         self._subs: list = []
+        self._passive: list = []
         self._stop = False
         self._thread: threading.Thread | None = None
         self._wake = GuardCondition(None, None, context=node.context)
@@ -77,10 +78,15 @@ class FastPath:
         self._dirty = False
         self.drain = drain  # take every queued message of a ready subscription, not one per wake-up
 
-    def create_subscription(self, msg_type, topic: str, callback, qos, raw: bool = False):
-        """A subscription of this loop; with ``raw`` the callback gets the CDR bytes (messages.py parses)."""
+    def create_subscription(self, msg_type, topic: str, callback, qos, raw: bool = False, passive: bool = False):
+        """A subscription of this loop; with ``raw`` the callback gets the CDR bytes (messages.py parses).
+
+        A ``passive`` subscription is not waited on: whatever it holds is taken at every wake-up, before
+        the subscriptions that caused it. The controller reads ``/ft_sensor/wrench`` so: the simulator
+        publishes it just before ``/joint_states``, so one wake-up per step serves both (a wake-up costs
+        tens of microseconds of Python here)."""
         sub = self.node.create_subscription(msg_type, topic, callback, qos, callback_group=self.group, raw=raw)
-        self._subs.append(sub)
+        (self._passive if passive else self._subs).append(sub)
         self._dirty = True  # a running loop rebuilds its wait set on its next wake-up
         if self._thread is not None:
             self._wake.trigger()
@@ -118,9 +124,17 @@ class FastPath:
             profiler.dump_stats(os.path.join(profile_dir, f"{self.node.get_name()}-loop.prof"))
 
     def _loop(self) -> None:
+        with ExitStack() as held:
+            self._loop_holding(held)
+
+    def _loop_holding(self, held: ExitStack) -> None:
+        """The loop. The handles of the waited-on entities are entered once per wait-set build and held
+        until the next build (they must stay valid under the wait, see executor.py): entering them on every
+        wake-up cost more than the wait itself."""
         context = self.node.context
         wait_set = None
         subs: list = []
+        passive: list = []
         timeout_ns = IDLE_WAKE_NS
         next_clock_ns = 0
         while not self._stop and context.ok():
@@ -129,10 +143,16 @@ class FastPath:
                     wait_set = None
                 if wait_set is None or self._dirty:
                     self._dirty = False
+                    held.close()
+                    wait_set = None
                     self._subs = [s for s in self._subs if _valid(s)]
+                    self._passive = [s for s in self._passive if _valid(s)]
                     if self._clock_sub is not None and not _valid(self._clock_sub):
                         self._clock_sub = None
-                    subs = list(self._subs)
+                    subs, passive = list(self._subs), list(self._passive)
+                    for sub in subs:
+                        held.enter_context(sub.handle)
+                    held.enter_context(self._wake.handle)
                     wait_set = _rclpy.WaitSet(len(subs), 1, 0, 0, 0, 0, context.handle)
                 clock = self._clock_sub
                 if clock is not None:  # /clock is polled, not waited on (see the class docstring)
@@ -142,20 +162,19 @@ class FastPath:
                         next_clock_ns = now + self.clock_poll_ns
                     if self.clock_poll_ns:  # else: on every wake-up, which the loop's own topics cause
                         timeout_ns = min(timeout_ns, max(0, next_clock_ns - now))
-                with ExitStack() as held:  # handles stay valid under the wait (see executor.py)
-                    for sub in subs:
-                        held.enter_context(sub.handle)
-                    held.enter_context(self._wake.handle)
-                    wait_set.clear_entities()
-                    for sub in subs:
-                        wait_set.add_subscription(sub.handle)
-                    wait_set.add_guard_condition(self._wake.handle)
-                    wait_set.wait(timeout_ns)
-                    ready = wait_set.get_ready_entities("subscription")
-                    for sub in subs:
-                        if sub.handle.pointer in ready:
-                            while self._take(sub) and self.drain:
-                                pass
+                wait_set.clear_entities()
+                for sub in subs:
+                    wait_set.add_subscription(sub.handle)
+                wait_set.add_guard_condition(self._wake.handle)
+                wait_set.wait(timeout_ns)
+                for sub in passive:
+                    while self._take(sub):
+                        pass
+                ready = wait_set.get_ready_entities("subscription")
+                for sub in subs:
+                    if sub.handle.pointer in ready:
+                        while self._take(sub) and self.drain:
+                            pass
                 timeout_ns = IDLE_WAKE_NS
                 if self.on_idle is not None:
                     with self.lock:
@@ -172,7 +191,7 @@ class FastPath:
         """After :meth:`stop`: hand every message still queued on the loop's subscriptions to its callback
         (a recorder finishing its bag); returns how many there were."""
         taken = 0
-        for sub in [s for s in self._subs if _valid(s)]:
+        for sub in [s for s in self._passive + self._subs if _valid(s)]:
             while self._take(sub):
                 taken += 1
         return taken

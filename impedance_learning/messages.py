@@ -60,7 +60,7 @@ def _ordered(msg_names: list[str], values, names: list[str], field: str) -> np.n
         if missing:
             raise InputError(f"missing joints {missing}")
         out = np.array([values[index[n]] for n in names], dtype=float)
-    if not np.all(np.isfinite(out)):
+    if not np.isfinite(out).all():
         raise InputError(f"{field} is not finite")
     return out
 
@@ -151,7 +151,7 @@ def impedance_msg(O_p: np.ndarray, O_v: np.ndarray, O_f: np.ndarray) -> Float64M
 
 def impedance_from_msg(msg: Float64MultiArray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     data = np.asarray(msg.data, dtype=float)
-    if data.shape != (12,) or not np.all(np.isfinite(data)):
+    if data.shape != (12,) or not np.isfinite(data).all():
         raise InputError(f"impedance needs 12 finite values, got {data.shape[0]}")
     return data[0:4].reshape(2, 2), data[4:8].reshape(2, 2), data[8:12].reshape(2, 2)
 
@@ -177,7 +177,7 @@ def weights_from_msg(msg: Float64MultiArray) -> tuple[str, int, np.ndarray]:
     except ValueError as exc:
         raise InputError(f"bad weights version {version!r}") from exc
     data = np.asarray(msg.data, dtype=float)
-    if data.size != msg.layout.dim[0].size or not np.all(np.isfinite(data)):
+    if data.size != msg.layout.dim[0].size or not np.isfinite(data).all():
         raise InputError("weights are not finite or do not match the layout size")
     return network, v, data
 
@@ -250,7 +250,7 @@ def _samples_parse(dims, data: np.ndarray) -> tuple[int, list]:
     if len(dims) != 2 or not dims[0][0].startswith("steps@"):
         raise InputError("samples message needs layout 'steps@<first step>' x 'field'")
     n = int(dims[0][1])
-    if data.size != n * SAMPLE_SIZE or not np.all(np.isfinite(data)):
+    if data.size != n * SAMPLE_SIZE or not np.isfinite(data).all():
         raise InputError("samples are not finite or do not match the layout")
     try:
         batch = int(dims[0][0].split("@", 1)[1])
@@ -307,7 +307,7 @@ def weights_bundle_from_wire(data: bytes) -> tuple[int, dict]:
 
 
 def _bundle_parse(dims, data: np.ndarray) -> tuple[int, dict]:
-    if not np.all(np.isfinite(data)):
+    if not np.isfinite(data).all():
         raise InputError("weights are not finite")
     out, offset, version = {}, 0, None
     for label, n, _ in dims:
@@ -636,7 +636,24 @@ def simulator_markers(ns: int, sim, X_d: np.ndarray | None, X_v: np.ndarray | No
 def pose_xy(msg: PoseStamped) -> np.ndarray | None:
     """(x, y) of a PoseStamped, or None if not finite."""
     X = np.array([msg.pose.position.x, msg.pose.position.y])
-    return X if np.all(np.isfinite(X)) else None
+    return X if np.isfinite(X).all() else None
+
+
+def pose_xy_from_wire(data: bytes) -> np.ndarray | None:
+    """As :func:`pose_xy`, from PoseStamped CDR bytes; None if not finite or malformed."""
+    try:
+        r = _Reader(data)
+        r.stamp()
+        r.string()
+        x, y = r.doubles(7)[:2]
+    except InputError:
+        return None
+    return pose_xy_values(x, y)
+
+
+def pose_xy_values(x: float, y: float) -> np.ndarray | None:
+    X = np.array([x, y])
+    return X if np.isfinite(X).all() else None
 
 
 def clock_from_wire(data: bytes) -> int:

@@ -124,10 +124,11 @@ class SimNode(Node):
         # the cell for Foxglove's 3D panel: arm, environment, end-effector, X_d and virtual X_d (messages.py)
         self.marker_period = p["marker_period"]
         self.pub_markers = self.create_publisher(MarkerArray, "cell/markers", STATE_PUB_QOS)
-        self._refs: dict[str, np.ndarray | None] = {"reference": None, "virtual_reference": None}
+        # the controller's X_d and virtual X_d (100 Hz) are kept as CDR bytes and parsed for the markers only
+        self._refs: dict[str, bytes | None] = {"reference": None, "virtual_reference": None}
         for name in self._refs:
             self.create_subscription(PoseStamped, f"controller/{name}",
-                                     lambda m, n=name: self._refs.__setitem__(n, messages.pose_xy(m)), 1)
+                                     lambda m, n=name: self._refs.__setitem__(n, m), 1, raw=True)
         self.wire = messages.JointStateWire(self.names)  # /joint_states and /joint_commands as CDR bytes
         self.loop.create_subscription(JointState, "joint_commands", self.on_command, STATE_QOS, raw=True)
         self.create_service(Trigger, "~/start", self.on_start)
@@ -177,8 +178,9 @@ class SimNode(Node):
         self._last_publish_wall = time.monotonic()
 
     def publish_markers(self, ns: int) -> None:
-        self.pub_markers.publish(messages.simulator_markers(ns, self.sim, self._refs["reference"],
-                                                            self._refs["virtual_reference"]))
+        X_d, X_v = (None if b is None else messages.pose_xy_from_wire(b)
+                    for b in (self._refs["reference"], self._refs["virtual_reference"]))
+        self.pub_markers.publish(messages.simulator_markers(ns, self.sim, X_d, X_v))
 
     def on_command(self, data: bytes) -> None:
         try:

@@ -117,7 +117,7 @@ class ArmSimulator:
                 F_c = f0 + A @ (J @ qddot + dyn.kin.Jdot_qdot)
         qdot_new = self.qdot + self.dt * qddot
         q_new = self.q + self.dt * qdot_new
-        if not (np.all(np.isfinite(q_new)) and np.all(np.isfinite(qdot_new)) and np.all(np.isfinite(F_c))):
+        if not (np.isfinite(q_new).all() and np.isfinite(qdot_new).all() and np.isfinite(F_c).all()):
             raise SimulationError(f"step {self.steps}: the state would become non-finite (the loop diverged)")
         if self.crank is not None:
             self.crank.step(F_c, self.dt)

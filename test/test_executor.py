@@ -155,3 +155,45 @@ def test_fast_path_keeps_sim_time_of_a_use_sim_time_node(context):
             time.sleep(0.002)
         assert wait_until(lambda: node.get_clock().now().nanoseconds == 49_000_000), node.get_clock().now()
         assert node._time_source._clock_sub.callback_group is loop.group
+
+
+def test_a_passive_subscription_is_taken_first_when_another_wakes_the_loop(context):
+    """passive=True: the wake-up caused by a waited-on topic hands over the passive message first (the
+    wrench before its joint state, in the controller)."""
+    node = rclpy.create_node("fast_passive", context=context)
+    loop = FastPath(node)
+    order = []
+    loop.create_subscription(JointState, "fast_passive/side", lambda m: order.append("side"), STATE_QOS,
+                             passive=True)
+    loop.create_subscription(JointState, "fast_passive/main", lambda m: order.append("main"), STATE_QOS)
+    side = node.create_publisher(JointState, "fast_passive/side", STATE_QOS)
+    main = node.create_publisher(JointState, "fast_passive/main", STATE_QOS)
+    with spinning(context, node, loop=loop):
+        assert wait_until(lambda: side.get_subscription_count() == 1 and main.get_subscription_count() == 1)
+        time.sleep(0.1)  # the loop's first wake-ups (start, wait-set build) are over
+        side.publish(JointState())
+        main.publish(JointState())
+        assert wait_until(lambda: "main" in order), order
+        assert order == ["side", "main"]
+
+
+def test_a_passive_message_waits_for_a_wake_up(context):
+    """A passive subscription is not in the wait set: with a long idle timeout its message stays queued
+    until something else wakes the loop."""
+    node = rclpy.create_node("fast_passive_idle", context=context)
+    loop = FastPath(node)
+    loop.on_idle = lambda now_ns: 5_000_000_000  # wait up to 5 s between wake-ups
+    got = []
+    loop.create_subscription(JointState, "fast_passive_idle/side", got.append, STATE_QOS, passive=True)
+    loop.create_subscription(JointState, "fast_passive_idle/main", got.append, STATE_QOS)
+    side = node.create_publisher(JointState, "fast_passive_idle/side", STATE_QOS)
+    main = node.create_publisher(JointState, "fast_passive_idle/main", STATE_QOS)
+    with spinning(context, node, loop=loop):
+        assert wait_until(lambda: side.get_subscription_count() == 1 and main.get_subscription_count() == 1)
+        main.publish(JointState())  # a wake-up, after which the loop waits 5 s
+        assert wait_until(lambda: len(got) == 1)
+        side.publish(JointState())
+        time.sleep(0.5)
+        assert len(got) == 1, "a passive message woke the loop"
+        main.publish(JointState())
+        assert wait_until(lambda: len(got) == 3)

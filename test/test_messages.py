@@ -175,3 +175,15 @@ def test_wrench_and_clock_wire_match_rclpy():
 def test_wrench_wire_rejects_nan():
     with pytest.raises(InputError, match="not finite"):
         m.wrench_from_wire(m.wrench_wire(STAMP, np.array([np.nan, 0.0])))
+
+
+def test_pose_xy_from_wire_reads_rclpy_bytes_and_refuses_junk():
+    """The simulator's X_d / virtual X_d come as CDR bytes: (x, y) exactly; None for NaN, junk or a cut."""
+    from geometry_msgs.msg import PoseStamped
+
+    data = serialize_message(m.pose_msg(STAMP, np.array([0.125, -0.5]), yaw=0.3))
+    assert np.array_equal(m.pose_xy_from_wire(data), [0.125, -0.5])
+    assert m.pose_xy_from_wire(serialize_message(m.pose_msg(STAMP, np.array([np.nan, 0.0])))) is None
+    assert m.pose_xy_from_wire(data[:30]) is None
+    assert m.pose_xy_from_wire(b"junk") is None
+    assert deserialize_message(data, PoseStamped).pose.position.x == 0.125

@@ -56,6 +56,16 @@ def placement(nodes: list[str], mode: str = "auto") -> dict[str, tuple[int, ...]
 STATUS_PERIOD_S = 10.0  # a progress line at least this often [s wall]
 
 
+def _cpu_time_s(pid: int | None) -> float | None:
+    """User plus system CPU time of a running process, all its threads [s]; None once it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError, TypeError):
+        return None
+
+
 def _peak_rss_mib(pid: int) -> float | None:
     """Peak resident set size (VmHWM) of a running process [MiB]; None once it is gone."""
     try:
@@ -155,6 +165,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     phases: list[str] = []  # /controller/phase as announced
     crank: dict = {}  # env_id's last crank estimate
     peak_rss: dict[str, float] = {}
+    stepping_cpu: dict[str, float] = {}  # CPU time of each node while sim time ran [s]
     planned = {ph.kind: ph.trials for ph in sc.phases}
     planned.update({"crank_estimation": ph.estimation_trials for ph in sc.phases if ph.kind == "crank"})
     finished = threading.Event()
@@ -225,6 +236,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
             if not client.wait_for_service(timeout_sec=20.0):
                 raise GraphError("sim: ~/start service not available")
             client.call_async(Trigger.Request())
+        cpu0 = {name: _cpu_time_s(sup.pid(name)) for name in nodes}
         stepping0 = time.perf_counter()
         progress(f"{format_header()}   k/N    rtf")
         end = time.monotonic() + timeout
@@ -252,6 +264,10 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
                 raise GraphError("timed out")
             finished.wait(0.2)
         stepping_wall = time.perf_counter() - stepping0
+        for name in nodes:
+            now = _cpu_time_s(sup.pid(name))
+            if now is not None and cpu0.get(name) is not None:
+                stepping_cpu[name] = now - cpu0[name]
     except GraphError as exc:
         failure = exc
     except KeyboardInterrupt:
@@ -281,7 +297,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
             "real_time_factor": sim_time / stepping_wall if stepping_wall else None,
             "schedule": dict(sc.values["schedule"]),
             "cpus": {n: (list(c) if c else None) for n, c in cpus.items()},
-            "peak_rss_mib": peak_rss, "trial_wall_time_s": trial_walls, "mode": "graph" if mode == "lockstep" else "graph-realtime",
+            "peak_rss_mib": peak_rss, "stepping_cpu_time_s": stepping_cpu, "trial_wall_time_s": trial_walls, "mode": "graph" if mode == "lockstep" else "graph-realtime",
             "diagnostics": diagnostics, "phases": phases, "crank_estimate": crank or None, "trials": trials}
     if failure is not None:
         failure.summary = summary

@@ -29,7 +29,7 @@ def passive_gain(O: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, str]:
     has a negative eigenvalue lambda_min (a stiffness or damping that could inject energy, x^T O x < 0 for
     some x) is shifted by -lambda_min I, the smallest change that makes x^T O x >= 0 for every x.
     Returns (the matrix to render, "" / "fallback" / "shifted")."""
-    if not np.all(np.isfinite(O)):
+    if not np.isfinite(O).all():
         return fallback, "fallback"
     a, b, d = O[0, 0], 0.5 * (O[0, 1] + O[1, 0]), O[1, 1]
     lam_min = 0.5 * (a + d) - np.hypot(0.5 * (a - d), b)  # smallest eigenvalue of the symmetric part

@@ -131,7 +131,7 @@ class MLP:
         flat = np.asarray(flat, dtype=float)
         if flat.shape != (self.n_params,):
             raise InputError(f"expected {self.n_params} parameters, got shape {flat.shape}")
-        if not np.all(np.isfinite(flat)):
+        if not np.isfinite(flat).all():
             raise InputError("parameters must be finite")
         self.params[:] = flat
         self._last_x = None  # cached activations belong to the old parameters
