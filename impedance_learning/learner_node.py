@@ -22,7 +22,7 @@ from geometry_msgs.msg import PointStamped, WrenchStamped
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from impedance_learning import messages
+from impedance_learning import messages, sim_time
 from impedance_learning.cell import scenario as scenarios
 from impedance_learning.cell.experiment import Cell
 from impedance_learning.qos import LATCHED_QOS, STREAM_QOS
@@ -45,6 +45,9 @@ PARAMS = [
     Param("publish_period", 10, "env_id: publish F_c-hat of every this many steps in contact", range=(1, 10000)),
     Param("checkpoint_dir", "checkpoints", "directory of ~/save_checkpoint and ~/load_checkpoint "
           "(<dir>/<node>_<network>.npz)"),
+    Param("sim_time_from_samples", False, "with use_sim_time: the node's sim time is the step of the last "
+          "sample received times dt (as env_id stamps its estimates), and the node does not subscribe to /clock "
+          "(one reader fewer on a topic of every step; impedance_cell run sets it)", read_only=True),
 ] + SCHEDULE_PARAMS
 
 
@@ -55,6 +58,9 @@ class LearningNode(Node):
         super().__init__(role)
         self.role = role
         p = declare_all(self, PARAMS)
+        self.clock_from_samples = bool(p["sim_time_from_samples"]) and sim_time.uses_sim_time(self)
+        if self.clock_from_samples:
+            sim_time.drop_clock_subscription(self)
         sc = scenarios.load(p["scenario"], None if p["seed"] < 0 else p["seed"])
         apply_schedule(sc.values, p)
         cell = Cell(sc, share=True)  # only its trained networks and learners are used here
@@ -153,6 +159,8 @@ class LearningNode(Node):
         if first > self.next_step:
             self.get_logger().error(f"samples from step {first} arrived, expected {self.next_step}: a gap")
         self.next_step = first + len(samples)
+        if self.clock_from_samples and samples:
+            sim_time.set_sim_time(self, (self.next_step - 1) * self.dt_ns)
         E_e = None
         for i, (s, learn) in enumerate(samples):
             k = first + i  # the step of this sample

@@ -18,13 +18,14 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from impedance_learning import messages
+from impedance_learning import messages, sim_time
 from impedance_learning.bag import INFINITE, BagError, BagWriter
 from impedance_learning.core.errors import ConfigError, InputError
 from impedance_learning.diagnostics import Diagnostics
 from impedance_learning.fastpath import FastPath
 from impedance_learning.params import Param, declare_all, run_node
 
+CLOCK_SET_NS = 10_000_000  # the node clock follows the recorded /clock in steps of this much sim time
 DEPTH = 1000  # the recorder's queue per topic: it falls behind rather than lose a message
 SCAN_PERIOD_S = 0.1  # wall-clock period of the topic discovery
 
@@ -71,8 +72,10 @@ class RecorderNode(Node):
         except (BagError, OSError) as exc:
             raise ConfigError("output", str(exc)) from exc
         self.now_ns = 0  # sim time of the last /clock recorded
-        # rclpy's own /clock subscription (use_sim_time) is polled every 10 ms; the recorder's raw one, like
-        # every other topic it records, is served at once
+        # with use_sim_time the node clock follows the /clock the recorder records (every CLOCK_SET_NS of
+        # sim time), not a second /clock subscription of rclpy's own (sim_time.py)
+        self.clock_from_record = sim_time.uses_sim_time(self) and sim_time.drop_clock_subscription(self)
+        self._clock_set_ns = -CLOCK_SET_NS
         self.loop = FastPath(self, clock_poll_s=0.01)
         self.recorded: dict[str, int] = {}
         self.skipped: dict[str, str] = {}
@@ -129,6 +132,10 @@ class RecorderNode(Node):
                     self.now_ns = messages.clock_from_wire(data)
                 except InputError:
                     self.counters["rejected_clock"] += 1
+                else:
+                    if self.clock_from_record and abs(self.now_ns - self._clock_set_ns) >= CLOCK_SET_NS:
+                        sim_time.set_sim_time(self, self.now_ns)
+                        self._clock_set_ns = self.now_ns
             self.bag.write(topic, data, self.now_ns)
             self.recorded[topic] += 1
             self.counters["messages"] += 1

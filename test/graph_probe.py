@@ -35,6 +35,9 @@ class Probe:
         return predicate()
 
     def close(self):
-        self.executor.shutdown(timeout_sec=1.0)
+        # the spin thread must have left rclpy before the node goes: a node destroyed under its wait is
+        # finalised by that thread, holding the GIL, which deadlocked with a Fast DDS listener once
+        self.executor.shutdown(timeout_sec=5.0)
+        self._thread.join(timeout=10.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)

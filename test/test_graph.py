@@ -75,6 +75,11 @@ def test_topics_have_their_types_and_ends(idle_graph):
     assert n.count_publishers("/joint_states") == 1 and n.count_publishers("/joint_commands") == 1
     assert n.count_subscribers("/controller/samples") == 1 and n.count_subscribers("/controller/env_samples") == 1
     assert n.count_subscribers("/learner/weights") == 1 and n.count_subscribers("/env_id/weights") == 1
+    # /clock (every step) has one reader: the learners take sim time from their samples (sim_time.py)
+    def clock_readers():
+        return [i.node_name for i in n.get_subscriptions_info_by_topic("/clock")]
+
+    assert probe.wait_for(lambda: clock_readers() == ["controller"], timeout=30), clock_readers()
 
 
 def test_services_are_listed_with_types(idle_graph):
@@ -109,6 +114,7 @@ def test_next_phase_is_refused_before_the_scenario_starts(idle_graph):
     ("controller", "schedule_batch", "integer_value", 10),
     ("env_id", "env_delay", "integer_value", 2),
     ("controller", "use_sim_time", "bool_value", True),
+    ("learner", "sim_time_from_samples", "bool_value", True),
     ("learner", "scenario", "string_value", None),
 ])
 def test_parameters_through_parameter_services(idle_graph, node, name, field, value):

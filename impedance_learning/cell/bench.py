@@ -78,6 +78,8 @@ def graph_rate(scenario_name: str = "bench", runs: int = 1, mode: str = "lockste
         rtf = [(t["phase"], (t["t_end"] - t["t_start"]) / w) for t, w in zip(trials, summary["trial_wall_time_s"])]
         out.append({"trial_rtf": rtf, "real_time_factor": summary["real_time_factor"],
                     "peak_rss_mib": summary["peak_rss_mib"], "cpus": summary["cpus"], "trials": trials,
+                    "cpu_us_per_step": {n: 1e6 * c / max(1, round(summary["sim_time_s"] / sc.values["dt"]))
+                                        for n, c in summary.get("stepping_cpu_time_s", {}).items()},
                     "sim": summary["diagnostics"].get("sim: physics", {}).get("values", {}),
                     "controller": summary["diagnostics"].get("controller: impedance law", {}).get("values", {})})
     return out
@@ -111,8 +113,10 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
                 factors[record].append(g["real_time_factor"])
                 trials = ", ".join(f"{ph} {r:.2f}x" for ph, r in g["trial_rtf"])
                 rss = ", ".join(f"{n} {v:.0f}" for n, v in g["peak_rss_mib"].items())
+                cpu = ", ".join(f"{n} {v:.0f}" for n, v in g["cpu_us_per_step"].items())
                 print(f"graph run {i + 1} (lockstep, {'with' if record else 'without'} the recorder, CPUs "
                       f"{g['cpus']}): {g['real_time_factor']:.2f}x real time overall; per trial: {trials}; "
+                      f"CPU per step [us]: {cpu}; "
                       f"peak RSS [MiB]: {rss} (total {sum(g['peak_rss_mib'].values()):.0f})")
         cost = 1.0 - sum(factors[True]) / sum(factors[False])
         print(f"recording costs {100 * cost:.0f} % of the real-time factor (mean "

@@ -128,6 +128,8 @@ def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep", bag: Pat
         for name, key in (("schedule_batch", "batch"), ("schedule_delay", "delay"), ("env_batch", "env_batch"),
                           ("env_delay", "env_delay")):
             args += ["-p", f"{name}:={int(sched[key])}"]
+        if exe in ("learner_node", "env_id_node"):  # no /clock reader beside the step loop (README, "Speed")
+            args += ["-p", "sim_time_from_samples:=true"]
         if exe == "controller_node":  # real time: the loop never waits for weights
             args += ["-p", f"wait_for_weights:={'true' if mode == 'lockstep' else 'false'}"]
     return args

@@ -10,6 +10,8 @@ when M-hat = M.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .errors import SingularityError
@@ -29,10 +31,11 @@ def passive_gain(O: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, str]:
     has a negative eigenvalue lambda_min (a stiffness or damping that could inject energy, x^T O x < 0 for
     some x) is shifted by -lambda_min I, the smallest change that makes x^T O x >= 0 for every x.
     Returns (the matrix to render, "" / "fallback" / "shifted")."""
-    if not np.isfinite(O).all():
+    a, b1, b2, d = O.ravel().tolist()  # Python floats: the same IEEE arithmetic, a fifth of the time
+    if not (math.isfinite(a) and math.isfinite(b1) and math.isfinite(b2) and math.isfinite(d)):
         return fallback, "fallback"
-    a, b, d = O[0, 0], 0.5 * (O[0, 1] + O[1, 0]), O[1, 1]
-    lam_min = 0.5 * (a + d) - np.hypot(0.5 * (a - d), b)  # smallest eigenvalue of the symmetric part
+    b = 0.5 * (b1 + b2)
+    lam_min = 0.5 * (a + d) - float(np.hypot(0.5 * (a - d), b))  # smallest eigenvalue of the symmetric part
     if lam_min < 0.0:
         return O - lam_min * np.eye(2), "shifted"
     return O, ""
