@@ -41,3 +41,18 @@ class Probe:
         self._thread.join(timeout=10.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+def max_difference(a, b) -> float:
+    """The largest difference between two run summaries' numbers (nested dicts and lists of the same
+    shape; strings, booleans and None must be equal)."""
+    if isinstance(a, dict):
+        assert set(a) == set(b)
+        return max([max_difference(a[k], b[k]) for k in a] or [0.0])
+    if isinstance(a, list):
+        assert len(a) == len(b)
+        return max([max_difference(x, y) for x, y in zip(a, b)] or [0.0])
+    if isinstance(a, bool) or a is None or isinstance(a, str):
+        assert a == b
+        return 0.0
+    return abs(float(a) - float(b))

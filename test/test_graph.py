@@ -11,7 +11,7 @@ import pytest
 from rcl_interfaces.srv import GetParameters, ListParameters
 from std_srvs.srv import Trigger
 
-from graph_probe import Probe
+from graph_probe import Probe, max_difference
 from impedance_learning.cell import scenario as sc
 from impedance_learning.cell.experiment import run_scenario
 from impedance_learning.cell.graph import CELL_TOPICS, NODES, RECORDER, executable, node_args
@@ -276,19 +276,6 @@ def run_graph_cli(out: Path, *extra):
                            "--out", str(out), *extra], capture_output=True, text=True, timeout=900, env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return dict(json.loads((out / "run.json").read_text()), out_dir=str(out))
-
-
-def max_difference(a, b) -> float:
-    if isinstance(a, dict):
-        assert set(a) == set(b)
-        return max([max_difference(a[k], b[k]) for k in a] or [0.0])
-    if isinstance(a, list):
-        assert len(a) == len(b)
-        return max([max_difference(x, y) for x, y in zip(a, b)] or [0.0])
-    if isinstance(a, bool) or a is None or isinstance(a, str):
-        assert a == b
-        return 0.0
-    return abs(float(a) - float(b))
 
 
 @pytest.fixture(scope="module")
