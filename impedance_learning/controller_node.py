@@ -405,6 +405,9 @@ class ControllerNode(Node):
     def finish(self) -> None:
         self.done = True
         self.phase = "done"
+        # the final counts before "done": run.json keeps the last status the orchestrator got, and the
+        # 1 Hz timer's last one may be up to a second (more than a short run) old
+        self.diagnostics.publish()
         self.pub_phase.publish(String(data="done"))
         self.pub_trials.publish(String(data=json.dumps({"done": True})))
         self.get_logger().info(f"scenario done: {self.counters['steps']} steps, waited for weights "

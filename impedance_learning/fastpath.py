@@ -82,9 +82,9 @@ class FastPath:
         """A subscription of this loop; with ``raw`` the callback gets the CDR bytes (messages.py parses).
 
         A ``passive`` subscription is not waited on: whatever it holds is taken at every wake-up, before
-        the subscriptions that caused it. The controller reads ``/ft_sensor/wrench`` so: the simulator
-        publishes it just before ``/joint_states``, so one wake-up per step serves both (a wake-up costs
-        tens of microseconds of Python here)."""
+        the subscriptions that caused it. The controller reads ``/ft_sensor/wrench`` this way: the
+        simulator publishes it just before ``/joint_states``, and one wake-up per step serves both (a
+        wake-up costs tens of microseconds of Python here)."""
         sub = self.node.create_subscription(msg_type, topic, callback, qos, callback_group=self.group, raw=raw)
         (self._passive if passive else self._subs).append(sub)
         self._dirty = True  # a running loop rebuilds its wait set on its next wake-up
