@@ -633,14 +633,8 @@ def simulator_markers(ns: int, sim, X_d: np.ndarray | None, X_v: np.ndarray | No
                         (sim.surface_cfg.y_surface, sim.surface_cfg.x_switch), crank, X_d, X_v)
 
 
-def pose_xy(msg: PoseStamped) -> np.ndarray | None:
-    """(x, y) of a PoseStamped, or None if not finite."""
-    X = np.array([msg.pose.position.x, msg.pose.position.y])
-    return X if np.isfinite(X).all() else None
-
-
 def pose_xy_from_wire(data: bytes) -> np.ndarray | None:
-    """As :func:`pose_xy`, from PoseStamped CDR bytes; None if not finite or malformed."""
+    """(x, y) of PoseStamped CDR bytes; None if not finite or malformed (the simulator's X_d markers)."""
     try:
         r = _Reader(data)
         r.stamp()
@@ -648,10 +642,6 @@ def pose_xy_from_wire(data: bytes) -> np.ndarray | None:
         x, y = r.doubles(7)[:2]
     except InputError:
         return None
-    return pose_xy_values(x, y)
-
-
-def pose_xy_values(x: float, y: float) -> np.ndarray | None:
     X = np.array([x, y])
     return X if np.isfinite(X).all() else None
 
