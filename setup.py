@@ -50,7 +50,7 @@ def _data_files():
     entries = [
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         (share, ['package.xml']),
-        (share + '/config', sorted(glob('config/*.yaml') + glob('config/*.urdf'))),
+        (share + '/config', sorted(glob('config/*.yaml') + glob('config/*.urdf') + glob('config/*.xml'))),
         (share + '/config/scenarios', sorted(glob('config/scenarios/*.yaml'))),
     ]
     # An entry with no files would only make an empty directory.

@@ -88,9 +88,9 @@ def run_node(factory, name: str, args=None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    from impedance_learning.dds import prefer_synchronous_publication
+    from impedance_learning.dds import prefer_cell_dds_settings
 
-    prefer_synchronous_publication()  # before rclpy.init, which reads it (dds.py)
+    prefer_cell_dds_settings()  # before rclpy.init, which reads them (dds.py)
     try:
         rclpy.init(args=args)
     except Exception as exc:  # RCLError: a bad --ros-args (a missing or malformed --params-file, a bad -p)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from impedance_learning.cell.scenario import config_dir
 from impedance_learning.cell.supervisor import (
     ProcessSpec, Supervisor, describe_exit, pick_domain_id, release_domain, ros_env)
 
@@ -260,15 +261,17 @@ def test_ros_env_sets_domain_and_localhost_discovery():
     base = {"PATH": "/bin", "ROS_DOMAIN_ID": "7"}
     env = ros_env(42, base=base)
     assert env == {"PATH": "/bin", "ROS_DOMAIN_ID": "42", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-                   "RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"}
+                   "RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS",
+                   "FASTRTPS_DEFAULT_PROFILES_FILE": str(config_dir() / "fastdds_profiles.xml")}
     assert base == {"PATH": "/bin", "ROS_DOMAIN_ID": "7"}
 
 
 def test_ros_env_keeps_an_explicit_discovery_range():
-    """ros_env keeps a discovery range and a publication mode the base already sets, and a domain id when
+    """ros_env keeps a discovery range, a publication mode and a profiles file the base already sets, and a domain id when
     given None."""
     env = ros_env(None, base={"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7",
-                              "RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"})
+                              "RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS",
+                              "FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"})
     assert env == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_DOMAIN_ID": "7",
-                   "RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS"}
+                   "RMW_FASTRTPS_PUBLICATION_MODE": "ASYNCHRONOUS", "FASTRTPS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"}
     assert "ROS_AUTOMATIC_DISCOVERY_RANGE" not in ros_env(3, localhost=False, base={})

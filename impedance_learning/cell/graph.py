@@ -160,7 +160,8 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
         domain, lock = pick_domain_id()
     env = ros_env(int(domain))
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
-                                           "RMW_FASTRTPS_PUBLICATION_MODE") if k in env})
+                                           "RMW_FASTRTPS_PUBLICATION_MODE", "FASTRTPS_DEFAULT_PROFILES_FILE")
+                       if k in env})
     trials: list[dict] = []
     trial_walls: list[float] = []
     diagnostics: dict[str, dict] = {}  # the last status of each node

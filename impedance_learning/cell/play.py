@@ -117,9 +117,9 @@ def play(bag: Path, rate: float = 1.0, loop: bool = False, topics: list[str] | N
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     from impedance_learning import messages as conv
-    from impedance_learning.dds import prefer_synchronous_publication
+    from impedance_learning.dds import prefer_cell_dds_settings
 
-    prefer_synchronous_publication()
+    prefer_cell_dds_settings()
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node("impedance_cell_play", context=ctx)

@@ -319,12 +319,13 @@ def ros_env(domain_id: int | None, localhost: bool = True, base: Mapping[str, st
 
     Sets ``ROS_DOMAIN_ID`` if ``domain_id`` is given, and ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``
     (discovery on this machine only) if ``localhost`` is true and ``base`` does not set it already, and the
-    synchronous Fast DDS publication mode unless ``base`` sets one (impedance_learning/dds.py).
+    cell's Fast DDS settings (synchronous publication, config/fastdds_profiles.xml) unless ``base`` sets
+    its own (impedance_learning/dds.py).
     """
-    from impedance_learning.dds import prefer_synchronous_publication
+    from impedance_learning.dds import prefer_cell_dds_settings
 
     env = dict(os.environ if base is None else base)
-    prefer_synchronous_publication(env)
+    prefer_cell_dds_settings(env)
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
     if localhost and "ROS_AUTOMATIC_DISCOVERY_RANGE" not in env:
