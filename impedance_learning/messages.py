@@ -628,9 +628,103 @@ def cell_markers(ns: int, joints: np.ndarray, environment: str, surface: tuple[f
 
 def simulator_markers(ns: int, sim, X_d: np.ndarray | None, X_v: np.ndarray | None):
     """:func:`cell_markers` of a simulator (sim_node.physics.ArmSimulator) in its current state."""
+    joints, kind, surface, crank = _simulator_marker_inputs(sim)
+    return cell_markers(ns, joints, kind, surface, crank, X_d, X_v)
+
+
+def _simulator_marker_inputs(sim):
+    """(joint positions, environment, surface, crank) of a simulator, as :func:`cell_markers` takes them."""
     crank = None if sim.crank is None else (sim.crank.center, sim.crank.cfg.radius, sim.crank.handle()[0])
-    return cell_markers(ns, sim.arm.joint_positions(sim.q), sim.kind.value,
-                        (sim.surface_cfg.y_surface, sim.surface_cfg.x_switch), crank, X_d, X_v)
+    return (sim.arm.joint_positions(sim.q), sim.kind.value, (sim.surface_cfg.y_surface, sim.surface_cfg.x_switch),
+            crank)
+
+
+class MarkerWire:
+    """/cell/markers of a simulator as CDR bytes that decode to :func:`simulator_markers`' message, without
+    building and serialising rosidl objects each time (360 us + 270 us measured, every 100 steps in the
+    simulator's loop: in real time that step missed its deadline).
+
+    For each layout (environment, surface, crank centre and radius, number of joints, which of X_d, X_v
+    are present) the message is built once with sentinel values in place of the stamp and of every
+    position that varies (joint positions, X_d, X_v, the crank's handle) and serialised; where each
+    sentinel's bytes landed is where that value goes in later messages. The layout is checked once, on its
+    first message: the filled template must decode to what the serialised rosidl message decodes to (the
+    colours are float32); a layout that does not keeps serialising. The bytes themselves are not compared:
+    the padding bytes of rclpy's CDR are not initialised, so two serialisations of one message can differ
+    in them.
+    """
+
+    _SEC, _NANOSEC = 0x6B3D2F19, 0x3A2C1E0F  # a stamp no run reaches (1.8e9 s)
+
+    def __init__(self):
+        self._layouts: dict = {}  # key -> (template bytes, stamp offsets, [(offsets, index in values)]) or None
+
+    @staticmethod
+    def _sentinel(k: int) -> float:
+        """The k-th sentinel position: finite, huge (~1e300), a bit pattern no real position has."""
+        return struct.unpack("<d", struct.pack("<Q", 0x7E5A3C1D00000000 | (k << 12) | 0x2B7))[0]
+
+    def simulator(self, ns: int, sim, X_d: np.ndarray | None, X_v: np.ndarray | None) -> bytes:
+        """The CDR bytes of ``simulator_markers(ns, sim, X_d, X_v)``."""
+        from rclpy.serialization import deserialize_message, serialize_message
+        from visualization_msgs.msg import MarkerArray
+
+        joints, kind, surface, crank = _simulator_marker_inputs(sim)
+        key = (kind, surface, None if crank is None else (tuple(crank[0]), float(crank[1])), len(joints),
+               X_d is None, X_v is None)
+        values = [float(v) for v in np.asarray(joints, dtype=float).ravel()]
+        for X in (X_d, X_v, None if crank is None else crank[2]):
+            if X is not None:
+                values += [float(X[0]), float(X[1])]
+        if key not in self._layouts:
+            data = serialize_message(cell_markers(ns, joints, kind, surface, crank, X_d, X_v))
+            layout = self._layout(joints, kind, surface, crank, X_d, X_v)
+            ok = layout is not None and (deserialize_message(self._fill(layout, ns, values), MarkerArray)
+                                         == deserialize_message(data, MarkerArray))
+            self._layouts[key] = layout if ok else None
+            return data
+        layout = self._layouts[key]
+        if layout is None:
+            return serialize_message(cell_markers(ns, joints, kind, surface, crank, X_d, X_v))
+        return self._fill(layout, ns, values)
+
+    def _layout(self, joints, kind, surface, crank, X_d, X_v):
+        """(template, stamp offsets, value offsets) of a layout, or None if a sentinel is not found."""
+        from rclpy.serialization import serialize_message
+
+        k = iter(range(1000))
+        s_joints = np.array([[self._sentinel(next(k)), self._sentinel(next(k))] for _ in range(len(joints))])
+        s_xy = [None if X is None else np.array([self._sentinel(next(k)), self._sentinel(next(k))])
+                for X in (X_d, X_v, None if crank is None else crank[2])]
+        s_crank = None if crank is None else (crank[0], crank[1], s_xy[2])
+        ns = self._SEC * 1_000_000_000 + self._NANOSEC
+        template = serialize_message(cell_markers(ns, s_joints, kind, surface, s_crank, s_xy[0], s_xy[1]))
+        sentinels = [float(v) for v in s_joints.ravel()] + [float(v) for xy in s_xy if xy is not None for v in xy]
+
+        def find(pattern: bytes) -> list[int]:
+            found, at = [], template.find(pattern)
+            while at >= 0:
+                found.append(at)
+                at = template.find(pattern, at + 1)
+            return found
+
+        stamps = find(struct.pack("<iI", self._SEC, self._NANOSEC))
+        offsets = [find(struct.pack("<d", v)) for v in sentinels]
+        if not stamps or not all(offsets):
+            return None
+        return template, stamps, offsets
+
+    @staticmethod
+    def _fill(layout, ns: int, values: list[float]) -> bytes:
+        template, stamps, offsets = layout
+        buf = bytearray(template)
+        sec, nanosec = divmod(int(ns), 1_000_000_000)
+        for at in stamps:
+            struct.pack_into("<iI", buf, at, sec, nanosec)
+        for where, v in zip(offsets, values):
+            for at in where:
+                struct.pack_into("<d", buf, at, v)
+        return bytes(buf)
 
 
 def pose_xy_from_wire(data: bytes) -> np.ndarray | None:

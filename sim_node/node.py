@@ -130,6 +130,7 @@ class SimNode(Node):
             self.create_subscription(PoseStamped, f"controller/{name}",
                                      lambda m, n=name: self._refs.__setitem__(n, m), 1, raw=True)
         self.wire = messages.JointStateWire(self.names)  # /joint_states and /joint_commands as CDR bytes
+        self.marker_wire = messages.MarkerWire()  # /cell/markers from a template (messages.py)
         self.loop.create_subscription(JointState, "joint_commands", self.on_command, STATE_QOS, raw=True)
         self.create_service(Trigger, "~/start", self.on_start)
         self.create_service(Trigger, "~/reset", self.on_reset)
@@ -180,7 +181,7 @@ class SimNode(Node):
     def publish_markers(self, ns: int) -> None:
         X_d, X_v = (None if b is None else messages.pose_xy_from_wire(b)
                     for b in (self._refs["reference"], self._refs["virtual_reference"]))
-        self.pub_markers.publish(messages.simulator_markers(ns, self.sim, X_d, X_v))
+        self.pub_markers.publish(self.marker_wire.simulator(ns, self.sim, X_d, X_v))
 
     def on_command(self, data: bytes) -> None:
         try:

@@ -187,3 +187,44 @@ def test_pose_xy_from_wire_reads_rclpy_bytes_and_refuses_junk():
     assert m.pose_xy_from_wire(data[:30]) is None
     assert m.pose_xy_from_wire(b"junk") is None
     assert deserialize_message(data, PoseStamped).pose.position.x == 0.125
+
+
+def _marker_sim(kind: str):
+    """A simulator in environment ``kind``."""
+    from impedance_learning.cell.scenario import config_dir
+    from impedance_learning.core.arm_model import ArmModel
+    from sim_node.physics import ArmSimulator
+
+    sim = ArmSimulator(ArmModel(config_dir() / "arm.urdf"), np.array([1.2, 0.6, 0.6, 0.6]), 1e-3)
+    sim.set_environment(kind)
+    return sim
+
+
+@pytest.mark.parametrize("kind", ["free", "surface", "crank"])
+def test_marker_wire_decodes_to_the_simulator_markers(kind):
+    """MarkerWire's bytes decode to what serialising simulator_markers(...) decodes to (every field equal)
+    for the first message of a layout and for later ones with other states, stamps and references, with
+    and without X_d / X_v."""
+    from visualization_msgs.msg import MarkerArray
+
+    sim = _marker_sim(kind)
+    wire = m.MarkerWire()
+    rng = np.random.default_rng(3)
+    for i in range(6):
+        sim.q = np.array([1.2, 0.6, 0.6, 0.6]) + 0.3 * rng.standard_normal(4)
+        X_d = None if i == 3 else rng.uniform(-0.3, 0.3, 2)
+        X_v = None if i in (3, 4) else rng.uniform(-0.3, 0.3, 2)
+        ns = int(rng.integers(0, 10**12))
+        got = deserialize_message(wire.simulator(ns, sim, X_d, X_v), MarkerArray)
+        assert got == deserialize_message(serialize_message(m.simulator_markers(ns, sim, X_d, X_v)), MarkerArray)
+
+
+def test_marker_wire_uses_its_template_after_the_first_message():
+    """After a layout's first message the template is kept (not the serialising fallback), one per layout."""
+    sim = _marker_sim("crank")
+    wire = m.MarkerWire()
+    for ns in (1, 2, 3):
+        wire.simulator(ns, sim, np.zeros(2), None)
+    assert len(wire._layouts) == 1 and all(v is not None for v in wire._layouts.values())
+    wire.simulator(4, sim, np.zeros(2), np.zeros(2))
+    assert len(wire._layouts) == 2 and all(v is not None for v in wire._layouts.values())

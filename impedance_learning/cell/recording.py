@@ -59,6 +59,7 @@ class InProcessRecorder:
             self.bag.add_topic(name, type_name, qos)
         self.bag.write("/robot_description", serialize_message(String(data=urdf)), 0)
         self.wire = messages.JointStateWire(joint_names)
+        self.marker_wire = messages.MarkerWire()
         self.dt_ns = int(round(dt * 1e9))
         self._ns = 0
         self._refs = (None, None)  # X_d and the virtual X_d of the last command, for the markers
@@ -73,7 +74,7 @@ class InProcessRecorder:
             X, _ = sim.end_point()
             self.bag.write("/ee_pose", serialize_message(messages.pose_msg(ns, X, float(sim.q.sum()))), ns)
         if k % MARKER_PERIOD == 0:
-            self.bag.write("/cell/markers", serialize_message(messages.simulator_markers(ns, sim, *self._refs)), ns)
+            self.bag.write("/cell/markers", self.marker_wire.simulator(ns, sim, *self._refs), ns)
 
     def command(self, k: int, tau, sample) -> None:
         """The controller node's answer to state k."""
