@@ -345,9 +345,9 @@ class ControllerNode(Node):
                                            and self._env_expected[-1] == env_batch):
             self.send_samples("env_id", k)
         if k % self.publish_period == 0:
-            self.pub_ref.publish(messages.pose_msg(ns, s.Xd))
-            self.pub_vref.publish(messages.pose_msg(ns, s.Xv))
-            self.pub_imp.publish(messages.impedance_msg(s.O_p, s.O_v, s.O_f))
+            self.pub_ref.publish(messages.pose_wire(ns, s.Xd))
+            self.pub_vref.publish(messages.pose_wire(ns, s.Xv))
+            self.pub_imp.publish(messages.impedance_wire(s.O_p, s.O_v, s.O_f))
 
     def send_samples(self, to: str, k: int) -> None:
         """Send ``to`` (learner or env_id) its samples up to step k: the learner at the end of each of its

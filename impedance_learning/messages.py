@@ -524,6 +524,20 @@ def wrench_wire(ns: int, F: np.ndarray) -> bytes:
     return body + struct.pack("<6d", float(F[0]), float(F[1]), 0.0, 0.0, 0.0, 0.0)
 
 
+def pose_wire(ns: int, X: np.ndarray, yaw: float = 0.0) -> bytes:
+    """CDR bytes of :func:`pose_msg` (frame ``world``)."""
+    body = _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000)) + _WRENCH_HEAD
+    body += b"\x00" * _pad(len(body) - 4, 8)
+    return body + struct.pack("<7d", float(X[0]), float(X[1]), 0.0, 0.0, 0.0, math.sin(0.5 * yaw),
+                              math.cos(0.5 * yaw))
+
+
+def impedance_wire(O_p: np.ndarray, O_v: np.ndarray, O_f: np.ndarray) -> bytes:
+    """CDR bytes of :func:`impedance_msg`."""
+    dims = [(",".join(IMPEDANCE_LABELS), 3, 12), ("row", 2, 4), ("col", 2, 2)]
+    return multiarray_wire(dims, np.concatenate((O_p.ravel(), O_v.ravel(), O_f.ravel())))
+
+
 def wrench_from_wire(data: bytes) -> tuple[int, np.ndarray]:
     """As :func:`wrench_from_msg`, from CDR bytes (any frame_id)."""
     if len(data) >= 76 and data[12:22] == _WRENCH_HEAD and data[1:2] == b"\x01":  # frame "world": fixed offsets

@@ -173,7 +173,7 @@ class SimNode(Node):
         self.pub_clock.publish(messages.clock_wire(ns))
         if self.sim.steps % self.pose_period == 0:
             X, _ = self.sim.end_point()
-            self.pub_pose.publish(messages.pose_msg(ns, X, float(np.sum(self.sim.q))))
+            self.pub_pose.publish(messages.pose_wire(ns, X, float(np.sum(self.sim.q))))
         if self.sim.steps % self.marker_period == 0:
             self.publish_markers(ns)
         self._last_publish_wall = time.monotonic()

@@ -228,3 +228,21 @@ def test_marker_wire_uses_its_template_after_the_first_message():
     assert len(wire._layouts) == 1 and all(v is not None for v in wire._layouts.values())
     wire.simulator(4, sim, np.zeros(2), np.zeros(2))
     assert len(wire._layouts) == 2 and all(v is not None for v in wire._layouts.values())
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.7, -2.5])
+def test_pose_wire_decodes_to_pose_msg(yaw):
+    """pose_wire's bytes decode to pose_msg's message (stamp, frame, position, orientation exactly)."""
+    from geometry_msgs.msg import PoseStamped
+
+    ns, X = 12_345_678_901, np.array([-0.123456789, 0.987654321])
+    assert deserialize_message(m.pose_wire(ns, X, yaw), PoseStamped) == m.pose_msg(ns, X, yaw)
+
+
+def test_impedance_wire_decodes_to_impedance_msg():
+    """impedance_wire's bytes decode to impedance_msg's message (layout labels, sizes, the 12 values)."""
+    from std_msgs.msg import Float64MultiArray
+
+    rng = np.random.default_rng(5)
+    O = [rng.standard_normal((2, 2)) for _ in range(3)]
+    assert deserialize_message(m.impedance_wire(*O), Float64MultiArray) == m.impedance_msg(*O)

@@ -72,7 +72,7 @@ class InProcessRecorder:
         self.bag.write("/joint_states", self.wire.encode(ns, sim.q, sim.qdot, sim._tau), ns)
         if k % POSE_PERIOD == 0:
             X, _ = sim.end_point()
-            self.bag.write("/ee_pose", serialize_message(messages.pose_msg(ns, X, float(sim.q.sum()))), ns)
+            self.bag.write("/ee_pose", messages.pose_wire(ns, X, float(sim.q.sum())), ns)
         if k % MARKER_PERIOD == 0:
             self.bag.write("/cell/markers", self.marker_wire.simulator(ns, sim, *self._refs), ns)
 
@@ -82,10 +82,10 @@ class InProcessRecorder:
         self.bag.write("/joint_commands", self.wire.encode(ns, (), (), tau), ns)
         if k % PUBLISH_PERIOD == 0:  # the simulator node's markers show the last reference it received
             self._refs = (sample.Xd, sample.Xv)
-            self.bag.write("/controller/reference", serialize_message(messages.pose_msg(ns, sample.Xd)), ns)
-            self.bag.write("/controller/virtual_reference", serialize_message(messages.pose_msg(ns, sample.Xv)), ns)
+            self.bag.write("/controller/reference", messages.pose_wire(ns, sample.Xd), ns)
+            self.bag.write("/controller/virtual_reference", messages.pose_wire(ns, sample.Xv), ns)
             self.bag.write("/controller/impedance",
-                           serialize_message(messages.impedance_msg(sample.O_p, sample.O_v, sample.O_f)), ns)
+                           messages.impedance_wire(sample.O_p, sample.O_v, sample.O_f), ns)
 
     def identification_error(self, k: int, E_e: float) -> None:
         """env_id's E_e (eq. 24 / 49) of a sample it trained on (in contact)."""
