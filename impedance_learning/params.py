@@ -77,16 +77,9 @@ def spin(node) -> None:
         executor.shutdown(timeout_sec=0.0)
 
 
-# How long a thread waiting for the GIL lets the holder run before it asks for it (Python's default: 5 ms).
-# Each node's step loop runs in a thread of its own (fastpath.py) beside the executor's; with the default a
-# loop woken while the executor ran Python (a diagnostics status, a service) could wait milliseconds, a
-# missed deadline in real time (docs/method.md, "Speed of the node graph").
-GIL_SWITCH_INTERVAL_S = 2e-4
-
-
 def run_node(factory, name: str, args=None) -> int:
     """The life of a node process, as ros2/demos do it on Jazzy: init, build, spin until Ctrl-C or an
-    external shutdown, destroy, try_shutdown (with the cell's Fast DDS settings and GIL switch interval). A ConfigError at start-up (a bad parameter or scenario), or
+    external shutdown, destroy, try_shutdown. A ConfigError at start-up (a bad parameter or scenario), or
     arguments rcl refuses (a missing or malformed parameter file), print one line and return 2; a clean
     stop returns 0."""
     import os
@@ -98,7 +91,6 @@ def run_node(factory, name: str, args=None) -> int:
     from impedance_learning.dds import prefer_cell_dds_settings
 
     prefer_cell_dds_settings()  # before rclpy.init, which reads them (dds.py)
-    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     try:
         rclpy.init(args=args)
     except Exception as exc:  # RCLError: a bad --ros-args (a missing or malformed --params-file, a bad -p)
