@@ -20,6 +20,7 @@ from impedance_learning.core.errors import InputError
 
 WORLD_FRAME = "world"
 IMPEDANCE_LABELS = ("M^-1 K", "M^-1 B", "M^-1")
+_IMPEDANCE_DIMS = [(",".join(IMPEDANCE_LABELS), 3, 12), ("row", 2, 4), ("col", 2, 2)]  # (label, size, stride)
 
 
 def time_msg(ns: int) -> Time:
@@ -142,9 +143,7 @@ def impedance_msg(O_p: np.ndarray, O_v: np.ndarray, O_f: np.ndarray) -> Float64M
     The layout names the three matrices in the first dimension's label ("M^-1 K,M^-1 B,M^-1").
     """
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=",".join(IMPEDANCE_LABELS), size=3, stride=12),
-                      MultiArrayDimension(label="row", size=2, stride=4),
-                      MultiArrayDimension(label="col", size=2, stride=2)]
+    msg.layout.dim = [MultiArrayDimension(label=lb, size=n, stride=st) for lb, n, st in _IMPEDANCE_DIMS]
     msg.data = [float(v) for v in np.concatenate((O_p.ravel(), O_v.ravel(), O_f.ravel()))]
     return msg
 
@@ -513,20 +512,20 @@ def joint_command_from_wire(wire: JointStateWire, data: bytes) -> tuple[int, np.
     return ns, _ordered(names, effort, wire.names, "effort")
 
 
-_WRENCH_HEAD = _cdr_string(WORLD_FRAME, 8)
+_WORLD_HEAD = _cdr_string(WORLD_FRAME, 8)
 _FORCE = struct.Struct("<2d")
 
 
 def wrench_wire(ns: int, F: np.ndarray) -> bytes:
     """CDR bytes of :func:`wrench_msg` (frame ``world``)."""
-    body = _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000)) + _WRENCH_HEAD
+    body = _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000)) + _WORLD_HEAD
     body += b"\x00" * _pad(len(body) - 4, 8)
     return body + struct.pack("<6d", float(F[0]), float(F[1]), 0.0, 0.0, 0.0, 0.0)
 
 
 def pose_wire(ns: int, X: np.ndarray, yaw: float = 0.0) -> bytes:
     """CDR bytes of :func:`pose_msg` (frame ``world``)."""
-    body = _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000)) + _WRENCH_HEAD
+    body = _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000)) + _WORLD_HEAD
     body += b"\x00" * _pad(len(body) - 4, 8)
     return body + struct.pack("<7d", float(X[0]), float(X[1]), 0.0, 0.0, 0.0, math.sin(0.5 * yaw),
                               math.cos(0.5 * yaw))
@@ -534,13 +533,12 @@ def pose_wire(ns: int, X: np.ndarray, yaw: float = 0.0) -> bytes:
 
 def impedance_wire(O_p: np.ndarray, O_v: np.ndarray, O_f: np.ndarray) -> bytes:
     """CDR bytes of :func:`impedance_msg`."""
-    dims = [(",".join(IMPEDANCE_LABELS), 3, 12), ("row", 2, 4), ("col", 2, 2)]
-    return multiarray_wire(dims, np.concatenate((O_p.ravel(), O_v.ravel(), O_f.ravel())))
+    return multiarray_wire(_IMPEDANCE_DIMS, np.concatenate((O_p.ravel(), O_v.ravel(), O_f.ravel())))
 
 
 def wrench_from_wire(data: bytes) -> tuple[int, np.ndarray]:
     """As :func:`wrench_from_msg`, from CDR bytes (any frame_id)."""
-    if len(data) >= 76 and data[12:22] == _WRENCH_HEAD and data[1:2] == b"\x01":  # frame "world": fixed offsets
+    if len(data) >= 76 and data[12:22] == _WORLD_HEAD and data[1:2] == b"\x01":  # frame "world": fixed offsets
         sec, nanosec = _STAMP.unpack_from(data, 4)
         return sec * 1_000_000_000 + nanosec, _planar(*_FORCE.unpack_from(data, 28), "wrench")
     r = _Reader(data)
@@ -671,7 +669,7 @@ class MarkerWire:
     _SEC, _NANOSEC = 0x6B3D2F19, 0x3A2C1E0F  # a stamp no run reaches (1.8e9 s)
 
     def __init__(self):
-        self._layouts: dict = {}  # key -> (template bytes, stamp offsets, [(offsets, index in values)]) or None
+        self._layouts: dict = {}  # key -> (template bytes, stamp offsets, offsets of each value) or None
 
     @staticmethod
     def _sentinel(k: int) -> float:
