@@ -513,22 +513,24 @@ def joint_command_from_wire(wire: JointStateWire, data: bytes) -> tuple[int, np.
 
 
 _WORLD_HEAD = _cdr_string(WORLD_FRAME, 8)
+_WORLD_PAD = b"\x00" * _pad(_STAMP.size + len(_WORLD_HEAD), 8)  # to the doubles after a "world" header
 _FORCE = struct.Struct("<2d")
+
+
+def _world_header(ns: int) -> bytes:
+    """CDR encapsulation and std_msgs/Header (stamp ``ns``, frame ``world``), padded for the doubles after it."""
+    return _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000)) + _WORLD_HEAD + _WORLD_PAD
 
 
 def wrench_wire(ns: int, F: np.ndarray) -> bytes:
     """CDR bytes of :func:`wrench_msg` (frame ``world``)."""
-    body = _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000)) + _WORLD_HEAD
-    body += b"\x00" * _pad(len(body) - 4, 8)
-    return body + struct.pack("<6d", float(F[0]), float(F[1]), 0.0, 0.0, 0.0, 0.0)
+    return _world_header(ns) + struct.pack("<6d", float(F[0]), float(F[1]), 0.0, 0.0, 0.0, 0.0)
 
 
 def pose_wire(ns: int, X: np.ndarray, yaw: float = 0.0) -> bytes:
     """CDR bytes of :func:`pose_msg` (frame ``world``)."""
-    body = _CDR_LE + _STAMP.pack(int(ns // 1_000_000_000), int(ns % 1_000_000_000)) + _WORLD_HEAD
-    body += b"\x00" * _pad(len(body) - 4, 8)
-    return body + struct.pack("<7d", float(X[0]), float(X[1]), 0.0, 0.0, 0.0, math.sin(0.5 * yaw),
-                              math.cos(0.5 * yaw))
+    return _world_header(ns) + struct.pack("<7d", float(X[0]), float(X[1]), 0.0, 0.0, 0.0, math.sin(0.5 * yaw),
+                                           math.cos(0.5 * yaw))
 
 
 def impedance_wire(O_p: np.ndarray, O_v: np.ndarray, O_f: np.ndarray) -> bytes:
