@@ -59,6 +59,31 @@ def sliding_contact_rate(scenario_name: str = "contact", seconds: float = 4.0, r
             "best_steps_per_s": rates[-1]}
 
 
+def cpu_times(text: str | None = None) -> tuple[int, int]:
+    """(steal, total) clock ticks of all CPUs from /proc/stat (or ``text`` in its format): steal is the
+    time the hypervisor ran something else while this VM wanted the CPU; (0, 0) where there is none."""
+    if text is None:
+        try:
+            with open("/proc/stat") as f:
+                text = f.read()
+        except OSError:
+            return 0, 0
+    for line in text.splitlines():
+        fields = line.split()
+        if fields and fields[0] == "cpu":
+            ticks = [int(x) for x in fields[1:9]]  # user nice system idle iowait irq softirq steal
+            ticks += [0] * (8 - len(ticks))
+            return ticks[7], sum(ticks)
+    return 0, 0
+
+
+def steal_fraction(before: tuple[int, int], after: tuple[int, int]) -> float | None:
+    """The share of CPU time stolen by the hypervisor between two :func:`cpu_times` readings (None if
+    no time passed or the kernel does not count it)."""
+    total = after[1] - before[1]
+    return (after[0] - before[0]) / total if total > 0 else None
+
+
 def graph_rate(scenario_name: str = "bench", runs: int = 1, mode: str = "lockstep", record: bool = True) -> list[dict]:
     """Graph runs of the ``bench`` scenario (a free-motion trial, two contact trials with every node
     learning): per-trial real-time factors, overall factor, each node's peak RSS, the trials' metrics and
@@ -71,18 +96,24 @@ def graph_rate(scenario_name: str = "bench", runs: int = 1, mode: str = "lockste
     out = []
     for _ in range(runs):
         sc = scenarios.load(scenario_name)
+        before = cpu_times()
         with tempfile.TemporaryDirectory() as tmp:
             summary = run_graph(sc, Path(tmp), progress=lambda line: None, mode=mode,
                                 nodes=list(NODES) + (list(RECORDER) if record else []))
         trials = summary["trials"]
         rtf = [(t["phase"], (t["t_end"] - t["t_start"]) / w) for t, w in zip(trials, summary["trial_wall_time_s"])]
         out.append({"trial_rtf": rtf, "real_time_factor": summary["real_time_factor"],
+                    "steal": steal_fraction(before, cpu_times()),
                     "peak_rss_mib": summary["peak_rss_mib"], "cpus": summary["cpus"], "trials": trials,
                     "cpu_us_per_step": {n: 1e6 * c / max(1, round(summary["sim_time_s"] / sc.values["dt"]))
                                         for n, c in summary.get("stepping_cpu_time_s", {}).items()},
                     "sim": summary["diagnostics"].get("sim: physics", {}).get("values", {}),
                     "controller": summary["diagnostics"].get("controller: impedance law", {}).get("values", {})})
     return out
+
+
+def _steal(x: float | None) -> str:
+    return "CPU steal -" if x is None else f"CPU steal {100 * x:.1f} %"
 
 
 def _values(xs) -> str:
@@ -94,13 +125,17 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
         from .pingpong import measure
 
         for mode in ("ASYNCHRONOUS", "SYNCHRONOUS"):  # rclpy's default, and the cell's (dds.py)
+            before = cpu_times()
             p = measure(n=2000, publication_mode=mode)
             print(f"rclpy ping-pong between two processes ({mode.lower()} publication): median "
-                  f"{p['median_us']:.0f} us, p99 {p['p99_us']:.0f} us over {p['round_trips']} round trips")
+                  f"{p['median_us']:.0f} us, p99 {p['p99_us']:.0f} us over {p['round_trips']} round trips; "
+                  f"{_steal(steal_fraction(before, cpu_times()))}")
+    before = cpu_times()
     r = contact_loop_rate(repeats=repeats)
     print(f"in-process contact trial (circle, surface, all learning on): {r['median_steps_per_s']:.0f} steps/s "
           f"median, {r['best_steps_per_s']:.0f} best, over {r['steps']} steps per run "
-          f"({r['contact_steps']} in contact); {r['real_time_factor_at_1kHz']:.2f}x real time at 1 kHz")
+          f"({r['contact_steps']} in contact); {r['real_time_factor_at_1kHz']:.2f}x real time at 1 kHz; "
+          f"{_steal(steal_fraction(before, cpu_times()))}")
     s = sliding_contact_rate(repeats=repeats)
     print(f"in-process sliding contact (every step in contact, force loop on "
           f"{100 * s['force_loop_fraction']:.0f} %): {s['median_steps_per_s']:.0f} steps/s median, "
@@ -115,7 +150,8 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
                 rss = ", ".join(f"{n} {v:.0f}" for n, v in g["peak_rss_mib"].items())
                 cpu = ", ".join(f"{n} {v:.0f}" for n, v in g["cpu_us_per_step"].items())
                 print(f"graph run {i + 1} (lockstep, {'with' if record else 'without'} the recorder, CPUs "
-                      f"{g['cpus']}): {g['real_time_factor']:.2f}x real time overall; per trial: {trials}; "
+                      f"{g['cpus']}): {g['real_time_factor']:.2f}x real time overall; {_steal(g['steal'])}; "
+                      f"per trial: {trials}; "
                       f"CPU per step [us]: {cpu}; "
                       f"peak RSS [MiB]: {rss} (total {sum(g['peak_rss_mib'].values()):.0f})")
         cost = 1.0 - sum(factors[True]) / sum(factors[False])
@@ -135,7 +171,8 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
             sim, ctrl = g["sim"], g["controller"]
             steps = max(1, int(sim.get("steps", 0)))
             force = [t["rms_force_error"] for t in g["trials"] if t["phase"] == "contact"]
-            print(f"graph run (real time): {g['real_time_factor']:.2f}x; sim steps {steps}, deadline misses "
+            print(f"graph run (real time): {g['real_time_factor']:.2f}x; {_steal(g['steal'])}; sim steps {steps}, "
+                  f"deadline misses "
                   f"{sim.get('deadline_misses')} ({100 * int(sim.get('deadline_misses', 0)) / steps:.2f} %), "
                   f"held commands {sim.get('held_commands')} ({100 * int(sim.get('held_commands', 0)) / steps:.1f} %), "
                   f"safe-stop steps {sim.get('safe_stop_steps')}, controller steps on late weights "
