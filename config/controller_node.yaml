@@ -5,3 +5,4 @@ controller:
     schedule_batch: 1
     schedule_delay: 1
     publish_period: 10
+    dds_sched_batch: true

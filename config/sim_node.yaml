@@ -7,3 +7,4 @@ sim:
     safe_stop_damping: 2.0
     republish_period: 1.0
     diagnostics_period: 1.0
+    dds_sched_batch: true

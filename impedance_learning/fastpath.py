@@ -14,6 +14,14 @@ polled rather than waited on: at every wake-up caused by the loop's own topics (
 at most every ``clock_poll_s`` (controller, learner and env_id: 10 ms). The node's sim time is then at
 most that old; no thread wakes up for /clock alone.
 
+Fast DDS's own threads (``dds.shm.*`` receive, ``dds.ev.*`` events, ``dds.udp.*``): a sample for the loop
+arrives on one of them, which then wakes the loop. Under the default policy every arriving sample preempts
+whatever runs on that CPU, so three samples published one after the other cost the publisher and the loop
+a context switch each. :func:`batch_dds_threads` puts them under ``SCHED_BATCH``, which on Linux never
+preempts on wake-up: a receive thread runs when the current thread blocks or its slice ends, and then takes
+every sample that arrived meanwhile (simulator and controller, parameter ``dds_sched_batch``;
+docs/method.md, "Speed of the node graph").
+
 Everything else of the node (parameters, services, timers, ``/clock`` of ``use_sim_time``) stays with the
 ordinary executor in the main thread. Callbacks of both threads that touch the node's state take
 :attr:`FastPath.lock`. The subscriptions are ordinary rclpy subscriptions: the graph, ``ros2 topic info``
@@ -22,6 +30,7 @@ and QoS matching see them as usual.
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -37,6 +46,26 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 # for up to this long; CPython's default of 5 ms would stall a 1 ms loop.
 SWITCH_INTERVAL_S = 0.0002
 IDLE_WAKE_NS = 50_000_000  # wake this often without messages, to notice a shutdown
+
+
+DDS_THREAD_PREFIX = "dds."  # Fast DDS names its threads dds.shm.<port>, dds.ev.<id>, dds.udp.<port>, ...
+
+
+def batch_dds_threads(task_dir: str = "/proc/self/task") -> int:
+    """Put this process's Fast DDS threads (named ``dds.*``) under SCHED_BATCH (no wake-up preemption);
+    returns how many were changed. Threads of other names keep their policy. Raises OSError where the
+    policy cannot be set (not Linux)."""
+    changed = 0
+    for tid in os.listdir(task_dir):
+        try:
+            with open(os.path.join(task_dir, tid, "comm")) as f:
+                name = f.read().strip()
+            if name.startswith(DDS_THREAD_PREFIX):
+                os.sched_setscheduler(int(tid), os.SCHED_BATCH, os.sched_param(0))
+                changed += 1
+        except (FileNotFoundError, ProcessLookupError):  # the thread ended meanwhile
+            continue
+    return changed
 
 
 class _LoopOnly(CallbackGroup):
@@ -61,8 +90,10 @@ class FastPath:
     a ready subscription before ``on_idle`` runs.
     """
 
-    def __init__(self, node, clock_poll_s: float = 0.0, drain: bool = False):
+    def __init__(self, node, clock_poll_s: float = 0.0, drain: bool = False, batch_dds: bool = False):
         self.node = node
+        self.batch_dds = batch_dds  # start() puts the process's Fast DDS threads under SCHED_BATCH
+        self.dds_threads_batched = 0
         self.clock_poll_ns = int(clock_poll_s * 1e9)
         self.group = _LoopOnly()
         self.lock = threading.RLock()
@@ -94,6 +125,17 @@ class FastPath:
 
     def start(self) -> None:
         sys.setswitchinterval(SWITCH_INTERVAL_S)
+        if self.batch_dds:  # Fast DDS starts its threads with the node's participant: they all exist now
+            log = self.node.get_logger()
+            try:
+                self.dds_threads_batched = batch_dds_threads()
+            except OSError as exc:
+                log.warning(f"dds_sched_batch: cannot set SCHED_BATCH ({exc}); Fast DDS threads keep their policy")
+            else:
+                if self.dds_threads_batched:
+                    log.info(f"dds_sched_batch: {self.dds_threads_batched} Fast DDS threads under SCHED_BATCH")
+                else:
+                    log.info("dds_sched_batch: no Fast DDS threads (dds.*) in this process (another RMW?)")
         self._thread = threading.Thread(target=self._run, name=f"{self.node.get_name()}-loop", daemon=True)
         self._thread.start()
 
@@ -107,8 +149,6 @@ class FastPath:
             self._thread.join(timeout=2.0)
 
     def _run(self) -> None:
-        import os
-
         profile_dir = os.environ.get("IMPEDANCE_PROFILE")
         if not profile_dir:
             return self._loop()

@@ -125,6 +125,11 @@ def run_node(factory, name: str, args=None) -> int:
     return code
 
 
+# the step loop's processes (simulator, controller): how their Fast DDS threads are scheduled (fastpath.py)
+DDS_SCHED_PARAM = Param("dds_sched_batch", True, "run this process's Fast DDS threads (dds.*) under SCHED_BATCH: "
+                        "an arriving sample does not preempt the step loop, which takes what arrived at its next "
+                        "wake-up; false: the policy the process started with", read_only=True)
+
 SCHEDULE_PARAMS = [
     Param("schedule_batch", -1, "learner (PCN, VCN, FCN): steps per batch of samples (N); -1: the scenario's",
           read_only=True, range=(-1, 10000)),

@@ -31,7 +31,7 @@ from impedance_learning.fastpath import IDLE_WAKE_NS as IDLE_WAIT_NS
 from impedance_learning.fastpath import FastPath
 from impedance_learning.core.arm_model import ArmModel, check_planar_arm
 from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError, ModelError
-from impedance_learning.params import Param, declare_all, run_node
+from impedance_learning.params import DDS_SCHED_PARAM, Param, declare_all, run_node
 from impedance_learning.qos import CLOCK_QOS, DESCRIPTION_QOS, STATE_PUB_QOS, STATE_QOS
 
 from .environments import CrankConfig, SurfaceConfig
@@ -66,6 +66,7 @@ PARAMS = [
           range=(1, 10000)),
     Param("marker_period", 100, "publish /cell/markers every this many steps (100: 10 Hz at dt = 1 ms)",
           range=(1, 100000)),
+    DDS_SCHED_PARAM,
 ]
 
 
@@ -112,7 +113,7 @@ class SimNode(Node):
         self._last_publish_wall = time.monotonic()
         self._latency = collections.deque(maxlen=1000)  # wall time from a state to its command [s]
         self.pose_period = p["pose_period"]
-        self.loop = FastPath(self)
+        self.loop = FastPath(self, batch_dds=p["dds_sched_batch"])
 
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
         self.pub_js = self.create_publisher(JointState, "joint_states", STATE_PUB_QOS)
@@ -319,7 +320,8 @@ class SimNode(Node):
         extra = max(0, self.count_publishers("joint_commands") - 1)
         return dict(self.counters, **pct, extra_command_publishers=extra, sim_time_s=self.stamp_ns * 1e-9,
                     torque_saturations=self.sim.saturations,
-                    environment=self.sim.kind.value, mode="lockstep" if self.lockstep else "realtime")
+                    environment=self.sim.kind.value, mode="lockstep" if self.lockstep else "realtime",
+                    dds_threads_batched=self.loop.dds_threads_batched)
 
 
 def _package_config() -> Path:

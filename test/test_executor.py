@@ -197,3 +197,55 @@ def test_a_passive_message_waits_for_a_wake_up(context):
         assert len(got) == 1, "a passive message woke the loop"
         main.publish(JointState())
         assert wait_until(lambda: len(got) == 3)
+
+
+_POLICIES_SCRIPT = """
+import json, os, sys
+import rclpy
+from impedance_learning.fastpath import FastPath
+rclpy.init()
+node = rclpy.create_node("batch_probe")
+loop = FastPath(node, batch_dds=sys.argv[1] == "1")
+loop.start()
+out = {"batched": loop.dds_threads_batched, "threads": []}
+for tid in os.listdir("/proc/self/task"):
+    with open(f"/proc/self/task/{tid}/comm") as f:
+        out["threads"].append([f.read().strip(), os.sched_getscheduler(int(tid))])
+loop.stop()
+node.destroy_node()
+rclpy.try_shutdown()
+print(json.dumps(out))
+"""
+
+
+def _thread_policies(batch: bool) -> dict:
+    """{"batched": n, "threads": [[name, policy], ...]} of a fresh process whose FastPath started with
+    ``batch_dds`` (its own process: the policy would stay on this test process's Fast DDS threads)."""
+    import json
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", _POLICIES_SCRIPT, "1" if batch else "0"], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def test_batch_dds_puts_every_fast_dds_thread_and_no_other_under_sched_batch():
+    import os
+
+    got = _thread_policies(batch=True)
+    dds = [p for name, p in got["threads"] if name.startswith("dds.")]
+    others = [p for name, p in got["threads"] if not name.startswith("dds.")]
+    assert len(dds) >= 3, got  # at least the event, a shared-memory and a UDP receive thread
+    assert got["batched"] == len(dds)
+    assert set(dds) == {os.SCHED_BATCH}
+    assert others and set(others) == {os.SCHED_OTHER}
+
+
+def test_without_batch_dds_the_fast_dds_threads_keep_the_default_policy():
+    import os
+
+    got = _thread_policies(batch=False)
+    assert got["batched"] == 0
+    assert {p for _, p in got["threads"]} == {os.SCHED_OTHER}
