@@ -105,6 +105,19 @@ def bag_joint_states(directory: Path):
     return np.array(stamps), np.array(q), np.array(qdot)
 
 
+def without_republished(stamps, q, qdot, most: int = 12):
+    """The /joint_states of a bag without the simulator's re-publications: a state left unanswered (its
+    answer waits for the killed node) is published again, unchanged, every republish_period (1 s) until
+    the run stops. A repeat must carry the stamp and the state of the message before it, and there are
+    at most ``most`` of them (the stop takes at most 5 s of SIGINT grace plus 5 s of SIGTERM)."""
+    repeat = np.flatnonzero(np.diff(stamps) == 0) + 1
+    assert len(repeat) <= most, f"{len(repeat)} repeated states"
+    assert np.array_equal(q[repeat], q[repeat - 1]) and np.array_equal(qdot[repeat], qdot[repeat - 1])
+    keep = np.ones(len(stamps), dtype=bool)
+    keep[repeat] = False
+    return stamps[keep], q[keep], qdot[keep]
+
+
 def sim_final_time(out: Path) -> float:
     """The sim time at which the simulator stopped, from its log."""
     text = (out / "logs" / "sim.log").read_text()
@@ -116,6 +129,7 @@ def check_bag_up_to(out: Path, run: dict, whole: bool = True):
     ``whole``, up to the last state the simulator published, or the one before it: the state published
     as the simulator stops can be lost in flight."""
     stamps, q, qdot = bag_joint_states(out)
+    stamps, q, qdot = without_republished(stamps, q, qdot)
     assert len(stamps) > 1000 and np.all(np.diff(stamps) > 0)
     assert np.allclose(np.diff(stamps), 1e-3, atol=1e-9)  # no step missing
     assert stamps[-1] >= run["where"]["sim_time_s"] - 1.0
