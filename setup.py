@@ -25,14 +25,15 @@ from setuptools import find_packages, setup
 
 PACKAGE = 'impedance_learning'
 
-# The executables, one 'name = module:function' a line (ros2 run <pkg> <name>).
+# The executables, one 'name = module:function' a line (ros2 run <pkg> <name>). The nodes start through
+# impedance_learning/entry.py, which holds SIGINT and SIGTERM back while their modules import.
 CONSOLE_SCRIPTS = [
     'impedance_cell = impedance_learning.cell.cli:main',
-    'sim_node = sim_node.node:main',
-    'controller_node = impedance_learning.controller_node:main',
-    'learner_node = impedance_learning.learner_node:main',
-    'env_id_node = impedance_learning.learner_node:env_id_main',
-    'recorder = impedance_learning.recorder_node:main',
+    'sim_node = impedance_learning.entry:sim_node',
+    'controller_node = impedance_learning.entry:controller_node',
+    'learner_node = impedance_learning.entry:learner_node',
+    'env_id_node = impedance_learning.entry:env_id_node',
+    'recorder = impedance_learning.entry:recorder',
 ]
 
 _LAUNCHER = """#!/bin/sh

@@ -63,6 +63,7 @@ def spin(node) -> None:
     costs several times more CPU per message; executor.py has the figures). IMPEDANCE_EXECUTOR=rclpy
     selects rclpy's SingleThreadedExecutor instead, for comparison."""
     import os
+    import signal
 
     from rclpy.executors import SingleThreadedExecutor
 
@@ -71,6 +72,9 @@ def spin(node) -> None:
     choice = os.environ.get("IMPEDANCE_EXECUTOR", "step")
     executor = SingleThreadedExecutor(context=node.context) if choice == "rclpy" else StepExecutor(context=node.context)
     executor.add_node(node)
+    # entry.py held SIGINT and SIGTERM back while the modules imported, and they stayed held while the node
+    # was built: released here, a stop that came meanwhile reaches rclpy now and ends the spin at once
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
     try:
         executor.spin()
     finally:
@@ -81,12 +85,14 @@ def run_node(factory, name: str, args=None) -> int:
     """The life of a node process, as ros2/demos do it on Jazzy: init, build, spin until Ctrl-C or an
     external shutdown, destroy, try_shutdown. A ConfigError at start-up (a bad parameter or scenario), or
     arguments rcl refuses (a missing or malformed parameter file), print one line and return 2; a clean
-    stop returns 0."""
+    stop returns 0, also one that came while the node started (entry.py holds the signals back until the
+    spin begins)."""
     import os
     import sys
 
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
     from impedance_learning.dds import prefer_cell_dds_settings
 
@@ -114,6 +120,10 @@ def run_node(factory, name: str, args=None) -> int:
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        if rclpy.ok():
+            raise
+        # a SIGTERM reached rclpy, which shut the context down under a call in progress: a stop
     finally:
         if node is not None:
             node.destroy_node()

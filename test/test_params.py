@@ -1,9 +1,13 @@
-"""impedance_learning/params.py: what run_node sets up in a node process before the node is built."""
+"""impedance_learning/params.py and entry.py: what run_node sets up in a node process before the node is
+built, and how a stop during start-up ends it."""
 
 import os
+import signal
 import subprocess
 import sys
 import textwrap
+
+import pytest
 
 from impedance_learning import dds
 
@@ -32,3 +36,69 @@ def test_run_node_sets_the_dds_settings_before_the_node_is_built(tmp_path):
     mode, profiles = out.stdout.split()
     assert mode == "SYNCHRONOUS"
     assert profiles.endswith(os.path.join("config", "fastdds_profiles.xml")) and os.path.isfile(profiles)
+
+
+# entry.py's wrapper around a module that reports, while it imports and when its main runs, which of
+# SIGINT and SIGTERM are blocked
+PROBE_MODULE = textwrap.dedent("""
+    import signal
+    AT_IMPORT = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+
+    def main():
+        held = lambda mask: sorted(s.name for s in mask & {signal.SIGINT, signal.SIGTERM})
+        print(held(AT_IMPORT), held(signal.pthread_sigmask(signal.SIG_BLOCK, [])), flush=True)
+        return 0
+""")
+
+
+def test_an_entry_point_holds_sigint_and_sigterm_back_while_the_node_module_imports(tmp_path):
+    (tmp_path / "entry_probe.py").write_text(PROBE_MODULE)
+    env = dict(os.environ, PYTHONPATH=f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    out = subprocess.run([sys.executable, "-c", "import sys; from impedance_learning import entry; "
+                          "sys.exit(entry._run('entry_probe'))"], env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split("\n")[0] == "['SIGINT', 'SIGTERM'] ['SIGINT', 'SIGTERM']"
+
+
+# a node built while a stop arrives, in a process that holds the signals back as entry.py does
+STOPPED_WHILE_BUILT = textwrap.dedent("""
+    import os, signal, sys
+    from impedance_learning import entry
+    signal.pthread_sigmask(signal.SIG_BLOCK, entry.HELD_SIGNALS)
+    from rclpy.node import Node
+    from impedance_learning.params import run_node
+
+    def factory():
+        node = Node("stop_probe")
+        os.kill(os.getpid(), getattr(signal, sys.argv[1]))  # a stop while the node is being built
+        print("built", flush=True)
+        return node
+
+    sys.exit(run_node(factory, "stop_probe", args=[]))
+""")
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_stop_while_the_node_starts_ends_it_cleanly(sig):
+    """The signal waits until the node is built and its spin begins, then stops it: exit code 0, the
+    clean-shutdown line, no traceback."""
+    out = subprocess.run([sys.executable, "-c", STOPPED_WHILE_BUILT, sig], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "built"
+    assert "shut down cleanly" in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_the_simulator_executable_stopped_during_its_imports_exits_cleanly(sig):
+    """`sim_node` as ros2 run starts it, stopped 0.2 s after the start (still importing numpy, rclpy and
+    Pinocchio here): exit code 0 and the clean-shutdown line, no traceback."""
+    import time
+
+    exe = os.path.join(sys.prefix, "lib", "impedance_learning", "sim_node")
+    proc = subprocess.Popen([exe], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(0.2)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert "shut down cleanly" in err and "Traceback" not in err, err
