@@ -51,14 +51,16 @@ IDLE_WAKE_NS = 50_000_000  # wake this often without messages, to notice a shutd
 DDS_THREAD_PREFIX = "dds."  # Fast DDS names its threads dds.shm.<port>, dds.ev.<id>, dds.udp.<port>, ...
 
 
-def batch_dds_threads(task_dir: str = "/proc/self/task") -> int:
+def batch_dds_threads() -> int:
     """Put this process's Fast DDS threads (named ``dds.*``) under SCHED_BATCH (no wake-up preemption);
     returns how many were changed. Threads of other names keep their policy. Raises OSError where the
-    policy cannot be set (not Linux)."""
+    policy cannot be set (not Linux, or not permitted)."""
+    if not hasattr(os, "SCHED_BATCH"):
+        raise OSError("SCHED_BATCH is Linux's")
     changed = 0
-    for tid in os.listdir(task_dir):
+    for tid in os.listdir("/proc/self/task"):
         try:
-            with open(os.path.join(task_dir, tid, "comm")) as f:
+            with open(f"/proc/self/task/{tid}/comm") as f:
                 name = f.read().strip()
             if name.startswith(DDS_THREAD_PREFIX):
                 os.sched_setscheduler(int(tid), os.SCHED_BATCH, os.sched_param(0))

@@ -67,6 +67,7 @@ def spin(node) -> None:
 
     from rclpy.executors import SingleThreadedExecutor
 
+    from impedance_learning.entry import HELD_SIGNALS
     from impedance_learning.executor import StepExecutor
 
     choice = os.environ.get("IMPEDANCE_EXECUTOR", "step")
@@ -74,7 +75,7 @@ def spin(node) -> None:
     executor.add_node(node)
     # entry.py held SIGINT and SIGTERM back while the modules imported, and they stayed held while the node
     # was built: released here, a stop that came meanwhile reaches rclpy now and ends the spin at once
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, (signal.SIGINT, signal.SIGTERM))
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, HELD_SIGNALS)
     try:
         executor.spin()
     finally:
