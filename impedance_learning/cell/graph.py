@@ -148,6 +148,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     from geometry_msgs.msg import PointStamped
     from std_msgs.msg import Float64
 
+    from impedance_learning.dds import prefer_cell_dds_settings
     from impedance_learning.qos import LATCHED_QOS
 
     from .experiment import format_header, format_row
@@ -159,9 +160,9 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     if domain is None:
         domain, lock = pick_domain_id()
     env = ros_env(int(domain))
-    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
-                                           "RMW_FASTRTPS_PUBLICATION_MODE", "FASTRTPS_DEFAULT_PROFILES_FILE")
-                       if k in env})
+    # this process's probe node joins the same domain, with the same Fast DDS settings as the nodes (dds.py)
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE") if k in env})
+    prefer_cell_dds_settings()
     trials: list[dict] = []
     trial_walls: list[float] = []
     diagnostics: dict[str, dict] = {}  # the last status of each node
