@@ -101,6 +101,7 @@ class FastPath:
         self.lock = threading.RLock()
         self._subs: list = []
         self._passive: list = []
+        self._publishers: list = []
         self._stop = False
         self._thread: threading.Thread | None = None
         self._wake = GuardCondition(None, None, context=node.context)
@@ -111,19 +112,41 @@ class FastPath:
         self._dirty = False
         self.drain = drain  # take every queued message of a ready subscription, not one per wake-up
 
-    def create_subscription(self, msg_type, topic: str, callback, qos, raw: bool = False, passive: bool = False):
-        """A subscription of this loop; with ``raw`` the callback gets the CDR bytes (messages.py parses).
+    def create_subscription(self, msg_type, topic: str, callback, qos, raw: bool = False, passive: bool = False,
+                            with_info: bool = False):
+        """A subscription of this loop; with ``raw`` the callback gets the CDR bytes (messages.py parses),
+        with ``with_info`` also the message info (a dict: ``received_timestamp`` [ns, system clock], ...).
 
         A ``passive`` subscription is not waited on: whatever it holds is taken at every wake-up, before
         the subscriptions that caused it. The controller reads ``/ft_sensor/wrench`` this way: the
         simulator publishes it just before ``/joint_states``, and one wake-up per step serves both (a
-        wake-up costs tens of microseconds of Python here)."""
+        wake-up costs tens of microseconds of Python here). The real-time simulator reads
+        ``/joint_commands`` this way: it wakes on its deadlines only."""
         sub = self.node.create_subscription(msg_type, topic, callback, qos, callback_group=self.group, raw=raw)
+        sub._fastpath_info = with_info
         (self._passive if passive else self._subs).append(sub)
         self._dirty = True  # a running loop rebuilds its wait set on its next wake-up
         if self._thread is not None:
             self._wake.trigger()
         return sub
+
+    def raw_publisher(self, pub) -> Callable[[bytes], None]:
+        """A function publishing CDR bytes on ``pub`` without rclpy's per-call Python (``Publisher.publish``
+        enters the handle and checks the type on every call: 13 us of the 66-80 us a publish costs in a 1 kHz
+        loop here). The loop thread holds the publisher's handle while it runs, as it holds its
+        subscriptions', so the publisher cannot be destroyed under a call; create it before :meth:`start`.
+        With an rclpy that has no ``publish_raw``, this is ``pub.publish``."""
+        publish_raw = getattr(getattr(pub, "_Publisher__publisher", None), "publish_raw", None)
+        if publish_raw is None:
+            return pub.publish
+        self._publishers.append(pub)
+        return publish_raw
+
+    def create_polled_subscription(self, msg_type, topic: str, qos, raw: bool = False):
+        """A subscription that neither this loop nor the executor takes: its owner takes the newest message
+        when it needs one (:func:`take_newest`), so no thread wakes up for it. The simulator reads the
+        controller's 100 Hz references this way for its 10 Hz markers."""
+        return self.node.create_subscription(msg_type, topic, _never_called, qos, callback_group=self.group, raw=raw)
 
     def start(self) -> None:
         sys.setswitchinterval(SWITCH_INTERVAL_S)
@@ -151,6 +174,7 @@ class FastPath:
             self._thread.join(timeout=2.0)
 
     def _run(self) -> None:
+        _name_os_thread(f"{self.node.get_name()[:10]}-loop")  # top -H, /proc/<pid>/task/<tid>/comm
         profile_dir = os.environ.get("IMPEDANCE_PROFILE")
         if not profile_dir:
             return self._loop()
@@ -166,7 +190,9 @@ class FastPath:
             profiler.dump_stats(os.path.join(profile_dir, f"{self.node.get_name()}-loop.prof"))
 
     def _loop(self) -> None:
-        with ExitStack() as held:
+        with ExitStack() as held, ExitStack() as publishers:
+            for pub in self._publishers:
+                publishers.enter_context(pub.handle)
             self._loop_holding(held)
 
     def _loop_holding(self, held: ExitStack) -> None:
@@ -243,7 +269,10 @@ class FastPath:
         if taken is None:
             return False
         with self.lock:
-            sub.callback(taken[0])
+            if getattr(sub, "_fastpath_info", False):  # (the adopted /clock subscription has none)
+                sub.callback(taken[0], taken[1])
+            else:
+                sub.callback(taken[0])
         return True
 
     def _adopt_clock(self) -> bool:
@@ -259,6 +288,31 @@ class FastPath:
         self.group.add_entity(sub)
         self.node._wake_executor()  # the executor drops it from its wait set
         return True
+
+
+def _name_os_thread(name: str) -> None:
+    """Give the calling thread an OS name (at most 15 bytes; Linux only, elsewhere nothing happens)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        libc.prctl(15, name.encode()[:15], 0, 0, 0)  # PR_SET_NAME
+    except (OSError, AttributeError):
+        pass
+
+
+def take_newest(sub):
+    """The newest message queued on ``sub`` (older ones are dropped), or None if there is none."""
+    newest = None
+    while True:
+        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+        if taken is None:
+            return newest
+        newest = taken[0]
+
+
+def _never_called(msg) -> None:
+    raise AssertionError("a polled subscription is never dispatched")
 
 
 def _valid(sub) -> bool:

@@ -199,6 +199,88 @@ def test_a_passive_message_waits_for_a_wake_up(context):
         assert wait_until(lambda: len(got) == 3)
 
 
+def test_a_raw_publisher_sends_the_cdr_bytes(context):
+    """FastPath.raw_publisher publishes CDR bytes as Publisher.publish does, from the loop's thread and
+    from others; with an rclpy without publish_raw it is Publisher.publish itself."""
+    node = rclpy.create_node("fast_rawpub", context=context)
+    loop = FastPath(node)
+    got = []
+    loop.create_subscription(JointState, "fast_rawpub/in", got.append, STREAM_QOS, raw=True)
+    pub = node.create_publisher(JointState, "fast_rawpub/in", STREAM_QOS)
+    publish = loop.raw_publisher(pub)
+    assert publish != pub.publish
+    wire = messages.JointStateWire(["a", "b"])
+    data = [wire.encode(k * 1_000_000, (), (), [float(k), 2.0]) for k in range(5)]
+    loop.on_idle = lambda now_ns: (data and got and publish(data.pop(0))) or 1_000_000  # from the loop thread
+    with spinning(context, node, loop=loop):
+        assert wait_until(lambda: pub.get_subscription_count() == 1)
+        publish(wire.encode(99, (), (), [0.0, 0.0]))  # from this thread
+        assert wait_until(lambda: len(got) == 6), len(got)
+    assert messages.joint_command_from_wire(wire, got[0])[0] == 99
+    assert [messages.joint_command_from_wire(wire, g)[0] for g in got[1:]] == [k * 1_000_000 for k in range(5)]
+
+    class OtherPublisher:
+        def publish(self, msg):
+            pass
+
+    other = OtherPublisher()
+    assert FastPath.raw_publisher(loop, other) == other.publish
+
+
+def test_a_polled_subscription_is_dispatched_by_no_thread_and_gives_its_newest_message(context):
+    """create_polled_subscription: neither the loop nor the executor takes its messages (its callback would
+    raise, and be counted); take_newest returns the newest queued message, then None."""
+    from impedance_learning.fastpath import take_newest
+
+    node = rclpy.create_node("fast_polled", context=context)
+    loop = FastPath(node)
+    sub = loop.create_polled_subscription(JointState, "fast_polled/in", STREAM_QOS, raw=True)
+    woke = []
+    loop.create_subscription(JointState, "fast_polled/other", woke.append, STATE_QOS)  # wakes the loop
+    pub = node.create_publisher(JointState, "fast_polled/in", STREAM_QOS)
+    other = node.create_publisher(JointState, "fast_polled/other", STATE_QOS)
+    wire = messages.JointStateWire(["a"])
+    with spinning(context, node, loop=loop):
+        assert wait_until(lambda: pub.get_subscription_count() == 1 and other.get_subscription_count() == 1)
+        for k in range(3):
+            pub.publish(wire.encode(k, (), (), [1.0]))
+        other.publish(JointState())
+        assert wait_until(lambda: woke)
+        time.sleep(0.2)
+        assert loop.errors == 0
+        newest = take_newest(sub)
+        assert newest is not None and messages.joint_command_from_wire(wire, newest)[0] == 2
+        assert take_newest(sub) is None
+
+
+def test_with_info_the_callback_gets_the_reception_time(context):
+    """with_info=True: the callback gets (message, info), info["received_timestamp"] on the system clock,
+    between the publish and the callback."""
+    node = rclpy.create_node("fast_info", context=context)
+    loop = FastPath(node)
+    got = []
+    loop.create_subscription(JointState, "fast_info/in", lambda m, info: got.append((time.time_ns(), info)),
+                             STATE_QOS, raw=True, with_info=True)
+    pub = node.create_publisher(JointState, "fast_info/in", STATE_QOS)
+    with spinning(context, node, loop=loop):
+        assert wait_until(lambda: pub.get_subscription_count() == 1)
+        before = time.time_ns()
+        pub.publish(JointState())
+        assert wait_until(lambda: got)
+    called, info = got[0]
+    assert before <= info["received_timestamp"] <= called
+
+
+def test_the_loop_thread_has_an_os_thread_name(context):
+    """top -H and /proc show the loop thread as <node>-loop."""
+    node = rclpy.create_node("fast_named", context=context)
+    loop = FastPath(node)
+    with spinning(context, node, loop=loop):
+        assert wait_until(lambda: loop._thread.native_id is not None)
+        path = f"/proc/self/task/{loop._thread.native_id}/comm"
+        assert wait_until(lambda: open(path).read().strip() == "fast_named-loop"), open(path).read()
+
+
 _POLICIES_SCRIPT = """
 import json, os, sys
 import rclpy
