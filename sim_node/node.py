@@ -28,7 +28,7 @@ from std_srvs.srv import Trigger
 from impedance_learning import messages
 from impedance_learning.diagnostics import Diagnostics
 from impedance_learning.fastpath import IDLE_WAKE_NS as IDLE_WAIT_NS
-from impedance_learning.fastpath import FastPath
+from impedance_learning.fastpath import FastPath, take_newest
 from impedance_learning.core.arm_model import ArmModel, check_planar_arm
 from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError, ModelError
 from impedance_learning.params import DDS_SCHED_PARAM, Param, declare_all, run_node
@@ -111,6 +111,7 @@ class SimNode(Node):
         self._tau = np.zeros(arm.n_joints)
         self._tau_wall = time.monotonic()
         self._last_publish_wall = time.monotonic()
+        self._last_publish_ns = time.time_ns()
         self._latency = collections.deque(maxlen=1000)  # wall time from a state to its command [s]
         self.pose_period = p["pose_period"]
         self.loop = FastPath(self, batch_dds=p["dds_sched_batch"])
@@ -125,14 +126,20 @@ class SimNode(Node):
         # the cell for Foxglove's 3D panel: arm, environment, end-effector, X_d and virtual X_d (messages.py)
         self.marker_period = p["marker_period"]
         self.pub_markers = self.create_publisher(MarkerArray, "cell/markers", STATE_PUB_QOS)
-        # the controller's X_d and virtual X_d (100 Hz) are kept as CDR bytes and parsed for the markers only
+        # the controller's X_d and virtual X_d (100 Hz), taken as CDR bytes when a marker is due (10 Hz) and
+        # parsed for it only: no thread wakes up for them (fastpath.take_newest)
         self._refs: dict[str, bytes | None] = {"reference": None, "virtual_reference": None}
-        for name in self._refs:
-            self.create_subscription(PoseStamped, f"controller/{name}",
-                                     lambda m, n=name: self._refs.__setitem__(n, m), 1, raw=True)
+        self._ref_subs = {name: self.loop.create_polled_subscription(PoseStamped, f"controller/{name}", 1, raw=True)
+                          for name in self._refs}
+        # the per-step topics, published as CDR bytes (fastpath.FastPath.raw_publisher)
+        self.publish_wrench, self.publish_js, self.publish_clock = (
+            self.loop.raw_publisher(pub) for pub in (self.pub_wrench, self.pub_js, self.pub_clock))
         self.wire = messages.JointStateWire(self.names)  # /joint_states and /joint_commands as CDR bytes
         self.marker_wire = messages.MarkerWire()  # /cell/markers from a template (messages.py)
-        self.loop.create_subscription(JointState, "joint_commands", self.on_command, STATE_QOS, raw=True)
+        # lockstep waits for each command; real time takes the newest at each deadline (passive: the loop
+        # wakes on its deadlines only, and a command's latency comes from its reception time)
+        self.loop.create_subscription(JointState, "joint_commands", self.on_command, STATE_QOS, raw=True,
+                                      passive=not self.lockstep, with_info=True)
         self.create_service(Trigger, "~/start", self.on_start)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.add_on_set_parameters_callback(self.on_parameters)
@@ -169,29 +176,33 @@ class SimNode(Node):
     def publish_state(self) -> None:
         """The state of the current step: what the controller waits for first, then /clock, then the rest."""
         ns = self.stamp_ns
-        self.pub_wrench.publish(messages.wrench_wire(ns, self.sim._F_c))
-        self.pub_js.publish(self.wire.encode(ns, self.sim.q, self.sim.qdot, self.sim._tau))
-        self.pub_clock.publish(messages.clock_wire(ns))
+        self.publish_wrench(messages.wrench_wire(ns, self.sim._F_c))
+        self.publish_js(self.wire.encode(ns, self.sim.q, self.sim.qdot, self.sim._tau))
+        self.publish_clock(messages.clock_wire(ns))
         if self.sim.steps % self.pose_period == 0:
             X, _ = self.sim.end_point()
             self.pub_pose.publish(messages.pose_wire(ns, X, float(np.sum(self.sim.q))))
         if self.sim.steps % self.marker_period == 0:
             self.publish_markers(ns)
         self._last_publish_wall = time.monotonic()
+        self._last_publish_ns = time.time_ns()  # the clock of a message's received_timestamp
 
     def publish_markers(self, ns: int) -> None:
+        for name, sub in self._ref_subs.items():
+            self._refs[name] = take_newest(sub) or self._refs[name]
         X_d, X_v = (None if b is None else messages.pose_xy_from_wire(b)
                     for b in (self._refs["reference"], self._refs["virtual_reference"]))
         self.pub_markers.publish(self.marker_wire.simulator(ns, self.sim, X_d, X_v))
 
-    def on_command(self, data: bytes) -> None:
+    def on_command(self, data: bytes, info: dict) -> None:
         try:
             ns, tau = messages.joint_command_from_wire(self.wire, data)
         except InputError as exc:
             self.reject(str(exc))
             return
-        if ns == self.stamp_ns:
-            self._latency.append(time.monotonic() - self._last_publish_wall)
+        received_ns = info.get("received_timestamp") or time.time_ns()  # (0 or absent: an RMW without it)
+        if ns == self.stamp_ns and received_ns >= self._last_publish_ns:
+            self._latency.append((received_ns - self._last_publish_ns) * 1e-9)
         if self.lockstep:
             if not self.running or ns != self.stamp_ns:
                 self.counters["stale_commands"] += 1
@@ -201,7 +212,8 @@ class SimNode(Node):
             if ns > self.stamp_ns or self.stamp_ns - ns > self.timeout_ns:
                 self.counters["stale_commands"] += 1
                 return
-            self._tau, self._tau_wall, self._tau_step = tau, time.monotonic(), ns // self.dt_ns
+            received_ago = max(0.0, (time.time_ns() - received_ns) * 1e-9)  # taken at the deadline after it came
+            self._tau, self._tau_wall, self._tau_step = tau, time.monotonic() - received_ago, ns // self.dt_ns
 
     def advance(self, tau: np.ndarray, safe_stop: bool = False) -> None:
         """One step with tau, or with the safe-stop torque (``safe_stop``, or the latched trip of the

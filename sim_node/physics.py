@@ -58,6 +58,8 @@ class ArmSimulator:
         self.saturations = 0
         self._tau = np.zeros(arm.n_joints)
         self._F_c = np.zeros(2)
+        self._tool_key = b""  # the state (q, q-dot bytes) that _tool belongs to
+        self._tool: tuple[np.ndarray, np.ndarray] = (np.zeros(2), np.zeros(2))
 
     def set_environment(self, kind: EnvironmentKind | str) -> None:
         """Select free space, the surface, or the crank (the crank is grasped where its handle is)."""
@@ -69,7 +71,7 @@ class ArmSimulator:
         """The environment's force at the current state, acceleration term left out [N]."""
         if self.kind is EnvironmentKind.FREE:
             return np.zeros(2)
-        X, Xdot = self.arm.tool_state(self.q, self.qdot)
+        X, Xdot = self.end_point()
         if self.kind is EnvironmentKind.SURFACE:
             return surface_force(self.surface_cfg, X, Xdot)[0]
         return self.crank.force(X, Xdot)
@@ -78,8 +80,15 @@ class ArmSimulator:
         return SimState(self.t, self.q.copy(), self.qdot.copy(), self._tau, self._F_c)
 
     def end_point(self) -> tuple[np.ndarray, np.ndarray]:
-        """True end-point position X [m] and velocity X-dot [m/s] now (computed on demand)."""
-        return self.arm.tool_state(self.q, self.qdot)
+        """True end-point position X [m] and velocity X-dot [m/s] now, computed once per state (the node's
+        safety check, the environment force of :meth:`step` and /ee_pose share it). Read-only arrays."""
+        key = self.q.tobytes() + self.qdot.tobytes()  # any change of the state, also one made in place
+        if key != self._tool_key:
+            X, V = self.arm.tool_state(self.q, self.qdot)
+            X, V = X.copy(), V.copy()
+            X.flags.writeable = V.flags.writeable = False
+            self._tool, self._tool_key = (X, V), key
+        return self._tool
 
     def step(self, tau: np.ndarray) -> SimState:
         """Apply tau (clipped to the effort limits) for one step dt and return the new state. Raises
@@ -95,7 +104,7 @@ class ArmSimulator:
         if self.kind is EnvironmentKind.FREE:
             qddot = arm.forward_dynamics(q, qdot, clipped)
         else:
-            X, Xdot = arm.tool_state(q, qdot)
+            X, Xdot = self.end_point()
             if self.kind is EnvironmentKind.SURFACE:
                 f0, A = surface_force(self.surface_cfg, X, Xdot)
             else:

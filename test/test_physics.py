@@ -121,3 +121,33 @@ def test_a_step_that_would_go_non_finite_raises_and_leaves_the_state():
         sim.step(np.zeros(4))
     assert np.array_equal(sim.q, before[0]) and np.array_equal(sim.qdot, before[1])
     assert (sim.steps, sim.t) == before[2:]
+
+
+def test_end_point_is_computed_once_per_state_and_follows_every_change_of_it():
+    """ArmSimulator.end_point equals ArmModel.tool_state at every state: after steps, in every environment,
+    and after q or q-dot is changed in place (a reset); its arrays are read-only (they are shared)."""
+    arm = ArmModel(URDF)
+    sim = ArmSimulator(arm, np.array([0.3, 0.5, -0.4, 0.8]), 1e-3)
+    calls = []
+    orig = arm.tool_state
+    arm.tool_state = lambda q, qd: (calls.append(1), orig(q, qd))[1]
+
+    def check():
+        X, V = sim.end_point()
+        Xt, Vt = orig(sim.q, sim.qdot)
+        assert np.array_equal(X, Xt) and np.array_equal(V, Vt)
+        assert not X.flags.writeable and not V.flags.writeable
+
+    for kind in (EnvironmentKind.FREE, EnvironmentKind.SURFACE, EnvironmentKind.CRANK):
+        sim.set_environment(kind)
+        for _ in range(20):
+            check()
+            sim.step(np.array([0.2, -0.1, 0.05, 0.0]))
+    n = len(calls)
+    sim.end_point()
+    sim.end_point()
+    assert len(calls) == n + 1  # a second call at the same state computes nothing
+    sim.qdot[:] = [0.1, 0.2, 0.3, 0.4]  # in place, as ~/reset does
+    check()
+    sim.q[0] += 0.01
+    check()
