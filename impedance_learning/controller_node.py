@@ -76,8 +76,11 @@ class ControllerNode(Node):
         # the controller knows which ones those are, and waits for exactly them
         self._env_expected: collections.deque[int] = collections.deque()
         self._env_arrived: set[int] = set()
-        # samples not sent yet, per learner: {"learner": (first step, samples, learn flags), "env_id": ...}
-        self._unsent = {"learner": (0, [], []), "env_id": (0, [], [])}
+        # samples not sent yet, per learner, as message rows (messages.sample_row, built once per step for
+        # both): {"learner": (first step, rows), "env_id": ...}; the last batch encoded, (first, n, bytes),
+        # is sent as it is when the other learner's batch is the same
+        self._unsent = {"learner": (0, []), "env_id": (0, [])}
+        self._encoded: tuple[int, int, bytes] = (-1, 0, b"")
         self.dt_ns = int(round(self.cell.dt * 1e9))
         self.names = self.cell.model.joint_names
         self.program = scenario_program(self.cell.side, sc.phases)
@@ -127,6 +130,7 @@ class ControllerNode(Node):
                                       STREAM_QOS, raw=True)
         self.loop.create_subscription(Float64MultiArray, "env_id/weights", lambda m: self.on_weights("env_id", m),
                                       STREAM_QOS, raw=True)
+        self.publish_cmd = self.loop.raw_publisher(self.pub_cmd)  # the per-step command, as CDR bytes
         self.sim_params = self.create_client(SetParameters, f"{p['sim_node']}/set_parameters")
         self.diagnostics = Diagnostics(self, "controller: impedance law", p["diagnostics_period"],
                                        self.diagnostic_values, warn_on=("rejected_states", "rejected_weights",
@@ -262,7 +266,7 @@ class ControllerNode(Node):
         if ns <= self._answer_ns and self.counters["steps"]:  # a state answered already (re-published)
             self.counters["repeated_states"] += 1
             if self._last_cmd is not None and self._last_cmd[0] == ns:  # our answer was lost (a queue
-                self.pub_cmd.publish(self._last_cmd[1])  # flooded by another publisher): send it again
+                self.publish_cmd(self._last_cmd[1])  # flooded by another publisher): send it again
                 self.counters["resent_commands"] += 1
             return
         self._answer_ns = ns
@@ -283,6 +287,8 @@ class ControllerNode(Node):
             return False
         self.counters["late_weight_steps"] += int(late)
         for name, versions in self.received.items():
+            if not versions:  # (most steps: nothing arrived for this network)
+                continue
             latest = None
             limit = need["learner" if name in LEARNER_NETS else "env_id"]
             for v in sorted(versions):
@@ -331,12 +337,12 @@ class ControllerNode(Node):
             return
         ns = self._answer_ns  # the command answers the state it was computed from
         self._last_cmd = (ns, self.wire.encode(ns, (), (), event.tau))
-        self.pub_cmd.publish(self._last_cmd[1])
+        self.publish_cmd(self._last_cmd[1])
         self.counters["steps"] += 1
         s = event.sample
-        for first, batch, flags in self._unsent.values():
-            batch.append(s)
-            flags.append(event.learn)
+        row = messages.sample_row(s, event.learn)
+        for _, rows in self._unsent.values():
+            rows.append(row)
         env_batch = k // self.env_schedule.batch
         if event.learn and EnvironmentLearner.trains_on(s) and (not self._env_expected
                                                                  or self._env_expected[-1] != env_batch):
@@ -355,9 +361,11 @@ class ControllerNode(Node):
     def send_samples(self, to: str, k: int) -> None:
         """Send ``to`` (learner or env_id) its samples up to step k: the learner at the end of each of its
         batches; env_id then too, and at once at the end of a batch it trains on (its weights are due soon)."""
-        first, batch, flags = self._unsent[to]
-        self.pub_samples[to].publish(messages.samples_wire(first, batch, flags))
-        self._unsent[to] = (k + 1, [], [])
+        first, rows = self._unsent[to]
+        if self._encoded[:2] != (first, len(rows)):
+            self._encoded = (first, len(rows), messages.sample_rows_wire(first, rows))
+        self.pub_samples[to].publish(self._encoded[2])
+        self._unsent[to] = (k + 1, [])
 
     def request_environment(self, kind: str, k: int, m: Measured) -> None:
         """Set the simulator's environment while it waits for step k's command, then carry on."""

@@ -187,33 +187,50 @@ _MODES = ("track", "contact", "push", "brake", "crank")
 
 
 def _sample_rows(samples: list, learn_flags: list[bool]) -> np.ndarray:
-    """One row of SAMPLE_SIZE floats per sample.
+    """One row of SAMPLE_SIZE floats per sample (:func:`sample_row`)."""
+    rows = np.zeros((len(samples), SAMPLE_SIZE))
+    for row, s, learn in zip(rows, samples, learn_flags):
+        _fill_sample_row(row, s, learn)
+    return rows
+
+
+_MODE_CODES: dict = {}
+
+
+def sample_row(s, learn: bool) -> np.ndarray:
+    """The row of SAMPLE_SIZE floats of one sample, as :func:`samples_msg` carries it: the controller builds
+    each step's row once, for both the learner's and env_id's batches (:func:`sample_rows_wire`).
 
     Row: step, mode, learn, force_active, in_contact, E_e, dX(2), dX-dot(2), PCN/VCN inputs(8), FCN inputs(10),
     force error(2), S(4), EIN inputs(8), F_c(2), then 12 values: on the crank X_cm(2), X_cm-dot(2), X(2),
     X-dot(2), R(4); otherwise F_cm(2), 0(2), X(2), X-dot(2), 0(4). X, X-dot are at the same place in every mode
     (the crank estimator reads them).
     """
-    from impedance_learning.core.controller import Mode
+    row = np.zeros(SAMPLE_SIZE)
+    _fill_sample_row(row, s, learn)
+    return row
 
-    rows = np.zeros((len(samples), SAMPLE_SIZE))
-    codes = {m: i for i, m in enumerate((Mode.TRACK, Mode.CONTACT, Mode.PUSH, Mode.BRAKE, Mode.CRANK))}
-    for row, s, learn in zip(rows, samples, learn_flags):
-        row[0:6] = (s.step, codes[s.mode], float(learn), float(s.force_active), float(s.in_contact), s.E_e)
-        row[6:8], row[8:10], row[10:18] = s.dX, s.dXdot, s.pv_inputs
-        if s.f_inputs is not None:
-            row[18:28], row[28:30], row[30:34] = s.f_inputs, s.force_error, np.ravel(s.S)
-        if s.env_inputs is not None:
-            row[34:42] = s.env_inputs
-        row[42:44] = s.F_c
-        part = s.env_part
-        if isinstance(part, tuple):  # crank: (X_cm, X_cm-dot, X, X-dot, R)
-            row[44:56] = np.concatenate([np.ravel(p) for p in part])
-        else:
-            if part is not None:
-                row[44:46] = part
-            row[48:50], row[50:52] = s.X, s.Xdot
-    return rows
+
+def _fill_sample_row(row: np.ndarray, s, learn: bool) -> None:
+    if not _MODE_CODES:
+        from impedance_learning.core.controller import Mode
+
+        _MODE_CODES.update({m: i for i, m in enumerate((Mode.TRACK, Mode.CONTACT, Mode.PUSH, Mode.BRAKE,
+                                                         Mode.CRANK))})
+    row[0:6] = (s.step, _MODE_CODES[s.mode], float(learn), float(s.force_active), float(s.in_contact), s.E_e)
+    row[6:8], row[8:10], row[10:18] = s.dX, s.dXdot, s.pv_inputs
+    if s.f_inputs is not None:
+        row[18:28], row[28:30], row[30:34] = s.f_inputs, s.force_error, np.ravel(s.S)
+    if s.env_inputs is not None:
+        row[34:42] = s.env_inputs
+    row[42:44] = s.F_c
+    part = s.env_part
+    if isinstance(part, tuple):  # crank: (X_cm, X_cm-dot, X, X-dot, R)
+        row[44:56] = np.concatenate([np.ravel(p) for p in part])
+    else:
+        if part is not None:
+            row[44:46] = part
+        row[48:50], row[50:52] = s.X, s.Xdot
 
 
 def _sample_dims(first_step: int, n: int) -> list[tuple[str, int, int]]:
@@ -231,6 +248,11 @@ def samples_wire(first_step: int, samples: list, learn_flags: list[bool]) -> byt
     """:func:`samples_msg` as CDR bytes."""
     rows = _sample_rows(samples, learn_flags)
     return multiarray_wire(_sample_dims(first_step, len(rows)), rows)
+
+
+def sample_rows_wire(first_step: int, rows: list[np.ndarray]) -> bytes:
+    """:func:`samples_wire` from rows made by :func:`sample_row`."""
+    return multiarray_wire(_sample_dims(first_step, len(rows)), np.array(rows).reshape(len(rows), SAMPLE_SIZE))
 
 
 def samples_from_msg(msg: Float64MultiArray) -> tuple[int, list]:

@@ -103,6 +103,28 @@ def test_samples_roundtrip_feeds_learners_identically():
     assert np.array_equal(learners[0][1].grasp.params, learners[1][1].grasp.params)
 
 
+def test_rows_built_once_per_sample_encode_to_the_same_bytes_as_samples_wire():
+    """The controller builds each step's row once (sample_row) for both learners; sample_rows_wire of
+    those rows is byte for byte samples_wire of the samples, on every kind of sample of the smoke scenario
+    (free motion, contact, push, brake, crank), learning or not."""
+    from impedance_learning.cell import scenario as sc
+    from impedance_learning.cell.experiment import Cell
+    from impedance_learning.cell.program import scenario_program
+
+    cell = Cell(sc.load("smoke"))
+    samples = []
+    orig = cell.env_learner.learn
+    cell.env_learner.learn = lambda s: (samples.append(s), orig(s))[1]
+    cell.drive(scenario_program(cell.side, sc.load("smoke").phases))
+    assert {s.mode.value for s in samples} >= {"track", "contact", "crank"}
+    flags = [k % 3 != 0 for k in range(len(samples))]
+    for first in range(0, len(samples), 997):  # batches across the whole run
+        batch, fl = samples[first:first + 10], flags[first:first + 10]
+        rows = [m.sample_row(s, f) for s, f in zip(batch, fl)]
+        assert m.sample_rows_wire(first, rows) == m.samples_wire(first, batch, fl)
+    assert m.sample_rows_wire(5, []) == m.samples_wire(5, [], [])
+
+
 # -- the CDR wire format of the per-step topics ------------------------------------------------------------
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
