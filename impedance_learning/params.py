@@ -62,6 +62,7 @@ def spin(node) -> None:
     single-threaded executor that keeps its wait set between wake-ups (rclpy's SingleThreadedExecutor
     costs several times more CPU per message; executor.py has the figures). IMPEDANCE_EXECUTOR=rclpy
     selects rclpy's SingleThreadedExecutor instead, for comparison."""
+    import gc
     import os
     import signal
 
@@ -73,6 +74,10 @@ def spin(node) -> None:
     choice = os.environ.get("IMPEDANCE_EXECUTOR", "step")
     executor = SingleThreadedExecutor(context=node.context) if choice == "rclpy" else StepExecutor(context=node.context)
     executor.add_node(node)
+    # what start-up built (modules, the node, its networks: about 37 000 objects) is never traversed again by
+    # the cyclic garbage collector: a full collection of it took 7 ms here, seven 1 ms steps. (No
+    # gc.collect() first: with a stop pending, collecting here made 8-12 % of such starts end in a segfault.)
+    gc.freeze()
     # entry.py held SIGINT and SIGTERM back while the modules imported, and they stayed held while the node
     # was built: released here, a stop that came meanwhile reaches rclpy now and ends the spin at once
     signal.pthread_sigmask(signal.SIG_UNBLOCK, HELD_SIGNALS)
@@ -80,6 +85,7 @@ def spin(node) -> None:
         executor.spin()
     finally:
         executor.shutdown(timeout_sec=0.0)
+        gc.unfreeze()  # the node's end destroys its objects in the usual order (frozen, some outlived rclpy)
 
 
 def run_node(factory, name: str, args=None) -> int:

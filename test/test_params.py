@@ -102,3 +102,26 @@ def test_the_simulator_executable_stopped_during_its_imports_exits_cleanly(sig):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
     assert "shut down cleanly" in err and "Traceback" not in err, err
+
+
+# A node whose first timer reports how many objects the garbage collector has frozen, then stops the spin.
+FREEZE_CHILD = textwrap.dedent("""
+    import gc, sys
+    import rclpy
+    from impedance_learning.params import run_node
+
+    def factory():
+        node = rclpy.create_node("freeze_probe")
+        node.create_timer(0.05, lambda: (print(gc.get_freeze_count(), flush=True), rclpy.shutdown()))
+        return node
+
+    sys.exit(run_node(factory, "freeze_probe", args=[]))
+""")
+
+
+def test_the_spin_freezes_what_start_up_built():
+    """Before spinning, params.spin moves every object of start-up into the collector's permanent
+    generation (gc.freeze), so no full collection traverses them in the loop."""
+    out = subprocess.run([sys.executable, "-c", FREEZE_CHILD], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert int(out.stdout.split()[0]) > 10_000, out.stdout
