@@ -71,7 +71,8 @@ def test_graph_shows_topics_with_types(sim):
         n: t[0] for n, t in probe.node.get_topic_names_and_types()}.items(), timeout=10)
     for name in expected:
         assert probe.node.count_publishers(name) == 1
-    assert ("sim", "/") in probe.node.get_node_names_and_namespaces()
+    # (a node's name reaches the graph apart from its topics: in a slow phase of the VM seconds later)
+    assert probe.wait_for(lambda: ("sim", "/") in probe.node.get_node_names_and_namespaces(), timeout=30)
 
 
 def test_parameters_answer_through_parameter_services(sim):
