@@ -3,3 +3,4 @@ recorder:
   ros__parameters:
     diagnostics_period: 1.0
     flush_period: 0.5
+    take_period: 0.005

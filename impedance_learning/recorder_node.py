@@ -5,7 +5,11 @@ shows is subscribed to as soon as it has a publisher, with raw subscriptions (th
 as they arrive, nothing is deserialised) and a QoS matched to its publishers (reliable unless one of them
 is best effort; transient local if all are, so latched topics are recorded whole; a deep queue). Log times
 are the node's sim time, taken from the ``/clock`` it records (as rosbag2 uses the node clock under
-``use_sim_time``); publish times equal them. The bag is finished when the node
+``use_sim_time``); publish times equal them.
+
+No thread wakes up per message: every ``take_period`` (5 ms) the step loop takes what each subscription
+holds and writes it in the order it arrived (by reception time, across topics), so a message's log time is
+the sim time of the last ``/clock`` received before it, as if the recorder had woken for each. The bag is finished when the node
 stops (Ctrl-C, SIGTERM or an external shutdown); ``~/split`` is not offered.
 """
 
@@ -34,6 +38,8 @@ PARAMS = [
     Param("diagnostics_period", 1.0, "wall-clock period of /diagnostics [s]", range=(0.05, 60.0)),
     Param("flush_period", 0.5, "wall-clock period at which the chunk in progress is written out; a kill -9 "
           "loses at most this much [s]", read_only=True, range=(0.05, 60.0)),
+    Param("take_period", 0.005, "wall-clock period at which queued messages are taken and written, in the "
+          "order they arrived; each topic's queue holds 1000 [s]", read_only=True, range=(0.0005, 0.5)),
 ]
 
 
@@ -77,6 +83,10 @@ class RecorderNode(Node):
         self.clock_from_record = sim_time.uses_sim_time(self) and sim_time.drop_clock_subscription(self)
         self._clock_set_ns = -CLOCK_SET_NS
         self.loop = FastPath(self, clock_poll_s=0.01)
+        self.take_period_ns = int(p["take_period"] * 1e9)
+        self.loop.on_idle = self.write_taken
+        # messages taken but not written yet: (reception time, order taken, topic, CDR bytes)
+        self._taken: list[tuple[int, int, str, bytes]] = []
         self.recorded: dict[str, int] = {}
         self.skipped: dict[str, str] = {}
         self.counters = {"messages": 0, "topics": 0, "rejected_clock": 0, "flushes": 0}
@@ -120,14 +130,25 @@ class RecorderNode(Node):
                 continue
             self.recorded[topic] = 0
             self.counters["topics"] += 1
-            self.loop.create_subscription(msg_type, topic, self._callback(topic), matching_qos(offered), raw=True)
+            self.loop.create_subscription(msg_type, topic, self._callback(topic), matching_qos(offered), raw=True,
+                                          passive=True, with_info=True)
             self.get_logger().info(f"recording {topic} ({types[0]})")
 
     def _callback(self, topic: str):
-        is_clock = topic == "/clock"
+        taken = self._taken
 
-        def record(data: bytes) -> None:
-            if is_clock:
+        def take(data: bytes, info: dict) -> None:
+            taken.append((info.get("received_timestamp") or 0, len(taken), topic, data))
+
+        return take
+
+    def write_taken(self, now_ns: int = 0) -> int:
+        """FastPath.on_idle, after the loop took every queued message: write them in the order they arrived
+        (a /clock among them sets the log time of those after it); returns the wait until the next take."""
+        taken = self._taken
+        taken.sort()
+        for _, _, topic, data in taken:
+            if topic == "/clock":
                 try:
                     self.now_ns = messages.clock_from_wire(data)
                 except InputError:
@@ -138,14 +159,16 @@ class RecorderNode(Node):
                         self._clock_set_ns = self.now_ns
             self.bag.write(topic, data, self.now_ns)
             self.recorded[topic] += 1
-            self.counters["messages"] += 1
-
-        return record
+        self.counters["messages"] += len(taken)
+        taken.clear()
+        return self.take_period_ns
 
     def destroy_node(self):
         self.loop.stop()
         with self.loop.lock:
-            drained = self.loop.take_remaining()  # what arrived but was not written yet (a recorder behind)
+            self.loop.take_remaining()
+            drained = len(self._taken)  # what arrived but was not written yet
+            self.write_taken()
             self.bag.close()
         if drained:
             self.get_logger().info(f"wrote {drained} queued messages at shutdown")

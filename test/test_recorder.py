@@ -64,3 +64,40 @@ def test_an_existing_bag_is_refused_at_start_up(tmp_path):
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 2 and "output" in err and "already holds a bag" in err
     assert sorted(p.name for p in (tmp_path / "rec").iterdir()) == ["metadata.yaml"]
+
+
+def test_messages_taken_together_are_written_in_the_order_they_arrived(tmp_path):
+    """The recorder takes its queues every take_period and writes what it took by reception time, across
+    topics: with /clock k ms published before message k on another topic, several pairs to a take, every
+    message k has log time k ms (the last /clock before it), and each topic keeps its order."""
+    from rosbags.highlevel import AnyReader
+    from rosgraph_msgs.msg import Clock
+
+    from impedance_learning import messages
+    from impedance_learning.qos import CLOCK_QOS
+
+    bag = tmp_path / "rec"
+    probe = Probe("recorder_order_probe")
+    try:
+        clock = probe.node.create_publisher(Clock, "/clock", CLOCK_QOS)
+        pub = probe.node.create_publisher(String, "/chatter", QOS)
+        proc = start_recorder(bag)
+        assert probe.wait_for(lambda: pub.get_subscription_count() == 1 and clock.get_subscription_count() == 1,
+                              timeout=30), proc.stderr.read() if proc.poll() is not None else "not subscribed"
+        import time
+
+        for k in range(1, 301):
+            clock.publish(messages.clock_msg(k * 1_000_000))
+            pub.publish(String(data=str(k)))
+            time.sleep(0.0005)  # about ten pairs per 5 ms take
+        probe.wait_for(lambda: False, timeout=1.0)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        probe.close()
+    assert proc.returncode == 0, err
+    with AnyReader([bag]) as reader:
+        got = [(c.topic, t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages()]
+    chatter = [(t, int(m.data)) for topic, t, m in got if topic == "/chatter"]
+    assert [k for _, k in chatter] == list(range(1, 301))
+    assert all(t == k * 1_000_000 for t, k in chatter), [(t, k) for t, k in chatter if t != k * 1_000_000][:5]
