@@ -89,7 +89,7 @@ class RecorderNode(Node):
         self._taken: list[tuple[int, int, str, bytes]] = []
         self.recorded: dict[str, int] = {}
         self.skipped: dict[str, str] = {}
-        self.counters = {"messages": 0, "topics": 0, "rejected_clock": 0, "flushes": 0}
+        self.counters = {"messages": 0, "topics": 0, "rejected_clock": 0, "flushes": 0, "write_errors": 0}
         self.diagnostics = Diagnostics(self, "recorder: bag", p["diagnostics_period"], self.diagnostic_values,
                                        rates=("messages",), lock=self.loop.lock)
         self.create_timer(SCAN_PERIOD_S, self.scan, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -145,9 +145,9 @@ class RecorderNode(Node):
     def write_taken(self, now_ns: int = 0) -> int:
         """FastPath.on_idle, after the loop took every queued message: write them in the order they arrived
         (a /clock among them sets the log time of those after it); returns the wait until the next take."""
-        taken = self._taken
-        taken.sort()
-        for _, _, topic, data in taken:
+        batch = sorted(self._taken)
+        self._taken.clear()
+        for _, _, topic, data in batch:
             if topic == "/clock":
                 try:
                     self.now_ns = messages.clock_from_wire(data)
@@ -157,10 +157,15 @@ class RecorderNode(Node):
                     if self.clock_from_record and abs(self.now_ns - self._clock_set_ns) >= CLOCK_SET_NS:
                         sim_time.set_sim_time(self, self.now_ns)
                         self._clock_set_ns = self.now_ns
-            self.bag.write(topic, data, self.now_ns)
+            try:
+                self.bag.write(topic, data, self.now_ns)
+            except (BagError, OSError) as exc:  # this message is lost, not the rest of the batch
+                self.counters["write_errors"] += 1
+                self.diagnostics.error = f"cannot write {topic}: {exc}"
+                self.get_logger().error(self.diagnostics.error, throttle_duration_sec=1.0)
+                continue
             self.recorded[topic] += 1
-        self.counters["messages"] += len(taken)
-        taken.clear()
+            self.counters["messages"] += 1
         return self.take_period_ns
 
     def destroy_node(self):

@@ -101,3 +101,44 @@ def test_messages_taken_together_are_written_in_the_order_they_arrived(tmp_path)
     chatter = [(t, int(m.data)) for topic, t, m in got if topic == "/chatter"]
     assert [k for _, k in chatter] == list(range(1, 301))
     assert all(t == k * 1_000_000 for t, k in chatter), [(t, k) for t, k in chatter if t != k * 1_000_000][:5]
+
+
+def test_a_failed_write_loses_that_message_only(tmp_path):
+    """A write the bag refuses (OSError, BagError) is counted in write_errors and turns the status to ERROR;
+    the other messages taken with it are written, and none is written twice."""
+    import rclpy
+
+    from impedance_learning import messages
+    from impedance_learning.recorder_node import RecorderNode
+
+    ctx_args = ["recorder_test", "--ros-args", "-p", f"output:={tmp_path / 'rec'}"]
+    rclpy.init(args=ctx_args)
+    node = None
+    try:
+        node = RecorderNode()
+        node.bag.add_topic("/a", "std_msgs/msg/String", [])
+        node.bag.add_topic("/clock", "rosgraph_msgs/msg/Clock", [])
+        node.recorded.update({"/a": 0, "/clock": 0})
+        written = []
+        real_write = node.bag.write
+
+        def write(topic, data, log_time_ns):
+            if data == b"bad":
+                raise OSError("disk full")
+            written.append((topic, data, log_time_ns))
+            real_write(topic, data, log_time_ns)
+
+        node.bag.write = write
+        clock = messages.clock_wire(5_000_000)
+        node._taken += [(30, 0, "/a", b"late"), (10, 1, "/clock", clock), (20, 2, "/a", b"bad"), (25, 3, "/a", b"ok")]
+        assert node.write_taken() == node.take_period_ns
+        assert written == [("/clock", clock, 5_000_000), ("/a", b"ok", 5_000_000), ("/a", b"late", 5_000_000)]
+        assert node.counters["write_errors"] == 1 and node.counters["messages"] == 3
+        assert "disk full" in node.diagnostics.error and node._taken == []
+        node.write_taken()
+        assert len(written) == 3
+    finally:
+        if node is not None:
+            node.bag.write = real_write
+            node.destroy_node()
+        rclpy.try_shutdown()
