@@ -76,7 +76,7 @@ def spin(node) -> None:
     executor.add_node(node)
     # what start-up built (modules, the node, its networks: about 37 000 objects) is never traversed again by
     # the cyclic garbage collector: a full collection of it took 7 ms here, seven 1 ms steps. (No
-    # gc.collect() first: with a stop pending, collecting here made 8-12 % of such starts end in a segfault.)
+    # gc.collect() first: with a stop pending, collecting here made 3 of 30 such starts end in a segfault.)
     gc.freeze()
     # entry.py held SIGINT and SIGTERM back while the modules imported, and they stayed held while the node
     # was built: released here, a stop that came meanwhile reaches rclpy now and ends the spin at once
@@ -85,7 +85,7 @@ def spin(node) -> None:
         executor.spin()
     finally:
         executor.shutdown(timeout_sec=0.0)
-        gc.unfreeze()  # the node's end destroys its objects in the usual order (frozen, some outlived rclpy)
+        gc.unfreeze()  # the node's end and the interpreter's exit may collect them again, as without the freeze
 
 
 def run_node(factory, name: str, args=None) -> int:

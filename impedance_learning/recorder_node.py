@@ -9,8 +9,10 @@ are the node's sim time, taken from the ``/clock`` it records (as rosbag2 uses t
 
 No thread wakes up per message: every ``take_period`` (5 ms) the step loop takes what each subscription
 holds and writes it in the order it arrived (by reception time, across topics), so a message's log time is
-the sim time of the last ``/clock`` received before it, as if the recorder had woken for each. The bag is finished when the node
-stops (Ctrl-C, SIGTERM or an external shutdown); ``~/split`` is not offered.
+the sim time of the last ``/clock`` received before it, as if the recorder had woken for each.
+
+The bag is finished when the node stops (Ctrl-C, SIGTERM or an external shutdown); ``~/split`` is not
+offered.
 """
 
 from __future__ import annotations

@@ -277,8 +277,10 @@ def test_the_loop_thread_has_an_os_thread_name(context):
     loop = FastPath(node)
     with spinning(context, node, loop=loop):
         assert wait_until(lambda: loop._thread.native_id is not None)
-        path = f"/proc/self/task/{loop._thread.native_id}/comm"
-        assert wait_until(lambda: open(path).read().strip() == "fast_named-loop"), open(path).read()
+        from pathlib import Path
+
+        comm = Path(f"/proc/self/task/{loop._thread.native_id}/comm")
+        assert wait_until(lambda: comm.read_text().strip() == "fast_named-loop"), comm.read_text()
 
 
 _POLICIES_SCRIPT = """
