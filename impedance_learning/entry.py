@@ -3,10 +3,10 @@
 A node spends its first half second or so importing numpy, rclpy and Pinocchio. A SIGINT or SIGTERM in
 that time (Ctrl-C right after the start, or the orchestrator stopping the cell because another node
 failed at start-up) would end it with a KeyboardInterrupt traceback and exit code 130, or -15. So the
-two signals are held back (blocked) from the first line, and :func:`impedance_learning.params.spin`
-releases them once the node is built and its executor made, with rclpy's signal handlers in place: a stop
-during start-up then ends the node like any other stop, exit code 0. This module imports nothing else
-before blocking them.
+two signals are held back (blocked) from the first line, in every thread the process will start, and
+:func:`impedance_learning.params.spin` takes them (``sigwait``, impedance_learning/stopping.py) once the
+node is built and its executor made: a stop during start-up then ends the node like any other stop, exit
+code 0. This module imports nothing else before blocking them.
 """
 
 from __future__ import annotations

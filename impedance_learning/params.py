@@ -57,19 +57,20 @@ def declare_all(node, params: list[Param]) -> dict[str, Any]:
     return values
 
 
-def spin(node) -> None:
-    """Spin ``node`` until shutdown with :class:`impedance_learning.executor.StepExecutor`, a
-    single-threaded executor that keeps its wait set between wake-ups (rclpy's SingleThreadedExecutor
+def spin(node, stop=None) -> None:
+    """Spin ``node`` until a stop signal (``stop``, a :class:`impedance_learning.stopping.StopSignals`,
+    made here if not given) or an external shutdown, with :class:`impedance_learning.executor.StepExecutor`,
+    a single-threaded executor that keeps its wait set between wake-ups (rclpy's SingleThreadedExecutor
     costs several times more CPU per message; executor.py has the figures). IMPEDANCE_EXECUTOR=rclpy
-    selects rclpy's SingleThreadedExecutor instead, for comparison."""
+    selects rclpy's SingleThreadedExecutor instead, for comparison. The context stays valid after a stop
+    signal: the caller finishes the node (stopping.py)."""
     import gc
     import os
-    import signal
 
     from rclpy.executors import SingleThreadedExecutor
 
-    from impedance_learning.entry import HELD_SIGNALS
     from impedance_learning.executor import StepExecutor
+    from impedance_learning.stopping import StopSignals
 
     choice = os.environ.get("IMPEDANCE_EXECUTOR", "step")
     executor = SingleThreadedExecutor(context=node.context) if choice == "rclpy" else StepExecutor(context=node.context)
@@ -78,11 +79,15 @@ def spin(node) -> None:
     # the cyclic garbage collector: a full collection of it took 7 ms here, seven 1 ms steps. (No
     # gc.collect() first: with a stop pending, collecting here made 3 of 30 such starts end in a segfault.)
     gc.freeze()
+    if stop is None:
+        stop = StopSignals()
+    stop.wake = executor.wake
     # entry.py held SIGINT and SIGTERM back while the modules imported, and they stayed held while the node
-    # was built: released here, a stop that came meanwhile reaches rclpy now and ends the spin at once
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, HELD_SIGNALS)
+    # was built: taken from here on, a stop that came meanwhile ends the spin at once
+    stop.start()
     try:
-        executor.spin()
+        while not stop.requested:
+            executor.spin_once()
     finally:
         executor.shutdown(timeout_sec=0.0)
         gc.unfreeze()  # the node's end and the interpreter's exit may collect them again, as without the freeze
@@ -93,19 +98,28 @@ def run_node(factory, name: str, args=None) -> int:
     external shutdown, destroy, try_shutdown. A ConfigError at start-up (a bad parameter or scenario), or
     arguments rcl refuses (a missing or malformed parameter file), print one line and return 2; a clean
     stop returns 0, also one that came while the node started (entry.py holds the signals back until the
-    spin begins)."""
+    spin takes them). After a stop signal the node's publishers are acknowledged before it is destroyed
+    (stopping.py)."""
     import os
+    import signal
     import sys
 
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.signals import SignalHandlerOptions
 
     from impedance_learning.dds import prefer_cell_dds_settings
+    from impedance_learning.entry import HELD_SIGNALS
+    from impedance_learning.stopping import StopSignals, finish
 
     prefer_cell_dds_settings()  # before rclpy.init, which reads them (dds.py)
+    # the stop signals are taken by a thread of stopping.py, not by rclpy's handlers, which would shut the
+    # context down before the node's publishers are acknowledged; held back until the spin takes them
+    # (entry.py did it already, ``python -m`` did not), so every thread started from here on inherits that
+    signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # RCLError: a bad --ros-args (a missing or malformed --params-file, a bad -p)
         print(f"{name}: cannot start: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
               file=sys.stderr)
@@ -119,9 +133,11 @@ def run_node(factory, name: str, args=None) -> int:
 
         profiler = SamplingProfiler()
         profiler.start()
+    stop = None
     try:
         node = factory()
-        spin(node)
+        stop = StopSignals()
+        spin(node, stop)
     except ConfigError as exc:
         print(f"{name}: bad parameter or scenario: {exc}", file=sys.stderr)
         code = 2
@@ -130,9 +146,10 @@ def run_node(factory, name: str, args=None) -> int:
     except _rclpy.RCLError:
         if rclpy.ok():
             raise
-        # a SIGTERM reached rclpy, which shut the context down under a call in progress: a stop
+        # an external shutdown (rclpy.shutdown from another thread) came under a call in progress: a stop
     finally:
         if node is not None:
+            finish(node, stop)  # the loops stop publishing; what they sent is acknowledged (stopping.py)
             node.destroy_node()
             rclpy.logging.get_logger(name).info("shut down cleanly")  # not via the node: its context may be gone
         rclpy.try_shutdown()

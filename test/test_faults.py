@@ -162,6 +162,32 @@ def test_a_signal_to_the_orchestrator_stops_every_node_cleanly(tmp_path, sig):
     check_bag_up_to(out, run)
 
 
+def test_a_recorder_behind_at_the_stop_still_gets_the_last_state(tmp_path):
+    """The recorder paused for 0.3 s (its queues overflow: what was lost must be resent), resumed, and the
+    orchestrator interrupted at once: the nodes wait for the recorder's acknowledgments before they exit
+    (stopping.py), so the bag ends with the simulator's last state. Without that wait it lost the last
+    241 ms here, and CI saw a bag lose 59 ms without the pause."""
+    proc, out = start_run(tmp_path)
+    try:
+        wait_for_line(proc, "phase contact")
+        time.sleep(1.0)
+        recorder = child_pid(proc.pid, "recorder")
+        os.kill(recorder, signal.SIGSTOP)
+        time.sleep(0.3)
+        os.kill(recorder, signal.SIGCONT)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        code, _, err = finish(proc)
+        print(f"the orchestrator exited {time.monotonic() - t0:.2f} s after the signal")
+    finally:
+        if proc.poll() is None:
+            kill_tree(proc)
+    assert code == 130, err[-3000:]
+    run = json.loads((out / "run.json").read_text())
+    assert set(run["exit_codes"].values()) == {0}, run["exit_codes"]
+    check_bag_up_to(out, run)
+
+
 @pytest.mark.parametrize("node, exe", [("learner", "learner_node"), ("env_id", "env_id_node"),
                                        ("controller", "controller_node")])
 def test_a_killed_node_stops_the_run_naming_it(tmp_path, node, exe):
@@ -171,8 +197,10 @@ def test_a_killed_node_stops_the_run_naming_it(tmp_path, node, exe):
     try:
         wait_for_line(proc, "phase contact")
         time.sleep(1.0)
+        t0 = time.monotonic()
         os.kill(child_pid(proc.pid, exe), signal.SIGKILL)
         code, _, err = finish(proc)
+        print(f"{node} killed: the orchestrator exited {time.monotonic() - t0:.2f} s after the kill")
     finally:
         if proc.poll() is None:
             kill_tree(proc)

@@ -1,0 +1,225 @@
+"""impedance_learning/stopping.py: stop signals taken by a thread of their own, and a stopping node's wait
+for its readers' acknowledgments (what makes a bag end with the simulator's last state)."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64
+
+from impedance_learning.stopping import wait_for_acknowledgments
+
+TOPIC = "/stopping_probe"
+RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+BEST_EFFORT = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+# A reader in its own process (so it can be paused with SIGSTOP), reliable or best effort (argv[1]): prints
+# "ready", and after a line on its stdin, once nothing has arrived for 1 s, every value it received.
+READER = textwrap.dedent(f"""
+    import sys, threading, time
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64
+
+    rclpy.init()
+    node = rclpy.create_node("stopping_reader")
+    got, last = [], [time.monotonic()]
+    def take(m):
+        got.append(int(m.data))
+        last[0] = time.monotonic()
+    node.create_subscription(Float64, "{TOPIC}", take,
+                             QoSProfile(depth=1000, reliability=getattr(ReliabilityPolicy, sys.argv[1])))
+    asked = threading.Event()
+    threading.Thread(target=lambda: (sys.stdin.readline(), asked.set()), daemon=True).start()
+    print("ready", flush=True)
+    while not (asked.is_set() and time.monotonic() - last[0] > 1.0):
+        rclpy.spin_once(node, timeout_sec=0.05)
+    print(",".join(map(str, got)), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+""")
+
+
+def start_reader(reliability: str = "RELIABLE"):
+    proc = subprocess.Popen([sys.executable, "-c", READER, reliability], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready", proc.stderr.read()
+    return proc
+
+
+def received(reader) -> list[int]:
+    """What the reader received, once nothing more arrives."""
+    reader.send_signal(signal.SIGCONT)
+    out, err = reader.communicate("done\n", timeout=30)
+    assert reader.returncode == 0, err
+    line = out.strip().splitlines()[-1] if out.strip() else ""
+    return [int(v) for v in line.split(",")] if line else []
+
+
+@pytest.fixture
+def writer():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("stopping_writer", context=ctx)
+    yield node
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+def matched(pub, timeout=20.0) -> None:
+    end = time.monotonic() + timeout
+    while pub.get_subscription_count() < 1:
+        assert time.monotonic() < end, "the reader was not matched"
+        time.sleep(0.01)
+
+
+def test_a_paused_reader_is_waited_for_until_the_timeout_and_acknowledges_once_resumed(writer):
+    reader = start_reader()
+    try:
+        pub = writer.create_publisher(Float64, TOPIC, RELIABLE)
+        matched(pub)
+        reader.send_signal(signal.SIGSTOP)
+        for i in range(200):
+            pub.publish(Float64(data=float(i)))
+        t0 = time.monotonic()
+        assert wait_for_acknowledgments([pub], timeout_s=0.5) == [TOPIC]
+        took = time.monotonic() - t0
+        assert 0.45 <= took < 1.5, took
+        reader.send_signal(signal.SIGCONT)
+        assert wait_for_acknowledgments([pub], timeout_s=10.0) == []
+    finally:
+        reader.send_signal(signal.SIGCONT)
+    assert received(reader) == list(range(200))
+
+
+def test_a_second_signal_cuts_the_wait_short(writer):
+    reader = start_reader()
+    try:
+        pub = writer.create_publisher(Float64, TOPIC, RELIABLE)
+        matched(pub)
+        reader.send_signal(signal.SIGSTOP)
+        pub.publish(Float64(data=0.0))
+        t0 = time.monotonic()
+        assert wait_for_acknowledgments([pub], timeout_s=5.0, cut_short=lambda: True) == [TOPIC]
+        assert time.monotonic() - t0 < 1.0  # one 50 ms slice, not the 5 s
+    finally:
+        reader.send_signal(signal.SIGCONT)
+        received(reader)
+
+
+def test_best_effort_publishers_are_not_waited_for(writer):
+    reader = start_reader("BEST_EFFORT")
+    try:
+        pub = writer.create_publisher(Float64, TOPIC, BEST_EFFORT)
+        matched(pub)
+        reader.send_signal(signal.SIGSTOP)
+        pub.publish(Float64(data=0.0))
+        t0 = time.monotonic()
+        assert wait_for_acknowledgments([pub], timeout_s=5.0) == []
+        assert time.monotonic() - t0 < 0.5
+    finally:
+        reader.send_signal(signal.SIGCONT)
+        received(reader)
+
+
+def test_a_publisher_of_a_shut_down_context_has_nothing_to_wait_for():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("stopping_shut_down", context=ctx)
+    pub = node.create_publisher(Float64, TOPIC, RELIABLE)
+    rclpy.shutdown(context=ctx)
+    try:
+        assert wait_for_acknowledgments([pub], timeout_s=5.0) == []
+    finally:
+        node.destroy_node()
+
+
+# StopSignals in a process of its own (it blocks the signals and installs handlers): the first signal
+# requests the stop and wakes, the second hurries; both are taken by the watcher thread.
+SIGNALS_CHILD = textwrap.dedent("""
+    import os, signal, sys, threading, time
+    from impedance_learning.stopping import StopSignals
+
+    woken = threading.Event()
+    stop = StopSignals(woken.set)
+    stop.start()
+    blocked = {signal.SIGINT, signal.SIGTERM} <= signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    os.kill(os.getpid(), signal.SIGTERM)
+    assert woken.wait(5.0)
+    first = (stop.requested, stop.hurried)
+    os.kill(os.getpid(), signal.SIGINT)
+    end = time.monotonic() + 5.0
+    while not stop.hurried and time.monotonic() < end:
+        time.sleep(0.01)
+    print(blocked, first, (stop.requested, stop.hurried), [signal.Signals(s).name for s in stop.received])
+""")
+
+
+def test_stop_signals_request_then_hurry_the_stop():
+    out = subprocess.run([sys.executable, "-c", SIGNALS_CHILD], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "True (True, False) (True, True) ['SIGTERM', 'SIGINT']"
+
+
+# A node process (run_node) with a reliable publisher (depth 1000): prints "matched" once it sees the reader,
+# publishes BURST values in one go a second later and prints "published", then idles until stopped.
+BURST = 800
+WRITER = textwrap.dedent(f"""
+    import sys, time
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64
+    from impedance_learning.params import run_node
+
+    class Writer(Node):
+        def __init__(self):
+            super().__init__("stopping_writer_node")
+            self.pub = self.create_publisher(Float64, "{TOPIC}",
+                                             QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+            self.matched_at = None
+            self.create_timer(0.01, self.tick)
+
+        def tick(self):
+            if self.matched_at is None and self.pub.get_subscription_count() > 0:
+                self.matched_at = time.monotonic()
+                print("matched", flush=True)
+            if self.matched_at is not None and time.monotonic() - self.matched_at > 1.0:
+                for i in range({BURST}):
+                    self.pub.publish(Float64(data=float(i)))
+                print("published", flush=True)
+                self.matched_at = float("inf")
+
+    sys.exit(run_node(Writer, "stopping_writer_node", args=[]))
+""")
+
+
+def test_a_stopped_node_delivers_everything_it_published_to_a_reader_that_fell_behind():
+    """A burst of 800 messages to a paused reader (more than its transport queue holds: some are lost
+    and must be resent), the reader resumed and the writer stopped at once: the writer waits until the
+    reader has them all. Without that wait the reader missed some (and the bag the simulator's last
+    241 ms, test_faults.py)."""
+    reader = start_reader()
+    writer = subprocess.Popen([sys.executable, "-c", WRITER], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True)
+    try:
+        assert writer.stdout.readline().strip() == "matched", writer.stderr.read()
+        time.sleep(0.5)  # the reader's side of the discovery done too
+        reader.send_signal(signal.SIGSTOP)
+        assert writer.stdout.readline().strip() == "published", writer.stderr.read()
+        time.sleep(0.1)
+        reader.send_signal(signal.SIGCONT)
+        writer.send_signal(signal.SIGINT)
+        _, err = writer.communicate(timeout=30)
+    finally:
+        reader.send_signal(signal.SIGCONT)
+        if writer.poll() is None:
+            writer.kill()
+    assert writer.returncode == 0, err
+    assert "shut down cleanly" in err and "Traceback" not in err, err
+    assert received(reader) == list(range(BURST))
