@@ -22,7 +22,7 @@ from __future__ import annotations
 import signal
 import threading
 import time
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 from impedance_learning.entry import HELD_SIGNALS
 

@@ -1,7 +1,7 @@
 """impedance_learning/stopping.py: stop signals taken by a thread of their own, and a stopping node's wait
 for its readers' acknowledgments (what makes a bag end with the simulator's last state)."""
 
-import os
+import contextlib
 import signal
 import subprocess
 import sys
@@ -13,7 +13,7 @@ import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
-from impedance_learning.stopping import wait_for_acknowledgments
+from impedance_learning.stopping import finish, wait_for_acknowledgments
 
 TOPIC = "/stopping_probe"
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -79,12 +79,22 @@ def matched(pub, timeout=20.0) -> None:
         time.sleep(0.01)
 
 
-def test_a_paused_reader_is_waited_for_until_the_timeout_and_acknowledges_once_resumed(writer):
-    reader = start_reader()
+@contextlib.contextmanager
+def paused_reader(writer, qos):
+    """A publisher of ``writer`` with ``qos`` and a matched reader process, paused for the with-block;
+    yields (publisher, reader). The reader resumes afterwards, whatever happened."""
+    reader = start_reader("RELIABLE" if qos is RELIABLE else "BEST_EFFORT")
     try:
-        pub = writer.create_publisher(Float64, TOPIC, RELIABLE)
+        pub = writer.create_publisher(Float64, TOPIC, qos)
         matched(pub)
         reader.send_signal(signal.SIGSTOP)
+        yield pub, reader
+    finally:
+        reader.send_signal(signal.SIGCONT)
+
+
+def test_a_paused_reader_is_waited_for_until_the_timeout_and_acknowledges_once_resumed(writer):
+    with paused_reader(writer, RELIABLE) as (pub, reader):
         for i in range(200):
             pub.publish(Float64(data=float(i)))
         t0 = time.monotonic()
@@ -93,39 +103,36 @@ def test_a_paused_reader_is_waited_for_until_the_timeout_and_acknowledges_once_r
         assert 0.45 <= took < 1.5, took
         reader.send_signal(signal.SIGCONT)
         assert wait_for_acknowledgments([pub], timeout_s=10.0) == []
-    finally:
-        reader.send_signal(signal.SIGCONT)
     assert received(reader) == list(range(200))
 
 
 def test_a_second_signal_cuts_the_wait_short(writer):
-    reader = start_reader()
-    try:
-        pub = writer.create_publisher(Float64, TOPIC, RELIABLE)
-        matched(pub)
-        reader.send_signal(signal.SIGSTOP)
+    with paused_reader(writer, RELIABLE) as (pub, reader):
         pub.publish(Float64(data=0.0))
         t0 = time.monotonic()
         assert wait_for_acknowledgments([pub], timeout_s=5.0, cut_short=lambda: True) == [TOPIC]
         assert time.monotonic() - t0 < 1.0  # one 50 ms slice, not the 5 s
-    finally:
-        reader.send_signal(signal.SIGCONT)
-        received(reader)
+    received(reader)
 
 
 def test_best_effort_publishers_are_not_waited_for(writer):
-    reader = start_reader("BEST_EFFORT")
-    try:
-        pub = writer.create_publisher(Float64, TOPIC, BEST_EFFORT)
-        matched(pub)
-        reader.send_signal(signal.SIGSTOP)
+    with paused_reader(writer, BEST_EFFORT) as (pub, reader):
         pub.publish(Float64(data=0.0))
         t0 = time.monotonic()
         assert wait_for_acknowledgments([pub], timeout_s=5.0) == []
         assert time.monotonic() - t0 < 0.5
-    finally:
-        reader.send_signal(signal.SIGCONT)
-        received(reader)
+    received(reader)
+
+
+def test_finish_stops_the_loop_first_then_names_what_is_unacknowledged(writer):
+    calls = []
+    writer.stop_publishing = lambda: calls.append(time.monotonic())
+    with paused_reader(writer, RELIABLE) as (pub, reader):
+        pub.publish(Float64(data=0.0))
+        t0 = time.monotonic()
+        assert finish(writer, timeout_s=0.3) == [TOPIC]
+        assert len(calls) == 1 and calls[0] - t0 < 0.1  # before the wait, not after it
+    received(reader)
 
 
 def test_a_publisher_of_a_shut_down_context_has_nothing_to_wait_for():
@@ -165,6 +172,29 @@ def test_stop_signals_request_then_hurry_the_stop():
     out = subprocess.run([sys.executable, "-c", SIGNALS_CHILD], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "True (True, False) (True, True) ['SIGTERM', 'SIGINT']"
+
+
+# The fallback: a thread started before the signals were blocked (as numpy's may be under ``python -m``)
+# is the only one that can receive them; the Python-level handler then takes the stop in the main thread.
+UNBLOCKED_CHILD = textwrap.dedent("""
+    import os, signal, threading, time
+    from impedance_learning.stopping import StopSignals
+
+    threading.Thread(target=lambda: time.sleep(60), daemon=True).start()  # SIGINT not blocked in it
+    stop = StopSignals()
+    stop.start()
+    os.kill(os.getpid(), signal.SIGINT)
+    end = time.monotonic() + 5.0
+    while not stop.requested and time.monotonic() < end:
+        time.sleep(0.01)
+    print(stop.requested, [signal.Signals(s).name for s in stop.received])
+""")
+
+
+def test_a_signal_reaching_a_thread_that_never_blocked_it_is_taken_too():
+    out = subprocess.run([sys.executable, "-c", UNBLOCKED_CHILD], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "True ['SIGINT']"
 
 
 # A node process (run_node) with a reliable publisher (depth 1000): prints "matched" once it sees the reader,
