@@ -165,10 +165,6 @@ class ControllerNode(Node):
                     impedance_fallbacks=self.cell.controller.impedance_checks["fallback"], done=self.done,
                     dds_threads_batched=self.loop.dds_threads_batched)
 
-    def stop_publishing(self) -> None:
-        """On a stop, before the wait for acknowledgments (stopping.finish): the step loop ends."""
-        self.loop.stop()
-
     def destroy_node(self):
         self.loop.stop()
         return super().destroy_node()

@@ -34,6 +34,7 @@ import os
 import sys
 import threading
 import time
+import weakref
 from contextlib import ExitStack
 from typing import Callable
 
@@ -83,6 +84,16 @@ class _LoopOnly(CallbackGroup):
         pass
 
 
+# node -> its FastPath loops, held weakly both ways (a loop refers to its node: strong values would keep
+# every node alive)
+_LOOPS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def loops_of(node) -> list[FastPath]:
+    """The FastPath loops made for ``node`` (stopping.finish stops them before the wait for acknowledgments)."""
+    return list(_LOOPS.get(node, ()))
+
+
 class FastPath:
     """Subscriptions of the step loop, waited on and dispatched by a dedicated thread.
 
@@ -111,6 +122,7 @@ class FastPath:
         self._clock_sub = None
         self._dirty = False
         self.drain = drain  # take every queued message of a ready subscription, not one per wake-up
+        _LOOPS.setdefault(node, weakref.WeakSet()).add(self)
 
     def create_subscription(self, msg_type, topic: str, callback, qos, raw: bool = False, passive: bool = False,
                             with_info: bool = False):

@@ -138,10 +138,6 @@ class LearningNode(Node):
         return dict(samples=self.samples, learned=self.learned, rejected_samples=self.rejected,
                     weights_version=self.version, next_step=self.next_step, **rates)
 
-    def stop_publishing(self) -> None:
-        """On a stop, before the wait for acknowledgments (stopping.finish): the step loop ends."""
-        self.loop.stop()
-
     def destroy_node(self):
         self.loop.stop()
         return super().destroy_node()

@@ -7,8 +7,8 @@ for acknowledgments on a publisher whose context is shut down ("publisher's cont
 reliable writer resends a sample lost in transport only when the reader asks for it, after the writer's
 next heartbeat (100 ms here, config/fastdds_profiles.xml); a writer destroyed before that takes the sample
 with it, and the reader then also drops the later samples it holds back for it. CI saw a bag lose the
-simulator's last 59 states this way; pausing the recorder for 0.3 s and stopping the cell during the
-pause lost the last 241 ms (test_faults.py has that case).
+simulator's last 59 states this way; pausing the recorder for 0.3 s and stopping the cell as it resumed
+lost the last 155-241 ms (test_faults.py has that case).
 
 So every node process holds SIGINT and SIGTERM blocked (entry.py blocks them first thing, run_node again)
 and :class:`StopSignals` takes them in a thread of its own with ``sigwait``: the first one requests the
@@ -97,12 +97,13 @@ def wait_for_acknowledgments(publishers: Iterable, timeout_s: float = ACK_TIMEOU
 
 
 def finish(node, stop: StopSignals | None = None, timeout_s: float = ACK_TIMEOUT_S) -> list[str]:
-    """Before ``node.destroy_node()``: the node stops publishing (its ``stop_publishing()``, if it has one:
-    the step loops), then waits for its readers' acknowledgments, cut short by a second signal. Returns
-    and logs the topics left unacknowledged."""
-    halt = getattr(node, "stop_publishing", None)
-    if halt is not None:
-        halt()
+    """Before ``node.destroy_node()``: the node's step loops stop (nothing publishes any more: the executor
+    has stopped spinning), then its publishers wait for their readers' acknowledgments, cut short by a
+    second signal. Returns and logs the topics left unacknowledged."""
+    from impedance_learning.fastpath import loops_of
+
+    for loop in loops_of(node):
+        loop.stop()
     if not node.context.ok():  # an external shutdown: rcl can no longer wait
         return []
     started = time.monotonic()

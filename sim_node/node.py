@@ -157,10 +157,6 @@ class SimNode(Node):
                 self.start_stepping()
         self.loop.start()
 
-    def stop_publishing(self) -> None:
-        """On a stop, before the wait for acknowledgments (stopping.finish): the step loop ends."""
-        self.loop.stop()
-
     def destroy_node(self):
         self.loop.stop()
         self.get_logger().info(f"stopped at step {self.sim.steps} (sim time {self.stamp_ns * 1e-9:.3f} s)")

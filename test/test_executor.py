@@ -283,6 +283,24 @@ def test_the_loop_thread_has_an_os_thread_name(context):
         assert wait_until(lambda: comm.read_text().strip() == "fast_named-loop"), comm.read_text()
 
 
+def test_loops_of_gives_a_nodes_loops_and_keeps_no_node_alive(context):
+    import gc
+    import weakref
+
+    from impedance_learning.fastpath import loops_of
+
+    node, other = rclpy.create_node("fast_a", context=context), rclpy.create_node("fast_b", context=context)
+    loops = [FastPath(node), FastPath(node)]
+    other_loop = FastPath(other)
+    assert set(map(id, loops_of(node))) == set(map(id, loops)) and loops_of(other) == [other_loop]
+    gone = weakref.ref(node)
+    node.destroy_node()
+    del node, loops
+    gc.collect()
+    assert gone() is None
+    other.destroy_node()
+
+
 _POLICIES_SCRIPT = """
 import json, os, sys
 import rclpy

@@ -13,6 +13,7 @@ import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
+from impedance_learning.fastpath import FastPath
 from impedance_learning.stopping import finish, wait_for_acknowledgments
 
 TOPIC = "/stopping_probe"
@@ -124,14 +125,15 @@ def test_best_effort_publishers_are_not_waited_for(writer):
     received(reader)
 
 
-def test_finish_stops_the_loop_first_then_names_what_is_unacknowledged(writer):
-    calls = []
-    writer.stop_publishing = lambda: calls.append(time.monotonic())
+def test_finish_stops_the_step_loop_first_then_names_what_is_unacknowledged(writer):
+    loop = FastPath(writer)
+    stopped = []
+    loop.stop = lambda: stopped.append(time.monotonic())
     with paused_reader(writer, RELIABLE) as (pub, reader):
         pub.publish(Float64(data=0.0))
         t0 = time.monotonic()
         assert finish(writer, timeout_s=0.3) == [TOPIC]
-        assert len(calls) == 1 and calls[0] - t0 < 0.1  # before the wait, not after it
+        assert len(stopped) == 1 and stopped[0] - t0 < 0.1  # before the wait, not after it
     received(reader)
 
 
