@@ -57,20 +57,19 @@ def declare_all(node, params: list[Param]) -> dict[str, Any]:
     return values
 
 
-def spin(node, stop=None) -> None:
-    """Spin ``node`` until a stop signal (``stop``, a :class:`impedance_learning.stopping.StopSignals`,
-    made here if not given) or an external shutdown, with :class:`impedance_learning.executor.StepExecutor`,
-    a single-threaded executor that keeps its wait set between wake-ups (rclpy's SingleThreadedExecutor
-    costs several times more CPU per message; executor.py has the figures). IMPEDANCE_EXECUTOR=rclpy
-    selects rclpy's SingleThreadedExecutor instead, for comparison. The context stays valid after a stop
-    signal: the caller finishes the node (stopping.py)."""
+def spin(node, stop) -> None:
+    """Spin ``node`` until a stop signal (``stop``, a :class:`impedance_learning.stopping.StopSignals`) or
+    an external shutdown, with :class:`impedance_learning.executor.StepExecutor`, a single-threaded
+    executor that keeps its wait set between wake-ups (rclpy's SingleThreadedExecutor costs several times
+    more CPU per message; executor.py has the figures). IMPEDANCE_EXECUTOR=rclpy selects rclpy's
+    SingleThreadedExecutor instead, for comparison. The context stays valid after a stop signal: the
+    caller finishes the node (stopping.py)."""
     import gc
     import os
 
     from rclpy.executors import SingleThreadedExecutor
 
     from impedance_learning.executor import StepExecutor
-    from impedance_learning.stopping import StopSignals
 
     choice = os.environ.get("IMPEDANCE_EXECUTOR", "step")
     executor = SingleThreadedExecutor(context=node.context) if choice == "rclpy" else StepExecutor(context=node.context)
@@ -79,8 +78,6 @@ def spin(node, stop=None) -> None:
     # the cyclic garbage collector: a full collection of it took 7 ms here, seven 1 ms steps. (No
     # gc.collect() first: with a stop pending, collecting here made 3 of 30 such starts end in a segfault.)
     gc.freeze()
-    if stop is None:
-        stop = StopSignals()
     stop.wake = executor.wake
     # entry.py held SIGINT and SIGTERM back while the modules imported, and they stayed held while the node
     # was built: taken from here on, a stop that came meanwhile ends the spin at once
@@ -133,10 +130,9 @@ def run_node(factory, name: str, args=None) -> int:
 
         profiler = SamplingProfiler()
         profiler.start()
-    stop = None
+    stop = StopSignals()
     try:
         node = factory()
-        stop = StopSignals()
         spin(node, stop)
     except ConfigError as exc:
         print(f"{name}: bad parameter or scenario: {exc}", file=sys.stderr)
