@@ -225,14 +225,25 @@ def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout()
         assert probe.wait_for(lambda: pub.get_subscription_count() == 1 and got["/joint_states"], timeout=30)
         assert probe.wait_for(lambda: messages.time_ns(got["/joint_states"][-1].header.stamp) > 300_000_000,
                               timeout=30)
+
+        def command_for(seconds: float, until=lambda: False) -> None:
+            """~1 kHz of the same torque, answering the newest state."""
+            end = time.monotonic() + seconds
+            while time.monotonic() < end and not until():
+                now = messages.time_ns(got["/joint_states"][-1].header.stamp)
+                pub.publish(messages.joint_command_msg(now, NAMES, tau))
+                time.sleep(0.001)
+
+        # first until a state carries the torque, so the simulator's reader has matched this publisher; then
+        # the stale pair, with nothing behind it for 20 ms. (A CI run counted neither of them when they were
+        # sent first: lost before the reader had discovered the writer, or overwritten in its queue of 10
+        # during a stall; which one was not seen.)
+        command_for(10.0, until=lambda: np.allclose(got["/joint_states"][-1].effort, tau))
         now = messages.time_ns(got["/joint_states"][-1].header.stamp)
         for ns in (now - 200_000_000, now + 10**12):  # older than command_timeout, and a future stamp: dropped
             pub.publish(messages.joint_command_msg(ns, NAMES, tau))
-        end = time.monotonic() + 0.3
-        while time.monotonic() < end:  # ~1 kHz of the same torque, answering the newest state
-            now = messages.time_ns(got["/joint_states"][-1].header.stamp)
-            pub.publish(messages.joint_command_msg(now, NAMES, tau))
-            time.sleep(0.001)
+        time.sleep(0.02)
+        command_for(0.3)
         assert probe.wait_for(lambda: int(sim_status(got["/diagnostics"])[1].get("safe_stop_steps", 0)) > 50,
                               timeout=10)
         # the probe may still be behind on /joint_states: wait until it has seen the first safe-stop state
