@@ -22,6 +22,7 @@
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

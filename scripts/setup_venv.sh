@@ -49,3 +49,7 @@ fi
 # colcon workspace rooted here is left alone).
 rm -rf build/lib build/bdist.* build/temp.*
 "${pip[@]}" install .
+
+# Compile the per-step kernels (numba, core/kernels.py) into the installed
+# package's cache now, rather than in the first nodes of a run, all at once.
+(cd / && "$python" -c 'import impedance_learning.core.kernels')

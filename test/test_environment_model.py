@@ -106,11 +106,14 @@ def test_crank_ein_gradient_matches_finite_differences():
         c.ein.params[:] = p
         return identification_energy(c.estimate(F_c, X, V, A, R)[0], F_c)
 
+    # E_e carries K_c (1e4 N/m) times the rounding of the grasp deflection, about 1e-12 of noise: central
+    # differences over 1e-6 turn that into up to 7e-7 of error, over 1e-5 into 1e-7 (truncation as small)
+    h = 1e-5
     grad = np.zeros_like(p0)
     for i in range(p0.size):
         e = np.zeros_like(p0)
-        e[i] = 1e-6
-        grad[i] = (E(p0 + e) - E(p0 - e)) / 2e-6
+        e[i] = h
+        grad[i] = (E(p0 + e) - E(p0 - e)) / (2 * h)
     assert np.allclose(step, -grad, rtol=1e-5, atol=1e-9 * np.abs(grad).max())
 
 

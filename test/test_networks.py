@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from impedance_learning.core.errors import CheckpointError, ConfigError
+from impedance_learning.core.errors import CheckpointError, ConfigError, InputError
 from impedance_learning.core.networks import MLP, NetworkConfig
 
 
@@ -77,3 +77,17 @@ def test_config_rejects_wrong_input_scale_length():
     """A NetworkConfig whose input_scale does not match the input layer names the field."""
     with pytest.raises(ConfigError, match="input_scale"):
         NetworkConfig((8, 4), 1.0, (1.0,) * 7)
+
+
+def test_forward_refuses_an_input_of_the_wrong_length():
+    """The compiled pass does not check bounds, so forward does: 7 inputs for 8 is an InputError."""
+    with pytest.raises(InputError, match="expected 8 inputs"):
+        make().forward(np.zeros(7))
+
+
+def test_forward_takes_a_read_only_input():
+    """An input decoded from a message (a read-only array) gives the same outputs as a writable copy."""
+    net, x = make(init=0.5), np.linspace(-1, 1, 8)
+    ro = np.frombuffer(x.tobytes())
+    assert not ro.flags.writeable
+    assert np.array_equal(net.forward(ro), net.forward(x.copy()))

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from . import kernels
 from .errors import SingularityError
 
 _MAX_COND = 1e8
@@ -69,19 +70,16 @@ def operational_space_torque(M_hat: np.ndarray, h_hat: np.ndarray, J: np.ndarray
 
     tau = (M-hat^-1 J^T M_x J)^T h-hat - J^T F_c + J^T M_x (F_act - J-dot theta-dot) + N^T tau_0, with
     M_x = (J M-hat^-1 J^T)^-1 and N^T = I - J^T Jbar^T. With M-hat = M, h-hat = h this yields X-ddot = F_act
-    (eq. 5) whatever tau_0 is.
+    (eq. 5) whatever tau_0 is. Computed by kernels.operational_space_torque (one compiled call; the
+    matrices above are formed there element by element).
     """
-    MinvJT = (np.linalg.solve(M_hat, J.T) if M_hat_inv is None else M_hat_inv @ J.T)  # M-hat^-1 J^T, (m, l)
-    a, b, c, d = (J @ MinvJT).ravel()  # J M-hat^-1 J^T = M_x^-1 (2 x 2, symmetric positive definite)
-    det = a * d - b * c
-    if det <= (a + d) ** 2 / _MAX_COND:
+    M_inv = np.linalg.inv(M_hat) if M_hat_inv is None else M_hat_inv
+    use_null = tau_null is not None
+    tau, ok = kernels.operational_space_torque(M_inv, J, h_hat, Jdot_qdot, F_act, F_c,
+                                               tau_null if use_null else h_hat, use_null, _MAX_COND)
+    if not ok:
         raise SingularityError("J M^-1 J^T is singular: the arm is at a kinematic singularity")
-    M_x = np.array([[d, -b], [-c, a]]) / det
-    Jbar_T = M_x @ MinvJT.T  # (l, m) = Jbar^T = M_x J M-hat^-1
-    if tau_null is None:
-        return J.T @ (Jbar_T @ h_hat - F_c + M_x @ (F_act - Jdot_qdot))
-    # = J^T (Jbar^T h - F_c + M_x (F_act - J-dot theta-dot)) + (I - J^T Jbar^T) tau_0
-    return J.T @ (Jbar_T @ (h_hat - tau_null) - F_c + M_x @ (F_act - Jdot_qdot)) + tau_null
+    return tau
 
 
 def null_space_projection(M_hat: np.ndarray, J: np.ndarray, tau_0: np.ndarray) -> np.ndarray:

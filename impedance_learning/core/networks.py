@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import kernels
 from .errors import CheckpointError, ConfigError, InputError
 
 
@@ -56,21 +57,16 @@ class MLP:
         self.params = rng.uniform(-cfg.init_range, cfg.init_range, self.n_params)
         self._grad = np.zeros(self.n_params)
         self._inv_scale = 1.0 / np.asarray(cfg.input_scale, dtype=float)
-        self._gains = [cfg.hidden_gain] * (len(shapes) - 1) + [cfg.output_gain]
-        self.Wb: list[np.ndarray] = []  # [W_i | b_i] views into params
-        self._gWb: list[np.ndarray] = []
-        k = 0
-        for r, c in shapes:
-            self.Wb.append(self.params[k:k + r * (c + 1)].reshape(r, c + 1))
-            self._gWb.append(self._grad[k:k + r * (c + 1)].reshape(r, c + 1))
-            k += r * (c + 1)
-        self.W = [wb[:, :-1] for wb in self.Wb]
-        self.b = [wb[:, -1] for wb in self.Wb]
-        self._inputs = [np.ones(c + 1) for _, c in shapes]  # each layer's input with the trailing 1
-        self._heads = [buf[:-1] for buf in self._inputs]
-        # tanh of each layer; for a hidden layer with a_i = 1 it is written straight into the next input
-        self._direct = [i < len(shapes) - 1 and self._gains[i] == 1.0 for i in range(len(shapes))]
-        self._tanh = [self._heads[i + 1] if self._direct[i] else np.zeros(r) for i, (r, _) in enumerate(shapes)]
+        # the compiled passes (kernels.py) work on flat buffers: every layer's input with its trailing 1
+        # (``_inputs`` at ``_in_off[i]``) and every layer's tanh before the gain (``_tanhs`` at ``_t_off[i]``)
+        self._sizes = np.asarray(cfg.sizes, dtype=np.int64)
+        self._gains = np.array([cfg.hidden_gain] * (len(shapes) - 1) + [cfg.output_gain], dtype=float)
+        self._in_off = np.cumsum([0] + [c + 1 for _, c in shapes[:-1]], dtype=np.int64)
+        self._t_off = np.cumsum([0] + [r for r, _ in shapes[:-1]], dtype=np.int64)
+        self._inputs = np.zeros(sum(c + 1 for _, c in shapes))
+        self._tanhs = np.zeros(sum(r for r, _ in shapes))
+        widest = max(cfg.sizes)
+        self._delta, self._delta_next = np.zeros(widest), np.zeros(widest)
         self._last_x: np.ndarray | None = None
         self._last_y: np.ndarray | None = None
 
@@ -83,15 +79,13 @@ class MLP:
         return self.cfg.sizes[-1]
 
     def forward(self, x: np.ndarray) -> np.ndarray:
-        """Outputs for input x (unscaled, length sizes[0]); caches activations for :meth:`gradient`."""
+        """Outputs for input x (unscaled, length sizes[0]) by eq. 9; caches activations for :meth:`gradient`."""
+        xa = np.array(x, dtype=float)  # (a copy: C-contiguous and writable, as the kernel's signature says)
+        if xa.shape != (self.cfg.sizes[0],):
+            raise InputError(f"expected {self.cfg.sizes[0]} inputs, got shape {xa.shape}")
         self._last_x = x
-        np.multiply(x, self._inv_scale, out=self._heads[0])
-        last = len(self.Wb) - 1
-        for i, (Wb, g, t, a) in enumerate(zip(self.Wb, self._gains, self._tanh, self._inputs)):
-            np.tanh(np.dot(Wb, a, out=t), out=t)
-            if i < last and not self._direct[i]:
-                np.multiply(t, g, out=self._heads[i + 1])
-        self._last_y = g * t
+        self._last_y = kernels.mlp_forward(self.params, xa, self._inv_scale, self._sizes, self._gains,
+                                           self._inputs, self._in_off, self._tanhs, self._t_off)
         return self._last_y
 
     def gradient(self, dE_dy: np.ndarray) -> np.ndarray:
@@ -99,20 +93,16 @@ class MLP:
 
         Returns a view of an internal buffer (flat, same layout as ``params``); copy it to keep it.
         """
-        delta = dE_dy
-        for i in range(len(self.Wb) - 1, -1, -1):
-            t = self._tanh[i]
-            delta = delta * self._gains[i] * (1.0 - t * t)
-            np.multiply.outer(delta, self._inputs[i], out=self._gWb[i])
-            if i:
-                delta = delta @ self.W[i]
+        g = np.array(dE_dy, dtype=float).ravel()
+        if g.shape != (self.cfg.sizes[-1],):
+            raise InputError(f"expected {self.cfg.sizes[-1]} output derivatives, got shape {g.shape}")
+        kernels.mlp_backward(self.params, g, self._sizes, self._gains, self._inputs, self._in_off,
+                             self._tanhs, self._t_off, self._grad, self._delta, self._delta_next)
         return self._grad
 
     def descend(self, dE_dy: np.ndarray, rate: float) -> None:
         """One gradient-descent step w <- w - rate * dE/dw (eqs. 15, 16, 25, 29, 50) at the last forward."""
-        g = self.gradient(dE_dy)
-        g *= -rate
-        self.params += g
+        kernels.descend(self.params, self.gradient(dE_dy), float(rate))
 
     def output_at(self, x: np.ndarray) -> np.ndarray:
         """Outputs for x: the cached ones if x is the very array last passed to :meth:`forward`."""
