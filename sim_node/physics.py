@@ -9,6 +9,7 @@ theta-dot gives (M - J^T A J) theta-ddot = tau - h + J^T (f0 + A J-dot theta-dot
 
 from __future__ import annotations
 
+import math
 from enum import Enum
 from typing import NamedTuple
 
@@ -56,6 +57,7 @@ class ArmSimulator:
         self.crank: Crank | None = None
         self.kind = EnvironmentKind.FREE
         self.saturations = 0
+        self._effort_limit = arm.effort_limit.tolist()
         self._tau = np.zeros(arm.n_joints)
         self._F_c = np.zeros(2)
         self._tool_key = b""  # the state (q, q-dot bytes) that _tool belongs to
@@ -94,11 +96,11 @@ class ArmSimulator:
         """Apply tau (clipped to the effort limits) for one step dt and return the new state. Raises
         SimulationError, leaving the state as it was, if the new state would not be finite."""
         limit = self.arm.effort_limit
-        if float(np.max(np.abs(tau) - limit)) > 0.0:
-            clipped = np.minimum(np.maximum(tau, -limit), limit)
+        clipped = np.array(tau, dtype=float)
+        # (Python floats rather than numpy reductions: in the node each reduction costs ~10 us, docs/method.md)
+        if any(abs(t) > lim for t, lim in zip(clipped.tolist(), self._effort_limit)):
+            clipped = np.minimum(np.maximum(clipped, -limit), limit)
             self.saturations += 1
-        else:
-            clipped = np.array(tau, dtype=float)
         arm, q, qdot = self.arm, self.q, self.qdot
         F_c = _ZERO2
         if self.kind is EnvironmentKind.FREE:
@@ -126,7 +128,7 @@ class ArmSimulator:
                 F_c = f0 + A @ (J @ qddot + dyn.kin.Jdot_qdot)
         qdot_new = self.qdot + self.dt * qddot
         q_new = self.q + self.dt * qdot_new
-        if not (np.isfinite(q_new).all() and np.isfinite(qdot_new).all() and np.isfinite(F_c).all()):
+        if not math.isfinite(float(q_new.sum() + qdot_new.sum() + F_c.sum())):  # a NaN or inf anywhere (or a sum past 1e308)
             raise SimulationError(f"step {self.steps}: the state would become non-finite (the loop diverged)")
         if self.crank is not None:
             self.crank.step(F_c, self.dt)

@@ -21,7 +21,7 @@ def violation(limits: SafetyLimits, X: np.ndarray, qdot: np.ndarray) -> str:
     x_min, x_max, y_min, y_max = limits.workspace
     if not (x_min <= X[0] <= x_max and y_min <= X[1] <= y_max):
         return f"end point ({X[0]:.3f}, {X[1]:.3f}) m outside the workspace {list(limits.workspace)}"
-    fastest = float(np.max(np.abs(qdot)))
+    fastest = max(abs(v) for v in qdot.tolist())  # (Python floats: a numpy reduction costs ~10 us in the node)
     if fastest > limits.max_joint_velocity:
         return f"joint velocity {fastest:.2f} rad/s beyond max_joint_velocity {limits.max_joint_velocity:g} (diverging)"
     return ""
