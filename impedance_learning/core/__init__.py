@@ -1,32 +1,44 @@
 """The ROS-free core of the method: numpy + Pinocchio only, no rclpy, no messages, no clock.
 
 State, reference and dt go in as arguments; numpy arrays come out.
+
+The names below are imported from their modules when first used (PEP 562), so a process that needs one
+module (the simulator: arm_model) does not load the others (kernels.py loads numba and its compiler,
+about 110 MiB per process).
 """
 
-from .arm_model import ArmModel, Dynamics, Kinematics, ModelErrorConfig
-from .controller import ControllerConfig, ImpedanceController, Mode, Sample
-from .crank import CrankCenterEstimator, CrankEnvironmentModel, intersect_normals, task_rotation_angle
-from .environment_model import LinearEnvironment, SurfaceEnvironmentModel, identification_energy, linear_model_force
-from .errors import CheckpointError, ConfigError, ImpedanceError, InputError, ModelError, SingularityError
-from .impedance_law import impedance_force, null_space_posture, null_space_projection, operational_space_torque, rotation
-from .learner import Learner, LearningRates
-from .learning import (force_energy, force_output_gradient, force_sensitivity, scheduled_rate, tracking_energy,
-                       tracking_output_gradients, trajectory_modification)
-from .metrics import TrialLog, trial_metrics
-from .networks import MLP, NetworkConfig
-from .trajectory import CircleTrajectory, LineTrajectory, Reference, quintic
+from __future__ import annotations
 
-__all__ = [
-    "ArmModel", "Dynamics", "Kinematics", "ModelErrorConfig",
-    "ControllerConfig", "ImpedanceController", "Mode", "Sample",
-    "CrankCenterEstimator", "CrankEnvironmentModel", "intersect_normals", "task_rotation_angle",
-    "LinearEnvironment", "SurfaceEnvironmentModel", "identification_energy", "linear_model_force",
-    "CheckpointError", "ConfigError", "ImpedanceError", "InputError", "ModelError", "SingularityError",
-    "impedance_force", "null_space_posture", "null_space_projection", "operational_space_torque", "rotation",
-    "Learner", "LearningRates",
-    "force_energy", "force_output_gradient", "force_sensitivity", "scheduled_rate", "tracking_energy",
-    "tracking_output_gradients", "trajectory_modification",
-    "TrialLog", "trial_metrics",
-    "MLP", "NetworkConfig",
-    "CircleTrajectory", "LineTrajectory", "Reference", "quintic",
-]
+import importlib
+
+_MODULES = {
+    "arm_model": ("ArmModel", "Dynamics", "Kinematics", "ModelErrorConfig"),
+    "controller": ("ControllerConfig", "ImpedanceController", "Mode", "Sample"),
+    "crank": ("CrankCenterEstimator", "CrankEnvironmentModel", "intersect_normals", "task_rotation_angle"),
+    "environment_model": ("LinearEnvironment", "SurfaceEnvironmentModel", "identification_energy",
+                          "linear_model_force"),
+    "errors": ("CheckpointError", "ConfigError", "ImpedanceError", "InputError", "ModelError", "SingularityError"),
+    "impedance_law": ("impedance_force", "null_space_posture", "null_space_projection", "operational_space_torque",
+                      "rotation"),
+    "learner": ("Learner", "LearningRates"),
+    "learning": ("force_energy", "force_output_gradient", "force_sensitivity", "scheduled_rate", "tracking_energy",
+                 "tracking_output_gradients", "trajectory_modification"),
+    "metrics": ("TrialLog", "trial_metrics"),
+    "networks": ("MLP", "NetworkConfig"),
+    "trajectory": ("CircleTrajectory", "LineTrajectory", "Reference", "quintic"),
+}
+_WHERE = {name: module for module, names in _MODULES.items() for name in names}
+
+__all__ = list(_WHERE)
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_WHERE))
