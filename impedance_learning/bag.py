@@ -18,11 +18,13 @@ from __future__ import annotations
 import json
 import os
 import re
+import struct
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from impedance_learning.core.errors import ConfigError
@@ -133,6 +135,61 @@ class _Topic:
     count: int = 0
 
 
+# an MCAP Message record's opcode, length and fixed fields: channel id, sequence, log time, publish time
+_MESSAGE = struct.Struct("<BQHIQQ")
+_MESSAGE_OPCODE, _MESSAGE_FIXED = 0x05, 22
+
+
+class _MessagePath:
+    """Messages into mcap's Writer without its per-message Python (a Message record object, six ``struct``
+    calls and two seeks per message: 40-100 us of the recorder's thread per message in the cell): the
+    record is packed with one ``struct`` call and written into the Writer's current chunk, and the chunk
+    index, statistics and chunk size are kept exactly as ``Writer.add_message`` keeps them. It uses the
+    Writer's private state (mcap is pinned in requirements.txt); ``test_bag.py`` checks that the file is
+    the same, byte for byte, as the Writer's own path writes. :func:`message_path` falls back to
+    ``Writer.add_message`` where that state is not found."""
+
+    def __init__(self, writer: Writer, chunk_size: int):
+        self._chunk = writer._Writer__chunk_builder
+        self._stats = writer._Writer__statistics
+        self._finalize_chunk = writer._Writer__finalize_chunk
+        self._chunk_size = chunk_size
+        if self._chunk is None or not hasattr(self._chunk.record_writer, "_buffer"):
+            raise AttributeError("an unchunked Writer, or another mcap")
+
+    def add(self, channel: int, log_time: int, publish_time: int, data: bytes) -> None:
+        stats, chunk = self._stats, self._chunk
+        if stats.message_count == 0 or log_time < stats.message_start_time:
+            stats.message_start_time = log_time
+        if log_time > stats.message_end_time:
+            stats.message_end_time = log_time
+        stats.channel_message_counts[channel] += 1
+        stats.message_count += 1
+        if chunk.num_messages == 0 or log_time < chunk.message_start_time:
+            chunk.message_start_time = log_time
+        if log_time > chunk.message_end_time:
+            chunk.message_end_time = log_time
+        index = chunk.message_indices.get(channel)
+        if index is None:
+            index = chunk.message_indices[channel] = MessageIndex(channel_id=channel, records=[])
+        buffer = chunk.record_writer._buffer
+        index.records.append((log_time, buffer.tell()))
+        chunk.num_messages += 1
+        buffer.write(_MESSAGE.pack(_MESSAGE_OPCODE, _MESSAGE_FIXED + len(data), channel, 0, log_time, publish_time))
+        buffer.write(data)
+        if buffer.tell() > self._chunk_size:
+            self._finalize_chunk()
+
+
+def message_path(writer: Writer, chunk_size: int):
+    """``add(channel, log_time, publish_time, data)`` for ``writer``: :class:`_MessagePath`, or the Writer's own."""
+    try:
+        return _MessagePath(writer, chunk_size).add
+    except AttributeError:
+        return lambda channel, log_time, publish_time, data: writer.add_message(
+            channel, log_time=log_time, data=data, publish_time=publish_time)
+
+
 @dataclass
 class BagWriter:
     """Write one rosbag2 bag directory. ``add_topic`` each topic, ``write`` CDR bytes, ``close`` (always:
@@ -140,6 +197,7 @@ class BagWriter:
 
     directory: Path
     topics: dict[str, _Topic] = field(default_factory=dict)
+    fast_messages: bool = True  # False: every message through mcap's Writer.add_message (tests compare)
 
     def __post_init__(self):
         self.directory = Path(self.directory)
@@ -151,6 +209,9 @@ class BagWriter:
         self._stream = open(self.directory / self.file_name, "wb")
         self._writer = Writer(self._stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library="impedance_learning")
+        self._add = (message_path(self._writer, CHUNK_SIZE) if self.fast_messages else
+                     lambda channel, log_time, publish_time, data: self._writer.add_message(
+                         channel, log_time=log_time, data=data, publish_time=publish_time))
         self._schemas: dict[str, int] = {}
         self._first: int | None = None
         self._last: int | None = None
@@ -173,11 +234,15 @@ class BagWriter:
 
     def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         t = self.topics[topic]
-        self._writer.add_message(t.channel, log_time=int(log_time_ns), data=bytes(data),
-                                 publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns))
+        log_time = int(log_time_ns)
+        self._add(t.channel, log_time, log_time if publish_time_ns is None else int(publish_time_ns), bytes(data))
         t.count += 1
-        self._first = log_time_ns if self._first is None else min(self._first, log_time_ns)
-        self._last = log_time_ns if self._last is None else max(self._last, log_time_ns)
+        if self._first is None:
+            self._first = self._last = log_time
+        elif log_time < self._first:
+            self._first = log_time
+        elif log_time > self._last:
+            self._last = log_time
 
     def flush(self) -> None:
         """Finish the chunk in progress and hand everything to the OS: a kill -9 after this loses nothing

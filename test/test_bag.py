@@ -98,3 +98,40 @@ def test_a_directory_with_a_bag_is_refused_and_other_files_are_not(tmp_path):
 def test_an_unknown_type_is_refused(tmp_path):
     with BagWriter(tmp_path / "b") as w, pytest.raises(BagError, match="no msg/Nope.msg"):
         w.add_topic("/x", "std_msgs/msg/Nope", RELIABLE)
+
+
+def write_chunked(directory, fast: bool):
+    """Three topics, log times out of order at the start, 2.5 MB of incompressible messages: four chunks."""
+    import random
+
+    rng = random.Random(0)
+    with BagWriter(directory, fast_messages=fast) as w:
+        w.add_topic("/a", "std_msgs/msg/String", RELIABLE)
+        w.add_topic("/b", "std_msgs/msg/String", RELIABLE)
+        w.add_topic("/c", "std_msgs/msg/String", RELIABLE)
+        for k in range(2600):
+            data = rng.randbytes(200 + k % 1400)
+            w.write(("/a", "/b", "/c")[k % 3], data, (k if k > 5 else 10 - k) * 1_000_000, publish_time_ns=k)
+    return (directory / f"{directory.name}_0.mcap").read_bytes()
+
+
+def test_the_fast_message_path_writes_the_file_mcaps_writer_writes(tmp_path):
+    """BagWriter's own message path (bag._MessagePath) gives the same .mcap, byte for byte, as every
+    message through mcap's Writer.add_message: records, chunks, message indexes, statistics, summary."""
+    from mcap.reader import make_reader
+
+    fast, plain = write_chunked(tmp_path / "fast", True), write_chunked(tmp_path / "plain", False)
+    with open(tmp_path / "fast" / "fast_0.mcap", "rb") as f:
+        stats = make_reader(f).get_summary().statistics
+    assert stats.chunk_count >= 3 and stats.message_count == 2600
+    assert fast == plain
+
+
+def test_the_fast_message_path_is_the_one_in_use():
+    """With the pinned mcap the fast path is found (message_path did not fall back to Writer.add_message)."""
+    import io
+
+    from mcap.writer import Writer
+
+    w = Writer(io.BytesIO(), chunk_size=bag.CHUNK_SIZE)
+    assert getattr(bag.message_path(w, bag.CHUNK_SIZE), "__self__", None).__class__ is bag._MessagePath
