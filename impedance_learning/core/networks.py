@@ -1,8 +1,9 @@
 """Multilayer perceptrons of section 4.1: linear input units, sigma_i(x) = a_i tanh(x) in hidden and
 output units (eq. 9), trained by error back-propagation.
 
-Parameters live in one flat float64 vector (``params``), with the weight matrices and biases as views
-into it, so a network can be streamed, saved and loaded as a single array.
+Parameters live in one flat float64 vector (``params``): layer by layer, the block [W_i | b_i] row-major,
+so a network can be streamed, saved and loaded as a single array. The passes themselves are compiled
+(kernels.py).
 """
 
 from __future__ import annotations
