@@ -181,13 +181,16 @@ class _MessagePath:
             self._finalize_chunk()
 
 
-def message_path(writer: Writer, chunk_size: int):
-    """``add(channel, log_time, publish_time, data)`` for ``writer``: :class:`_MessagePath`, or the Writer's own."""
-    try:
-        return _MessagePath(writer, chunk_size).add
-    except AttributeError:
-        return lambda channel, log_time, publish_time, data: writer.add_message(
-            channel, log_time=log_time, data=data, publish_time=publish_time)
+def message_path(writer: Writer, chunk_size: int, fast: bool = True):
+    """``add(channel, log_time, publish_time, data)`` for ``writer``: :class:`_MessagePath` (``fast``, where
+    the Writer's state is found), else the Writer's own ``add_message``."""
+    if fast:
+        try:
+            return _MessagePath(writer, chunk_size).add
+        except AttributeError:
+            pass
+    return lambda channel, log_time, publish_time, data: writer.add_message(
+        channel, log_time=log_time, data=data, publish_time=publish_time)
 
 
 @dataclass
@@ -209,9 +212,7 @@ class BagWriter:
         self._stream = open(self.directory / self.file_name, "wb")
         self._writer = Writer(self._stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library="impedance_learning")
-        self._add = (message_path(self._writer, CHUNK_SIZE) if self.fast_messages else
-                     lambda channel, log_time, publish_time, data: self._writer.add_message(
-                         channel, log_time=log_time, data=data, publish_time=publish_time))
+        self._add = message_path(self._writer, CHUNK_SIZE, self.fast_messages)
         self._schemas: dict[str, int] = {}
         self._first: int | None = None
         self._last: int | None = None
