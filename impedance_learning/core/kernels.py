@@ -68,9 +68,7 @@ def mlp_backward(params, dE_dy, sizes, gains, inputs, in_off, tanhs, t_off, grad
     r_last = sizes[n_layers]
     for j in range(r_last):
         delta[j] = dE_dy[j]
-    ends = 0
-    for i in range(n_layers):
-        ends += sizes[i + 1] * (sizes[i] + 1)
+    ends = params.shape[0]  # where the block of the layer being differentiated ends (the last first)
     for i in range(n_layers - 1, -1, -1):
         c, r = sizes[i], sizes[i + 1]
         a, t, g = in_off[i], t_off[i], gains[i]
