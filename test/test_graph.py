@@ -444,11 +444,13 @@ def test_a_junk_flood_beside_the_graph_changes_nothing(graph_run, tmp_path):
             if "phase contact" in line:
                 break
         start = time.monotonic()
-        while (elapsed := time.monotonic() - start) < 5.0:
-            while sent < 10_000 * elapsed:  # 10 kHz on average, in bursts of the loop's period
+        # at least 5 s and the whole flood: in a slow phase of the VM this loop published only 47,798 of its
+        # 50,000 junk commands in 5 s, so it goes on until they are out (for at most 60 s)
+        while ((elapsed := time.monotonic() - start) < 5.0 or sent < 50_000 or other < 500) and elapsed < 60.0:
+            while sent < 10_000 * elapsed and sent < 50_000:  # 10 kHz on average, in bursts of the loop's period
                 pub.publish(junk[sent % len(junk)])
                 sent += 1
-            while other < 100 * elapsed:
+            while other < 100 * elapsed and other < 500:
                 for p, data in other_pubs.values():
                     p.publish(data[other % len(data)])
                 other += 1

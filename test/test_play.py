@@ -113,13 +113,17 @@ def test_the_reference_bag_is_played_whole_and_in_order():
     probe = Probe("reference_probe")
     stamps, trials = [], []
     try:
-        probe.node.create_subscription(WrenchStamped, "/ft_sensor/wrench", stamps.append, STATE_PUB_QOS,
-                                       raw=True)  # CDR bytes: the Python probe keeps up
+        # CDR bytes, and a queue for the whole bag: in a slow phase of the VM (a CI run) the probe got 19,543 of
+        # the 20,939 messages with a queue of 1000, presumably overwritten while its Python fell behind; that
+        # is the probe's limit, not the player's
+        whole = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=n_wrench + 100,
+                           reliability=STATE_PUB_QOS.reliability, durability=STATE_PUB_QOS.durability)
+        probe.node.create_subscription(WrenchStamped, "/ft_sensor/wrench", stamps.append, whole, raw=True)
         probe.node.create_subscription(String, "/controller/trials", lambda m: trials.append(m.data), LATCHED_QOS)
         proc = play_cli(bag, "--topics", "/ft_sensor/wrench", "/controller/trials", "--rate", "2",
                         "--wait-for-subscribers", "60")
         assert proc.returncode == 0, proc.stderr
-        assert probe.wait_for(lambda: len(stamps) == n_wrench and len(trials) == n_trials, timeout=10), \
+        assert probe.wait_for(lambda: len(stamps) == n_wrench and len(trials) == n_trials, timeout=60), \
             (len(stamps), n_wrench, len(trials), n_trials)
     finally:
         probe.close()
