@@ -8,3 +8,4 @@ sim:
     republish_period: 1.0
     diagnostics_period: 1.0
     dds_sched_batch: true
+    loop_priority: 0  # SCHED_FIFO priority of the step loop (impedance_cell run --realtime sets 50)

@@ -37,7 +37,7 @@ from impedance_learning.core.errors import ImpedanceError, InputError
 from impedance_learning.core.learner import EnvironmentLearner
 from impedance_learning.diagnostics import Diagnostics
 from impedance_learning.fastpath import IDLE_WAKE_NS, FastPath
-from impedance_learning.params import DDS_SCHED_PARAM, SCHEDULE_PARAMS, Param, apply_schedule, declare_all, run_node
+from impedance_learning.params import DDS_SCHED_PARAM, LOOP_PRIORITY_PARAM, SCHEDULE_PARAMS, Param, apply_schedule, declare_all, run_node
 from impedance_learning.qos import LATCHED_QOS, STATE_PUB_QOS, STATE_QOS, STREAM_QOS
 
 WRENCH_POLL_NS = 100_000  # a joint state without its wrench: look for the wrench again after this long,
@@ -55,6 +55,7 @@ PARAMS = [
     Param("weight_timeout", 5.0, "lockstep: after waiting this long [s, wall] for due weights (a learner "
           "died), go on with the last weights and stop waiting (weight_timeouts, WARN)", range=(0.1, 3600.0)),
     DDS_SCHED_PARAM,
+    LOOP_PRIORITY_PARAM,
 ] + SCHEDULE_PARAMS
 LEARNER_NETS = ("pcn", "vcn", "fcn")
 # The node's sim time (its log stamps) is refreshed from /clock this often [s wall]; the step itself goes
@@ -119,7 +120,7 @@ class ControllerNode(Node):
         # real time: every queued state is taken first and only the newest answered (a late controller
         # catches up instead of answering states the simulator has left); lockstep answers each in turn
         self.loop = FastPath(self, clock_poll_s=CLOCK_POLL_S, drain=not self.wait_for_weights,
-                             batch_dds=p["dds_sched_batch"])
+                             batch_dds=p["dds_sched_batch"], priority=p["loop_priority"])
         self.loop.on_idle = self.answer_newest if not self.wait_for_weights else self.wrench_due
         self.wire = messages.JointStateWire(self.names)  # the per-step topics travel as CDR bytes
         self.loop.create_subscription(JointState, "joint_states", self.on_joint_states, STATE_QOS, raw=True)
@@ -163,7 +164,8 @@ class ControllerNode(Node):
                     eta_d_max=self.cell.ccfg.eta_d_max, eta_d_max_crank=self.cell.side.eta_d_max_crank, p=r.p,
                     impedance_shifted=self.cell.controller.impedance_checks["shifted"],
                     impedance_fallbacks=self.cell.controller.impedance_checks["fallback"], done=self.done,
-                    dds_threads_batched=self.loop.dds_threads_batched)
+                    dds_threads_batched=self.loop.dds_threads_batched,
+                    dds_threads_fifo=self.loop.dds_threads_fifo, loop_policy=self.loop.loop_policy)
 
     def destroy_node(self):
         self.loop.stop()

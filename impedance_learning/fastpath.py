@@ -22,6 +22,15 @@ preempts on wake-up: a receive thread runs when the current thread blocks or its
 every sample that arrived meanwhile (simulator and controller, parameter ``dds_sched_batch``;
 docs/method.md, "Speed of the node graph").
 
+Real-time priority (parameter ``loop_priority``, simulator and controller): the loop thread and the
+process's Fast DDS threads run under ``SCHED_FIFO`` at that one priority, as ros2_control runs its control
+loop. No other program's thread (the learners, the recorder, anything else on the machine) then delays a
+step, and among the cell's own FIFO threads none preempts another: a receive thread woken while the loop
+runs waits until the loop blocks, as under ``SCHED_BATCH``, so the FIFO policy replaces the batch one. The
+Fast DDS threads must share the loop's priority: under ``SCHED_BATCH`` beside FIFO loops they waited for
+every loop to block, and the answers came late (docs/method.md). It needs permission (root, CAP_SYS_NICE
+or an ``rtprio`` limit, ``ulimit -r``); without it the node logs a warning and keeps the default policy.
+
 Everything else of the node (parameters, services, timers, ``/clock`` of ``use_sim_time``) stays with the
 ordinary executor in the main thread. Callbacks of both threads that touch the node's state take
 :attr:`FastPath.lock`. The subscriptions are ordinary rclpy subscriptions: the graph, ``ros2 topic info``
@@ -58,17 +67,37 @@ def batch_dds_threads() -> int:
     policy cannot be set (not Linux, or not permitted)."""
     if not hasattr(os, "SCHED_BATCH"):
         raise OSError("SCHED_BATCH is Linux's")
+    return _set_dds_policy(os.SCHED_BATCH, 0)
+
+
+def fifo_dds_threads(priority: int) -> int:
+    """Put this process's Fast DDS threads under SCHED_FIFO at ``priority`` (1-99); returns how many were
+    changed. Raises OSError where that is not permitted (no CAP_SYS_NICE, ``ulimit -r`` below it)."""
+    if not hasattr(os, "SCHED_FIFO"):
+        raise OSError("SCHED_FIFO is POSIX's, not this platform's")
+    return _set_dds_policy(os.SCHED_FIFO, priority)
+
+
+def _set_dds_policy(policy: int, priority: int) -> int:
     changed = 0
     for tid in os.listdir("/proc/self/task"):
         try:
             with open(f"/proc/self/task/{tid}/comm") as f:
                 name = f.read().strip()
             if name.startswith(DDS_THREAD_PREFIX):
-                os.sched_setscheduler(int(tid), os.SCHED_BATCH, os.sched_param(0))
+                os.sched_setscheduler(int(tid), policy, os.sched_param(priority))
                 changed += 1
         except (FileNotFoundError, ProcessLookupError):  # the thread ended meanwhile
             continue
     return changed
+
+
+def fifo_this_thread(priority: int) -> None:
+    """Run the calling thread under SCHED_FIFO at ``priority`` (Linux: pid 0 is the calling thread).
+    Raises OSError where that is not permitted."""
+    if not hasattr(os, "SCHED_FIFO"):
+        raise OSError("SCHED_FIFO is POSIX's, not this platform's")
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
 
 
 class _LoopOnly(CallbackGroup):
@@ -103,10 +132,14 @@ class FastPath:
     a ready subscription before ``on_idle`` runs.
     """
 
-    def __init__(self, node, clock_poll_s: float = 0.0, drain: bool = False, batch_dds: bool = False):
+    def __init__(self, node, clock_poll_s: float = 0.0, drain: bool = False, batch_dds: bool = False,
+                 priority: int = 0):
         self.node = node
         self.batch_dds = batch_dds  # start() puts the process's Fast DDS threads under SCHED_BATCH
         self.dds_threads_batched = 0
+        self.priority = priority  # > 0: the loop thread and the Fast DDS threads under SCHED_FIFO at it
+        self.dds_threads_fifo = 0
+        self.loop_policy = "SCHED_OTHER"  # what the loop thread got (diagnostics)
         self.clock_poll_ns = int(clock_poll_s * 1e9)
         self.group = _LoopOnly()
         self.lock = threading.RLock()
@@ -162,8 +195,15 @@ class FastPath:
 
     def start(self) -> None:
         sys.setswitchinterval(SWITCH_INTERVAL_S)
-        if self.batch_dds:  # Fast DDS starts its threads with the node's participant: they all exist now
-            log = self.node.get_logger()
+        log = self.node.get_logger()
+        if self.priority > 0:  # Fast DDS starts its threads with the node's participant: they all exist now
+            try:
+                self.dds_threads_fifo = fifo_dds_threads(self.priority)
+            except OSError as exc:
+                log.warning(f"loop_priority: cannot put the Fast DDS threads under SCHED_FIFO {self.priority} "
+                            f"({exc}); they keep their policy")
+                self.priority = -self.priority  # the loop thread does not try either
+        if self.batch_dds and self.priority <= 0:  # (FIFO threads do not preempt one another either)
             try:
                 self.dds_threads_batched = batch_dds_threads()
             except OSError as exc:
@@ -187,6 +227,15 @@ class FastPath:
 
     def _run(self) -> None:
         _name_os_thread(f"{self.node.get_name()[:10]}-loop")  # top -H, /proc/<pid>/task/<tid>/comm
+        if self.priority > 0:
+            try:
+                fifo_this_thread(self.priority)
+                self.loop_policy = f"SCHED_FIFO {self.priority}"
+                self.node.get_logger().info(f"loop_priority: the step loop and {self.dds_threads_fifo} Fast DDS "
+                                            f"threads under SCHED_FIFO {self.priority}")
+            except OSError as exc:
+                self.node.get_logger().warning(f"loop_priority: cannot run the step loop under SCHED_FIFO "
+                                               f"{self.priority} ({exc}); it keeps the default policy")
         profile_dir = os.environ.get("IMPEDANCE_PROFILE")
         if not profile_dir:
             return self._loop()

@@ -160,6 +160,11 @@ DDS_SCHED_PARAM = Param("dds_sched_batch", True, "run this process's Fast DDS th
                         "an arriving sample does not preempt the step loop, which takes what arrived at its next "
                         "wake-up; false: the policy the process started with", read_only=True)
 
+LOOP_PRIORITY_PARAM = Param("loop_priority", 0, "SCHED_FIFO priority (1-99) of the step loop's thread and of this "
+                            "process's Fast DDS threads, as ros2_control's thread_priority; 0: the default policy "
+                            "(then dds_sched_batch applies). Needs root, CAP_SYS_NICE or ulimit -r; without it a "
+                            "WARN and the default policy", read_only=True, range=(0, 99))
+
 SCHEDULE_PARAMS = [
     Param("schedule_batch", -1, "learner (PCN, VCN, FCN): steps per batch of samples (N); -1: the scenario's",
           read_only=True, range=(-1, 10000)),

@@ -31,7 +31,7 @@ from impedance_learning.fastpath import IDLE_WAKE_NS as IDLE_WAIT_NS
 from impedance_learning.fastpath import FastPath, take_newest
 from impedance_learning.core.arm_model import ArmModel, check_planar_arm
 from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError, ModelError
-from impedance_learning.params import DDS_SCHED_PARAM, Param, declare_all, run_node
+from impedance_learning.params import DDS_SCHED_PARAM, LOOP_PRIORITY_PARAM, Param, declare_all, run_node
 from impedance_learning.qos import CLOCK_QOS, DESCRIPTION_QOS, STATE_PUB_QOS, STATE_QOS
 
 from .environments import CrankConfig, SurfaceConfig
@@ -67,6 +67,7 @@ PARAMS = [
     Param("marker_period", 100, "publish /cell/markers every this many steps (100: 10 Hz at dt = 1 ms)",
           range=(1, 100000)),
     DDS_SCHED_PARAM,
+    LOOP_PRIORITY_PARAM,
 ]
 
 
@@ -114,7 +115,7 @@ class SimNode(Node):
         self._last_publish_ns = time.time_ns()
         self._latency = collections.deque(maxlen=1000)  # wall time from a state to its command [s]
         self.pose_period = p["pose_period"]
-        self.loop = FastPath(self, batch_dds=p["dds_sched_batch"])
+        self.loop = FastPath(self, batch_dds=p["dds_sched_batch"], priority=p["loop_priority"])
 
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
         self.pub_js = self.create_publisher(JointState, "joint_states", STATE_PUB_QOS)
@@ -333,7 +334,8 @@ class SimNode(Node):
         return dict(self.counters, **pct, extra_command_publishers=extra, sim_time_s=self.stamp_ns * 1e-9,
                     torque_saturations=self.sim.saturations,
                     environment=self.sim.kind.value, mode="lockstep" if self.lockstep else "realtime",
-                    dds_threads_batched=self.loop.dds_threads_batched)
+                    dds_threads_batched=self.loop.dds_threads_batched,
+                    dds_threads_fifo=self.loop.dds_threads_fifo, loop_policy=self.loop.loop_policy)
 
 
 def _package_config() -> Path:

@@ -302,17 +302,31 @@ def test_loops_of_gives_a_nodes_loops_and_keeps_no_node_alive(context):
 
 
 _POLICIES_SCRIPT = """
-import json, os, sys
+import json, os, sys, time
+args = json.loads(sys.argv[1])
+if args["refuse_fifo"]:  # as a kernel without permission would (EPERM): before anything calls it
+    real = os.sched_setscheduler
+    def refuse(pid, policy, param):
+        if policy == os.SCHED_FIFO:
+            raise PermissionError(1, "Operation not permitted")
+        return real(pid, policy, param)
+    os.sched_setscheduler = refuse
 import rclpy
 from impedance_learning.fastpath import FastPath
 rclpy.init()
 node = rclpy.create_node("batch_probe")
-loop = FastPath(node, batch_dds=sys.argv[1] == "1")
+loop = FastPath(node, batch_dds=args["batch"], priority=args["priority"])
 loop.start()
-out = {"batched": loop.dds_threads_batched, "threads": []}
+deadline = time.monotonic() + 5.0  # the loop thread sets its own policy when it starts
+while args["priority"] > 0 and not args["refuse_fifo"] and loop.loop_policy == "SCHED_OTHER" and time.monotonic() < deadline:
+    time.sleep(0.01)
+time.sleep(0.2)
+out = {"batched": loop.dds_threads_batched, "fifo": loop.dds_threads_fifo, "loop_policy": loop.loop_policy,
+       "threads": []}
 for tid in os.listdir("/proc/self/task"):
     with open(f"/proc/self/task/{tid}/comm") as f:
-        out["threads"].append([f.read().strip(), os.sched_getscheduler(int(tid))])
+        out["threads"].append([f.read().strip(), os.sched_getscheduler(int(tid)),
+                               os.sched_getparam(int(tid)).sched_priority])
 loop.stop()
 node.destroy_node()
 rclpy.try_shutdown()
@@ -320,25 +334,37 @@ print(json.dumps(out))
 """
 
 
-def _thread_policies(batch: bool) -> dict:
-    """{"batched": n, "threads": [[name, policy], ...]} of a fresh process whose FastPath started with
-    ``batch_dds`` (its own process: the policy would stay on this test process's Fast DDS threads)."""
+def _thread_policies(batch: bool, priority: int = 0, refuse_fifo: bool = False) -> dict:
+    """{"batched": n, "fifo": n, "loop_policy": str, "threads": [[name, policy, priority], ...]} of a fresh
+    process whose FastPath started with ``batch_dds`` and ``priority`` (its own process: the policies would
+    stay on this test process's threads); ``refuse_fifo`` makes SCHED_FIFO fail as without permission."""
     import json
     import subprocess
     import sys
 
-    done = subprocess.run([sys.executable, "-c", _POLICIES_SCRIPT, "1" if batch else "0"], capture_output=True,
-                          text=True, timeout=60)
+    args = json.dumps({"batch": batch, "priority": priority, "refuse_fifo": refuse_fifo})
+    done = subprocess.run([sys.executable, "-c", _POLICIES_SCRIPT, args], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    out["stderr"] = done.stderr
+    return out
+
+
+def _fifo_permitted() -> bool:
+    """Whether this machine lets a process put a thread under SCHED_FIFO (root, CAP_SYS_NICE, ulimit -r)."""
+    import subprocess
+    import sys
+
+    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
 
 
 def test_batch_dds_puts_every_fast_dds_thread_and_no_other_under_sched_batch():
     import os
 
     got = _thread_policies(batch=True)
-    dds = [p for name, p in got["threads"] if name.startswith("dds.")]
-    others = [p for name, p in got["threads"] if not name.startswith("dds.")]
+    dds = [p for name, p, _ in got["threads"] if name.startswith("dds.")]
+    others = [p for name, p, _ in got["threads"] if not name.startswith("dds.")]
     assert len(dds) >= 3, got  # at least the event, a shared-memory and a UDP receive thread
     assert got["batched"] == len(dds)
     assert set(dds) == {os.SCHED_BATCH}
@@ -350,4 +376,32 @@ def test_without_batch_dds_the_fast_dds_threads_keep_the_default_policy():
 
     got = _thread_policies(batch=False)
     assert got["batched"] == 0
-    assert {p for _, p in got["threads"]} == {os.SCHED_OTHER}
+    assert {p for _, p, _ in got["threads"]} == {os.SCHED_OTHER}
+
+
+def test_loop_priority_puts_the_loop_thread_and_every_fast_dds_thread_and_no_other_under_sched_fifo():
+    import os
+
+    if not _fifo_permitted():
+        pytest.skip("this machine does not permit SCHED_FIFO (needs root, CAP_SYS_NICE or ulimit -r)")
+    got = _thread_policies(batch=True, priority=37)
+    fifo = {name: prio for name, p, prio in got["threads"] if p == os.SCHED_FIFO}
+    dds = [name for name, _, _ in got["threads"] if name.startswith("dds.")]
+    assert len(dds) >= 3, got
+    assert set(fifo) == set(dds) | {"batch_prob-loop"}, got  # the loop thread by its OS name
+    assert set(fifo.values()) == {37}
+    assert got["fifo"] == len(dds) and got["batched"] == 0  # FIFO replaces SCHED_BATCH
+    assert got["loop_policy"] == "SCHED_FIFO 37"
+    others = {p for name, p, _ in got["threads"] if name not in fifo}
+    assert others == {os.SCHED_OTHER}
+
+
+def test_a_refused_loop_priority_warns_and_falls_back_to_the_default_policy_and_batch():
+    import os
+
+    got = _thread_policies(batch=True, priority=50, refuse_fifo=True)
+    assert got["loop_policy"] == "SCHED_OTHER" and got["fifo"] == 0
+    assert not [t for t in got["threads"] if t[1] == os.SCHED_FIFO]
+    dds = {p for name, p, _ in got["threads"] if name.startswith("dds.")}
+    assert dds == {os.SCHED_BATCH} and got["batched"] >= 3
+    assert "loop_priority: cannot put the Fast DDS threads under SCHED_FIFO 50" in got["stderr"]

@@ -312,3 +312,34 @@ def test_the_workspace_and_divergence_check_trips_a_latched_safe_stop(case):
     assert all(not np.allclose(s.effort, tau) for s in after)  # the commanded torque never again
     assert np.all(np.isfinite([s.position for s in states]))
     assert cleared
+
+
+def test_loop_priority_runs_the_real_time_step_loop_under_sched_fifo_and_says_so_in_diagnostics():
+    """mode realtime with loop_priority 40: /diagnostics says the loop runs under SCHED_FIFO 40, and the
+    process's threads show it (the loop thread by its OS name, and the Fast DDS threads)."""
+    import os
+
+    from test_executor import _fifo_permitted
+
+    if not _fifo_permitted():
+        pytest.skip("this machine does not permit SCHED_FIFO (needs root, CAP_SYS_NICE or ulimit -r)")
+    proc, probe, got = watch(["mode:=realtime", "loop_priority:=40", "diagnostics_period:=0.1"],
+                             {"/diagnostics": (DiagnosticArray, 10)})
+    try:
+        assert probe.wait_for(lambda: sim_status(got["/diagnostics"])[1].get("loop_policy") == "SCHED_FIFO 40",
+                              timeout=30), sim_status(got["/diagnostics"])[1]
+        values = sim_status(got["/diagnostics"])[1]
+        fifo = {}
+        for tid in os.listdir(f"/proc/{proc.pid}/task"):
+            with open(f"/proc/{proc.pid}/task/{tid}/comm") as f:
+                name = f.read().strip()
+            if os.sched_getscheduler(int(tid)) == os.SCHED_FIFO:
+                fifo[name] = os.sched_getparam(int(tid)).sched_priority
+    finally:
+        probe.close()
+        code, _, err = stop(proc)
+    assert code == 0, err
+    assert fifo.get("sim-loop") == 40, fifo
+    dds = [n for n in fifo if n.startswith("dds.")]
+    assert len(dds) == int(values["dds_threads_fifo"]) >= 3 and set(fifo.values()) == {40}
+    assert values["dds_threads_batched"] == "0"
