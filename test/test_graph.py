@@ -506,3 +506,33 @@ def test_graph_run_collects_every_nodes_diagnostics(graph_run):
     assert {name: d["level"] for name, d in diag.items()} == {name: 0 for name in diag}, diag
     assert int(diag["sim: physics"]["values"]["rejected_commands"]) == 0
     assert int(diag["controller: impedance law"]["values"]["steps"]) > 1000
+
+
+def _priority_args(exe: str, mode: str, requested=None) -> list[str]:
+    args = node_args(exe, sc.load("smoke"), mode, bag=Path("bag"), loop_priority=requested)
+    return [a for a in args if a.startswith("loop_priority:=")]
+
+
+def test_real_time_runs_the_step_loops_under_fifo_and_lockstep_keeps_the_parameter_files_value():
+    """The orchestrator gives sim and controller loop_priority 50 in real time, nothing in lockstep (the
+    parameter files' 0 holds), and an explicit --loop-priority to both in either mode; never the learners."""
+    from impedance_learning.cell.graph import REALTIME_LOOP_PRIORITY
+
+    assert REALTIME_LOOP_PRIORITY == 50
+    for exe in ("sim_node", "controller_node"):
+        assert _priority_args(exe, "realtime") == ["loop_priority:=50"]
+        assert _priority_args(exe, "lockstep") == []
+        assert _priority_args(exe, "lockstep", 20) == ["loop_priority:=20"]
+        assert _priority_args(exe, "realtime", 0) == ["loop_priority:=0"]
+    for exe in ("learner_node", "env_id_node", "recorder"):
+        assert _priority_args(exe, "realtime", 20) == []
+
+
+def test_a_loop_priority_out_of_range_is_refused_before_anything_starts(tmp_path):
+    """impedance_cell run --loop-priority 100: exit code 2 naming the option; no output directory made."""
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
+                           "--loop-priority", "100", "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert "--loop-priority" in proc.stderr and "[0, 99]" in proc.stderr
+    assert not out.exists()

@@ -160,6 +160,9 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
         lock_force = [t["rms_force_error"] for t in g["trials"] if t["phase"] == "contact"]
         from .graph import GraphError
 
+        from .latency import LatencyProbe, describe
+
+        probe = LatencyProbe().start()  # the machine's own lateness alongside the run (latency.py)
         try:
             realtime = graph_rate(mode="realtime")
         except GraphError as exc:  # e.g. the simulator's divergence check stopped it
@@ -167,6 +170,10 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
             print(f"graph run (real time): stopped: {exc} (phase {w.get('phase')}, sim time "
                   f"{w.get('sim_time_s', 0.0):.1f} s)")
             realtime = []
+        finally:
+            floor = probe.stop()
+        for r in floor:
+            print(f"latency probe during the real-time run, {describe(r)}")
         for g in realtime:
             sim, ctrl = g["sim"], g["controller"]
             steps = max(1, int(sim.get("steps", 0)))

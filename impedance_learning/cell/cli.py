@@ -9,6 +9,8 @@ from impedance_learning.core.errors import ConfigError, ImpedanceError, ModelErr
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .graph import REALTIME_LOOP_PRIORITY  # (graph.py loads rclpy only to run)
+
     parser = argparse.ArgumentParser(prog="impedance_cell",
                                      description="On-line impedance learning cell (PCN, VCN, FCN, EIN).")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -29,6 +31,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--env-delay", type=int, default=None, help="env_id: delay of its weights, D_e")
     run.add_argument("--realtime", action="store_true",
                      help="graph: the simulator steps at wall-clock pace (default: lockstep)")
+    run.add_argument("--loop-priority", type=int, default=None, metavar="N",
+                     help="graph: SCHED_FIFO priority of the simulator's and the controller's step loops and their "
+                          "Fast DDS threads (parameter loop_priority; 0: the default policy; default: "
+                          f"{REALTIME_LOOP_PRIORITY} in real time, the parameter files' value in lockstep)")
     run.add_argument("--no-record", action="store_true",
                      help="do not write the bag (graph: do not start the recorder)")
     run.add_argument("--affinity", default="auto", choices=("auto", "none"),
@@ -63,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--graph", action="store_true",
                        help="also the rclpy ping-pong and the node graph's real-time factor and memory")
     bench.add_argument("--graph-runs", type=int, default=3, help="graph runs of the bench scenario (default 3)")
+    lat = sub.add_parser("latency", help="how late this machine wakes a top-priority 1 kHz thread on each CPU "
+                         "(cyclictest-like): the floor under real-time deadline misses")
+    lat.add_argument("--seconds", type=float, default=30.0, help="how long to probe (default 30)")
     return parser
 
 
@@ -126,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
                                           ("env_delay", args.env_delay)) if v is not None}
             return run_command(args.scenario, args.out, args.seed, quiet=args.quiet, graph=not args.in_process,
                                nodes=nodes, schedule=schedule, affinity=args.affinity,
-                               realtime=args.realtime, record=not args.no_record, params_dir=args.params_dir)
+                               realtime=args.realtime, record=not args.no_record, params_dir=args.params_dir,
+                               loop_priority=args.loop_priority)
         except (ConfigError, ModelError) as exc:
             print(f"impedance_cell run: bad scenario or configuration: {exc}", file=sys.stderr)
             return 2
@@ -138,6 +148,10 @@ def main(argv: list[str] | None = None) -> int:
             return 130
     if args.command in ("play", "render", "report", "recover"):
         return _bag_command(args)
+    if args.command == "latency":
+        from .latency import main as latency_main
+
+        return latency_main(args.seconds)
     if args.command == "bench":
         from .bench import main as bench_main
 

@@ -39,6 +39,9 @@ CELL_TOPICS = ("/clock", "/joint_states", "/ft_sensor/wrench", "/ee_pose", "/joi
 # every step; on one CPU that hand-over needs no cross-CPU wake-up (measured here: 1.47x real time against
 # 1.06x with the two on different CPUs, docs/method.md "Speed"). The learners get the other CPUs.
 LOOP_NODES = ("sim", "controller")
+# Real time: the step loops (and their Fast DDS threads) under SCHED_FIFO at this priority unless told
+# otherwise (fastpath.py; docs/method.md "Real-time priority"); ros2_control's default thread_priority.
+REALTIME_LOOP_PRIORITY = 50
 
 
 def placement(nodes: list[str], mode: str = "auto") -> dict[str, tuple[int, ...] | None]:
@@ -107,10 +110,21 @@ def executable(exe: str) -> list[str]:
     return argv + (["--env-id"] if exe == "env_id_node" else [])
 
 
+def loop_priority_for(mode: str, requested: int | None) -> int | None:
+    """The ``loop_priority`` to give the simulator and the controller: the one requested, else
+    REALTIME_LOOP_PRIORITY in real time, else None (the parameter files' value)."""
+    if requested is not None:
+        return requested
+    return REALTIME_LOOP_PRIORITY if mode == "realtime" else None
+
+
 def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep", bag: Path | None = None,
-              params_dir: Path | None = None) -> list[str]:
+              params_dir: Path | None = None, loop_priority: int | None = None) -> list[str]:
     cfg = Path(params_dir or scenarios.config_dir()) / f"{exe}.yaml"
     args = ["--ros-args", "--params-file", str(cfg)]
+    priority = loop_priority_for(mode, loop_priority)
+    if exe in ("sim_node", "controller_node") and priority is not None:
+        args += ["-p", f"loop_priority:={int(priority)}"]
     if exe == "recorder":
         return args + ["-p", f"output:={Path(bag).resolve()}", "-p", "use_sim_time:=true"]
     if exe == "sim_node":
@@ -137,8 +151,9 @@ def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep", bag: Pat
 
 def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = None, progress=print,
               timeout: float = 3600.0, affinity: str = "auto", mode: str = "lockstep",
-              params_dir: Path | None = None) -> dict:
-    """Run ``sc`` on the node graph; returns the run summary. Raises GraphError naming a failed node."""
+              params_dir: Path | None = None, loop_priority: int | None = None) -> dict:
+    """Run ``sc`` on the node graph; returns the run summary. Raises GraphError naming a failed node.
+    ``loop_priority``: see :func:`loop_priority_for`."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
@@ -189,7 +204,8 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     try:
         for name in nodes:
             exe = {**NODES, **RECORDER}[name]
-            argv = executable(exe) + node_args(exe, sc, mode, bag=out_dir, params_dir=params_dir)
+            argv = executable(exe) + node_args(exe, sc, mode, bag=out_dir, params_dir=params_dir,
+                                               loop_priority=loop_priority)
             if name in ("learner", "env_id"):
                 argv += ["-p", f"checkpoint_dir:={(out_dir / 'checkpoints').resolve()}"]
             sup.start(ProcessSpec(name, argv, env=env, cpus=cpus[name]))

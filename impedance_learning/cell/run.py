@@ -31,10 +31,13 @@ def default_out(name: str) -> Path:
 
 def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bool = False, graph: bool = False,
                 nodes: list[str] | None = None, schedule: dict | None = None, affinity: str = "auto",
-                realtime: bool = False, record: bool = True, params_dir: str | None = None) -> int:
+                realtime: bool = False, record: bool = True, params_dir: str | None = None,
+                loop_priority: int | None = None) -> int:
     """Run a scenario in-process or on the graph. ``schedule`` overrides entries of the scenario's schedule
     block (batch, delay, env_batch, env_delay), for both runners alike."""
     sc = scenarios.load(scenario_name, seed)  # raises ConfigError before anything runs
+    if loop_priority is not None and not 0 <= loop_priority <= 99:
+        raise ConfigError("--loop-priority", f"must be in [0, 99], got {loop_priority}")
     if schedule:
         from .experiment import schedules
 
@@ -68,7 +71,8 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
         failure = None
         try:
             summary = run_graph(sc, out_dir, nodes, printer, affinity=affinity,
-                                mode="realtime" if realtime else "lockstep", params_dir=params_dir)
+                                mode="realtime" if realtime else "lockstep", params_dir=params_dir,
+                                loop_priority=loop_priority)
         except GraphError as exc:
             if exc.summary is None:
                 raise

@@ -1,0 +1,158 @@
+"""``impedance_cell latency``: how late this machine wakes a top-priority 1 kHz thread (a cyclictest-like
+probe), the floor under the real-time simulator's deadline misses.
+
+One probe process per CPU, pinned to it, under ``SCHED_FIFO`` priority 99 where that is permitted: it
+sleeps to absolute 1 ms deadlines and records how late each wake-up came. Nothing in the guest preempts
+such a thread, so what makes it late is the hypervisor taking the virtual CPU away (steal), an interrupt
+or a kernel section that cannot be preempted. A wake-up more than one period late is counted as a miss by
+the same rule as the simulator's (sim_node/node.py, ``realtime_tick``): no program on that CPU could have
+met that deadline. ``impedance_cell bench --graph`` runs the probe alongside its real-time run.
+
+Each probe costs a wake-up per millisecond (about 1 % of a CPU here). The module imports no rclpy.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+PERIOD_NS = 1_000_000
+PROBE_PRIORITY = 99
+
+
+def lateness_stats(late_ns: list[int], period_ns: int = PERIOD_NS) -> dict:
+    """Figures of a list of wake-up latenesses [ns]: count, median, p99, p99.9 and max [us], and the misses
+    (more than one period late) as a count and a percentage."""
+    n = len(late_ns)
+    if n == 0:
+        return {"periods": 0, "misses": 0, "miss_percent": None, "median_us": None, "p99_us": None,
+                "p999_us": None, "max_us": None}
+    xs = sorted(late_ns)
+
+    def at(q: float) -> float:
+        return xs[min(n - 1, int(q * n))] / 1e3
+
+    misses = sum(1 for x in xs if x > period_ns)
+    return {"periods": n, "misses": misses, "miss_percent": 100.0 * misses / n, "median_us": at(0.5),
+            "p99_us": at(0.99), "p999_us": at(0.999), "max_us": xs[-1] / 1e3}
+
+
+def next_deadline(deadline_ns: int, woke_ns: int, period_ns: int = PERIOD_NS) -> int:
+    """The deadline after one that was met at ``woke_ns``: one period on, or one period after the wake-up
+    when that came more than a period late (the simulator's rule: the schedule restarts, no burst)."""
+    if woke_ns - deadline_ns > period_ns:
+        return woke_ns + period_ns
+    return deadline_ns + period_ns
+
+
+def probe(seconds: float, period_ns: int = PERIOD_NS, clock=time.monotonic_ns, sleep=time.sleep,
+          stop: list | None = None) -> list[int]:
+    """Wake on absolute deadlines for ``seconds`` (or until ``stop`` is non-empty); the lateness of each
+    wake-up [ns]."""
+    stop = [] if stop is None else stop
+    late: list[int] = []
+    end = clock() + int(seconds * 1e9)
+    deadline = clock() + period_ns
+    while not stop:
+        now = clock()
+        if now >= end:
+            break
+        if deadline > now:
+            sleep((deadline - now) / 1e9)
+        woke = clock()
+        late.append(woke - deadline)
+        deadline = next_deadline(deadline, woke, period_ns)
+    return late
+
+
+def _probe_main(cpu: int, seconds: float) -> int:
+    """One probe process: pin, raise priority (or say why not), probe, print its figures as JSON."""
+    try:
+        os.sched_setaffinity(0, {cpu})
+    except OSError as exc:
+        print(json.dumps({"cpu": cpu, "error": f"cannot pin to CPU {cpu}: {exc}"}))
+        return 1
+    policy = f"SCHED_FIFO {PROBE_PRIORITY}"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(PROBE_PRIORITY))
+    except (OSError, AttributeError) as exc:
+        policy = f"default policy ({exc})"
+    stop: list = []
+    for sig in (signal.SIGINT, signal.SIGTERM):  # LatencyProbe.stop: end the probe, print the figures
+        signal.signal(sig, lambda *_: stop.append(True))
+    stats = lateness_stats(probe(seconds, stop=stop))
+    print(json.dumps(dict(stats, cpu=cpu, policy=policy)))
+    return 0
+
+
+class LatencyProbe:
+    """Probe processes on ``cpus`` (default: every CPU this process may use), started and stopped around a run."""
+
+    def __init__(self, cpus=None, seconds: float = 3600.0):
+        self.cpus = sorted(cpus if cpus is not None else os.sched_getaffinity(0))
+        self.seconds = seconds
+        self._procs: list[subprocess.Popen] = []
+
+    def start(self) -> LatencyProbe:
+        for cpu in self.cpus:
+            self._procs.append(subprocess.Popen(
+                [sys.executable, "-m", "impedance_learning.cell.latency", "--probe-cpu", str(cpu),
+                 "--seconds", str(self.seconds)], stdout=subprocess.PIPE, text=True))
+        return self
+
+    def stop(self) -> list[dict]:
+        """Stop the probes; each CPU's figures (lateness_stats plus ``cpu`` and ``policy``)."""
+        out = []
+        for proc in self._procs:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for cpu, proc in zip(self.cpus, self._procs):
+            try:
+                text, _ = proc.communicate(timeout=10)
+                out.append(json.loads(text.strip().splitlines()[-1]))
+            except (subprocess.TimeoutExpired, ValueError, IndexError) as exc:
+                proc.kill()
+                out.append({"cpu": cpu, "error": f"probe gave no figures: {exc}"})
+        self._procs = []
+        return out
+
+
+def describe(result: dict) -> str:
+    """One CPU's figures as a line of text."""
+    if "error" in result:
+        return f"CPU {result['cpu']}: {result['error']}"
+    if not result["periods"]:
+        return f"CPU {result['cpu']}: no periods"
+    return (f"CPU {result['cpu']} ({result['policy']}): {result['periods']} periods, lateness median "
+            f"{result['median_us']:.0f} us, p99 {result['p99_us']:.0f} us, p99.9 {result['p999_us']:.0f} us, "
+            f"max {result['max_us']:.0f} us; more than 1 ms late: {result['misses']} "
+            f"({result['miss_percent']:.2f} %)")
+
+
+def main(seconds: float = 30.0) -> int:
+    """``impedance_cell latency``: probe every CPU for ``seconds`` and print the figures."""
+    from .bench import cpu_times, steal_fraction
+
+    before = cpu_times()
+    probe_set = LatencyProbe(seconds=seconds).start()
+    time.sleep(seconds)
+    results = probe_set.stop()
+    steal = steal_fraction(before, cpu_times())
+    for r in results:
+        print(describe(r))
+    print("CPU steal -" if steal is None else f"CPU steal {100 * steal:.1f} % over the probe")
+    return 0 if all("error" not in r for r in results) else 1
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description="one latency probe process (impedance_cell latency starts them)")
+    parser.add_argument("--probe-cpu", type=int, required=True)
+    parser.add_argument("--seconds", type=float, default=30.0)
+    args = parser.parse_args()
+    sys.exit(_probe_main(args.probe_cpu, args.seconds))
