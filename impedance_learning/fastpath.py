@@ -138,6 +138,7 @@ class FastPath:
         self.batch_dds = batch_dds  # start() puts the process's Fast DDS threads under SCHED_BATCH
         self.dds_threads_batched = 0
         self.priority = priority  # > 0: the loop thread and the Fast DDS threads under SCHED_FIFO at it
+        self._fifo = priority > 0  # still to be applied (start() clears it if the kernel refuses)
         self.dds_threads_fifo = 0
         self.loop_policy = "SCHED_OTHER"  # what the loop thread got (diagnostics)
         self.clock_poll_ns = int(clock_poll_s * 1e9)
@@ -196,14 +197,14 @@ class FastPath:
     def start(self) -> None:
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         log = self.node.get_logger()
-        if self.priority > 0:  # Fast DDS starts its threads with the node's participant: they all exist now
+        if self._fifo:  # Fast DDS starts its threads with the node's participant: they all exist now
             try:
                 self.dds_threads_fifo = fifo_dds_threads(self.priority)
             except OSError as exc:
                 log.warning(f"loop_priority: cannot put the Fast DDS threads under SCHED_FIFO {self.priority} "
                             f"({exc}); they keep their policy")
-                self.priority = -self.priority  # the loop thread does not try either
-        if self.batch_dds and self.priority <= 0:  # (FIFO threads do not preempt one another either)
+                self._fifo = False  # the loop thread does not try either
+        if self.batch_dds and not self._fifo:  # (FIFO threads of one priority do not preempt one another)
             try:
                 self.dds_threads_batched = batch_dds_threads()
             except OSError as exc:
@@ -227,7 +228,7 @@ class FastPath:
 
     def _run(self) -> None:
         _name_os_thread(f"{self.node.get_name()[:10]}-loop")  # top -H, /proc/<pid>/task/<tid>/comm
-        if self.priority > 0:
+        if self._fifo:
             try:
                 fifo_this_thread(self.priority)
                 self.loop_policy = f"SCHED_FIFO {self.priority}"
