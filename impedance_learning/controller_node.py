@@ -123,20 +123,22 @@ class ControllerNode(Node):
                              batch_dds=p["dds_sched_batch"], priority=p["loop_priority"])
         self.loop.on_idle = self.answer_newest if not self.wait_for_weights else self.wrench_due
         self.wire = messages.JointStateWire(self.names)  # the per-step topics travel as CDR bytes
-        self.loop.create_subscription(JointState, "joint_states", self.on_joint_states, STATE_QOS, raw=True)
-        # the wrench comes just before its joint state and is taken when that wakes the loop (passive)
-        self.loop.create_subscription(WrenchStamped, "ft_sensor/wrench", self.on_wrench, STATE_QOS, raw=True,
-                                      passive=True)
-        self.loop.create_subscription(Float64MultiArray, "learner/weights", lambda m: self.on_weights("learner", m),
-                                      STREAM_QOS, raw=True)
-        self.loop.create_subscription(Float64MultiArray, "env_id/weights", lambda m: self.on_weights("env_id", m),
-                                      STREAM_QOS, raw=True)
+        self.loop_subs = [
+            self.loop.create_subscription(JointState, "joint_states", self.on_joint_states, STATE_QOS, raw=True),
+            # the wrench comes just before its joint state and is taken when that wakes the loop (passive)
+            self.loop.create_subscription(WrenchStamped, "ft_sensor/wrench", self.on_wrench, STATE_QOS, raw=True,
+                                          passive=True),
+            self.loop.create_subscription(Float64MultiArray, "learner/weights",
+                                          lambda m: self.on_weights("learner", m), STREAM_QOS, raw=True),
+            self.loop.create_subscription(Float64MultiArray, "env_id/weights",
+                                          lambda m: self.on_weights("env_id", m), STREAM_QOS, raw=True)]
         self.publish_cmd = self.loop.raw_publisher(self.pub_cmd)  # the per-step command, as CDR bytes
         self.sim_params = self.create_client(SetParameters, f"{p['sim_node']}/set_parameters")
         self.diagnostics = Diagnostics(self, "controller: impedance law", p["diagnostics_period"],
                                        self.diagnostic_values, warn_on=("rejected_states", "rejected_weights",
                                                                         "impedance_fallbacks", "weight_timeouts"),
-                                       rates=("steps",), lock=self.loop.lock)
+                                       rates=("steps",), lock=self.loop.lock,
+                                       endpoints=([self.pub_cmd, *self.pub_samples.values()], self.loop_subs))
         self.create_timer(0.1, self.check_weight_wait, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.loop.start()
 

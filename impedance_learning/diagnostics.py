@@ -4,6 +4,12 @@ Each node hands a function returning its counters (values) and, if something is 
 status level is WARN while any counter named in ``warn_on`` is non-zero since the start, ERROR if the
 node says so. Values are strings, as diagnostic_msgs/KeyValue has them; rates are per wall second over
 the last period (``<counter>_per_s`` for each counter named in ``rates``).
+
+``matched_endpoints``: for the step loop's publishers and subscriptions (``endpoints``), how many
+readers, resp. writers, this process has matched with each (rmw's counts, not the graph's). Discovery
+completes on each side of a pair on its own: a writer that knows its reader sends to it while the
+reader, not yet knowing the writer, drops what arrives and waits for it to be resent. The orchestrator
+starts sim time only once these counts cover every endpoint of the cell (cell/graph.py).
 """
 
 from __future__ import annotations
@@ -19,8 +25,9 @@ HARDWARE_ID = "impedance_learning"
 
 class Diagnostics:
     def __init__(self, node, name: str, period_s: float, values: Callable[[], dict],
-                 warn_on: tuple[str, ...] = (), rates: tuple[str, ...] = (), lock=None):
+                 warn_on: tuple[str, ...] = (), rates: tuple[str, ...] = (), lock=None, endpoints=((), ())):
         self.node, self.name, self.values = node, name, values
+        self.endpoints = endpoints  # (publishers, subscriptions) whose matches are reported
         self.warn_on, self.rates, self.lock = warn_on, rates, lock
         self.error: str = ""  # set by the node: the status becomes ERROR with this message
         self.last_reason: str = ""  # set by the node: the latest rejected input, shown with WARN
@@ -35,6 +42,8 @@ class Diagnostics:
                 values = dict(self.values())
         else:
             values = dict(self.values())
+        if self.endpoints[0] or self.endpoints[1]:
+            values["matched_endpoints"] = matched_endpoints(*self.endpoints)
         now = time.monotonic()
         if self._previous is not None:
             t0, v0 = self._previous
@@ -57,3 +66,11 @@ class Diagnostics:
         msg = DiagnosticArray(status=[self.status()])
         msg.header.stamp = self.node.get_clock().now().to_msg()
         self.pub.publish(msg)
+
+
+def matched_endpoints(publishers, subscriptions) -> str:
+    """``p:<topic>=<matched readers>`` for each publisher and ``s:<topic>=<matched writers>`` for each
+    subscription, space-separated (the value ``matched_endpoints``; graph.parse_matched reads it)."""
+    parts = [f"p:{pub.topic_name}={pub.get_subscription_count()}" for pub in publishers]
+    parts += [f"s:{sub.topic_name}={sub.get_publisher_count()}" for sub in subscriptions]
+    return " ".join(parts)

@@ -89,10 +89,12 @@ class LearningNode(Node):
         # samples and /clock are handled by a thread with a fixed wait set (fastpath.py)
         self.loop = FastPath(self, clock_poll_s=CLOCK_POLL_S)
         topic = "controller/samples" if role == "learner" else "controller/env_samples"
-        self.loop.create_subscription(Float64MultiArray, topic, self.on_samples, STREAM_QOS, raw=True)
+        self.sub_samples = self.loop.create_subscription(Float64MultiArray, topic, self.on_samples, STREAM_QOS,
+                                                         raw=True)
         title = "learner: PCN, VCN, FCN" if role == "learner" else "env_id: EIN, grasp"
         self.diagnostics = Diagnostics(self, title, p["diagnostics_period"], self.diagnostic_values,
-                                       warn_on=("rejected_samples",), rates=("samples",), lock=self.loop.lock)
+                                       warn_on=("rejected_samples",), rates=("samples",), lock=self.loop.lock,
+                                       endpoints=([self.pub], [self.sub_samples]))
         self.checkpoint_dir = Path(p["checkpoint_dir"])
         self.create_service(Trigger, "~/save_checkpoint", self.on_save)
         self.create_service(Trigger, "~/load_checkpoint", self.on_load)

@@ -139,15 +139,16 @@ class SimNode(Node):
         self.marker_wire = messages.MarkerWire()  # /cell/markers from a template (messages.py)
         # lockstep waits for each command; real time takes the newest at each deadline (passive: the loop
         # wakes on its deadlines only, and a command's latency comes from its reception time)
-        self.loop.create_subscription(JointState, "joint_commands", self.on_command, STATE_QOS, raw=True,
-                                      passive=not self.lockstep, with_info=True)
+        self.sub_cmd = self.loop.create_subscription(JointState, "joint_commands", self.on_command, STATE_QOS,
+                                                     raw=True, passive=not self.lockstep, with_info=True)
         self.create_service(Trigger, "~/start", self.on_start)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.add_on_set_parameters_callback(self.on_parameters)
         self.diagnostics = Diagnostics(self, "sim: physics", p["diagnostics_period"], self.diagnostic_values,
                                        warn_on=("rejected_commands", "deadline_misses", "safe_stop_steps",
                                                 "extra_command_publishers"),
-                                       rates=("steps",), lock=self.loop.lock)
+                                       rates=("steps",), lock=self.loop.lock,
+                                       endpoints=([self.pub_js, self.pub_wrench], [self.sub_cmd]))
         if self.lockstep:
             self.create_timer(p["republish_period"], self.republish_if_idle)
         else:

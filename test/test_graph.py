@@ -536,3 +536,22 @@ def test_a_loop_priority_out_of_range_is_refused_before_anything_starts(tmp_path
     assert proc.returncode == 2, proc.stderr
     assert "--loop-priority" in proc.stderr and "[0, 99]" in proc.stderr
     assert not out.exists()
+
+
+def test_matched_endpoints_are_parsed_as_the_nodes_write_them():
+    from impedance_learning.cell.graph import parse_matched
+
+    got = parse_matched("p:/joint_states=2 p:/ft_sensor/wrench=0 s:/joint_commands=1 junk x:/a=1 p:/b=two")
+    assert got == {("p", "/joint_states"): 2, ("p", "/ft_sensor/wrench"): 0, ("s", "/joint_commands"): 1}
+
+
+def test_an_endpoint_is_unmatched_until_it_has_matched_every_cell_endpoint_the_graph_shows():
+    """A writer that has matched 1 of the 2 cell readers of its topic (say the recorder, not yet the
+    controller) holds the start back; more matches than the graph shows (a foreign reader) do not."""
+    from impedance_learning.cell.graph import unmatched_endpoints
+
+    peers = {("p", "/joint_states"): 2, ("s", "/joint_commands"): 1, ("p", "/learner/weights"): 2}
+    matched = {("p", "/joint_states"): 1, ("s", "/joint_commands"): 1, ("p", "/learner/weights"): 3}
+    assert unmatched_endpoints(matched, lambda k, t: peers[(k, t)]) == ["p:/joint_states=1/2"]
+    matched[("p", "/joint_states")] = 2
+    assert unmatched_endpoints(matched, lambda k, t: peers[(k, t)]) == []

@@ -343,3 +343,26 @@ def test_loop_priority_runs_the_real_time_step_loop_under_sched_fifo_and_says_so
     dds = [n for n in fifo if n.startswith("dds.")]
     assert len(dds) == int(values["dds_threads_fifo"]) >= 3 and set(fifo.values()) == {40}
     assert values["dds_threads_batched"] == "0"
+
+
+def test_diagnostics_report_how_many_peers_each_step_loop_endpoint_has_matched():
+    """matched_endpoints counts rmw's matches: the probe's reader of /joint_states and its writer of
+    /joint_commands appear there once they have matched (what the orchestrator waits for)."""
+    from impedance_learning.cell.graph import parse_matched
+
+    proc, probe, got = watch(["diagnostics_period:=0.1"], {"/diagnostics": (DiagnosticArray, 10),
+                                                           "/joint_states": (JointState, STATE_PUB_QOS)})
+    try:
+        pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS)
+
+        def matched():
+            return parse_matched(sim_status(got["/diagnostics"])[1].get("matched_endpoints", ""))
+
+        assert probe.wait_for(lambda: matched().get(("p", "/joint_states")) == 1
+                              and matched().get(("s", "/joint_commands")) == 1, timeout=30), matched()
+        assert matched().get(("p", "/ft_sensor/wrench")) == 0  # nobody reads it here
+        assert pub.get_subscription_count() == 1
+    finally:
+        probe.close()
+        code, _, err = stop(proc)
+    assert code == 0, err

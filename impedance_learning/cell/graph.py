@@ -3,7 +3,7 @@
 Each node runs as its own process, started from the same executable ``ros2 run`` would start
 (``<prefix>/lib/impedance_learning/<exe>``) with ``--ros-args --params-file config/<exe>.yaml`` and the
 scenario's overrides. The run gets its own ROS_DOMAIN_ID (unless one is set) and LOCALHOST discovery.
-Sim time starts only once every node is discovered and every topic matched. Stop: SIGINT, then SIGTERM,
+Sim time starts only once every node is discovered and every step-loop endpoint has matched its peers. Stop: SIGINT, then SIGTERM,
 then SIGKILL per process group (cell/supervisor.py).
 """
 
@@ -251,6 +251,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
         spin.start()
         progress(f"graph: ROS_DOMAIN_ID={domain}, nodes {', '.join(nodes)} (logs in {out_dir / 'logs'})")
         _wait_for_graph(probe, sup, nodes)
+        _wait_for_matching(probe, sup, nodes, diagnostics)
         if "sim" in nodes:
             client = probe.create_client(Trigger, "/sim/start")
             if not client.wait_for_service(timeout_sec=20.0):
@@ -371,3 +372,64 @@ def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 6
             missing = [f"{t} ({k})" for t, k in unmatched]
         time.sleep(0.1)
     raise GraphError(f"not discovered within {timeout:.0f} s: {', '.join(missing)}")
+
+
+REPORTING_NODES = ("sim", "controller", "learner", "env_id")  # their /diagnostics carry matched_endpoints
+CELL_NODE_NAMES = frozenset(REPORTING_NODES + ("recorder",))
+
+
+def parse_matched(text: str) -> dict[tuple[str, str], int]:
+    """The ``matched_endpoints`` value of a node's /diagnostics (diagnostics.matched_endpoints):
+    {("p" or "s", topic): matched count}. Malformed parts are skipped."""
+    out = {}
+    for part in text.split():
+        kind, _, rest = part.partition(":")
+        topic, _, count = rest.rpartition("=")
+        if kind in ("p", "s") and topic.startswith("/") and count.isdigit():
+            out[(kind, topic)] = int(count)
+    return out
+
+
+def unmatched_endpoints(matched: dict[tuple[str, str], int], peers) -> list[str]:
+    """The endpoints of one node that have matched fewer than the cell's endpoints on the other side of
+    their topic (``peers(kind, topic)``: how many the graph shows), as "p:/topic=1/2" strings."""
+    out = []
+    for (kind, topic), n in sorted(matched.items()):
+        need = peers(kind, topic)
+        if n < need:
+            out.append(f"{kind}:{topic}={n}/{need}")
+    return out
+
+
+def _wait_for_matching(probe, sup: Supervisor, nodes: list[str], diagnostics: dict, timeout: float = 30.0) -> None:
+    """Until every started node's step-loop endpoints have matched the cell's endpoints on the other side
+    (its /diagnostics ``matched_endpoints``), or GraphError naming what is unmatched. The graph shows an
+    endpoint once discovery has told the probe of it; a pair of nodes may still not have matched each
+    other then, and what one sends the other drops until it is resent: starting sim time then delayed the
+    learner's first weights by 0.3-0.9 s and stalled the real-time loop (docs/method.md)."""
+
+    def peers(kind: str, topic: str) -> int:
+        infos = probe.get_subscriptions_info_by_topic(topic) if kind == "p" else probe.get_publishers_info_by_topic(topic)
+        return sum(1 for i in infos if i.node_name in CELL_NODE_NAMES)
+
+    reporting = [n for n in nodes if n in REPORTING_NODES]
+    end = time.monotonic() + timeout
+    pending = {n: ["no /diagnostics yet"] for n in reporting}
+    while time.monotonic() < end:
+        dead = sup.poll()
+        if dead:
+            name, rc = dead[0]
+            raise GraphError(f"{name} {describe_exit(rc)} during start-up: {last_words(sup.log_path(name), 1)} "
+                             f"(see {sup.log_path(name)})")
+        for n in list(pending):
+            status = next((v for k, v in list(diagnostics.items()) if k.startswith(f"{n}:")), None)
+            text = (status or {}).get("values", {}).get("matched_endpoints")
+            if text is not None:
+                pending[n] = unmatched_endpoints(parse_matched(text), peers)
+                if not pending[n]:
+                    del pending[n]
+        if not pending:
+            return
+        time.sleep(0.1)
+    raise GraphError("endpoints not matched within {:.0f} s: {}".format(
+        timeout, "; ".join(f"{n}: {', '.join(v)}" for n, v in pending.items())))
