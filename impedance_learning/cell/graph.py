@@ -3,8 +3,8 @@
 Each node runs as its own process, started from the same executable ``ros2 run`` would start
 (``<prefix>/lib/impedance_learning/<exe>``) with ``--ros-args --params-file config/<exe>.yaml`` and the
 scenario's overrides. The run gets its own ROS_DOMAIN_ID (unless one is set) and LOCALHOST discovery.
-Sim time starts only once every node is discovered and every step-loop endpoint has matched its peers. Stop: SIGINT, then SIGTERM,
-then SIGKILL per process group (cell/supervisor.py).
+Sim time starts only once every node is discovered and every step-loop endpoint has matched its peers.
+Stop: SIGINT, then SIGTERM, then SIGKILL per process group (cell/supervisor.py).
 """
 
 from __future__ import annotations
@@ -409,7 +409,8 @@ def _wait_for_matching(probe, sup: Supervisor, nodes: list[str], diagnostics: di
     learner's first weights by 0.3-0.9 s and stalled the real-time loop (docs/method.md)."""
 
     def peers(kind: str, topic: str) -> int:
-        infos = probe.get_subscriptions_info_by_topic(topic) if kind == "p" else probe.get_publishers_info_by_topic(topic)
+        infos = (probe.get_subscriptions_info_by_topic(topic) if kind == "p"
+                 else probe.get_publishers_info_by_topic(topic))
         return sum(1 for i in infos if i.node_name in CELL_NODE_NAMES)
 
     reporting = [n for n in nodes if n in REPORTING_NODES]
