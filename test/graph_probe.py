@@ -56,3 +56,12 @@ def max_difference(a, b) -> float:
         assert a == b
         return 0.0
     return abs(float(a) - float(b))
+
+
+def fifo_permitted() -> bool:
+    """Whether this machine lets a process put a thread under SCHED_FIFO (root, CAP_SYS_NICE, ulimit -r)."""
+    import subprocess
+    import sys
+
+    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0

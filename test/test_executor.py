@@ -9,6 +9,8 @@ import time
 
 import pytest
 import rclpy
+
+from graph_probe import fifo_permitted
 from rcl_interfaces.srv import GetParameters
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -350,15 +352,6 @@ def _thread_policies(batch: bool, priority: int = 0, refuse_fifo: bool = False) 
     return out
 
 
-def _fifo_permitted() -> bool:
-    """Whether this machine lets a process put a thread under SCHED_FIFO (root, CAP_SYS_NICE, ulimit -r)."""
-    import subprocess
-    import sys
-
-    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))"
-    return subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
-
-
 def test_batch_dds_puts_every_fast_dds_thread_and_no_other_under_sched_batch():
     import os
 
@@ -382,7 +375,7 @@ def test_without_batch_dds_the_fast_dds_threads_keep_the_default_policy():
 def test_loop_priority_puts_the_loop_thread_and_every_fast_dds_thread_and_no_other_under_sched_fifo():
     import os
 
-    if not _fifo_permitted():
+    if not fifo_permitted():
         pytest.skip("this machine does not permit SCHED_FIFO (needs root, CAP_SYS_NICE or ulimit -r)")
     got = _thread_policies(batch=True, priority=37)
     fifo = {name: prio for name, p, prio in got["threads"] if p == os.SCHED_FIFO}

@@ -319,9 +319,9 @@ def test_loop_priority_runs_the_real_time_step_loop_under_sched_fifo_and_says_so
     process's threads show it (the loop thread by its OS name, and the Fast DDS threads)."""
     import os
 
-    from test_executor import _fifo_permitted
+    from graph_probe import fifo_permitted
 
-    if not _fifo_permitted():
+    if not fifo_permitted():
         pytest.skip("this machine does not permit SCHED_FIFO (needs root, CAP_SYS_NICE or ulimit -r)")
     proc, probe, got = watch(["mode:=realtime", "loop_priority:=40", "diagnostics_period:=0.1"],
                              {"/diagnostics": (DiagnosticArray, 10)})
@@ -358,10 +358,10 @@ def test_diagnostics_report_how_many_peers_each_step_loop_endpoint_has_matched()
         def matched():
             return parse_matched(sim_status(got["/diagnostics"])[1].get("matched_endpoints", ""))
 
-        assert probe.wait_for(lambda: matched().get(("p", "/joint_states")) == 1
-                              and matched().get(("s", "/joint_commands")) == 1, timeout=30), matched()
-        assert matched().get(("p", "/ft_sensor/wrench")) == 0  # nobody reads it here
-        assert pub.get_subscription_count() == 1
+        # (at least: an endpoint of an earlier test's process stays matched until its lease runs out)
+        assert probe.wait_for(lambda: matched().get(("p", "/joint_states"), 0) >= 1
+                              and matched().get(("s", "/joint_commands"), 0) >= 1, timeout=30), matched()
+        assert set(matched()) == {("p", "/joint_states"), ("p", "/ft_sensor/wrench"), ("s", "/joint_commands")}
     finally:
         probe.close()
         code, _, err = stop(proc)

@@ -342,6 +342,18 @@ def _spin(executor) -> None:
         pass
 
 
+def _raise_if_one_died(sup: Supervisor) -> None:
+    """During start-up: a node that exited is a GraphError naming it with its last log line (exit code 2
+    if the node's was 2, a bad parameter)."""
+    dead = sup.poll()
+    if dead:
+        name, rc = dead[0]
+        err = GraphError(f"{name} {describe_exit(rc)} during start-up: {last_words(sup.log_path(name), 1)} "
+                         f"(see {sup.log_path(name)})")
+        err.exit_code = 2 if rc == 2 else 1
+        raise err
+
+
 def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 60.0) -> None:
     """Every node discovered and the step loop's topics matched, or GraphError naming what is missing."""
     need_topics = {"recorder": [],
@@ -352,13 +364,7 @@ def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 6
     end = time.monotonic() + timeout
     missing = nodes
     while time.monotonic() < end:
-        dead = sup.poll()
-        if dead:
-            name, rc = dead[0]
-            err = GraphError(f"{name} {describe_exit(rc)} during start-up: {last_words(sup.log_path(name), 1)} "
-                             f"(see {sup.log_path(name)})")
-            err.exit_code = 2 if rc == 2 else 1
-            raise err
+        _raise_if_one_died(sup)
         present = {n for n, ns in probe.get_node_names_and_namespaces()}
         missing = [n for n in nodes if n not in present]
         if not missing:
@@ -417,11 +423,7 @@ def _wait_for_matching(probe, sup: Supervisor, nodes: list[str], diagnostics: di
     end = time.monotonic() + timeout
     pending = {n: ["no /diagnostics yet"] for n in reporting}
     while time.monotonic() < end:
-        dead = sup.poll()
-        if dead:
-            name, rc = dead[0]
-            raise GraphError(f"{name} {describe_exit(rc)} during start-up: {last_words(sup.log_path(name), 1)} "
-                             f"(see {sup.log_path(name)})")
+        _raise_if_one_died(sup)
         for n in list(pending):
             status = next((v for k, v in list(diagnostics.items()) if k.startswith(f"{n}:")), None)
             text = (status or {}).get("values", {}).get("matched_endpoints")
