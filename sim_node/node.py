@@ -34,6 +34,7 @@ from impedance_learning.core.errors import ConfigError, ImpedanceError, InputErr
 from impedance_learning.params import DDS_SCHED_PARAM, LOOP_PRIORITY_PARAM, Param, declare_all, run_node
 from impedance_learning.qos import CLOCK_QOS, DESCRIPTION_QOS, STATE_PUB_QOS, STATE_QOS
 
+from .deadlines import next_deadline
 from .environments import CrankConfig, SurfaceConfig
 from .physics import ArmSimulator, EnvironmentKind
 from .safety import SafetyLimits, safe_stop_torque, violation
@@ -257,8 +258,7 @@ class SimNode(Node):
             return self._deadline_ns - now_ns
         if now_ns - self._deadline_ns > self.dt_ns:
             self.counters["deadline_misses"] += 1
-            self._deadline_ns = now_ns
-        self._deadline_ns += self.dt_ns
+        self._deadline_ns = next_deadline(self._deadline_ns, now_ns, self.dt_ns)
         if (time.monotonic() - self._tau_wall) * 1e9 > self.timeout_ns:
             if not self.safe_stopped:
                 self.get_logger().error("no command for command_timeout: safe stop (zero torque, joint damping)")

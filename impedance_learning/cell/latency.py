@@ -5,7 +5,7 @@ One probe process per CPU, pinned to it, under ``SCHED_FIFO`` priority 99 where 
 sleeps to absolute 1 ms deadlines and records how late each wake-up came. Nothing in the guest preempts
 such a thread, so what makes it late is the hypervisor taking the virtual CPU away (steal), an interrupt
 or a kernel section that cannot be preempted. A wake-up more than one period late is counted as a miss by
-the same rule as the simulator's (sim_node/node.py, ``realtime_tick``): no program on that CPU could have
+the same rule as the simulator's (``sim_node.deadlines.next_deadline``): no program on that CPU could have
 met that deadline. ``impedance_cell bench --graph`` runs the probe alongside its real-time run.
 
 Each probe costs a wake-up per millisecond (about 1 % of a CPU here). The module imports no rclpy.
@@ -19,6 +19,8 @@ import signal
 import subprocess
 import sys
 import time
+
+from sim_node.deadlines import next_deadline  # the simulator's own rule
 
 PERIOD_NS = 1_000_000
 PROBE_PRIORITY = 99
@@ -39,14 +41,6 @@ def lateness_stats(late_ns: list[int], period_ns: int = PERIOD_NS) -> dict:
     misses = sum(1 for x in xs if x > period_ns)
     return {"periods": n, "misses": misses, "miss_percent": 100.0 * misses / n, "median_us": at(0.5),
             "p99_us": at(0.99), "p999_us": at(0.999), "max_us": xs[-1] / 1e3}
-
-
-def next_deadline(deadline_ns: int, woke_ns: int, period_ns: int = PERIOD_NS) -> int:
-    """The deadline after one that was met at ``woke_ns``: one period on, or one period after the wake-up
-    when that came more than a period late (the simulator's rule: the schedule restarts, no burst)."""
-    if woke_ns - deadline_ns > period_ns:
-        return woke_ns + period_ns
-    return deadline_ns + period_ns
 
 
 def probe(seconds: float, period_ns: int = PERIOD_NS, clock=time.monotonic_ns, sleep=time.sleep,
