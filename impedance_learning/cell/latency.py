@@ -63,43 +63,63 @@ def probe(seconds: float, period_ns: int = PERIOD_NS, clock=time.monotonic_ns, s
     return late
 
 
+def pin_and_raise(cpu: int, priority: int = PROBE_PRIORITY) -> str:
+    """Pin the calling process to ``cpu`` and put it under SCHED_FIFO ``priority``; the policy it got, as
+    text (the default policy, and why, where FIFO is refused). OSError if it cannot be pinned."""
+    os.sched_setaffinity(0, {cpu})
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        return f"default policy ({exc})"
+    return f"SCHED_FIFO {priority}"
+
+
+def stop_on_signals() -> list:
+    """A list that SIGINT or SIGTERM makes non-empty (how PerCpuProcesses.stop ends a worker)."""
+    stop: list = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(True))
+    return stop
+
+
 def _probe_main(cpu: int, seconds: float) -> int:
     """One probe process: pin, raise priority (or say why not), probe, print its figures as JSON."""
     try:
-        os.sched_setaffinity(0, {cpu})
+        policy = pin_and_raise(cpu)
     except OSError as exc:
         print(json.dumps({"cpu": cpu, "error": f"cannot pin to CPU {cpu}: {exc}"}))
         return 1
-    policy = f"SCHED_FIFO {PROBE_PRIORITY}"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(PROBE_PRIORITY))
-    except (OSError, AttributeError) as exc:
-        policy = f"default policy ({exc})"
-    stop: list = []
-    for sig in (signal.SIGINT, signal.SIGTERM):  # LatencyProbe.stop: end the probe, print the figures
-        signal.signal(sig, lambda *_: stop.append(True))
+    stop = stop_on_signals()
     stats = lateness_stats(probe(seconds, stop=stop))
     print(json.dumps(dict(stats, cpu=cpu, policy=policy)))
     return 0
 
 
-class LatencyProbe:
-    """Probe processes on ``cpus`` (default: every CPU this process may use), started and stopped around a run."""
+class PerCpuProcesses:
+    """One worker process per CPU of ``cpus`` (default: every CPU this process may use), ``python -m
+    module --cpu N --seconds S [args]``, started and stopped around a run; each prints its figures as a
+    JSON line when SIGINT ends it (or its time is up)."""
 
-    def __init__(self, cpus=None, seconds: float = 3600.0):
+    module = "impedance_learning.cell.latency"
+
+    def __init__(self, cpus=None, seconds: float = 3600.0, args: tuple = ()):
         self.cpus = sorted(cpus if cpus is not None else os.sched_getaffinity(0))
         self.seconds = seconds
+        self.args = tuple(args)
         self._procs: list[subprocess.Popen] = []
 
-    def start(self) -> LatencyProbe:
+    def start(self):
         for cpu in self.cpus:
             self._procs.append(subprocess.Popen(
-                [sys.executable, "-m", "impedance_learning.cell.latency", "--probe-cpu", str(cpu),
-                 "--seconds", str(self.seconds)], stdout=subprocess.PIPE, text=True))
+                [sys.executable, "-m", self.module, "--cpu", str(cpu), "--seconds", str(self.seconds),
+                 *self.args], stdout=subprocess.PIPE, text=True))
         return self
 
+    def running(self) -> bool:
+        return any(proc.poll() is None for proc in self._procs)
+
     def stop(self) -> list[dict]:
-        """Stop the probes; each CPU's figures (lateness_stats plus ``cpu`` and ``policy``)."""
+        """Stop the workers; each CPU's figures (with ``cpu``, or ``error`` where it gave none)."""
         out = []
         for proc in self._procs:
             if proc.poll() is None:
@@ -110,9 +130,14 @@ class LatencyProbe:
                 out.append(json.loads(text.strip().splitlines()[-1]))
             except (subprocess.TimeoutExpired, ValueError, IndexError) as exc:
                 proc.kill()
-                out.append({"cpu": cpu, "error": f"probe gave no figures: {exc}"})
+                out.append({"cpu": cpu, "error": f"{self.module} gave no figures: {exc}"})
         self._procs = []
         return out
+
+
+class LatencyProbe(PerCpuProcesses):
+    """Probe processes on ``cpus`` (default: every CPU this process may use): lateness_stats per CPU,
+    plus ``cpu`` and ``policy``."""
 
 
 def describe(result: dict) -> str:
@@ -146,7 +171,7 @@ if __name__ == "__main__":
     import argparse
 
     parser = argparse.ArgumentParser(description="one latency probe process (impedance_cell latency starts them)")
-    parser.add_argument("--probe-cpu", type=int, required=True)
+    parser.add_argument("--cpu", type=int, required=True)
     parser.add_argument("--seconds", type=float, default=30.0)
     args = parser.parse_args()
-    sys.exit(_probe_main(args.probe_cpu, args.seconds))
+    sys.exit(_probe_main(args.cpu, args.seconds))
