@@ -513,28 +513,34 @@ def _priority_args(exe: str, mode: str, requested=None) -> list[str]:
     return [a for a in args if a.startswith("loop_priority:=")]
 
 
-def test_real_time_runs_the_step_loops_under_fifo_and_lockstep_keeps_the_parameter_files_value():
-    """The orchestrator gives sim and controller loop_priority 50 in real time, nothing in lockstep (the
-    parameter files' 0 holds), and an explicit --loop-priority to both in either mode; never the learners."""
+def test_real_time_runs_the_step_loops_under_fifo_the_simulator_above_and_lockstep_keeps_the_files_value():
+    """The orchestrator gives the controller loop_priority 50 in real time and the simulator 51, nothing
+    in lockstep (the parameter files' 0 holds); an explicit --loop-priority N gives the controller N and
+    the simulator N + 1 in either mode, and 0 gives both 0 (the default policy); never the learners."""
     from impedance_learning.cell.graph import REALTIME_LOOP_PRIORITY
 
     assert REALTIME_LOOP_PRIORITY == 50
+    assert _priority_args("controller_node", "realtime") == ["loop_priority:=50"]
+    assert _priority_args("sim_node", "realtime") == ["loop_priority:=51"]
+    assert _priority_args("controller_node", "lockstep", 20) == ["loop_priority:=20"]
+    assert _priority_args("sim_node", "lockstep", 20) == ["loop_priority:=21"]
+    assert _priority_args("sim_node", "realtime", 98) == ["loop_priority:=99"]
     for exe in ("sim_node", "controller_node"):
-        assert _priority_args(exe, "realtime") == ["loop_priority:=50"]
         assert _priority_args(exe, "lockstep") == []
-        assert _priority_args(exe, "lockstep", 20) == ["loop_priority:=20"]
         assert _priority_args(exe, "realtime", 0) == ["loop_priority:=0"]
     for exe in ("learner_node", "env_id_node", "recorder"):
         assert _priority_args(exe, "realtime", 20) == []
+        assert _priority_args(exe, "realtime") == []
 
 
 def test_a_loop_priority_out_of_range_is_refused_before_anything_starts(tmp_path):
-    """impedance_cell run --loop-priority 100: exit code 2 naming the option; no output directory made."""
+    """impedance_cell run --loop-priority 99 (the simulator's would be 100): exit code 2 naming the
+    option; no output directory made."""
     out = tmp_path / "run"
     proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
-                           "--loop-priority", "100", "--out", str(out)], capture_output=True, text=True, timeout=120)
+                           "--loop-priority", "99", "--out", str(out)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr
-    assert "--loop-priority" in proc.stderr and "[0, 99]" in proc.stderr
+    assert "--loop-priority" in proc.stderr and "[0, 98]" in proc.stderr
     assert not out.exists()
 
 

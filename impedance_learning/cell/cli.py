@@ -32,9 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--realtime", action="store_true",
                      help="graph: the simulator steps at wall-clock pace (default: lockstep)")
     run.add_argument("--loop-priority", type=int, default=None, metavar="N",
-                     help="graph: SCHED_FIFO priority of the simulator's and the controller's step loops and their "
-                          "Fast DDS threads (parameter loop_priority; 0: the default policy; default: "
-                          f"{REALTIME_LOOP_PRIORITY} in real time, the parameter files' value in lockstep)")
+                     help="graph: SCHED_FIFO priority of the controller's step loop and its Fast DDS threads, "
+                          "the simulator's one above it (parameter loop_priority; 0: the default policy for both; "
+                          f"0-98; default: {REALTIME_LOOP_PRIORITY} in real time, the parameter files' value in lockstep)")
     run.add_argument("--no-record", action="store_true",
                      help="do not write the bag (graph: do not start the recorder)")
     run.add_argument("--affinity", default="auto", choices=("auto", "none"),
@@ -72,6 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
     lat = sub.add_parser("latency", help="how late this machine wakes a top-priority 1 kHz thread on each CPU "
                          "(cyclictest-like): the floor under real-time deadline misses")
     lat.add_argument("--seconds", type=float, default=30.0, help="how long to probe (default 30)")
+    slow = sub.add_parser("slowdown", help="emulate a slow phase of this VM: take a fraction of every CPU in "
+                          "short top-priority bursts, until the time is up or Ctrl-C")
+    slow.add_argument("--fraction", type=float, required=True, help="share of each CPU to take, in (0, 1)")
+    slow.add_argument("--burst-ms", type=float, default=0.1, help="mean burst length [ms] (default 0.1)")
+    slow.add_argument("--seconds", type=float, default=3600.0, help="how long (default 3600)")
     return parser
 
 
@@ -152,6 +157,10 @@ def main(argv: list[str] | None = None) -> int:
         from .latency import main as latency_main
 
         return latency_main(args.seconds)
+    if args.command == "slowdown":
+        from .slowdown import main as slowdown_main
+
+        return slowdown_main(args.fraction, args.burst_ms, args.seconds)
     if args.command == "bench":
         from .bench import main as bench_main
 

@@ -39,9 +39,12 @@ CELL_TOPICS = ("/clock", "/joint_states", "/ft_sensor/wrench", "/ee_pose", "/joi
 # every step; on one CPU that hand-over needs no cross-CPU wake-up (measured here: 1.47x real time against
 # 1.06x with the two on different CPUs, docs/method.md "Speed"). The learners get the other CPUs.
 LOOP_NODES = ("sim", "controller")
-# Real time: the step loops (and their Fast DDS threads) under SCHED_FIFO at this priority unless told
-# otherwise (fastpath.py; docs/method.md "Real-time priority"); ros2_control's default thread_priority.
+# Real time: the step loops (and their Fast DDS threads) under SCHED_FIFO unless told otherwise
+# (fastpath.py; docs/method.md "Real-time priority"): the controller's at this priority (ros2_control's
+# default thread_priority), the simulator's one above it (SIM_PRIORITY_ABOVE_CONTROLLER): the emulated
+# plant keeps its clock however long the controller computes, as a real arm would.
 REALTIME_LOOP_PRIORITY = 50
+SIM_PRIORITY_ABOVE_CONTROLLER = 1
 
 
 def placement(nodes: list[str], mode: str = "auto") -> dict[str, tuple[int, ...] | None]:
@@ -110,20 +113,27 @@ def executable(exe: str) -> list[str]:
     return argv + (["--env-id"] if exe == "env_id_node" else [])
 
 
-def loop_priority_for(mode: str, requested: int | None) -> int | None:
-    """The ``loop_priority`` to give the simulator and the controller: the one requested, else
-    REALTIME_LOOP_PRIORITY in real time, else None (the parameter files' value)."""
-    if requested is not None:
-        return requested
-    return REALTIME_LOOP_PRIORITY if mode == "realtime" else None
+def loop_priority_for(exe: str, mode: str, requested: int | None) -> int | None:
+    """The ``loop_priority`` to give ``exe``: None (the parameter files' value) for the learners and the
+    recorder, and for the loops in lockstep unless one is requested. The controller gets the priority
+    requested, else REALTIME_LOOP_PRIORITY in real time; the simulator one more (0 stays 0 for both: the
+    default policy). The simulator's deadlines are the emulated arm's clock: it preempts the controller,
+    never the other way round, so a controller short of CPU time shows as held commands (its own missed
+    deadlines), not as a plant that slows down (docs/method.md "Real-time priority")."""
+    if exe not in ("sim_node", "controller_node"):
+        return None
+    priority = requested if requested is not None else (REALTIME_LOOP_PRIORITY if mode == "realtime" else None)
+    if priority and exe == "sim_node":
+        return priority + SIM_PRIORITY_ABOVE_CONTROLLER
+    return priority
 
 
 def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep", bag: Path | None = None,
               params_dir: Path | None = None, loop_priority: int | None = None) -> list[str]:
     cfg = Path(params_dir or scenarios.config_dir()) / f"{exe}.yaml"
     args = ["--ros-args", "--params-file", str(cfg)]
-    priority = loop_priority_for(mode, loop_priority)
-    if exe in ("sim_node", "controller_node") and priority is not None:
+    priority = loop_priority_for(exe, mode, loop_priority)
+    if priority is not None:
         args += ["-p", f"loop_priority:={int(priority)}"]
     if exe == "recorder":
         return args + ["-p", f"output:={Path(bag).resolve()}", "-p", "use_sim_time:=true"]

@@ -36,8 +36,8 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
     """Run a scenario in-process or on the graph. ``schedule`` overrides entries of the scenario's schedule
     block (batch, delay, env_batch, env_delay), for both runners alike."""
     sc = scenarios.load(scenario_name, seed)  # raises ConfigError before anything runs
-    if loop_priority is not None and not 0 <= loop_priority <= 99:
-        raise ConfigError("--loop-priority", f"must be in [0, 99], got {loop_priority}")
+    if loop_priority is not None and not 0 <= loop_priority <= 98:  # (the simulator's is one more)
+        raise ConfigError("--loop-priority", f"must be in [0, 98], got {loop_priority}")
     if schedule:
         from .experiment import schedules
 
