@@ -58,3 +58,19 @@ def test_the_command_refuses_a_bad_fraction_with_exit_code_2():
                            "--seconds", "1"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr
     assert "--fraction" in proc.stderr
+
+
+def test_the_command_started_in_the_background_stops_its_workers_on_sigterm():
+    """A shell starts a background job with SIGINT ignored: SIGTERM ends the command, which ends its
+    workers and prints what each took, exit code 0."""
+    import signal
+
+    proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "slowdown", "--fraction", "0.2",
+                             "--seconds", "600"], stdout=subprocess.PIPE, text=True)
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0, out
+    assert out.count("took") == len(os.sched_getaffinity(0)), out
+    assert not [line for line in subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout.splitlines()
+                if "impedance_learning.cell.slowdown" in line and "--fraction 0.2" in line]

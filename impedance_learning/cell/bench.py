@@ -120,6 +120,41 @@ def _values(xs) -> str:
     return ", ".join("-" if x is None else f"{x:.3f}" for x in xs)
 
 
+# bench --graph also runs lockstep and real time with this share of each CPU taken (slowdown.py): about
+# the slow phases of this VM in which real time used to fail (README "Benchmark")
+SLOWDOWN_FRACTION = 0.15
+
+
+def _realtime_run(label: str, lock_force: list) -> None:
+    """One real-time run of the bench scenario with the recorder, the latency probe beside it; printed."""
+    from .graph import GraphError
+    from .latency import LatencyProbe, describe
+
+    probe = LatencyProbe().start()  # the machine's own lateness alongside the run (latency.py)
+    try:
+        realtime = graph_rate(mode="realtime")
+    except GraphError as exc:  # e.g. the simulator's divergence check stopped it
+        w = (exc.summary or {}).get("where") or {}
+        print(f"graph run ({label}): stopped: {exc} (phase {w.get('phase')}, sim time "
+              f"{w.get('sim_time_s', 0.0):.1f} s)")
+        realtime = []
+    finally:
+        floor = probe.stop()
+    for r in floor:
+        print(f"latency probe during the {label} run, {describe(r)}")
+    for g in realtime:
+        sim, ctrl = g["sim"], g["controller"]
+        steps = max(1, int(sim.get("steps", 0)))
+        force = [t["rms_force_error"] for t in g["trials"] if t["phase"] == "contact"]
+        print(f"graph run ({label}): {g['real_time_factor']:.2f}x; {_steal(g['steal'])}; sim steps {steps}, "
+              f"deadline misses "
+              f"{sim.get('deadline_misses')} ({100 * int(sim.get('deadline_misses', 0)) / steps:.2f} %), "
+              f"held commands {sim.get('held_commands')} ({100 * int(sim.get('held_commands', 0)) / steps:.1f} %), "
+              f"safe-stop steps {sim.get('safe_stop_steps')}, controller steps on late weights "
+              f"{ctrl.get('late_weight_steps')}; contact RMS force error "
+              f"{_values(force)} N (lockstep {_values(lock_force)} N)")
+
+
 def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
     if graph:
         from .pingpong import measure
@@ -158,31 +193,24 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
         print(f"recording costs {100 * cost:.0f} % of the real-time factor (mean "
               f"{sum(factors[False]) / graph_runs:.2f}x without, {sum(factors[True]) / graph_runs:.2f}x with)")
         lock_force = [t["rms_force_error"] for t in g["trials"] if t["phase"] == "contact"]
-        from .graph import GraphError
+        _realtime_run("real time", lock_force)
+        # the same under an emulated slow phase of this VM (slowdown.py), lockstep first: the limit on
+        # deadline misses applies where the graph keeps up
+        from .slowdown import Slowdown, describe as describe_slowdown
 
-        from .latency import LatencyProbe, describe
-
-        probe = LatencyProbe().start()  # the machine's own lateness alongside the run (latency.py)
+        taken = Slowdown(SLOWDOWN_FRACTION).start()
         try:
-            realtime = graph_rate(mode="realtime")
-        except GraphError as exc:  # e.g. the simulator's divergence check stopped it
-            w = (exc.summary or {}).get("where") or {}
-            print(f"graph run (real time): stopped: {exc} (phase {w.get('phase')}, sim time "
-                  f"{w.get('sim_time_s', 0.0):.1f} s)")
-            realtime = []
+            g = graph_rate(record=True)[0]
         finally:
-            floor = probe.stop()
-        for r in floor:
-            print(f"latency probe during the real-time run, {describe(r)}")
-        for g in realtime:
-            sim, ctrl = g["sim"], g["controller"]
-            steps = max(1, int(sim.get("steps", 0)))
-            force = [t["rms_force_error"] for t in g["trials"] if t["phase"] == "contact"]
-            print(f"graph run (real time): {g['real_time_factor']:.2f}x; {_steal(g['steal'])}; sim steps {steps}, "
-                  f"deadline misses "
-                  f"{sim.get('deadline_misses')} ({100 * int(sim.get('deadline_misses', 0)) / steps:.2f} %), "
-                  f"held commands {sim.get('held_commands')} ({100 * int(sim.get('held_commands', 0)) / steps:.1f} %), "
-                  f"safe-stop steps {sim.get('safe_stop_steps')}, controller steps on late weights "
-                  f"{ctrl.get('late_weight_steps')}; contact RMS force error "
-                  f"{_values(force)} N (lockstep {_values(lock_force)} N)")
+            for r in taken.stop():
+                print(f"slowdown during the lockstep run, {describe_slowdown(r)}")
+        print(f"graph run (lockstep, with the recorder, {100 * SLOWDOWN_FRACTION:g} % of each CPU taken): "
+              f"{g['real_time_factor']:.2f}x real time overall; "
+              f"per trial: {', '.join(f'{ph} {r:.2f}x' for ph, r in g['trial_rtf'])}")
+        taken = Slowdown(SLOWDOWN_FRACTION).start()
+        try:
+            _realtime_run(f"real time, {100 * SLOWDOWN_FRACTION:g} % of each CPU taken", lock_force)
+        finally:
+            for r in taken.stop():
+                print(f"slowdown during the real-time run, {describe_slowdown(r)}")
     return 0

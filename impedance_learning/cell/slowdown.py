@@ -80,14 +80,12 @@ def main(fraction: float, burst_ms: float = 0.1, seconds: float = 3600.0) -> int
     except ValueError as exc:
         print(f"impedance_cell slowdown: {exc}", file=sys.stderr)
         return 2
+    stop = stop_on_signals()  # (SIGTERM too: a shell starts a background job with SIGINT ignored)
     workers.start()
     print(f"taking {100 * fraction:g} % of CPUs {', '.join(map(str, workers.cpus))} in bursts of mean "
-          f"{burst_ms:g} ms for {seconds:g} s (Ctrl-C ends it)", flush=True)
-    try:
-        while workers.running():
-            time.sleep(0.1)
-    except KeyboardInterrupt:
-        pass
+          f"{burst_ms:g} ms for {seconds:g} s (Ctrl-C or SIGTERM ends it)", flush=True)
+    while workers.running() and not stop:
+        time.sleep(0.05)
     results = workers.stop()
     for r in results:
         print(describe(r))
