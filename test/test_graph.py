@@ -533,6 +533,31 @@ def test_real_time_runs_the_step_loops_under_fifo_the_simulator_above_and_lockst
         assert _priority_args(exe, "realtime") == []
 
 
+def test_a_real_time_run_puts_the_simulator_one_fifo_priority_above_the_controller(tmp_path):
+    """impedance_cell run --realtime of a 2 s free-motion trial: every node exits 0, and the simulator's
+    /diagnostics (in run.json) say its loop ran under SCHED_FIFO 51, the controller's under 50 (the
+    orchestrator, the parameter and the loop together). Where SCHED_FIFO is not permitted both say
+    SCHED_OTHER (each node warned and kept the default policy)."""
+    from graph_probe import fifo_permitted
+
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text("name: short\nseed: 1\ncircle: {period: 2.0}\n"
+                        "phases:\n  - {kind: free_motion, trials: 1, min_trials: 1}\n")
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", str(scenario),
+                           "--realtime", "--no-record", "--quiet", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    run = json.loads((out / "run.json").read_text())
+    assert set(run["exit_codes"].values()) == {0}, run["exit_codes"]
+    policy = {name: run["diagnostics"][name]["values"]["loop_policy"]
+              for name in ("sim: physics", "controller: impedance law")}
+    if fifo_permitted():
+        assert policy == {"sim: physics": "SCHED_FIFO 51", "controller: impedance law": "SCHED_FIFO 50"}
+    else:
+        assert policy == {"sim: physics": "SCHED_OTHER", "controller: impedance law": "SCHED_OTHER"}
+
+
 def test_a_loop_priority_out_of_range_is_refused_before_anything_starts(tmp_path):
     """impedance_cell run --loop-priority 99 (the simulator's would be 100): exit code 2 naming the
     option; no output directory made."""
