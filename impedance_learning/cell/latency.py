@@ -82,17 +82,23 @@ def stop_on_signals() -> list:
     return stop
 
 
-def _probe_main(cpu: int, seconds: float) -> int:
-    """One probe process: pin, raise priority (or say why not), probe, print its figures as JSON."""
+def worker_main(cpu: int, work) -> int:
+    """The body of a PerCpuProcesses worker: pin to ``cpu`` under SCHED_FIFO 99 (or say why not), run
+    ``work(stop)`` (``stop`` becomes non-empty on SIGINT or SIGTERM) and print the figures it returns as a
+    JSON line, with ``cpu`` and ``policy``; or an ``error`` line, exit code 1, if it cannot be pinned."""
     try:
         policy = pin_and_raise(cpu)
     except OSError as exc:
         print(json.dumps({"cpu": cpu, "error": f"cannot pin to CPU {cpu}: {exc}"}))
         return 1
-    stop = stop_on_signals()
-    stats = lateness_stats(probe(seconds, stop=stop))
-    print(json.dumps(dict(stats, cpu=cpu, policy=policy)))
+    figures = work(stop_on_signals())
+    print(json.dumps(dict(figures, cpu=cpu, policy=policy)))
     return 0
+
+
+def _probe_main(cpu: int, seconds: float) -> int:
+    """One probe process: probe for ``seconds``, print its figures (lateness_stats) as JSON."""
+    return worker_main(cpu, lambda stop: lateness_stats(probe(seconds, stop=stop)))
 
 
 class PerCpuProcesses:

@@ -13,12 +13,11 @@ it actually took (its sleeps overshoot a little, so somewhat less than asked). T
 
 from __future__ import annotations
 
-import json
 import random
 import sys
 import time
 
-from .latency import PerCpuProcesses, pin_and_raise, stop_on_signals
+from .latency import PerCpuProcesses, stop_on_signals, worker_main
 
 
 def bursts(fraction: float, burst_s: float, seconds: float, rng: random.Random, clock=time.perf_counter,
@@ -61,15 +60,11 @@ def describe(result: dict) -> str:
 
 
 def _worker_main(cpu: int, seconds: float, fraction: float, burst_ms: float) -> int:
-    try:
-        policy = pin_and_raise(cpu)
-    except OSError as exc:
-        print(json.dumps({"cpu": cpu, "error": f"cannot pin to CPU {cpu}: {exc}"}))
-        return 1
-    busy, elapsed = bursts(fraction, burst_ms / 1e3, seconds, random.Random(cpu), stop=stop_on_signals())
-    print(json.dumps({"cpu": cpu, "policy": policy, "taken": busy / max(elapsed, 1e-9), "seconds": elapsed,
-                      "burst_ms": burst_ms}))
-    return 0
+    def work(stop: list) -> dict:
+        busy, elapsed = bursts(fraction, burst_ms / 1e3, seconds, random.Random(cpu), stop=stop)
+        return {"taken": busy / max(elapsed, 1e-9), "seconds": elapsed, "burst_ms": burst_ms}
+
+    return worker_main(cpu, work)
 
 
 def main(fraction: float, burst_ms: float = 0.1, seconds: float = 3600.0) -> int:
