@@ -25,8 +25,10 @@ docs/method.md, "Speed of the node graph").
 Real-time priority (parameter ``loop_priority``, simulator and controller): the loop thread and the
 process's Fast DDS threads run under ``SCHED_FIFO`` at that one priority, as ros2_control runs its control
 loop. No other program's thread (the learners, the recorder, anything else on the machine) then delays a
-step, and among the cell's own FIFO threads none preempts another: a receive thread woken while the loop
-runs waits until the loop blocks, as under ``SCHED_BATCH``, so the FIFO policy replaces the batch one. The
+step, and among a process's own FIFO threads none preempts another: a receive thread woken while the loop
+runs waits until the loop blocks, as under ``SCHED_BATCH``, so the FIFO policy replaces the batch one.
+(Between processes the orchestrator gives the simulator one priority more than the controller, so the
+emulated arm's steps preempt the controller: cell/graph.py ``loop_priority_for``.) The
 Fast DDS threads must share the loop's priority: under ``SCHED_BATCH`` beside FIFO loops they waited for
 every loop to block, and the answers came late (docs/method.md). It needs permission (root, CAP_SYS_NICE
 or an ``rtprio`` limit, ``ulimit -r``); without it the node logs a warning and keeps the default policy.
