@@ -84,6 +84,10 @@ def test_messages_taken_together_are_written_in_the_order_they_arrived(tmp_path)
         proc = start_recorder(bag)
         assert probe.wait_for(lambda: pub.get_subscription_count() == 1 and clock.get_subscription_count() == 1,
                               timeout=30), proc.stderr.read() if proc.poll() is not None else "not subscribed"
+        # the counts above are the writers' side; each reader matches its writer on its own, and a /clock
+        # that reaches the recorder before its /clock reader has matched is lost (CI saw chatter 1 and 2
+        # logged at 0): let discovery finish on the recorder's side too (it does not report its matches)
+        probe.wait_for(lambda: False, timeout=1.0)
         import time
 
         for k in range(1, 301):
