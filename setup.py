@@ -19,22 +19,19 @@ installing this package produce that layout:
 """
 
 import os
+import runpy
 from glob import glob
 
 from setuptools import find_packages, setup
 
 PACKAGE = 'impedance_learning'
 
-# The executables, one 'name = module:function' a line (ros2 run <pkg> <name>). The nodes start through
-# impedance_learning/entry.py, which holds SIGINT and SIGTERM back while their modules import.
-CONSOLE_SCRIPTS = [
-    'impedance_cell = impedance_learning.cell.cli:main',
-    'sim_node = impedance_learning.entry:sim_node',
-    'controller_node = impedance_learning.entry:controller_node',
-    'learner_node = impedance_learning.entry:learner_node',
-    'env_id_node = impedance_learning.entry:env_id_node',
-    'recorder = impedance_learning.entry:recorder',
-]
+# The executables, 'name = module:function' (ros2 run <pkg> <name>), from the one list of them:
+# impedance_learning/executables.py, read as a file (it imports nothing; the package's dependencies need
+# not be installed to build it). The nodes start through impedance_learning/ros/entry.py, which holds
+# SIGINT and SIGTERM back while their modules import.
+_HERE = os.path.dirname(os.path.abspath(__file__))
+CONSOLE_SCRIPTS = runpy.run_path(os.path.join(_HERE, PACKAGE, 'executables.py'))['console_scripts']()
 
 _LAUNCHER = """#!/bin/sh
 # ros2 run launcher of '{name}', written by impedance_learning's setup.py into

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from impedance_learning.core.settings import setting
+
 
 @dataclass(frozen=True)
 class SurfaceConfig:
@@ -23,14 +25,14 @@ class SurfaceConfig:
     The elastic+viscous part is clamped at >= 0 (a surface can push, not pull).
     """
 
-    y_surface: float = -0.09  # [m]
-    x_switch: float = -0.1  # [m]
-    K_lin: float = 10_000.0  # [N/m]
-    B_lin: float = 20.0  # [N s/m]
-    M_lin: float = 0.1  # [kg]
-    K_nl: float = 1_000_000.0  # [N/m^2]
-    B_nl: float = 2_000.0  # [N s/m^2]
-    M_nl: float = 0.1  # [kg]
+    y_surface: float = setting(-0.09, "height of the floor (1 cm above the bottom of the default circle)", "m")
+    x_switch: float = setting(-0.1, "the linear model holds for x below this, eq. 35 beyond (section 5.1.2)", "m")
+    K_lin: float = setting(10_000.0, "true stiffness on the linear side (eq. 22)", "N/m", low=0.0)
+    B_lin: float = setting(20.0, "true viscosity on the linear side (eq. 22)", "N s/m", low=0.0)
+    M_lin: float = setting(0.1, "true inertia on the linear side (eq. 22)", "kg", low=0.0)
+    K_nl: float = setting(1_000_000.0, "K_cy of eq. 35 (the nonlinear side)", "N/m^2", low=0.0)
+    B_nl: float = setting(2_000.0, "B_cy of eq. 35, on dy_o dy_o-dot (docs/method.md)", "N s/m^2", low=0.0)
+    M_nl: float = setting(0.1, "M_cy of eq. 35", "kg", low=0.0)
 
 
 def surface_force(cfg: SurfaceConfig, X: np.ndarray, Xdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -52,20 +54,33 @@ def surface_force(cfg: SurfaceConfig, X: np.ndarray, Xdot: np.ndarray) -> tuple[
 
 @dataclass(frozen=True)
 class CrankConfig:
-    """The crank of section 5.2 (Fig. 13) and the viscoelastic grasp holding its handle.
+    """The crank of section 5.2 (Fig. 13) and the viscoelastic grasp holding its handle (the truth: scenario
+    section ``crank``; the controller's model is core.crank.CrankModelConfig).
 
     The true crank obeys I_c phi-ddot + B_phi phi-dot = tau (eq. 46 with the true values), where tau is the
     torque of the force the end-effector applies to the handle. The handle X_c = X_oc + r (cos phi, sin phi)
     is connected to the end-effector by an isotropic spring-damper K_grasp, B_grasp.
     """
 
-    center: tuple[float, float] = (0.2, 0.0)  # X_oc [m]
-    radius: float = 0.2  # r [m]
-    inertia: float = 0.133  # I_c [kg m^2]
-    damping: float = 0.5  # B_phi [N m s/rad]
-    phi0: float = 1.25 * np.pi  # initial handle angle [rad] (225 deg: the opening push (5,-5) N is tangential)
-    K_grasp: float = 10_000.0  # [N/m]
-    B_grasp: float = 20.0  # [N s/m]
+    center: tuple[float, float] = setting((0.2, 0.0), "centre of rotation X_oc (section 5.2.3)", "m")
+    radius: float = setting(0.2, "radius r (section 5.2.3)", "m", above=0.0)
+    inertia: float = setting(0.133, "moment of inertia I_c of eq. 46 (the printed 'Nm' read as kg m^2)",
+                             "kg m^2", above=0.0)
+    damping: float = setting(0.5, "viscous friction B_phi of eq. 46", "N m s/rad", low=0.0)
+    phi0_deg: float = setting(225.0, "initial handle angle (225: the opening push (5, -5) N is tangential)",
+                              "deg")
+    K_grasp: float = setting(10_000.0, "stiffness of the grasp between handle and end-effector (isotropic)",
+                             "N/m", low=0.0)
+    B_grasp: float = setting(20.0, "viscosity of the grasp (isotropic)", "N s/m", low=0.0)
+
+    @property
+    def phi0(self) -> float:
+        """The initial handle angle [rad]."""
+        return float(np.deg2rad(self.phi0_deg))
+
+    def handle(self) -> np.ndarray:
+        """The handle's initial position X_c [m]."""
+        return np.asarray(self.center, dtype=float) + self.radius * np.array([np.cos(self.phi0), np.sin(self.phi0)])
 
 
 class Crank:

@@ -13,86 +13,39 @@ from __future__ import annotations
 import collections
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from visualization_msgs.msg import MarkerArray
-from std_srvs.srv import Trigger
 
-from impedance_learning import messages
-from impedance_learning.diagnostics import Diagnostics
-from impedance_learning.fastpath import IDLE_WAKE_NS as IDLE_WAIT_NS
-from impedance_learning.fastpath import FastPath, take_newest
-from impedance_learning.core.arm_model import ArmModel, check_planar_arm
-from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError, ModelError
-from impedance_learning.params import DDS_SCHED_PARAM, LOOP_PRIORITY_PARAM, Param, declare_all, run_node
-from impedance_learning.qos import CLOCK_QOS, DESCRIPTION_QOS, STATE_PUB_QOS, STATE_QOS
+from impedance_learning.core.errors import ConfigError, ImpedanceError, InputError
+from impedance_learning.experiment.roles import build_simulator
+from impedance_learning.ros import interfaces, markers, wire
+from impedance_learning.ros.diagnostics import Diagnostics
+from impedance_learning.ros.fastpath import IDLE_WAKE_NS as IDLE_WAIT_NS
+from impedance_learning.ros.fastpath import FastPath, take_newest
+from impedance_learning.ros.parameters import PARAMETERS, declare_all, load_scenario
+from impedance_learning.ros.process import run_node
 
 from .deadlines import next_deadline
-from .environments import CrankConfig, SurfaceConfig
-from .physics import ArmSimulator, EnvironmentKind
+from .physics import EnvironmentKind
 from .safety import SafetyLimits, safe_stop_torque, violation
-
-PARAMS = [
-    Param("urdf", "", "path of the arm's URDF; empty: config/arm.urdf of the package", read_only=True),
-    Param("dt", 0.001, "simulation step [s]", read_only=True, range=(1e-5, 0.01)),
-    Param("mode", "lockstep", "stepping: lockstep waits for each command; realtime steps at wall-clock pace",
-          read_only=True, choices=("lockstep", "realtime")),
-    Param("environment", "free", "environment in contact with the end-effector",
-          choices=("free", "surface", "crank")),
-    Param("initial_positions", [1.2, 0.6, 0.6, 0.6], "guess for the initial joint angles [rad]; refined by IK "
-          "onto initial_end_point", read_only=True),
-    Param("initial_end_point", [0.0, 0.0], "initial end-point position X [m]", read_only=True),
-    Param("command_timeout", 0.05, "real-time mode: a command older than this triggers a safe stop [s]",
-          read_only=True, range=(0.001, 10.0)),
-    Param("safe_stop_damping", 2.0, "joint damping of the safe stop [N m s/rad]", range=(0.0, 100.0)),
-    Param("workspace", list(SafetyLimits.workspace), "x_min, x_max, y_min, y_max [m]: an end point outside "
-          "trips the latched safe stop (cleared by ~/reset)", read_only=True),
-    Param("max_joint_velocity", SafetyLimits.max_joint_velocity, "a joint faster than this [rad/s] trips the "
-          "latched safe stop (divergence)", read_only=True, range=(0.1, 1000.0)),
-    Param("republish_period", 1.0, "lockstep: re-publish an unanswered state after this wall time [s]",
-          range=(0.01, 60.0)),
-    Param("lockstep_timeout", 5.0, "lockstep: a state unanswered for this wall time is reported as a missing "
-          "command (ERROR in /diagnostics, command_timeouts); the simulator keeps waiting [s]",
-          range=(0.1, 3600.0)),
-    Param("autostart", True, "start stepping at once; if false, wait for ~/start", read_only=True),
-    Param("diagnostics_period", 1.0, "wall-clock period of /diagnostics [s]", range=(0.05, 60.0)),
-    Param("pose_period", 10, "publish /ee_pose every this many steps (10: 100 Hz at dt = 1 ms)",
-          range=(1, 10000)),
-    Param("marker_period", 100, "publish /cell/markers every this many steps (100: 10 Hz at dt = 1 ms)",
-          range=(1, 100000)),
-    DDS_SCHED_PARAM,
-    LOOP_PRIORITY_PARAM,
-]
 
 
 class SimNode(Node):
     def __init__(self):
         super().__init__("sim")
-        p = declare_all(self, PARAMS)
-        urdf = Path(p["urdf"]) if p["urdf"] else _package_config() / "arm.urdf"
-        try:
-            arm = ArmModel(urdf)
-            check_planar_arm(arm)
-        except ModelError as exc:
-            raise ConfigError("urdf", str(exc)) from exc
-        if len(p["initial_positions"]) != arm.n_joints:
-            raise ConfigError("initial_positions", f"needs {arm.n_joints} values")
-        if len(p["initial_end_point"]) != 2:
-            raise ConfigError("initial_end_point", "needs 2 values")
-        q0 = arm.inverse_kinematics(np.asarray(p["initial_end_point"], float),
-                                    np.asarray(p["initial_positions"], float))
-        self.sim = ArmSimulator(arm, q0, p["dt"], SurfaceConfig(), CrankConfig())
+        p = declare_all(self, PARAMETERS["sim"])
+        sc = load_scenario(p)
+        # the true arm at the start posture, with the scenario's surface and crank (the same builder as
+        # the in-process runner's: the graph and one process simulate the same physics)
+        self.sim = build_simulator(sc)
         self.sim.set_environment(p["environment"])
+        arm = self.sim.arm
         self.names = arm.joint_names
-        self.q0 = q0
-        self.dt_ns = int(round(p["dt"] * 1e9))
+        self.q0 = self.sim.q.copy()
+        self.dt_ns = int(round(sc.dt * 1e9))
         self.lockstep = p["mode"] == "lockstep"
         self.timeout_ns = int(p["command_timeout"] * 1e9)
         self.damping = p["safe_stop_damping"]
@@ -118,32 +71,31 @@ class SimNode(Node):
         self.pose_period = p["pose_period"]
         self.loop = FastPath(self, batch_dds=p["dds_sched_batch"], priority=p["loop_priority"])
 
-        self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS)
-        self.pub_js = self.create_publisher(JointState, "joint_states", STATE_PUB_QOS)
-        self.pub_wrench = self.create_publisher(WrenchStamped, "ft_sensor/wrench", STATE_PUB_QOS)
-        self.pub_pose = self.create_publisher(PoseStamped, "ee_pose", STATE_PUB_QOS)
+        self.pub_clock = interfaces.publisher(self, "/clock")
+        self.pub_js = interfaces.publisher(self, "/joint_states")
+        self.pub_wrench = interfaces.publisher(self, "/ft_sensor/wrench")
+        self.pub_pose = interfaces.publisher(self, "/ee_pose")
         # the arm's URDF, latched as robot_state_publisher offers it (Foxglove, RViz and the bag read it)
-        self.pub_description = self.create_publisher(String, "robot_description", DESCRIPTION_QOS)
-        self.pub_description.publish(String(data=urdf.read_text()))
-        # the cell for Foxglove's 3D panel: arm, environment, end-effector, X_d and virtual X_d (messages.py)
+        self.pub_description = interfaces.publisher(self, "/robot_description")
+        self.pub_description.publish(String(data=sc.urdf.read_text()))
+        # the cell for Foxglove's 3D panel: arm, environment, end-effector, X_d and virtual X_d (markers.py)
         self.marker_period = p["marker_period"]
-        self.pub_markers = self.create_publisher(MarkerArray, "cell/markers", STATE_PUB_QOS)
+        self.pub_markers = interfaces.publisher(self, "/cell/markers")
         # the controller's X_d and virtual X_d (100 Hz), taken as CDR bytes when a marker is due (10 Hz) and
         # parsed for it only: no thread wakes up for them (fastpath.take_newest)
         self._refs: dict[str, bytes | None] = {"reference": None, "virtual_reference": None}
-        self._ref_subs = {name: self.loop.create_polled_subscription(PoseStamped, f"controller/{name}", 1, raw=True)
-                          for name in self._refs}
+        self._ref_subs = {name: self._polled(f"/controller/{name}") for name in self._refs}
         # the per-step topics, published as CDR bytes (fastpath.FastPath.raw_publisher)
         self.publish_wrench, self.publish_js, self.publish_clock = (
             self.loop.raw_publisher(pub) for pub in (self.pub_wrench, self.pub_js, self.pub_clock))
-        self.wire = messages.JointStateWire(self.names)  # /joint_states and /joint_commands as CDR bytes
-        self.marker_wire = messages.MarkerWire()  # /cell/markers from a template (messages.py)
+        self.wire = wire.JointStateWire(self.names)  # /joint_states and /joint_commands as CDR bytes
+        self.marker_wire = markers.MarkerWire()  # /cell/markers from a template
         # lockstep waits for each command; real time takes the newest at each deadline (passive: the loop
         # wakes on its deadlines only, and a command's latency comes from its reception time)
-        self.sub_cmd = self.loop.create_subscription(JointState, "joint_commands", self.on_command, STATE_QOS,
-                                                     raw=True, passive=not self.lockstep, with_info=True)
-        self.create_service(Trigger, "~/start", self.on_start)
-        self.create_service(Trigger, "~/reset", self.on_reset)
+        self.sub_cmd = interfaces.subscription(self.loop.create_subscription, "/joint_commands", self.on_command,
+                                               raw=True, passive=not self.lockstep, with_info=True)
+        interfaces.service(self, "/sim/start", self.on_start)
+        interfaces.service(self, "/sim/reset", self.on_reset)
         self.add_on_set_parameters_callback(self.on_parameters)
         self.diagnostics = Diagnostics(self, "sim: physics", p["diagnostics_period"], self.diagnostic_values,
                                        warn_on=("rejected_commands", "deadline_misses", "safe_stop_steps",
@@ -159,6 +111,12 @@ class SimNode(Node):
             if self.running:
                 self.start_stepping()
         self.loop.start()
+
+    def _polled(self, name: str):
+        """A polled raw subscription of topic ``name``: taken when needed, no thread wakes for it."""
+        t = interfaces.topic(name)
+        return self.loop.create_polled_subscription(interfaces.message_class(t.type), t.as_created,
+                                                    interfaces.subscription_qos(name), raw=True)
 
     def destroy_node(self):
         self.loop.stop()
@@ -179,12 +137,12 @@ class SimNode(Node):
     def publish_state(self) -> None:
         """The state of the current step: what the controller waits for first, then /clock, then the rest."""
         ns = self.stamp_ns
-        self.publish_wrench(messages.wrench_wire(ns, self.sim._F_c))
+        self.publish_wrench(wire.wrench_wire(ns, self.sim._F_c))
         self.publish_js(self.wire.encode(ns, self.sim.q, self.sim.qdot, self.sim._tau))
-        self.publish_clock(messages.clock_wire(ns))
+        self.publish_clock(wire.clock_wire(ns))
         if self.sim.steps % self.pose_period == 0:
             X, _ = self.sim.end_point()
-            self.pub_pose.publish(messages.pose_wire(ns, X, float(np.sum(self.sim.q))))
+            self.pub_pose.publish(wire.pose_wire(ns, X, float(np.sum(self.sim.q))))
         if self.sim.steps % self.marker_period == 0:
             self.publish_markers(ns)
         self._last_publish_wall = time.monotonic()
@@ -193,13 +151,13 @@ class SimNode(Node):
     def publish_markers(self, ns: int) -> None:
         for name, sub in self._ref_subs.items():
             self._refs[name] = take_newest(sub) or self._refs[name]
-        X_d, X_v = (None if b is None else messages.pose_xy_from_wire(b)
+        X_d, X_v = (None if b is None else wire.pose_xy_from_wire(b)
                     for b in (self._refs["reference"], self._refs["virtual_reference"]))
         self.pub_markers.publish(self.marker_wire.simulator(ns, self.sim, X_d, X_v))
 
     def on_command(self, data: bytes, info: dict) -> None:
         try:
-            ns, tau = messages.joint_command_from_wire(self.wire, data)
+            ns, tau = wire.joint_command_from_wire(self.wire, data)
         except InputError as exc:
             self.reject(str(exc))
             return
@@ -337,12 +295,6 @@ class SimNode(Node):
                     environment=self.sim.kind.value, mode="lockstep" if self.lockstep else "realtime",
                     dds_threads_batched=self.loop.dds_threads_batched,
                     dds_threads_fifo=self.loop.dds_threads_fifo, loop_policy=self.loop.loop_policy)
-
-
-def _package_config() -> Path:
-    from impedance_learning.cell.scenario import config_dir
-
-    return config_dir()
 
 
 def main(args=None) -> int:

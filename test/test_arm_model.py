@@ -73,7 +73,7 @@ def test_joint_positions_start_at_the_base_and_end_at_the_tool():
     """joint_positions: n joint origins then the tool point; the last equals position(q) to 1e-12."""
     import numpy as np
 
-    from impedance_learning.cell.scenario import config_dir
+    from impedance_learning.share import config_dir
     from impedance_learning.core.arm_model import ArmModel
 
     arm = ArmModel(config_dir() / "arm.urdf")

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from impedance_learning.core.crank import CrankCenterEstimator, intersect_normals, task_rotation_angle
+from impedance_learning.core.crank import CrankCenterEstimator, EstimatorConfig, intersect_normals, task_rotation_angle
 from impedance_learning.core.impedance_law import rotation
 
 
@@ -32,7 +32,7 @@ def test_intersection_handles_clockwise_motion():
 
 def test_estimator_recovers_crank_from_synthetic_motion():
     """On-line estimation (eqs. 36-43) from a sampled rotation converges to X_oc, r within 1e-9."""
-    est = CrankCenterEstimator(v0=0.1, v1=0.15, gamma=0.7)
+    est = CrankCenterEstimator(EstimatorConfig(v0=0.1, v1=0.15, gamma=0.7, min_angle=0.5))
     for X, V in circle_samples((0.2, 0.0), 0.2, np.deg2rad(225), 2.5, 4000):
         est.observe(X, V)
     assert est.estimates >= 3
@@ -41,7 +41,7 @@ def test_estimator_recovers_crank_from_synthetic_motion():
 
 def test_estimator_waits_for_speed_v0():
     """Below v0 no sample is used: no estimate from slow motion."""
-    est = CrankCenterEstimator(v0=0.5, v1=0.15)
+    est = CrankCenterEstimator(EstimatorConfig(v0=0.5, v1=0.15, min_angle=0.5))
     for X, V in circle_samples((0.2, 0.0), 0.2, 0.0, 1.0, 3000):  # 0.2 m/s < v0
         est.observe(X, V)
     assert est.estimates == 0
@@ -49,7 +49,7 @@ def test_estimator_waits_for_speed_v0():
 
 def test_iterative_filter_is_eqs_42_43():
     """The second estimate is gamma * new + (1 - gamma) * previous."""
-    est = CrankCenterEstimator(v0=0.0, v1=0.0, gamma=0.25, min_angle=0.1)
+    est = CrankCenterEstimator(EstimatorConfig(v0=0.0, v1=0.0, gamma=0.25, min_angle=0.1))
     est.observe(np.array([0.0, -1.0]), np.array([1.0, 0.0]))
     est.observe(np.array([1.0, 0.0]), np.array([0.0, 1.0]))  # circle about 0 with r = 1
     est.observe(np.array([2.0, -1.0]), np.array([1.0, 0.0]))

@@ -13,8 +13,8 @@ from graph_probe import Probe
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from impedance_learning import dds
-from impedance_learning.cell.scenario import config_dir
+from impedance_learning.ros import dds
+from impedance_learning.share import config_dir
 
 N_SAMPLES = 1000
 

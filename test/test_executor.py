@@ -16,10 +16,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from impedance_learning import messages
-from impedance_learning.executor import StepExecutor
-from impedance_learning.fastpath import FastPath
-from impedance_learning.qos import CLOCK_QOS, STATE_QOS, STREAM_QOS
+from impedance_learning.ros import conversions, wire
+from impedance_learning.ros.executor import StepExecutor
+from impedance_learning.ros.fastpath import FastPath
+from impedance_learning.ros.qos import CLOCK_QOS, STATE_QOS, STREAM_QOS
 
 TIMEOUT_S = 10.0
 
@@ -77,9 +77,9 @@ def test_step_executor_runs_timers_subscriptions_services_and_clients(context):
         assert wait_until(lambda: len(ticks) >= 3), "timer did not fire"
         assert wait_until(lambda: pub.get_subscription_count() == 1)
         for i in range(5):
-            pub.publish(messages.joint_state_msg(i, ["a"], [0.0], [0.0], [0.0]))
+            pub.publish(conversions.joint_state_msg(i, ["a"], [0.0], [0.0], [0.0]))
         assert wait_until(lambda: len(got) == 5), f"received {len(got)} of 5"
-        assert [messages.time_ns(m.header.stamp) for m in got] == list(range(5))
+        assert [conversions.time_ns(m.header.stamp) for m in got] == list(range(5))
         assert client.wait_for_service(timeout_sec=TIMEOUT_S)
         future = client.call_async(Trigger.Request())
         assert wait_until(future.done) and future.result().success
@@ -128,18 +128,18 @@ def test_fast_path_takes_its_subscriptions_away_from_the_executor(context):
 
 
 def test_fast_path_raw_subscription_gets_cdr_bytes(context):
-    """raw=True hands the callback the serialized message, which messages.py parses."""
+    """raw=True hands the callback the serialized message, which ros/wire.py parses."""
     node = rclpy.create_node("fast_raw", context=context)
     loop = FastPath(node)
     got = []
     loop.create_subscription(JointState, "fast_raw/in", got.append, STATE_QOS, raw=True)
     pub = node.create_publisher(JointState, "fast_raw/in", STATE_QOS)
-    wire = messages.JointStateWire(["a", "b"])
+    js_wire = wire.JointStateWire(["a", "b"])
     with spinning(context, node, loop=loop):
         assert wait_until(lambda: pub.get_subscription_count() == 1)
-        pub.publish(wire.encode(7_000_000, (), (), [1.0, 2.0]))
+        pub.publish(js_wire.encode(7_000_000, (), (), [1.0, 2.0]))
         assert wait_until(lambda: len(got) == 1)
-        ns, tau = messages.joint_command_from_wire(wire, got[0])
+        ns, tau = wire.joint_command_from_wire(js_wire, got[0])
         assert isinstance(got[0], bytes) and ns == 7_000_000 and list(tau) == [1.0, 2.0]
 
 
@@ -153,7 +153,7 @@ def test_fast_path_keeps_sim_time_of_a_use_sim_time_node(context):
     with spinning(context, node, other, loop=loop):
         assert wait_until(lambda: pub.get_subscription_count() == 1)
         for k in range(1, 50):
-            pub.publish(messages.clock_msg(k * 1_000_000))
+            pub.publish(conversions.clock_msg(k * 1_000_000))
             time.sleep(0.002)
         assert wait_until(lambda: node.get_clock().now().nanoseconds == 49_000_000), node.get_clock().now()
         assert node._time_source._clock_sub.callback_group is loop.group
@@ -211,15 +211,15 @@ def test_a_raw_publisher_sends_the_cdr_bytes(context):
     pub = node.create_publisher(JointState, "fast_rawpub/in", STREAM_QOS)
     publish = loop.raw_publisher(pub)
     assert publish != pub.publish
-    wire = messages.JointStateWire(["a", "b"])
-    data = [wire.encode(k * 1_000_000, (), (), [float(k), 2.0]) for k in range(5)]
+    js_wire = wire.JointStateWire(["a", "b"])
+    data = [js_wire.encode(k * 1_000_000, (), (), [float(k), 2.0]) for k in range(5)]
     loop.on_idle = lambda now_ns: (data and got and publish(data.pop(0))) or 1_000_000  # from the loop thread
     with spinning(context, node, loop=loop):
         assert wait_until(lambda: pub.get_subscription_count() == 1)
-        publish(wire.encode(99, (), (), [0.0, 0.0]))  # from this thread
+        publish(js_wire.encode(99, (), (), [0.0, 0.0]))  # from this thread
         assert wait_until(lambda: len(got) == 6), len(got)
-    assert messages.joint_command_from_wire(wire, got[0])[0] == 99
-    assert [messages.joint_command_from_wire(wire, g)[0] for g in got[1:]] == [k * 1_000_000 for k in range(5)]
+    assert wire.joint_command_from_wire(js_wire, got[0])[0] == 99
+    assert [wire.joint_command_from_wire(js_wire, g)[0] for g in got[1:]] == [k * 1_000_000 for k in range(5)]
 
     class OtherPublisher:
         def publish(self, msg):
@@ -232,7 +232,7 @@ def test_a_raw_publisher_sends_the_cdr_bytes(context):
 def test_a_polled_subscription_is_dispatched_by_no_thread_and_gives_its_newest_message(context):
     """create_polled_subscription: neither the loop nor the executor takes its messages (its callback would
     raise, and be counted); take_newest returns the newest queued message, then None."""
-    from impedance_learning.fastpath import take_newest
+    from impedance_learning.ros.fastpath import take_newest
 
     node = rclpy.create_node("fast_polled", context=context)
     loop = FastPath(node)
@@ -241,17 +241,17 @@ def test_a_polled_subscription_is_dispatched_by_no_thread_and_gives_its_newest_m
     loop.create_subscription(JointState, "fast_polled/other", woke.append, STATE_QOS)  # wakes the loop
     pub = node.create_publisher(JointState, "fast_polled/in", STREAM_QOS)
     other = node.create_publisher(JointState, "fast_polled/other", STATE_QOS)
-    wire = messages.JointStateWire(["a"])
+    js_wire = wire.JointStateWire(["a"])
     with spinning(context, node, loop=loop):
         assert wait_until(lambda: pub.get_subscription_count() == 1 and other.get_subscription_count() == 1)
         for k in range(3):
-            pub.publish(wire.encode(k, (), (), [1.0]))
+            pub.publish(js_wire.encode(k, (), (), [1.0]))
         other.publish(JointState())
         assert wait_until(lambda: woke)
         time.sleep(0.2)
         assert loop.errors == 0
         newest = take_newest(sub)
-        assert newest is not None and messages.joint_command_from_wire(wire, newest)[0] == 2
+        assert newest is not None and wire.joint_command_from_wire(js_wire, newest)[0] == 2
         assert take_newest(sub) is None
 
 
@@ -289,7 +289,7 @@ def test_loops_of_gives_a_nodes_loops_and_keeps_no_node_alive(context):
     import gc
     import weakref
 
-    from impedance_learning.fastpath import loops_of
+    from impedance_learning.ros.fastpath import loops_of
 
     node, other = rclpy.create_node("fast_a", context=context), rclpy.create_node("fast_b", context=context)
     loops = [FastPath(node), FastPath(node)]
@@ -314,7 +314,7 @@ if args["refuse_fifo"]:  # as a kernel without permission would (EPERM): before 
         return real(pid, policy, param)
     os.sched_setscheduler = refuse
 import rclpy
-from impedance_learning.fastpath import FastPath
+from impedance_learning.ros.fastpath import FastPath
 rclpy.init()
 node = rclpy.create_node("batch_probe")
 loop = FastPath(node, batch_dds=args["batch"], priority=args["priority"])

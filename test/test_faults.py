@@ -165,7 +165,7 @@ def test_a_signal_to_the_orchestrator_stops_every_node_cleanly(tmp_path, sig):
 def test_a_recorder_behind_at_the_stop_still_gets_the_last_state(tmp_path):
     """The recorder paused for 0.3 s (its queues overflow: what was lost must be resent), resumed, and the
     orchestrator interrupted at once: the nodes wait for the recorder's acknowledgments before they exit
-    (stopping.py), so the bag ends with the simulator's last state. Without that wait this test saw the
+    (ros/process.py), so the bag ends with the simulator's last state. Without that wait this test saw the
     last 155 and 164 ms lost (241 ms in a hand-run reproduction), and CI a bag lose 59 ms without the pause."""
     proc, out = start_run(tmp_path)
     try:
@@ -243,7 +243,7 @@ def test_a_node_failing_at_start_up_stops_the_cell_with_its_own_message(tmp_path
     orchestrator's error, exit code 2, every other node stopped (exit 0), no trial run."""
     import shutil
 
-    from impedance_learning.cell.scenario import config_dir
+    from impedance_learning.share import config_dir
 
     params = tmp_path / "params"
     shutil.copytree(config_dir(), params, ignore=shutil.ignore_patterns("scenarios", "*.urdf"))

@@ -10,13 +10,12 @@ import shutil
 import signal
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-from impedance_learning.cell import scenario as sc
-from impedance_learning.cell.experiment import run_scenario
-from impedance_learning.cell.graph import executable, node_args
+from impedance_learning.experiment import scenario as sc
+from impedance_learning.experiment.runner import run_scenario
+from impedance_learning.cell.orchestrator import executable, node_args
 
 from graph_probe import max_difference
 

@@ -1,4 +1,7 @@
-"""Tests of impedance_learning.core.impedance_law against the simulator."""
+"""Tests of impedance_learning.core.impedance_law against the simulator: the torque of eq. 4, computed from
+the controller's model, applied by the simulator (its own integrator and ABA dynamics, sim_node/physics.py)
+for one step, gives the end-point acceleration of eq. 5. The joint acceleration is read off the
+simulator's step, qddot = (qdot(k+1) - qdot(k)) / dt, exact to rounding."""
 
 from pathlib import Path
 
@@ -9,22 +12,35 @@ from impedance_learning.core.arm_model import ArmModel
 from impedance_learning.core.errors import SingularityError
 from impedance_learning.core.impedance_law import (impedance_force, passive_gain, operational_space_torque,
                                                    null_space_posture, rotation)
+from sim_node.environments import CrankConfig
 from sim_node.physics import ArmSimulator
 
 URDF = Path(__file__).resolve().parents[1] / "config" / "arm.urdf"
 Q0 = np.array([0.57, 0.68, 1.07, 1.05])
 
 
-def end_point_acceleration(tau_null_fn, F_act, steps=1):
-    truth, model = ArmModel(URDF), ArmModel(URDF)
-    sim = ArmSimulator(truth, Q0.copy(), 1e-3)
+DT = 1e-3
+
+
+def simulated_end_point_acceleration(sim: ArmSimulator, model: ArmModel, tau: np.ndarray) -> np.ndarray:
+    """X-ddot = J qddot + J-dot qdot at the simulator's state, with qddot from one step of the simulator."""
+    q, qd = sim.q.copy(), sim.qdot.copy()
+    sim.step(tau)
+    qddot = (sim.qdot - qd) / DT
+    kin = model.kinematics(q, qd)
+    return kin.J @ qddot + kin.Jdot_qdot
+
+
+def end_point_acceleration(tau_null_fn, F_act):
+    """Eq. 4 from an exact model of the arm, applied by the simulator to a moving arm."""
+    model = ArmModel(URDF)
+    sim = ArmSimulator(ArmModel(URDF), Q0.copy(), DT)
     sim.qdot[:] = [0.3, -0.2, 0.4, 0.1]
     q, qd = sim.q.copy(), sim.qdot.copy()
     kin = model.kinematics(q, qd)
     M, h = model.mass_matrix(q), model.nonlinear_terms(q, qd)
     tau = operational_space_torque(M, h, kin.J, kin.Jdot_qdot, F_act, np.zeros(2), tau_null_fn(q, qd, h))
-    qddot = np.linalg.solve(truth.mass_matrix(q), tau - truth.nonlinear_terms(q, qd))
-    return kin.J @ qddot + kin.Jdot_qdot
+    return simulated_end_point_acceleration(sim, model, tau)
 
 
 def test_exact_model_gives_xddot_equal_f_act():
@@ -44,15 +60,23 @@ def test_null_space_term_leaves_end_point_dynamics_unchanged():
 
 
 def test_exact_model_cancels_contact_force():
-    """The -J^T F_c term of eq. 4 cancels a measured external force: X-ddot = F_act under F_c."""
-    truth, model = ArmModel(URDF), ArmModel(URDF)
-    q, qd = Q0.copy(), np.zeros(4)
-    F_c, F_act = np.array([3.0, 40.0]), np.array([0.2, 0.1])
+    """The -J^T F_c term of eq. 4 cancels the environment's force: held by the simulator's crank grasp
+    (a spring-damper to a handle 5 cm away, F_c of tens of N), X-ddot = F_act with F_c measured."""
+    model = ArmModel(URDF)
+    X = model.position(Q0)
+    handle = X + np.array([0.03, 0.04])
+    crank = CrankConfig(center=tuple(handle - [0.2, 0.0]), radius=0.2, phi0_deg=0.0, K_grasp=800.0, B_grasp=5.0)
+    sim = ArmSimulator(ArmModel(URDF), Q0.copy(), DT, crank=crank)
+    sim.set_environment("crank")
+    q, qd = sim.q.copy(), sim.qdot.copy()
+    F_c = sim.crank.force(*sim.end_point())  # what the force sensor reads during the step
+    assert np.linalg.norm(F_c) > 30.0
+    F_act = np.array([0.2, 0.1])
     kin = model.kinematics(q, qd)
     tau = operational_space_torque(model.mass_matrix(q), model.nonlinear_terms(q, qd), kin.J, kin.Jdot_qdot,
                                    F_act, F_c)
-    qddot = np.linalg.solve(truth.mass_matrix(q), tau + kin.J.T @ F_c - truth.nonlinear_terms(q, qd))
-    assert np.allclose(kin.J @ qddot + kin.Jdot_qdot, F_act, atol=1e-9)
+    assert np.allclose(simulated_end_point_acceleration(sim, model, tau), F_act, atol=1e-9)
+    assert np.array_equal(sim.state().F_c, F_c)
 
 
 def test_impedance_force_signs():

@@ -2,7 +2,7 @@
 
 import pytest
 
-from impedance_learning.cell import latency
+from impedance_learning.bench import latency
 
 MS = 1_000_000
 
@@ -60,6 +60,8 @@ def test_a_real_probe_on_each_cpu_reports_its_periods_and_policy():
     (r,) = probe.stop()
     assert "error" not in r, r
     assert r["cpu"] == cpu and 300 <= r["periods"] <= 510
-    assert r["policy"].startswith(("SCHED_FIFO 99", "default policy"))
+    from graph_probe import fifo_permitted
+
+    assert r["policy"] == "SCHED_FIFO 99" if fifo_permitted() else r["policy"].startswith("default policy"), r
     assert 0.0 <= r["median_us"] <= r["max_us"]
     assert "more than 1 ms late" in latency.describe(r)

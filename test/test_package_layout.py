@@ -119,11 +119,23 @@ def test_pip_install_ships_config(pip_venv):
 
 
 def test_pip_install_installs_all_python_packages(pip_venv):
-    """`pip install .` installs impedance_learning, its core and cell subpackages, and sim_node, but not test."""
+    """`pip install .` installs every package of the source tree (impedance_learning and each of its rooms,
+    sim_node), but not test."""
     site = pip_venv / PYTHON_LIB
-    for package in ('impedance_learning', 'impedance_learning/core', 'impedance_learning/cell', 'sim_node'):
+    packages = sorted(str(p.parent.relative_to(REPO)) for top in ('impedance_learning', 'sim_node')
+                      for p in (REPO / top).rglob('__init__.py'))
+    assert len(packages) >= 9, packages
+    for package in packages:
         assert (site / package / '__init__.py').is_file(), package
     assert not (site / 'test').exists()
+
+
+def test_the_console_scripts_are_the_executables_listed_once(pip_venv):
+    """The installed console scripts are exactly impedance_learning/executables.py's nodes and commands."""
+    import runpy
+
+    listed = runpy.run_path(str(REPO / PACKAGE / 'executables.py'))
+    assert _console_scripts(pip_venv / PYTHON_LIB) == sorted([*listed['NODES'], *listed['COMMANDS']])
 
 
 def test_pip_install_has_executable_in_lib_for_every_console_script(pip_venv):
@@ -144,7 +156,8 @@ def test_pip_install_executable_runs_with_the_venv_python_unactivated(pip_venv, 
 
 def test_pip_installed_package_finds_its_installed_config(pip_venv, tmp_path):
     """Away from the source tree, the installed package loads the paper scenario from <venv>/share."""
-    code = 'from impedance_learning.cell import scenario as s; print(s.config_dir()); print(s.load("paper").source)'
+    code = ('from impedance_learning.share import config_dir; from impedance_learning.experiment import scenario as s; '
+            'print(config_dir()); print(s.load("paper").source)')
     done = _run([pip_venv / 'bin' / 'python', '-c', code], cwd=tmp_path, env=_bare_env(), timeout=60)
     share = pip_venv / 'share' / PACKAGE / 'config'
     assert done.stdout.split() == [str(share), str(share / 'scenarios' / 'paper.yaml')]

@@ -107,7 +107,7 @@ def test_a_step_that_would_go_non_finite_raises_and_leaves_the_state():
     import numpy as np
     import pytest
 
-    from impedance_learning.cell.scenario import config_dir
+    from impedance_learning.share import config_dir
     from impedance_learning.core.arm_model import ArmModel
     from impedance_learning.core.errors import SimulationError
     from sim_node.physics import ArmSimulator

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from graph_probe import Probe
-from impedance_learning.cell import pingpong
+from impedance_learning.bench import pingpong
 
 
 def _pingpong_children() -> list[int]:
@@ -23,7 +23,7 @@ def _pingpong_children() -> list[int]:
         except OSError:
             continue
         ppid = next((int(line.split()[1]) for line in status.splitlines() if line.startswith("PPid:")), None)
-        if ppid == me and "impedance_learning.cell.pingpong" in cmdline:
+        if ppid == me and "impedance_learning.bench.pingpong" in cmdline:
             found.append(int(entry.name))
     return found
 
@@ -43,7 +43,7 @@ def test_echo_exits_zero_on_sigint():
     """The echo process, once its subscription is visible on the graph, stops with exit code 0 on SIGINT."""
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.pingpong", "echo"],
+    proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.bench.pingpong", "echo"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True, env=env)
     probe = Probe("pingpong_probe")

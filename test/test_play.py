@@ -9,8 +9,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import String
 
 from graph_probe import Probe
-from impedance_learning.bag import BagWriter, qos_dict
-from impedance_learning.cell.play import PlayError, qos_from_offered, read_bag
+from impedance_learning.bag.writer import BagWriter, qos_dict
+from impedance_learning.bag.reader import BagReadError, qos_from_offered, read_bag
 
 N = 300
 
@@ -64,10 +64,10 @@ def test_unknown_topics_are_refused(tmp_path):
     bag = chatter_bag(tmp_path / "chatter")
     try:
         read_bag(bag, ["/nope"])
-    except PlayError as exc:
+    except BagReadError as exc:
         assert "/nope" in str(exc)
     else:
-        raise AssertionError("no PlayError")
+        raise AssertionError("no BagReadError")
 
 
 def test_clock_publishes_the_playback_time_instead_of_the_recorded_clock(tmp_path):
@@ -75,14 +75,14 @@ def test_clock_publishes_the_playback_time_instead_of_the_recorded_clock(tmp_pat
     /clock is not replayed."""
     from rosgraph_msgs.msg import Clock
 
-    from impedance_learning import messages
-    from impedance_learning.qos import CLOCK_QOS
+    from impedance_learning.ros import wire
+    from impedance_learning.ros.qos import CLOCK_QOS
 
     with BagWriter(tmp_path / "c") as w:
         w.add_topic("/clock", "rosgraph_msgs/msg/Clock", [qos_dict("best_effort", "volatile", 1)])
         w.add_topic("/chatter", "std_msgs/msg/String", [qos_dict("reliable", "volatile", 1000)])
         for k in range(50):  # a recorded /clock that jumps by 1000 s: must not be replayed
-            w.write("/clock", messages.clock_wire(1000 * 10**9 + k * 10_000_000), k * 10_000_000)
+            w.write("/clock", wire.clock_wire(1000 * 10**9 + k * 10_000_000), k * 10_000_000)
             w.write("/chatter", serialize_message(String(data=f"m{k}")), k * 10_000_000)
     probe = Probe("clock_probe")
     stamps = []
@@ -103,8 +103,8 @@ def test_the_reference_bag_is_played_whole_and_in_order():
     message and every /ft_sensor/wrench message (one per step) in stamp order, at 2x."""
     from geometry_msgs.msg import WrenchStamped
 
-    from impedance_learning.messages import wrench_from_wire
-    from impedance_learning.qos import LATCHED_QOS, STATE_PUB_QOS
+    from impedance_learning.ros.wire import wrench_from_wire
+    from impedance_learning.ros.qos import LATCHED_QOS, STATE_PUB_QOS
 
     bag = Path(__file__).parent / "data" / "reference"
     info, recorded = read_bag(bag, ["/ft_sensor/wrench", "/controller/trials"])

@@ -1,12 +1,12 @@
-"""Tests of impedance_learning.cell.program: the scenario as a step-driven program."""
+"""Tests of impedance_learning.experiment.program: the scenario as a step-driven program."""
 
-from impedance_learning.cell import scenario as sc
-from impedance_learning.cell.experiment import Cell
-from impedance_learning.cell.program import PhaseStarted, TrialDone, scenario_program
+from impedance_learning.experiment import scenario as sc
+from impedance_learning.experiment.runner import InProcessCell
+from impedance_learning.experiment.program import PhaseStarted, TrialDone, scenario_program
 
 
 def drive_recording(cell, program, on_trial=None):
-    """Cell.drive, also recording the PhaseStarted events the program yields (drive itself ignores them)."""
+    """InProcessCell.drive, also recording the PhaseStarted events the program yields (drive itself ignores them)."""
     events = []
 
     def tap(gen):
@@ -37,7 +37,7 @@ def short_scenario(tmp_path):
 def test_each_phase_is_announced_with_its_planned_trials(tmp_path):
     """PhaseStarted comes before the phase's first trial, with the scenario's number of trials."""
     s = short_scenario(tmp_path)
-    cell = Cell(s)
+    cell = InProcessCell(s)
     events = drive_recording(cell, scenario_program(cell.side, s.phases))
     kinds = [(e.kind, e.trials) if isinstance(e, PhaseStarted) else e.metrics["phase"] for e in events]
     assert kinds == [("free_motion", 3), "free_motion", "free_motion", "free_motion", ("contact", 2), "contact",
@@ -47,7 +47,7 @@ def test_each_phase_is_announced_with_its_planned_trials(tmp_path):
 def test_end_phase_ends_the_phase_after_the_trial_in_progress(tmp_path):
     """A request made when free-motion trial 1 reports ends free motion there; contact still runs whole."""
     s = short_scenario(tmp_path)
-    cell = Cell(s)
+    cell = InProcessCell(s)
 
     def on_trial(done):
         if done.metrics["phase"] == "free_motion" and done.metrics["trial"] == 1:

@@ -18,7 +18,7 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Relia
 
 
 def start_recorder(output):
-    return subprocess.Popen([sys.executable, "-m", "impedance_learning.recorder_node", "--ros-args", "-p",
+    return subprocess.Popen([sys.executable, "-m", "impedance_learning.nodes.recorder", "--ros-args", "-p",
                              f"output:={output}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True, env=dict(os.environ))
 
@@ -73,8 +73,8 @@ def test_messages_taken_together_are_written_in_the_order_they_arrived(tmp_path)
     from rosbags.highlevel import AnyReader
     from rosgraph_msgs.msg import Clock
 
-    from impedance_learning import messages
-    from impedance_learning.qos import CLOCK_QOS
+    from impedance_learning.ros import conversions
+    from impedance_learning.ros.qos import CLOCK_QOS
 
     bag = tmp_path / "rec"
     probe = Probe("recorder_order_probe")
@@ -91,7 +91,7 @@ def test_messages_taken_together_are_written_in_the_order_they_arrived(tmp_path)
         import time
 
         for k in range(1, 301):
-            clock.publish(messages.clock_msg(k * 1_000_000))
+            clock.publish(conversions.clock_msg(k * 1_000_000))
             pub.publish(String(data=str(k)))
             time.sleep(0.0005)  # about ten pairs per 5 ms take
         probe.wait_for(lambda: False, timeout=1.0)
@@ -112,8 +112,8 @@ def test_a_failed_write_loses_that_message_only(tmp_path):
     the other messages taken with it are written, and none is written twice."""
     import rclpy
 
-    from impedance_learning import messages
-    from impedance_learning.recorder_node import RecorderNode
+    from impedance_learning.ros import wire
+    from impedance_learning.nodes.recorder import RecorderNode
 
     ctx_args = ["recorder_test", "--ros-args", "-p", f"output:={tmp_path / 'rec'}"]
     rclpy.init(args=ctx_args)
@@ -133,7 +133,7 @@ def test_a_failed_write_loses_that_message_only(tmp_path):
             real_write(topic, data, log_time_ns)
 
         node.bag.write = write
-        clock = messages.clock_wire(5_000_000)
+        clock = wire.clock_wire(5_000_000)
         node._taken += [(30, 0, "/a", b"late"), (10, 1, "/clock", clock), (20, 2, "/a", b"bad"), (25, 3, "/a", b"ok")]
         assert node.write_taken() == node.take_period_ns
         assert written == [("/clock", clock, 5_000_000), ("/a", b"ok", 5_000_000), ("/a", b"late", 5_000_000)]

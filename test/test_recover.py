@@ -7,8 +7,8 @@ import pytest
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
-from impedance_learning.bag import BagWriter, qos_dict
-from impedance_learning.cell.recover import recover
+from impedance_learning.bag.writer import BagWriter, qos_dict
+from impedance_learning.bag.recover import recover
 
 FLUSHED = 300  # messages written out with flush() before the "kill"
 

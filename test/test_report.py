@@ -9,8 +9,8 @@ import pytest
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
-from impedance_learning.bag import BagWriter, qos_dict
-from impedance_learning.cell.report import RECOMPUTED, report
+from impedance_learning.bag.writer import BagWriter, qos_dict
+from impedance_learning.bag.report import RECOMPUTED, report
 
 REFERENCE = Path(__file__).parent / "data" / "reference"
 FIGURES = {"fig07_free_motion_trajectories.png", "fig08_impedance_free_motion.png",

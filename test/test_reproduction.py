@@ -10,8 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from impedance_learning.cell import scenario as sc
-from impedance_learning.cell.experiment import run_scenario
+from impedance_learning.experiment import scenario as sc
+from impedance_learning.experiment.runner import run_scenario
 
 
 def run_cli(name, out):
@@ -77,10 +77,10 @@ def test_in_process_run_is_deterministic():
 
 def test_other_seed_changes_the_networks():
     """A different seed gives different initial weights."""
-    from impedance_learning.cell.experiment import Cell
+    from impedance_learning.experiment.runner import InProcessCell
 
     s1, s2 = sc.load("smoke", seed=1), sc.load("smoke", seed=2)
-    assert not np.array_equal(Cell(s1).nets["pcn"].params, Cell(s2).nets["pcn"].params)
+    assert not np.array_equal(InProcessCell(s1).nets["pcn"].params, InProcessCell(s2).nets["pcn"].params)
 
 
 # ---- the paper scenario -------------------------------------------------------------------------------
@@ -104,13 +104,24 @@ def test_paper_free_motion_gain_diagonals_positive(paper):
     assert imp[0] > 0 and imp[3] > 0 and imp[4] > 0 and imp[7] > 0
 
 
-@pytest.mark.xfail(strict=True, reason="measured: PCN off-diagonals 14 % of the diagonal (the e_x e_y term "
-                   "of eq. 17 learns the correlated tracking errors of trial 1; docs/method.md)")
-def test_paper_free_motion_off_diagonals_small(paper):
-    """Off-diagonal gains are under 10 % of the diagonal ones, for PCN and VCN."""
+def off_diagonal_share(M: np.ndarray) -> float:
+    """The larger off-diagonal element of a gain matrix over the smaller diagonal one."""
+    return max(abs(M[0, 1]), abs(M[1, 0])) / min(M[0, 0], M[1, 1])
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="measured: PCN off-diagonals 21 % of the smaller diagonal after free-motion learning "
+                   "(the dX_x dX_y term of eq. 17 learns the correlated tracking errors; docs/method.md)")
+def test_paper_free_motion_pcn_off_diagonals_small(paper):
+    """PCN (M^-1 K): off-diagonal gains under 10 % of the diagonal ones after free-motion learning."""
     imp = np.array(trials(paper, "free_motion")[-1]["impedance"])
-    for M in (imp[0:4].reshape(2, 2), imp[4:8].reshape(2, 2)):
-        assert max(abs(M[0, 1]), abs(M[1, 0])) < 0.1 * min(M[0, 0], M[1, 1])
+    assert off_diagonal_share(imp[0:4].reshape(2, 2)) < 0.1
+
+
+def test_paper_free_motion_vcn_off_diagonals_small(paper):
+    """VCN (M^-1 B): off-diagonal gains under 10 % of the diagonal ones after free-motion learning."""
+    imp = np.array(trials(paper, "free_motion")[-1]["impedance"])
+    assert off_diagonal_share(imp[4:8].reshape(2, 2)) < 0.1
 
 
 def test_paper_contact_force_error_trial_10(paper):
@@ -118,8 +129,9 @@ def test_paper_contact_force_error_trial_10(paper):
     assert trials(paper, "contact")[9]["rms_force_error"] <= 0.5
 
 
-@pytest.mark.xfail(strict=True, reason="measured: mean E_e rises from 0.072 to 0.170 N^2; it falls to ~0 in "
-                   "steady contact but grows at the model switch and at lift-off (docs/method.md)")
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="measured: mean E_e rises from 0.152 to 0.237 N^2 over the ten contact trials; it falls to "
+                   "~0 in steady contact but grows at the model switch and at lift-off (docs/method.md)")
 def test_paper_contact_identification_error_falls_tenfold(paper):
     """Contact: mean E_e in trial 10 <= 1/10 of trial 1."""
     c = trials(paper, "contact")

@@ -1,11 +1,11 @@
-"""Tests of impedance_learning.cell.scenario and the CLI's refusal of bad scenarios."""
+"""Tests of impedance_learning.experiment.scenario and the CLI's refusal of bad scenarios."""
 
 import subprocess
 import sys
 
 import pytest
 
-from impedance_learning.cell import scenario as sc
+from impedance_learning.experiment import scenario as sc
 from impedance_learning.core.errors import ConfigError
 
 

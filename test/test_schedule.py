@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from impedance_learning.cell import scenario as sc
-from impedance_learning.cell.experiment import run_scenario
+from impedance_learning.experiment import scenario as sc
+from impedance_learning.experiment.runner import run_scenario
 from impedance_learning.core.errors import ConfigError
 from impedance_learning.core.schedule import LearningSchedule, WeightSync
 
@@ -60,7 +60,7 @@ def test_copies_on_an_immediate_schedule_equal_shared_networks():
     """With N = D = 1, controller copies synced every step give exactly the shared-network metrics: the
     learners recompute everything at their own weights."""
     s = sc.load("smoke")
-    s.values["schedule"] = {"batch": 1, "delay": 1, "env_batch": 1, "env_delay": 1}
+    s = s.replace("schedule", batch=1, delay=1, env_batch=1, env_delay=1)
     shared = run_scenario(s, progress=lambda line: None, share=True)["trials"]
     copies = run_scenario(s, progress=lambda line: None, share=False)["trials"]
     assert shared == copies

@@ -16,7 +16,6 @@ OUTSIDER = r"""
 import json, sys, time
 import rclpy
 from sensor_msgs.msg import JointState
-from impedance_learning import messages
 rclpy.init()
 node = rclpy.create_node("outsider")
 pub = node.create_publisher(JointState, "/joint_commands", 10)
@@ -24,7 +23,7 @@ seen = set()
 end = time.monotonic() + 4.0
 while time.monotonic() < end:  # look for the cell, and command step 0 all along
     seen |= {name for name, _ in node.get_topic_names_and_types()}
-    pub.publish(messages.joint_command_msg(0, ["joint1", "joint2", "joint3", "joint4"], [1.0, 1.0, 1.0, 1.0]))
+    pub.publish(JointState(name=["joint1", "joint2", "joint3", "joint4"], effort=[1.0, 1.0, 1.0, 1.0]))
     rclpy.spin_once(node, timeout_sec=0.05)
 print(json.dumps({"topics": sorted(seen), "subscribers": pub.get_subscription_count()}))
 node.destroy_node()

@@ -14,8 +14,9 @@ from rcl_interfaces.srv import GetParameters
 from sensor_msgs.msg import JointState
 
 from graph_probe import Probe
-from impedance_learning import messages
-from impedance_learning.qos import STATE_PUB_QOS, STATE_QOS
+from impedance_learning.ros import conversions
+import ros_reference
+from impedance_learning.ros.qos import STATE_PUB_QOS, STATE_QOS
 
 NAMES = ["joint1", "joint2", "joint3", "joint4"]
 
@@ -76,37 +77,37 @@ def test_graph_shows_topics_with_types(sim):
 
 
 def test_parameters_answer_through_parameter_services(sim):
-    """/sim/get_parameters returns mode = lockstep and dt = 0.001 (what ros2 param get uses)."""
+    """/sim/get_parameters returns mode = lockstep and scenario = smoke (what ros2 param get uses)."""
     _, probe, *_ = sim
     client = probe.node.create_client(GetParameters, "/sim/get_parameters")
     assert client.wait_for_service(timeout_sec=10)
-    future = client.call_async(GetParameters.Request(names=["mode", "dt"]))
+    future = client.call_async(GetParameters.Request(names=["mode", "scenario"]))
     assert probe.wait_for(future.done, timeout=10)
     values = future.result().values
-    assert values[0].string_value == "lockstep" and values[1].double_value == 0.001
+    assert values[0].string_value == "lockstep" and values[1].string_value == "smoke"
 
 
 def test_lockstep_advances_only_on_the_matching_command(sim):
     """A command stamped with the current state advances sim time by one step; a stale one does not."""
     _, probe, states, _, cmd_pub = sim
-    last = messages.time_ns(states[-1].header.stamp)
+    last = conversions.time_ns(states[-1].header.stamp)
     n = len(states)
-    cmd_pub.publish(messages.joint_command_msg(last, NAMES, np.zeros(4)))
-    assert probe.wait_for(lambda: len(states) > n and messages.time_ns(states[-1].header.stamp) == last + 1_000_000)
+    cmd_pub.publish(ros_reference.joint_command_msg(last, NAMES, np.zeros(4)))
+    assert probe.wait_for(lambda: len(states) > n and conversions.time_ns(states[-1].header.stamp) == last + 1_000_000)
     n = len(states)
-    cmd_pub.publish(messages.joint_command_msg(last, NAMES, np.zeros(4)))  # answers an old state
+    cmd_pub.publish(ros_reference.joint_command_msg(last, NAMES, np.zeros(4)))  # answers an old state
     time.sleep(0.3)
-    assert messages.time_ns(states[-1].header.stamp) == last + 1_000_000
+    assert conversions.time_ns(states[-1].header.stamp) == last + 1_000_000
 
 
 def test_bad_commands_are_counted_and_dropped(sim):
     """NaN and unknown-joint commands do not step the sim and show up in /diagnostics."""
     _, probe, states, diags, cmd_pub = sim
-    now = messages.time_ns(states[-1].header.stamp)
-    bad = messages.joint_command_msg(now, NAMES, np.zeros(4))
+    now = conversions.time_ns(states[-1].header.stamp)
+    bad = ros_reference.joint_command_msg(now, NAMES, np.zeros(4))
     bad.effort = [0.0, float("nan"), 0.0, 0.0]
     cmd_pub.publish(bad)
-    other = messages.joint_command_msg(now, ["a", "b", "c", "d"], np.zeros(4))
+    other = ros_reference.joint_command_msg(now, ["a", "b", "c", "d"], np.zeros(4))
     cmd_pub.publish(other)
 
     def rejected():
@@ -117,7 +118,7 @@ def test_bad_commands_are_counted_and_dropped(sim):
         return False
 
     assert probe.wait_for(rejected, timeout=5)
-    assert messages.time_ns(states[-1].header.stamp) == now
+    assert conversions.time_ns(states[-1].header.stamp) == now
     assert all(np.all(np.isfinite(s.position)) for s in states)
 
 
@@ -146,14 +147,16 @@ def test_sigint_exits_cleanly(sim):
     assert "shut down cleanly" in err
 
 
-def test_bad_parameter_stops_start_up_naming_it():
-    """dt out of range: exit code 2 and the message names 'dt'."""
-    proc = start_sim("dt:=1.0")
+@pytest.mark.parametrize("param, name", [("command_timeout:=100.0", "command_timeout"),
+                                         ("scenario:=no_such_scenario", "scenario")])
+def test_bad_parameter_stops_start_up_naming_it(param, name):
+    """A parameter out of range, or a scenario that does not exist: exit code 2 and the message names it."""
+    proc = start_sim(param)
     try:
         proc.wait(timeout=30)
     finally:
         code, _, err = stop(proc)
-    assert code == 2 and "dt" in err
+    assert code == 2 and name in err, err
 
 
 def watch(proc_params, topic_types):
@@ -169,7 +172,7 @@ def watch(proc_params, topic_types):
 
 def consecutive(states, i) -> bool:
     """States i - 1 and i are one step apart (1 ms)."""
-    return messages.time_ns(states[i].header.stamp) - messages.time_ns(states[i - 1].header.stamp) == 1_000_000
+    return conversions.time_ns(states[i].header.stamp) - conversions.time_ns(states[i - 1].header.stamp) == 1_000_000
 
 
 def first_safe_stop(states, tau):
@@ -223,15 +226,15 @@ def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout()
     try:
         pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS)
         assert probe.wait_for(lambda: pub.get_subscription_count() == 1 and got["/joint_states"], timeout=30)
-        assert probe.wait_for(lambda: messages.time_ns(got["/joint_states"][-1].header.stamp) > 300_000_000,
+        assert probe.wait_for(lambda: conversions.time_ns(got["/joint_states"][-1].header.stamp) > 300_000_000,
                               timeout=30)
 
         def command_for(seconds: float, until=lambda: False) -> None:
             """~1 kHz of the same torque, answering the newest state."""
             end = time.monotonic() + seconds
             while time.monotonic() < end and not until():
-                now = messages.time_ns(got["/joint_states"][-1].header.stamp)
-                pub.publish(messages.joint_command_msg(now, NAMES, tau))
+                now = conversions.time_ns(got["/joint_states"][-1].header.stamp)
+                pub.publish(ros_reference.joint_command_msg(now, NAMES, tau))
                 time.sleep(0.001)
 
         # first until a state carries the torque, so the simulator's reader has matched this publisher; then
@@ -239,9 +242,9 @@ def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout()
         # sent first: lost before the reader had discovered the writer, or overwritten in its queue of 10
         # during a stall; which one was not seen.)
         command_for(10.0, until=lambda: np.allclose(got["/joint_states"][-1].effort, tau))
-        now = messages.time_ns(got["/joint_states"][-1].header.stamp)
+        now = conversions.time_ns(got["/joint_states"][-1].header.stamp)
         for ns in (now - 200_000_000, now + 10**12):  # older than command_timeout, and a future stamp: dropped
-            pub.publish(messages.joint_command_msg(ns, NAMES, tau))
+            pub.publish(ros_reference.joint_command_msg(ns, NAMES, tau))
         time.sleep(0.02)
         command_for(0.3)
         assert probe.wait_for(lambda: int(sim_status(got["/diagnostics"])[1].get("safe_stop_steps", 0)) > 50,
@@ -258,7 +261,7 @@ def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout()
     last, stopped = first_safe_stop(states, tau)
     assert last is not None, "no state carried the commanded torque"
     assert stopped is not None, "no safe-stop torque after the last command"
-    gap = messages.time_ns(states[stopped].header.stamp) - messages.time_ns(states[last].header.stamp)
+    gap = conversions.time_ns(states[stopped].header.stamp) - conversions.time_ns(states[last].header.stamp)
     assert gap <= (0.05 + 0.010) * 1e9, gap * 1e-6
     assert np.all(np.isfinite([s.position for s in states]))
     st, kv = sim_status(got["/diagnostics"])
@@ -284,10 +287,10 @@ def test_the_workspace_and_divergence_check_trips_a_latched_safe_stop(case):
         end = time.monotonic() + 20
         while time.monotonic() < end and len(answered) < 1500:  # answer each state, lockstep
             last = got["/joint_states"][-1]
-            ns = messages.time_ns(last.header.stamp)
+            ns = conversions.time_ns(last.header.stamp)
             if ns not in answered:
                 answered.add(ns)
-                pub.publish(messages.joint_command_msg(ns, NAMES, tau))
+                pub.publish(ros_reference.joint_command_msg(ns, NAMES, tau))
             time.sleep(0.0002)
         assert probe.wait_for(lambda: sim_status(got["/diagnostics"])[1].get("safety_trips") == "1", timeout=10)
         time.sleep(0.3)
@@ -348,7 +351,7 @@ def test_loop_priority_runs_the_real_time_step_loop_under_sched_fifo_and_says_so
 def test_diagnostics_report_how_many_peers_each_step_loop_endpoint_has_matched():
     """matched_endpoints counts rmw's matches: the probe's reader of /joint_states and its writer of
     /joint_commands appear there once they have matched (what the orchestrator waits for)."""
-    from impedance_learning.cell.graph import parse_matched
+    from impedance_learning.cell.orchestrator import parse_matched
 
     proc, probe, got = watch(["diagnostics_period:=0.1"], {"/diagnostics": (DiagnosticArray, 10),
                                                            "/joint_states": (JointState, STATE_PUB_QOS)})

@@ -13,8 +13,8 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from graph_probe import Probe
-from impedance_learning import messages
-from impedance_learning.qos import CLOCK_QOS, STREAM_QOS
+from impedance_learning.ros import conversions, streams, wire
+from impedance_learning.ros.qos import CLOCK_QOS, STREAM_QOS
 
 DT_NS = 1_000_000  # the smoke scenario's step
 
@@ -39,14 +39,14 @@ def clock_readers(probe):
 def diagnostics_stamps(probe, status_name):
     stamps = []
     probe.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: stamps.extend(
-        messages.time_ns(m.header.stamp) for s in m.status if s.name == status_name), 10)
+        conversions.time_ns(m.header.stamp) for s in m.status if s.name == status_name), 10)
     return stamps
 
 
 def zero_samples(first: int, n: int) -> bytes:
     """n parseable (all-zero, tracking-mode) samples of steps first .. first + n - 1."""
-    size = messages.SAMPLE_SIZE
-    return messages.multiarray_wire([(f"steps@{first}", n, n * size), ("field", size, size)], np.zeros(n * size))
+    size = streams.SAMPLE_SIZE
+    return wire.multiarray_wire([(f"steps@{first}", n, n * size), ("field", size, size)], np.zeros(n * size))
 
 
 @pytest.mark.parametrize("from_samples", [False, True])
@@ -55,7 +55,7 @@ def test_a_learner_takes_sim_time_from_clock_or_from_its_samples(from_samples):
     with it (impedance_cell run) it has no /clock subscription and its sim time is the last sample's step
     times dt."""
     probe = Probe("sim_time_probe")
-    proc = start(["impedance_learning.learner_node"], ["-p", f"sim_time_from_samples:={str(from_samples).lower()}"])
+    proc = start(["impedance_learning.nodes.learner"], ["-p", f"sim_time_from_samples:={str(from_samples).lower()}"])
     try:
         stamps = diagnostics_stamps(probe, "learner: PCN, VCN, FCN")
         samples = probe.node.create_publisher(Float64MultiArray, "/controller/samples", STREAM_QOS)
@@ -65,7 +65,7 @@ def test_a_learner_takes_sim_time_from_clock_or_from_its_samples(from_samples):
         probe.wait_for(lambda: False, timeout=0.5)  # discovery of every endpoint settles
         want_readers = [] if from_samples else ["learner"]
         assert probe.wait_for(lambda: clock_readers(probe) == want_readers, timeout=10), clock_readers(probe)
-        clock.publish(messages.clock_msg(5_000_000_000))
+        clock.publish(conversions.clock_msg(5_000_000_000))
         samples.publish(zero_samples(0, 10))
         want = 9 * DT_NS if from_samples else 5_000_000_000
         assert probe.wait_for(lambda: stamps and stamps[-1] == want, timeout=10), stamps[-5:]
@@ -78,7 +78,7 @@ def test_the_recorder_follows_the_clock_it_records_with_one_subscription(tmp_pat
     """With use_sim_time the recorder has one /clock subscription (the one it records) and its node clock,
     seen in its /diagnostics stamps, follows the recorded /clock."""
     probe = Probe("recorder_clock_probe")
-    proc = start(["impedance_learning.recorder_node"], ["-p", f"output:={tmp_path / 'bag'}"])
+    proc = start(["impedance_learning.nodes.recorder"], ["-p", f"output:={tmp_path / 'bag'}"])
     try:
         stamps = diagnostics_stamps(probe, "recorder: bag")
         clock = probe.node.create_publisher(Clock, "/clock", CLOCK_QOS)
@@ -87,7 +87,7 @@ def test_the_recorder_follows_the_clock_it_records_with_one_subscription(tmp_pat
         probe.wait_for(lambda: False, timeout=0.5)
         assert probe.wait_for(lambda: clock_readers(probe) == ["recorder"], timeout=10), clock_readers(probe)
         for k in range(1, 40):
-            clock.publish(messages.clock_msg(7_000_000_000 + k * DT_NS))
+            clock.publish(conversions.clock_msg(7_000_000_000 + k * DT_NS))
             probe.wait_for(lambda: False, timeout=0.002)
         # the node clock moves in steps of 10 ms of sim time: the last one set is within 10 ms of the last /clock
         assert probe.wait_for(lambda: stamps and 7_029_000_000 <= stamps[-1] <= 7_039_000_000, timeout=10), stamps[-5:]

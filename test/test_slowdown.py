@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from impedance_learning.cell import slowdown
+from impedance_learning.bench import slowdown
 
 
 class FakeClock:
@@ -50,7 +50,9 @@ def test_a_real_worker_takes_about_the_fraction_of_its_cpu_and_says_so():
     assert "error" not in r, r
     assert r["cpu"] == cpu and r["seconds"] == pytest.approx(1.0, abs=0.2)
     assert 0.2 <= r["taken"] <= 0.31, r  # (sleeps overshoot: somewhat less than asked, never more)
-    assert r["policy"].startswith(("SCHED_FIFO 99", "default policy"))
+    from graph_probe import fifo_permitted
+
+    assert r["policy"] == "SCHED_FIFO 99" if fifo_permitted() else r["policy"].startswith("default policy"), r
 
 
 def test_the_command_refuses_a_bad_fraction_with_exit_code_2():
@@ -73,4 +75,4 @@ def test_the_command_started_in_the_background_stops_its_workers_on_sigterm():
     assert proc.returncode == 0, out
     assert out.count("took") == len(os.sched_getaffinity(0)), out
     assert not [line for line in subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout.splitlines()
-                if "impedance_learning.cell.slowdown" in line and "--fraction 0.2" in line]
+                if "impedance_learning.bench.slowdown" in line and "--fraction 0.2" in line]

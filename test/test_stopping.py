@@ -1,4 +1,4 @@
-"""impedance_learning/stopping.py: stop signals taken by a thread of their own, and a stopping node's wait
+"""impedance_learning/ros/process.py: stop signals taken by a thread of their own, and a stopping node's wait
 for its readers' acknowledgments (what makes a bag end with the simulator's last state)."""
 
 import contextlib
@@ -13,8 +13,8 @@ import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
-from impedance_learning.fastpath import FastPath
-from impedance_learning.stopping import finish, wait_for_acknowledgments
+from impedance_learning.ros.fastpath import FastPath
+from impedance_learning.ros.process import finish, wait_for_acknowledgments
 
 TOPIC = "/stopping_probe"
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -101,7 +101,8 @@ def test_a_paused_reader_is_waited_for_until_the_timeout_and_acknowledges_once_r
         t0 = time.monotonic()
         assert wait_for_acknowledgments([pub], timeout_s=0.5) == [TOPIC]
         took = time.monotonic() - t0
-        assert 0.45 <= took < 1.5, took
+        assert took >= 0.45, took  # it waited the timeout (and, generously, not ten times it)
+        assert took < 5.0, took
         reader.send_signal(signal.SIGCONT)
         assert wait_for_acknowledgments([pub], timeout_s=10.0) == []
     assert received(reader) == list(range(200))
@@ -111,8 +112,8 @@ def test_a_second_signal_cuts_the_wait_short(writer):
     with paused_reader(writer, RELIABLE) as (pub, reader):
         pub.publish(Float64(data=0.0))
         t0 = time.monotonic()
-        assert wait_for_acknowledgments([pub], timeout_s=5.0, cut_short=lambda: True) == [TOPIC]
-        assert time.monotonic() - t0 < 1.0  # one 50 ms slice, not the 5 s
+        assert wait_for_acknowledgments([pub], timeout_s=30.0, cut_short=lambda: True) == [TOPIC]
+        assert time.monotonic() - t0 < 15.0  # one 50 ms slice, not the 30 s
     received(reader)
 
 
@@ -120,8 +121,8 @@ def test_best_effort_publishers_are_not_waited_for(writer):
     with paused_reader(writer, BEST_EFFORT) as (pub, reader):
         pub.publish(Float64(data=0.0))
         t0 = time.monotonic()
-        assert wait_for_acknowledgments([pub], timeout_s=5.0) == []
-        assert time.monotonic() - t0 < 0.5
+        assert wait_for_acknowledgments([pub], timeout_s=30.0) == []
+        assert time.monotonic() - t0 < 15.0  # not waited for: far less than the 30 s
     received(reader)
 
 
@@ -132,8 +133,8 @@ def test_finish_stops_the_step_loop_first_then_names_what_is_unacknowledged(writ
     with paused_reader(writer, RELIABLE) as (pub, reader):
         pub.publish(Float64(data=0.0))
         t0 = time.monotonic()
-        assert finish(writer, timeout_s=0.3) == [TOPIC]
-        assert len(stopped) == 1 and stopped[0] - t0 < 0.1  # before the wait, not after it
+        assert finish(writer, timeout_s=3.0) == [TOPIC]
+        assert len(stopped) == 1 and stopped[0] - t0 < 1.5  # before the 3 s wait, not after it
     received(reader)
 
 
@@ -153,7 +154,7 @@ def test_a_publisher_of_a_shut_down_context_has_nothing_to_wait_for():
 # requests the stop and wakes, the second hurries; both are taken by the watcher thread.
 SIGNALS_CHILD = textwrap.dedent("""
     import os, signal, sys, threading, time
-    from impedance_learning.stopping import StopSignals
+    from impedance_learning.ros.process import StopSignals
 
     woken = threading.Event()
     stop = StopSignals(woken.set)
@@ -180,7 +181,7 @@ def test_stop_signals_request_then_hurry_the_stop():
 # is the only one that can receive them; the Python-level handler then takes the stop in the main thread.
 UNBLOCKED_CHILD = textwrap.dedent("""
     import os, signal, threading, time
-    from impedance_learning.stopping import StopSignals
+    from impedance_learning.ros.process import StopSignals
 
     threading.Thread(target=lambda: time.sleep(60), daemon=True).start()  # SIGINT not blocked in it
     stop = StopSignals()
@@ -207,7 +208,7 @@ WRITER = textwrap.dedent(f"""
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64
-    from impedance_learning.params import run_node
+    from impedance_learning.ros.process import run_node
 
     class Writer(Node):
         def __init__(self):

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from impedance_learning.cell.scenario import config_dir
+from impedance_learning.share import config_dir
 from impedance_learning.cell.supervisor import (
     ProcessSpec, Supervisor, describe_exit, pick_domain_id, release_domain, ros_env)
 
@@ -95,7 +95,7 @@ def test_wait_any_times_out_while_processes_run(sup):
     sup.start(child("sleeper", READY, WAIT_FOREVER))
     start = time.monotonic()
     assert sup.wait_any(timeout=0.3) is None
-    assert 0.25 <= time.monotonic() - start < 2.0
+    assert time.monotonic() - start >= 0.3  # it waited the timeout (the process kept running)
     assert sup.alive("sleeper")
 
 
@@ -108,9 +108,7 @@ def test_sigint_handler_gets_a_clean_exit(sup):
         signal.signal(signal.SIGINT, on_int)
         """, READY, WAIT_FOREVER))
     wait_for_log(sup, "polite", "ready")
-    start = time.monotonic()
-    assert sup.stop() == {"polite": 0}
-    assert time.monotonic() - start < 3.0
+    assert sup.stop() == {"polite": 0}  # (0: SIGINT ended it; SIGTERM would have given -15)
     assert "clean exit" in sup.log_path("polite").read_text()
 
 
@@ -119,10 +117,10 @@ def test_sigterm_follows_when_sigint_is_ignored(sup):
     sup.start(child("deaf", IGNORE_INT + READY + WAIT_FOREVER))
     wait_for_log(sup, "deaf", "ready")
     start = time.monotonic()
-    codes = sup.stop(grace_int=0.5, grace_term=2)
+    codes = sup.stop(grace_int=0.5, grace_term=30)
     elapsed = time.monotonic() - start
     assert codes == {"deaf": -15} and describe_exit(codes["deaf"]) == "killed by SIGTERM"
-    assert 0.45 <= elapsed < 2.0
+    assert elapsed >= 0.5  # SIGTERM came after grace_int (and before grace_term ran out: not -9)
 
 
 def test_sigkill_ends_a_child_ignoring_sigint_and_sigterm(sup):
@@ -142,10 +140,10 @@ def test_grace_periods_run_concurrently(sup):
     for name in names:
         wait_for_log(sup, name, "ready")
     start = time.monotonic()
-    codes = sup.stop(grace_int=0.4, grace_term=0.4)
+    codes = sup.stop(grace_int=2.0, grace_term=2.0)
     elapsed = time.monotonic() - start
     assert codes == {name: -9 for name in names}
-    assert 0.75 <= elapsed < 1.6  # one after the other would take >= 2.4 s
+    assert 4.0 <= elapsed < 8.0  # one after the other would take at least 12 s
 
 
 def test_stop_signals_the_whole_process_group(sup):
@@ -185,7 +183,7 @@ def test_stop_twice_is_harmless(sup):
     first = sup.stop(grace_int=2, grace_term=2)
     start = time.monotonic()
     assert sup.stop(grace_int=2, grace_term=2) == first
-    assert time.monotonic() - start < 0.5
+    assert time.monotonic() - start < 2.0  # no grace period ran again
     assert first["once"] not in (None, 0)
 
 

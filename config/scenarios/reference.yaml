@@ -3,7 +3,7 @@
 name: reference
 seed: 1
 circle: {period: 3.0}
-crank: {period: 3.0}
+program: {crank_period: 3.0}
 phases:
   - {kind: free_motion, trials: 2, min_trials: 2}
   - {kind: contact, trials: 2}

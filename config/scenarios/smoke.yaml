@@ -3,7 +3,7 @@
 name: smoke
 seed: 1
 circle: {period: 4.0}
-crank: {period: 4.0}
+program: {crank_period: 4.0}
 phases:
   - {kind: free_motion, trials: 2, min_trials: 2}
   - {kind: contact, trials: 3}

@@ -1,1 +1,2 @@
-"""The experiment cell: scenarios, runners and the ``impedance_cell`` command line."""
+"""The cell as a user runs it: the orchestrator of the node graph, its process supervisor, run directories
+and the ``impedance_cell`` command line."""

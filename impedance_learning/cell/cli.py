@@ -9,7 +9,7 @@ from impedance_learning.core.errors import ConfigError, ImpedanceError, ModelErr
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .graph import REALTIME_LOOP_PRIORITY  # (graph.py loads rclpy only to run)
+    from .orchestrator import REALTIME_LOOP_PRIORITY  # (orchestrator.py loads rclpy only to run)
 
     parser = argparse.ArgumentParser(prog="impedance_cell",
                                      description="On-line impedance learning cell (PCN, VCN, FCN, EIN).")
@@ -82,9 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _bag_error(command: str, exc: ConfigError) -> None:
     """One line on stderr: 'impedance_cell <command>: <what is wrong>'."""
-    from .play import PlayError
+    from impedance_learning.bag.reader import BagReadError
 
-    print(f"impedance_cell {exc}" if isinstance(exc, PlayError) else f"impedance_cell {command}: {exc}",
+    print(f"impedance_cell {exc}" if isinstance(exc, BagReadError) else f"impedance_cell {command}: {exc}",
           file=sys.stderr)
 
 
@@ -92,7 +92,7 @@ def _bag_command(args) -> int:
     """play, render, report, recover: a bag that cannot be used is one line on stderr and exit code 2."""
     try:
         if args.command == "play":
-            from .play import play
+            from impedance_learning.bag.play import play
 
             try:
                 n = play(args.bag, args.rate, args.loop, args.topics, args.start, args.clock, args.delay,
@@ -101,15 +101,15 @@ def _bag_command(args) -> int:
                 return 0
             message = f"played {n} messages"
         elif args.command == "render":
-            from .render import render
+            from impedance_learning.bag.render import render
 
             message = f"wrote {render(args.bag, args.out, args.times)}"
         elif args.command == "report":
-            from .report import report
+            from impedance_learning.bag.report import report
 
             message = f"wrote {report(args.bag, args.out) / 'report.md'}"
         else:
-            from .recover import recover
+            from impedance_learning.bag.recover import recover
 
             r = recover(args.bag)
             message = (f"recovered {r['messages']} messages on {r['topics']} topics up to log time "
@@ -154,15 +154,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.command in ("play", "render", "report", "recover"):
         return _bag_command(args)
     if args.command == "latency":
-        from .latency import main as latency_main
+        from impedance_learning.bench.latency import main as latency_main
 
         return latency_main(args.seconds)
     if args.command == "slowdown":
-        from .slowdown import main as slowdown_main
+        from impedance_learning.bench.slowdown import main as slowdown_main
 
         return slowdown_main(args.fraction, args.burst_ms, args.seconds)
     if args.command == "bench":
-        from .bench import main as bench_main
+        from impedance_learning.bench.bench import main as bench_main
 
         return bench_main(args.repeats, graph=args.graph, graph_runs=args.graph_runs)
     return 2

@@ -12,9 +12,9 @@ import numpy as np
 
 import impedance_learning
 from impedance_learning.core.errors import ConfigError
-
-from . import scenario as scenarios
-from .experiment import run_scenario
+from impedance_learning.experiment import scenario as scenarios
+from impedance_learning.experiment.program import baseline_program
+from impedance_learning.experiment.runner import InProcessCell, run_scenario
 
 
 def versions() -> dict:
@@ -39,12 +39,12 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
     if loop_priority is not None and not 0 <= loop_priority <= 98:  # (the simulator's is one more)
         raise ConfigError("--loop-priority", f"must be in [0, 98], got {loop_priority}")
     if schedule:
-        from .experiment import schedules
-
-        sc.values["schedule"] = dict(sc.values["schedule"], **schedule)
-        schedules(sc.values["schedule"])  # validates
+        for key, value in schedule.items():
+            if value < 1:
+                raise ConfigError(f"--{key.replace('_', '-')}", f"must be >= 1, got {value}")
+        sc = sc.replace("schedule", **schedule)
     if graph:
-        from .graph import NODES, RECORDER
+        from .orchestrator import NODES, RECORDER
 
         for n in nodes or []:
             if n not in NODES and n not in RECORDER:
@@ -55,18 +55,13 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
     out_dir.mkdir(parents=True, exist_ok=True)
     printer = (lambda line: None) if quiet else (lambda line: print(line, flush=True))
     if graph:
-        from .experiment import Cell
-        from .graph import run_graph
-        from .program import baseline_program
+        from .orchestrator import NODES, RECORDER, GraphError, run_graph
 
         base: list = []
-        cell = Cell(sc)
+        cell = InProcessCell(sc)  # before learning: in-process, the same start (it learns nothing)
         cell.drive(baseline_program(cell.side), lambda done: base.append(done.metrics))
         if nodes is None:
-            from .graph import NODES, RECORDER
-
             nodes = list(NODES) + (list(RECORDER) if record else [])
-        from .graph import GraphError
 
         failure = None
         try:
@@ -89,7 +84,9 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
                   f"done, sim time {w['sim_time_s']:.1f} s); wrote {path}", file=sys.stderr)
             return 130 if failure.status == "interrupted" else failure.exit_code
     else:
-        summary = run_scenario(sc, progress=printer, bag=out_dir if record else None)
+        from impedance_learning.bag.inprocess import recorder_for
+
+        summary = run_scenario(sc, progress=printer, recorder=recorder_for(out_dir, sc) if record else None)
         summary.pop("_records", None)
         summary["mode"] = "in-process"
         summary.update(status="completed", error=None, where=None)

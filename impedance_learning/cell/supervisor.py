@@ -322,7 +322,7 @@ def ros_env(domain_id: int | None, localhost: bool = True, base: Mapping[str, st
     cell's Fast DDS settings (synchronous publication, config/fastdds_profiles.xml) unless ``base`` sets
     its own (impedance_learning/dds.py).
     """
-    from impedance_learning.dds import prefer_cell_dds_settings
+    from impedance_learning.ros.dds import prefer_cell_dds_settings
 
     env = dict(os.environ if base is None else base)
     prefer_cell_dds_settings(env)

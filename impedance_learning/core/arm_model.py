@@ -15,20 +15,19 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ModelError
+from .settings import setting
 
 TOOL_FRAME = "tool"
 
 
 @dataclass(frozen=True)
 class ModelErrorConfig:
-    """How the controller's model M-hat, h-hat differs from the truth (eq. 4).
+    """How the controller's model M-hat, h-hat differs from the truth (eq. 4); scenario section
+    ``model_error``. Without one an :class:`ArmModel` is exact."""
 
-    mass_scale: factor on every link mass and rotational inertia [-] (1.0 = exact).
-    friction_known: if False, the joint viscous friction of the URDF is absent from h-hat.
-    """
-
-    mass_scale: float = 1.0
-    friction_known: bool = True
+    mass_scale: float = setting(1.2, "factor on every link mass and rotational inertia of the controller's "
+                                "model (1.0: exact)", above=0.0)
+    friction_known: bool = setting(False, "whether h-hat holds the URDF's joint viscous friction")
 
 
 class Kinematics(NamedTuple):
@@ -64,15 +63,14 @@ class ArmModel:
             raise ModelError("only revolute/prismatic joints are supported (nq must equal nv)")
         if not self.model.existFrame(TOOL_FRAME):
             raise ModelError(f"URDF has no frame named '{TOOL_FRAME}'")
-        error = error or ModelErrorConfig()
-        if error.mass_scale != 1.0:
+        if error is not None and error.mass_scale != 1.0:
             for i in range(1, self.model.njoints):
                 inertia = self.model.inertias[i]
                 self.model.inertias[i] = pin.Inertia(
                     inertia.mass * error.mass_scale, inertia.lever, inertia.inertia * error.mass_scale
                 )
         self.friction = np.array(self.model.damping, dtype=float)
-        if not error.friction_known:
+        if error is not None and not error.friction_known:
             self.friction = np.zeros(self.model.nv)
         self.data = self.model.createData()
         self.tool = self.model.getFrameId(TOOL_FRAME)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,10 +17,13 @@ from .arm_model import ArmModel
 from .crank import CrankEnvironmentModel, task_rotation_angle
 from .environment_model import SurfaceEnvironmentModel, identification_energy
 from .errors import InputError
-from .impedance_law import (impedance_force, passive_gain, null_space_posture, null_space_projection,
-                            operational_space_torque, rotation)
-from .learning import force_sensitivity, trajectory_modification, scheduled_rate
-from .networks import MLP
+from .impedance_law import (impedance_force, null_space_posture, null_space_projection, operational_space_torque,
+                            passive_gain, rotation)
+from .learning import LearningRates, force_sensitivity, scheduled_rate, trajectory_modification
+from .settings import setting
+
+if TYPE_CHECKING:
+    from .networks import MLP
 
 
 class Mode(str, Enum):
@@ -34,21 +38,21 @@ class Mode(str, Enum):
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Gains and constants of the controller (units in brackets)."""
+    """Constants of the controller the paper leaves open, or gives once (F_d, the opening push); scenario
+    section ``controller``. The learning rates are :class:`~impedance_learning.core.learner.LearningRates`,
+    the given environment models those of environment_model.py and crank.py."""
 
-    dt: float = 1e-3  # sampling interval Delta t_s [s]
-    F_d: tuple[float, float] = (0.0, 5.0)  # desired end-point force, task frame [N]
-    push_force: tuple[float, float] = (5.0, -5.0)  # opening push of section 5.2.1 [N]
-    brake_damping: float = 30.0  # [1/s] F_act = -b X-dot while braking
-    null_stiffness: float = 2.0  # [N m/rad]
-    null_damping: float = 1.0  # [N m s/rad]
-    eta_d_max: float = 1e-3  # eta_d^MAX of eq. 34 (retuned, docs/method.md)
-    onset_hold: float = 0.1  # [s] X_d is not modified during this time after a contact onset
-    ilc_window: float = 0.05  # [s] moving average applied to a trial's X_d modifications before they are kept
-    p: float = 10.0  # p of eqs. 33-34 [1/N^2]
-    K_model: tuple[float, float] = (0.0, 10_000.0)  # diagonal of the given K_c (eq. 22/48), task frame
-    B_model: tuple[float, float] = (0.0, 20.0)
-    M_model: tuple[float, float] = (0.0, 0.1)
+    F_d: tuple[float, float] = setting((0.0, 5.0), "desired end-point force F_d, task frame (section 5.1.2)", "N")
+    push_force: tuple[float, float] = setting((5.0, -5.0), "the opening push F on the crank handle (section "
+                                              "5.2.1)", "N")
+    brake_damping: float = setting(30.0, "F_act = -b X-dot while braking after the push", "1/s", low=0.0)
+    null_stiffness: float = setting(2.0, "null-space posture stiffness K_n (redundancy; 0 on the crank)",
+                                    "N m/rad", low=0.0)
+    null_damping: float = setting(1.0, "null-space joint damping D_n", "N m s/rad", low=0.0)
+    onset_hold: float = setting(0.1, "X_d is not modified for this long after a contact onset", "s", low=0.0)
+    ilc_window: float = setting(0.05, "moving average over a trial's X_d modifications before they are kept",
+                                "s", above=0.0)
+    contact_threshold: float = setting(0.05, "contact is sensed when |F_c| exceeds this", "N", low=0.0)
 
 
 @dataclass
@@ -83,19 +87,21 @@ class Sample:
 class ImpedanceController:
     """Computes tau from (q, q-dot, F_c, t) for the current motion; holds the virtual trajectory."""
 
-    def __init__(self, model: ArmModel, cfg: ControllerConfig, pcn: MLP, vcn: MLP, fcn: MLP,
-                 surface_model: SurfaceEnvironmentModel, workspace_center: np.ndarray, q_rest: np.ndarray):
+    def __init__(self, model: ArmModel, cfg: ControllerConfig, rates: LearningRates, dt: float, pcn: MLP, vcn: MLP,
+                 fcn: MLP, surface_model: SurfaceEnvironmentModel, workspace_center: np.ndarray, q_rest: np.ndarray):
+        """model: the controller's own arm model (M-hat, h-hat); rates: eta_d^MAX and p of eq. 34 (the
+        networks are trained elsewhere); dt: the sampling interval Delta t_s [s]."""
         self.model = model
         self.cfg = cfg
+        self.rates = rates
+        self.dt = float(dt)
         self.pcn, self.vcn, self.fcn = pcn, vcn, fcn
         self.surface_model = surface_model
         self.crank_model: CrankEnvironmentModel | None = None
         self.center = np.asarray(workspace_center, dtype=float)
         self.q_rest = np.asarray(q_rest, dtype=float)
         self.F_d = np.asarray(cfg.F_d, dtype=float)
-        self._K = np.diag(cfg.K_model)
-        self._B = np.diag(cfg.B_model)
-        self._M = np.diag(cfg.M_model)
+        self._K, self._B, self._M = surface_model.env.K, surface_model.env.B, surface_model.env.M
         self.mode = Mode.TRACK
         self.trajectory = None
         self.offsets: dict[str, np.ndarray] = {}  # virtual trajectory: X_v - X_d per step, (n, 4)
@@ -112,7 +118,7 @@ class ImpedanceController:
         """Begin a motion (one trial). ``key`` names the virtual trajectory carried from trial to trial."""
         self.mode = Mode(mode)
         self.trajectory = trajectory
-        self._n_steps = int(round(duration / self.cfg.dt)) + 1
+        self._n_steps = int(round(duration / self.dt)) + 1
         self._key = key
         if key and key not in self.offsets:
             self.offsets[key] = np.zeros((self._n_steps, 4))
@@ -123,7 +129,7 @@ class ImpedanceController:
         average of ``ilc_window`` (a Q-filter: without it, per-sample updates at contact transients pile up)."""
         if self._pending is None:
             return
-        w = max(1, int(round(self.cfg.ilc_window / self.cfg.dt)) | 1)
+        w = max(1, int(round(self.cfg.ilc_window / self.dt)) | 1)
         kernel = np.ones(w) / w
         offs = self.offsets[self._key]
         for j in range(4):
@@ -146,7 +152,7 @@ class ImpedanceController:
         """Torque for the state at ``step`` of the current motion (t = step * dt), and the step's sample."""
         if not math.isfinite(float(q.sum() + qdot.sum() + F_c.sum())):
             raise InputError("state or force is not finite")
-        cfg, dt = self.cfg, self.cfg.dt
+        cfg, dt = self.cfg, self.dt
         dyn = self.model.dynamics(q, qdot)
         kin, M_hat, h_hat = dyn.kin, dyn.M, dyn.h
         X, Xdot = kin.X, kin.Xdot
@@ -207,7 +213,8 @@ class ImpedanceController:
             else:
                 force_error = self.F_d - R.T @ F_hat
                 K, B = np.diag(self.crank_model.grasp.K_diag), np.diag(self.crank_model.grasp.B_diag)
-            rate = scheduled_rate(cfg.eta_d_max, cfg.p, E_e)  # eq. 34 with this step's E_e
+            eta_d_max = self.rates.eta_d_max if mode is Mode.CONTACT else self.rates.eta_d_max_crank
+            rate = scheduled_rate(eta_d_max, self.rates.p, E_e)  # eq. 34 with this step's E_e
             if mode is Mode.CONTACT and self.surface_model.steps_in_contact * dt < cfg.onset_hold:
                 rate = 0.0  # the impact transient is not a trajectory error (docs/method.md)
             dXd, dXd_dot = trajectory_modification(force_error, O_p, O_v, K, B, dt, rate, R)

@@ -4,13 +4,17 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import InputError
-from .networks import MLP
 from .environment_model import ein_inputs, identification_energy
+from .errors import InputError
+from .settings import setting
+
+if TYPE_CHECKING:
+    from .networks import MLP
 
 
 def intersect_normals(X_a: np.ndarray, V_a: np.ndarray, X_b: np.ndarray, V_b: np.ndarray) -> tuple[np.ndarray, float]:
@@ -33,7 +37,18 @@ def intersect_normals(X_a: np.ndarray, V_a: np.ndarray, X_b: np.ndarray, V_b: np
     return centre, 0.5 * (p + q)
 
 
-@dataclass
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """The thresholds of the centre and radius estimation (section 5.2.1, eqs. 36-43); scenario section
+    ``estimation``. The paper gives no v0, v1 or gamma."""
+
+    v0: float = setting(0.45, "v_0: both samples faster than this", "m/s", low=0.0)
+    v1: float = setting(0.15, "v_1: |X-dot(t_b) - X-dot(t_a)| larger than this", "m/s", low=0.0)
+    gamma: float = setting(0.7, "gamma of eqs. 42-43", low=0.0, high=1.0)
+    min_angle: float = setting(0.8, "minimum turn of X-dot between t_a and t_b (added: nearly parallel normals "
+                               "meet ill-conditioned)", "rad", low=0.0)
+
+
 class CrankCenterEstimator:
     """On-line estimation of X_oc and r (section 5.2.1) with the iterative filter of eqs. 42-43.
 
@@ -41,40 +56,58 @@ class CrankCenterEstimator:
     |X-dot(t_b) - X-dot(t_a)| > v1; the next pair starts after t_b.
     """
 
-    v0: float = 0.1  # [m/s]
-    v1: float = 0.15  # [m/s]
-    gamma: float = 0.7  # [-], 0 < gamma < 1
-    min_angle: float = 0.5  # [rad] minimum turn of X-dot between t_a and t_b (added: docs/method.md)
-    center: np.ndarray | None = None  # X-hat_oc(i)
-    radius: float | None = None  # r-hat(i)
-    estimates: int = 0
-    history: list = field(default_factory=list)
-    _a: tuple | None = None
+    def __init__(self, cfg: EstimatorConfig):
+        self.cfg = cfg
+        self.center: np.ndarray | None = None  # X-hat_oc(i)
+        self.radius: float | None = None  # r-hat(i)
+        self.estimates = 0
+        self.history: list = []
+        self._a: tuple | None = None
+        self._cos_min = float(np.cos(cfg.min_angle))
 
     def observe(self, X: np.ndarray, Xdot: np.ndarray) -> bool:
         """Feed one sample; returns True when a new estimate (trial i) was completed."""
+        cfg = self.cfg
         speed = float(np.hypot(Xdot[0], Xdot[1]))
-        if speed <= self.v0:
+        if speed <= cfg.v0:
             return False
         if self._a is None:
             self._a = (np.array(X, dtype=float), np.array(Xdot, dtype=float))
             return False
         X_a, V_a = self._a
-        if float(np.hypot(*(Xdot - V_a))) <= self.v1:
+        if float(np.hypot(*(Xdot - V_a))) <= cfg.v1:
             return False
         cos_turn = float(Xdot @ V_a) / (speed * float(np.hypot(V_a[0], V_a[1])))
-        if cos_turn > np.cos(self.min_angle):  # nearly parallel normals: the intersection is ill-conditioned
+        if cos_turn > self._cos_min:  # nearly parallel normals: the intersection is ill-conditioned
             return False
         c, r = intersect_normals(X_a, V_a, np.asarray(X, dtype=float), np.asarray(Xdot, dtype=float))
         self._a = None
         if self.center is None:
             self.center, self.radius = c, r
         else:  # eqs. 42, 43
-            self.center = self.gamma * c + (1.0 - self.gamma) * self.center
-            self.radius = self.gamma * r + (1.0 - self.gamma) * self.radius
+            self.center = cfg.gamma * c + (1.0 - cfg.gamma) * self.center
+            self.radius = cfg.gamma * r + (1.0 - cfg.gamma) * self.radius
         self.estimates += 1
         self.history.append((self.center.copy(), float(self.radius), c, float(r)))
         return True
+
+
+@dataclass(frozen=True)
+class CrankModelConfig:
+    """The crank model the controller is given (section 5.2.3): eq. 46 with I-hat_c and B-hat_phi, and the
+    initial grasp K_c, B_c of eq. 48, diagonal in the task frame (tangential, radial); scenario section
+    ``crank_model``."""
+
+    inertia: float = setting(0.066, "I-hat_c of eq. 46 (the printed 'I-dot_c = 0.066 Nm')", "kg m^2", above=0.0)
+    damping: float = setting(0.0, "B-hat_phi of eq. 46", "N m s/rad", low=0.0)
+    K_c: tuple[float, float] = setting((0.0, 10_000.0), "initial grasp stiffness K_c (eq. 48), task frame",
+                                       "N/m", low=0.0)
+    B_c: tuple[float, float] = setting((0.0, 20.0), "initial grasp viscosity B_c (eq. 48), task frame", "N s/m",
+                                       low=0.0)
+
+    def grasp(self) -> "GraspModel":
+        """A fresh grasp model at these initial values (eqs. 52-53 adapt it)."""
+        return GraspModel(np.diag(self.K_c), np.diag(self.B_c))
 
 
 def task_rotation_angle(center: np.ndarray, X: np.ndarray) -> float:

@@ -8,10 +8,14 @@ eq. 22 is taken as the end-point position at the moment contact is first sensed 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .networks import MLP
+from .settings import setting
+
+if TYPE_CHECKING:
+    from .networks import MLP
 
 
 @dataclass(frozen=True)
@@ -25,6 +29,19 @@ class LinearEnvironment:
 
     def __post_init__(self):
         object.__setattr__(self, "stiff", np.diag(self.K) > 0.0)
+
+
+@dataclass(frozen=True)
+class LinearModelConfig:
+    """The given environment model g_m of eq. 22 (section 5.1.2), diagonals (x, y) in the world frame;
+    scenario section ``surface_model``. The paper's values equal the true surface's linear side."""
+
+    K: tuple[float, float] = setting((0.0, 10_000.0), "diagonal of the given stiffness K_c (eq. 22)", "N/m", low=0.0)
+    B: tuple[float, float] = setting((0.0, 20.0), "diagonal of the given viscosity B_c (eq. 22)", "N s/m", low=0.0)
+    M: tuple[float, float] = setting((0.0, 0.1), "diagonal of the given inertia M_c (eq. 22)", "kg", low=0.0)
+
+    def environment(self) -> LinearEnvironment:
+        return LinearEnvironment(np.diag(self.K), np.diag(self.B), np.diag(self.M))
 
 
 def linear_model_force(env: LinearEnvironment, dXo: np.ndarray, dXo_dot: np.ndarray,

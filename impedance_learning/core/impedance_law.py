@@ -14,8 +14,10 @@ import math
 
 import numpy as np
 
-from . import kernels
 from .errors import SingularityError
+from .loading import lazy_module
+
+kernels = lazy_module("impedance_learning.core.kernels")  # the compiled passes, loaded on first use
 
 _MAX_COND = 1e8
 

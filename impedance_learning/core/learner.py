@@ -8,28 +8,17 @@ weights reach the controller is :mod:`schedule`'s business.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
 
 from .controller import Mode, Sample
 from .crank import GraspModel, crank_learn_step
 from .environment_model import surface_ein_step
-from .learning import force_output_gradient, scheduled_rate, tracking_output_gradients
-from .networks import MLP
+from .learning import LearningRates, force_output_gradient, scheduled_rate, tracking_output_gradients
 
-
-@dataclass(frozen=True)
-class LearningRates:
-    """Learning rates of sections 5.1.1, 5.1.2 and 5.2.3 (docs/method.md)."""
-
-    eta_p: float = 13_000.0
-    eta_v: float = 15.0
-    eta_f_max: float = 1e-4
-    eta_e: float = 1e-3
-    p: float = 10.0
-    eta_f_max_crank: float = 5e-3
-    eta_e_crank: float = 1e-4
-    eta_kc: float = 100.0
-    eta_bc: float = 50.0
+if TYPE_CHECKING:
+    from .networks import MLP
 
 
 class Learner:

@@ -5,7 +5,30 @@ modification and the time-varying rates. Sign convention: dX = X_d - X (docs/met
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+from .settings import setting
+
+
+@dataclass(frozen=True)
+class LearningRates:
+    """Learning rates of sections 5.1.1, 5.1.2 and 5.2.3 (docs/method.md); scenario section ``rates``."""
+
+    eta_p: float = setting(13_000.0, "PCN learning rate eta_p (eq. 15; section 5.1.1)", low=0.0)
+    eta_v: float = setting(15.0, "VCN learning rate eta_v (eq. 16; section 5.1.1)", low=0.0)
+    eta_f_max: float = setting(1e-4, "FCN rate eta_f^MAX in contact (eqs. 29, 33; section 5.1.2)", low=0.0)
+    eta_d_max: float = setting(0.01, "virtual-trajectory rate eta_d^MAX in contact (eqs. 31, 34; section 5.1.2)",
+                               low=0.0)
+    eta_e: float = setting(1e-3, "surface EIN rate eta_e (eq. 25; section 5.1.2)", low=0.0)
+    p: float = setting(10.0, "p of eqs. 33-34: the rates fall as E_e grows", "1/N^2", low=0.0)
+    eta_f_max_crank: float = setting(5e-3, "FCN rate eta_f^MAX on the crank (eq. 33; section 5.2.3)", low=0.0)
+    eta_d_max_crank: float = setting(0.01, "virtual-trajectory rate eta_d^MAX on the crank (eq. 34; section "
+                                     "5.2.3)", low=0.0)
+    eta_e_crank: float = setting(1e-4, "crank EIN rate eta_e (eq. 50; section 5.2.3)", low=0.0)
+    eta_kc: float = setting(100.0, "grasp stiffness rate eta_kc (eq. 52; section 5.2.3)", low=0.0)
+    eta_bc: float = setting(50.0, "grasp viscosity rate eta_bc (eq. 52's B_c twin; section 5.2.3)", low=0.0)
 
 
 def tracking_energy(dX: np.ndarray, dXdot: np.ndarray) -> float:

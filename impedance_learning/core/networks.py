@@ -13,8 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import kernels
 from .errors import CheckpointError, ConfigError, InputError
+from .loading import lazy_module
+
+kernels = lazy_module("impedance_learning.core.kernels")  # the compiled passes, loaded on first use
 
 
 @dataclass(frozen=True)
@@ -44,6 +46,18 @@ class NetworkConfig:
             raise ConfigError("init_range", "must be positive")
 
 
+def parameter_count(sizes: tuple[int, ...]) -> int:
+    """Number of weights and biases of a network with these layer sizes."""
+    return sum(n_out * (n_in + 1) for n_in, n_out in zip(sizes[:-1], sizes[1:]))
+
+
+def initial_parameters(cfg: NetworkConfig, rng: np.random.Generator) -> np.ndarray:
+    """Initial weights, uniform in (-init_range, init_range) (section 5.1.1: |w| < 0.01), one draw of
+    ``rng`` per network: networks drawn in the same order from one seed get the same weights wherever
+    they are built."""
+    return rng.uniform(-cfg.init_range, cfg.init_range, parameter_count(cfg.sizes))
+
+
 class MLP:
     """A feed-forward network y = a_L tanh(W_L ... a_1 tanh(W_1 (x / s) + b_1) ... + b_L) (eq. 9).
 
@@ -51,11 +65,18 @@ class MLP:
     trailing 1, so W_i a + b_i is a single product (and its gradient a single outer product).
     """
 
-    def __init__(self, cfg: NetworkConfig, rng: np.random.Generator):
+    def __init__(self, cfg: NetworkConfig, rng: np.random.Generator | None = None, params: np.ndarray | None = None):
+        """Initial weights drawn from ``rng`` (:func:`initial_parameters`), or given as ``params``."""
         self.cfg = cfg
         shapes = [(n_out, n_in) for n_in, n_out in zip(cfg.sizes[:-1], cfg.sizes[1:])]
         self.n_params = sum(r * (c + 1) for r, c in shapes)
-        self.params = rng.uniform(-cfg.init_range, cfg.init_range, self.n_params)
+        if params is None:
+            if rng is None:
+                raise InputError("MLP needs an rng or its initial params")
+            params = initial_parameters(cfg, rng)
+        self.params = np.array(params, dtype=float)
+        if self.params.shape != (self.n_params,):
+            raise InputError(f"expected {self.n_params} parameters, got shape {self.params.shape}")
         self._grad = np.zeros(self.n_params)
         self._inv_scale = 1.0 / np.asarray(cfg.input_scale, dtype=float)
         # the compiled passes (kernels.py) work on flat buffers: every layer's input with its trailing 1

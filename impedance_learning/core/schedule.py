@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .errors import ConfigError
+from .settings import setting
 
 
 @dataclass(frozen=True)
@@ -72,3 +73,24 @@ class WeightSync:
             _, snapshot = self._pending.pop(0)
             for (_, used), params in zip(self.pairs, snapshot):
                 used.set_params(params)
+
+
+@dataclass(frozen=True)
+class ScheduleConfig:
+    """When the learners' weights reach the controller (scenario section ``schedule``): the learner's (PCN,
+    VCN, FCN) batches of ``batch`` steps used ``delay`` steps after their last sample, env_id's (EINs, grasp)
+    ``env_batch`` and ``env_delay``. 1 and 1 is the paper's every-step update; the defaults are the node
+    graph's batching (docs/method.md, "The learning schedule")."""
+
+    batch: int = setting(10, "learner: steps per batch of samples, N", low=1)
+    delay: int = setting(20, "learner: steps from a batch's last sample to the use of its weights, D", low=1)
+    env_batch: int = setting(1, "env_id: steps per batch, N_e", low=1)
+    env_delay: int = setting(2, "env_id: delay of its weights, D_e", low=1)
+
+    @property
+    def learner(self) -> LearningSchedule:
+        return LearningSchedule(self.batch, self.delay)
+
+    @property
+    def env(self) -> LearningSchedule:
+        return LearningSchedule(self.env_batch, self.env_delay)

@@ -12,6 +12,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .settings import setting
+
 
 def quintic(t: float, T: float) -> tuple[float, float, float]:
     """s, s-dot [1/s], s-ddot [1/s^2] of the quintic time scaling at time t of a motion of duration T."""
@@ -33,14 +35,12 @@ class Reference(NamedTuple):
 @dataclass(frozen=True)
 class CircleTrajectory:
     """One counter-clockwise revolution of a circle in ``period`` seconds (task 1: 8 s; crank: 8 s).
+    Scenario section ``circle``: task 1's circle (the paper prints no centre, radius or start)."""
 
-    center: (2,) [m]; radius [m]; start_angle [rad] measured from +x; period T [s].
-    """
-
-    center: tuple[float, float]
-    radius: float
-    start_angle: float
-    period: float = 8.0
+    center: tuple[float, float] = setting((-0.1, 0.0), "centre of the circle (x, y)", "m")
+    radius: float = setting(0.1, "radius", "m", above=0.0)
+    start_angle: float = setting(0.0, "angle of the start point, from +x", "rad")
+    period: float = setting(8.0, "duration T of one revolution, quintic time scaling", "s", above=0.0)
 
     def __call__(self, t: float) -> Reference:
         """Reference at time t in [0, period] since the start of the revolution."""

@@ -1,0 +1,86 @@
+"""Reading a rosbag2 MCAP bag (a bag directory with metadata.yaml, or the .mcap file itself): its topics
+with their types and recorded QoS, and its messages as CDR bytes in log-time order. Outside the tests the
+bag tools (play, report, render, recover) read through this module only."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from impedance_learning.core.errors import ConfigError
+
+
+class BagReadError(ConfigError):
+    """A bag that cannot be read or used: the message names the file and what is wrong (play, render,
+    report and recover end with it, exit code 2)."""
+
+    def __init__(self, message: str, where: str = "play"):
+        super().__init__(where, message)
+
+
+def mcap_path(bag: Path, where: str = "play") -> Path:
+    """The .mcap file of a bag directory (its metadata.yaml's first file), or the file itself."""
+    bag = Path(bag)
+    if bag.is_file():
+        return bag
+    meta = bag / "metadata.yaml"
+    if not meta.is_file():
+        raise BagReadError(f"{bag}: neither an .mcap file nor a bag directory with metadata.yaml", where)
+    try:
+        info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+        return bag / info["relative_file_paths"][0]
+    except (yaml.YAMLError, KeyError, IndexError, TypeError) as exc:
+        raise BagReadError(f"{meta}: not rosbag2 metadata ({exc})", where) from exc
+
+
+def qos_from_offered(text: str):
+    """A QoSProfile from a channel's offered_qos_profiles YAML (the first profile; reliable, volatile,
+    keep last 10 when none is recorded)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    try:
+        profiles = yaml.safe_load(text) or []
+    except yaml.YAMLError as exc:
+        raise BagReadError(f"bad offered_qos_profiles: {exc}") from exc
+    p = profiles[0] if profiles else {}
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if p.get("history") == "keep_all" else HistoryPolicy.KEEP_LAST,
+        depth=max(1, int(p.get("depth", 10) or 10)),
+        reliability=(ReliabilityPolicy.BEST_EFFORT if p.get("reliability") == "best_effort"
+                     else ReliabilityPolicy.RELIABLE),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if p.get("durability") == "transient_local"
+                    else DurabilityPolicy.VOLATILE))
+
+
+def read_bag(bag: Path, topics: list[str] | None = None, ordered: bool = True,
+             where: str = "play") -> tuple[dict, list]:
+    """({topic: (type, QoS YAML)}, [(log_time, topic, bytes)] in log-time order, or in file order when not
+    ``ordered``) of ``topics`` (all when None; an empty list reads only the topics); PlayError if
+    unreadable or a topic is missing."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    path = mcap_path(bag, where)
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            if summary is None:
+                raise BagReadError(f"{path}: no summary (an unfinished recording?)", where)
+            channels = {c.id: c for c in summary.channels.values()}
+            schemas = summary.schemas
+            every = {c.topic: (schemas[c.schema_id].name, c.metadata.get("offered_qos_profiles", "[]"))
+                     for c in channels.values()}
+            missing = sorted(set(topics or []) - set(every))
+            if missing:
+                raise BagReadError(f"topics not in the bag: {', '.join(missing)}", where)
+            info = every if topics is None else {t: every[t] for t in topics}
+            messages = [] if not info else [
+                (m.log_time, channels[m.channel_id].topic, m.data)
+                for _, _, m in reader.iter_messages(topics=list(info), log_time_order=ordered)]
+    except OSError as exc:
+        raise BagReadError(f"cannot read {path}: {exc}", where) from exc
+    except (McapError, KeyError, ValueError, EOFError) as exc:
+        raise BagReadError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})", where) from exc
+    return (every, messages) if topics == [] else (info, messages)

@@ -1,0 +1,445 @@
+"""The launch-free orchestrator: run a scenario on the node graph (sim, controller, learner, env_id).
+
+Each node runs as its own process, started from the same executable ``ros2 run`` would start
+(``<prefix>/lib/impedance_learning/<exe>``) with ``--ros-args --params-file config/<exe>.yaml``, the
+scenario's name and the run's overrides. The run gets its own ROS_DOMAIN_ID (unless one is set) and LOCALHOST discovery.
+Sim time starts only once every node is discovered and every step-loop endpoint has matched its peers.
+Stop: SIGINT, then SIGTERM, then SIGKILL per process group (supervisor.py).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+
+from impedance_learning import executables
+from impedance_learning.core.errors import ConfigError, ImpedanceError
+from impedance_learning.experiment import scenario as scenarios
+from impedance_learning.ros.interfaces import TOPICS
+from impedance_learning.ros.parameters import SCHEDULE_KEYS
+from impedance_learning.share import config_dir
+
+from .supervisor import ProcessSpec, Supervisor, describe_exit, pick_domain_id, release_domain, ros_env
+
+# node name -> executable (impedance_learning/executables.py): the cell, and the recorder, which is
+# started with it unless --no-record (it records, it is not the cell)
+_EXECUTABLE = {node: exe for exe, (_, node) in executables.NODES.items()}
+RECORDER = {"recorder": _EXECUTABLE["recorder"]}
+NODES = {node: exe for node, exe in _EXECUTABLE.items() if node not in RECORDER}
+# The topics of the cell the recorder must have subscribed to before sim time starts (when they exist).
+CELL_TOPICS = tuple(t.name for t in TOPICS)
+
+
+# CPU placement (``--affinity auto``): the lockstep exchange runs sim <-> controller, one waking the other
+# every step; on one CPU that hand-over needs no cross-CPU wake-up (measured here: 1.47x real time against
+# 1.06x with the two on different CPUs, docs/method.md "Speed"). The learners get the other CPUs.
+LOOP_NODES = ("sim", "controller")
+# Real time: the step loops (and their Fast DDS threads) under SCHED_FIFO unless told otherwise
+# (fastpath.py; docs/method.md "Real-time priority"): the controller's at this priority (ros2_control's
+# default thread_priority), the simulator's one above it (SIM_PRIORITY_ABOVE_CONTROLLER): the emulated
+# plant keeps its clock however long the controller computes, as a real arm would.
+REALTIME_LOOP_PRIORITY = 50
+SIM_PRIORITY_ABOVE_CONTROLLER = 1
+
+
+def placement(nodes: list[str], mode: str = "auto") -> dict[str, tuple[int, ...] | None]:
+    """CPUs of each node: ``auto`` puts sim and controller on the last allowed CPU and the learners on the
+    others (everything anywhere if only one CPU is allowed); ``none`` leaves placement to the OS."""
+    if mode not in ("auto", "none"):
+        raise ConfigError("--affinity", f"must be auto or none, got {mode!r}")
+    allowed = sorted(os.sched_getaffinity(0))
+    if mode == "none" or len(allowed) < 2:
+        return {n: None for n in nodes}
+    loop, rest = (allowed[-1],), tuple(allowed[:-1])
+    return {n: loop if n in LOOP_NODES else rest for n in nodes}
+
+
+STATUS_PERIOD_S = 10.0  # a progress line at least this often [s wall]
+
+
+def _cpu_time_s(pid: int | None) -> float | None:
+    """User plus system CPU time of a running process, all its threads [s]; None once it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError, TypeError):
+        return None
+
+
+def _peak_rss_mib(pid: int) -> float | None:
+    """Peak resident set size (VmHWM) of a running process [MiB]; None once it is gone."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+class GraphError(ImpedanceError):
+    """A node died or did not come up. ``summary`` holds the run summary up to the failure (status
+    ``failed``), once the nodes are stopped."""
+
+    status = "failed"
+    summary: dict | None = None
+    exit_code = 1  # of the orchestrator: 2 when a node refused its configuration at start-up
+
+
+class RunInterrupted(GraphError):
+    """SIGINT or SIGTERM reached the orchestrator; the nodes were stopped and the bag finished."""
+
+    status = "interrupted"
+
+
+def executable(exe: str) -> list[str]:
+    """argv prefix for ``exe``: the ros2-run executable in the ament prefix, else ``python -m module``."""
+    try:
+        from ament_index_python.packages import get_package_prefix
+
+        path = Path(get_package_prefix("impedance_learning")) / "lib" / "impedance_learning" / exe
+        if os.access(path, os.X_OK):
+            return [str(path)]
+    except Exception:  # not installed in an ament prefix
+        pass
+    return [sys.executable, "-m", executables.NODES[exe][0]]
+
+
+def loop_priority_for(exe: str, mode: str, requested: int | None) -> int | None:
+    """The ``loop_priority`` to give ``exe``: None (the parameter files' value) for the learners and the
+    recorder, and for the loops in lockstep unless one is requested. The controller gets the priority
+    requested, else REALTIME_LOOP_PRIORITY in real time; the simulator one more (0 stays 0 for both: the
+    default policy). The simulator's deadlines are the emulated arm's clock: it preempts the controller,
+    never the other way round, so a controller short of CPU time shows as held commands (its own missed
+    deadlines), not as a plant that slows down (docs/method.md "Real-time priority")."""
+    if exe not in ("sim_node", "controller_node"):
+        return None
+    priority = requested if requested is not None else (REALTIME_LOOP_PRIORITY if mode == "realtime" else None)
+    if priority and exe == "sim_node":
+        return priority + SIM_PRIORITY_ABOVE_CONTROLLER
+    return priority
+
+
+def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep", bag: Path | None = None,
+              params_dir: Path | None = None, loop_priority: int | None = None) -> list[str]:
+    cfg = Path(params_dir or config_dir()) / f"{exe}.yaml"
+    args = ["--ros-args", "--params-file", str(cfg)]
+    priority = loop_priority_for(exe, mode, loop_priority)
+    if priority is not None:
+        args += ["-p", f"loop_priority:={int(priority)}"]
+    if exe == "recorder":
+        return args + ["-p", f"output:={Path(bag).resolve()}", "-p", "use_sim_time:=true"]
+    args += ["-p", f"scenario:={sc.source}"]  # every node of the cell reads the same scenario
+    if exe == "sim_node":
+        args += ["-p", f"mode:={mode}", "-p", "autostart:=false"]
+    else:
+        args += ["-p", f"seed:={sc.seed}", "-p", "use_sim_time:=true"]
+        for name, key in SCHEDULE_KEYS.items():  # the same schedule for controller, learner and env_id
+            args += ["-p", f"{name}:={int(getattr(sc.schedule, key))}"]
+        if exe in ("learner_node", "env_id_node"):  # no /clock reader beside the step loop (docs/performance.md)
+            args += ["-p", "sim_time_from_samples:=true"]
+        if exe == "controller_node":  # real time: the loop never waits for weights
+            args += ["-p", f"wait_for_weights:={'true' if mode == 'lockstep' else 'false'}"]
+    return args
+
+
+def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = None, progress=print,
+              timeout: float = 3600.0, affinity: str = "auto", mode: str = "lockstep",
+              params_dir: Path | None = None, loop_priority: int | None = None) -> dict:
+    """Run ``sc`` on the node graph; returns the run summary. Raises GraphError naming a failed node.
+    ``loop_priority``: see :func:`loop_priority_for`."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PointStamped
+    from std_msgs.msg import Float64
+
+    from impedance_learning.experiment.table import format_header, format_row
+    from impedance_learning.ros.dds import prefer_cell_dds_settings
+    from impedance_learning.ros.qos import LATCHED_QOS
+
+    nodes = list(NODES) + list(RECORDER) if nodes is None else nodes
+    cpus = placement(nodes, affinity)
+    lock = None
+    domain = os.environ.get("ROS_DOMAIN_ID")
+    if domain is None:
+        domain, lock = pick_domain_id()
+    env = ros_env(int(domain))
+    # this process's probe node joins the same domain, with the same Fast DDS settings as the nodes (dds.py)
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE") if k in env})
+    prefer_cell_dds_settings()
+    trials: list[dict] = []
+    trial_walls: list[float] = []
+    diagnostics: dict[str, dict] = {}  # the last status of each node
+    phases: list[str] = []  # /controller/phase as announced
+    crank: dict = {}  # env_id's last crank estimate
+    peak_rss: dict[str, float] = {}
+    stepping_cpu: dict[str, float] = {}  # CPU time of each node while sim time ran [s]
+    planned = {ph.kind: ph.trials for ph in sc.phases}
+    planned.update({"crank_estimation": ph.estimation_trials for ph in sc.phases if ph.kind == "crank"})
+    finished = threading.Event()
+    wall0 = time.perf_counter()
+    sup = Supervisor(out_dir / "logs")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    probe = rclpy.create_node("impedance_cell", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(probe)
+    spin = threading.Thread(target=lambda: _spin(executor), daemon=True)
+    codes: dict = {}
+    stepping0 = None
+    stepping_wall = None
+    last = {"wall": None, "sim": 0.0}
+    failure: GraphError | None = None
+    try:
+        for name in nodes:
+            exe = {**NODES, **RECORDER}[name]
+            argv = executable(exe) + node_args(exe, sc, mode, bag=out_dir, params_dir=params_dir,
+                                               loop_priority=loop_priority)
+            if name in ("learner", "env_id"):
+                argv += ["-p", f"checkpoint_dir:={(out_dir / 'checkpoints').resolve()}"]
+            sup.start(ProcessSpec(name, argv, env=env, cpus=cpus[name]))
+
+        def on_trial(msg):
+            m = json.loads(msg.data)
+            if m.get("done"):
+                finished.set()
+                return
+            now = time.perf_counter()
+            wall = now - (last["wall"] or stepping0 or now)
+            last["wall"] = now
+            trials.append(m)
+            trial_walls.append(wall)
+            # trials that end together (the crank estimations) have no wall time of their own
+            rtf = f"{(m['t_end'] - m['t_start']) / wall:5.2f}x" if wall > 0.05 else "    -"
+            total = planned.get(m["phase"])
+            progress(f"{format_row(m)} {m['trial']:>3}/{total if total else '-':<3} {rtf}")
+
+        probe.create_subscription(String, "/controller/trials", on_trial, LATCHED_QOS)
+
+        def on_diagnostics(msg):
+            for st in msg.status:
+                diagnostics[st.name] = {"level": int.from_bytes(st.level, "little") if isinstance(st.level, bytes)
+                                        else int(st.level), "message": st.message,
+                                        "values": {kv.key: kv.value for kv in st.values}}
+                if st.name == "sim: physics":  # sim time for the status line, without /clock at 1 kHz
+                    last["sim"] = float(diagnostics[st.name]["values"].get("sim_time_s", last["sim"]))
+
+        probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+
+        def on_phase(msg):
+            phases.append(msg.data)
+            if msg.data != "done":
+                progress(f"phase {msg.data}")
+
+        probe.create_subscription(String, "/controller/phase", on_phase, LATCHED_QOS)
+        # env_id's crank estimates (eqs. 36-43): the last one of each topic
+        probe.create_subscription(PointStamped, "/env_id/crank_center",
+                                  lambda m: crank.update(center=[m.point.x, m.point.y],
+                                                         centers=crank.get("centers", 0) + 1), LATCHED_QOS)
+        probe.create_subscription(Float64, "/env_id/crank_radius", lambda m: crank.update(radius=m.data), LATCHED_QOS)
+        spin.start()
+        progress(f"graph: ROS_DOMAIN_ID={domain}, nodes {', '.join(nodes)} (logs in {out_dir / 'logs'})")
+        _wait_for_graph(probe, sup, nodes)
+        _wait_for_matching(probe, sup, nodes, diagnostics)
+        if "sim" in nodes:
+            client = probe.create_client(Trigger, "/sim/start")
+            if not client.wait_for_service(timeout_sec=20.0):
+                raise GraphError("sim: ~/start service not available")
+            client.call_async(Trigger.Request())
+        cpu0 = {name: _cpu_time_s(sup.pid(name)) for name in nodes}
+        stepping0 = time.perf_counter()
+        progress(f"{format_header()}   k/N    rtf")
+        end = time.monotonic() + timeout
+        next_status = time.monotonic() + STATUS_PERIOD_S
+        while not finished.is_set():
+            for name in nodes:
+                rss = _peak_rss_mib(sup.pid(name))
+                if rss is not None:
+                    peak_rss[name] = max(peak_rss.get(name, 0.0), rss)
+            if time.monotonic() > next_status:  # a live line between trials (long crank trials)
+                elapsed = time.perf_counter() - stepping0
+                progress(f"  ... sim time {last['sim']:.1f} s after {elapsed:.0f} s wall "
+                         f"({last['sim'] / elapsed:.2f}x real time overall)")
+                next_status = time.monotonic() + STATUS_PERIOD_S
+            dead = sup.poll()
+            if dead:
+                name, rc = dead[0]
+                raise GraphError(f"{name} {describe_exit(rc)} (see {sup.log_path(name)})")
+            failed = [(n, d["message"]) for n, d in list(diagnostics.items())
+                      if int(d["values"].get("failed_steps", 0) or 0) > 0
+                      or int(d["values"].get("safety_trips", 0) or 0) > 0]
+            if failed:  # a diverged loop or a safe stop: stop instead of waiting for the timeout
+                raise GraphError("; ".join(f"{n}: {msg}" for n, msg in failed))
+            if time.monotonic() > end:
+                raise GraphError("timed out")
+            finished.wait(0.2)
+        stepping_wall = time.perf_counter() - stepping0
+        for name in nodes:
+            now = _cpu_time_s(sup.pid(name))
+            if now is not None and cpu0.get(name) is not None:
+                stepping_cpu[name] = now - cpu0[name]
+    except GraphError as exc:
+        failure = exc
+    except KeyboardInterrupt:
+        failure = RunInterrupted("interrupted by SIGINT or SIGTERM")
+    finally:
+        try:
+            codes = sup.stop(last=tuple(RECORDER))  # the recorder last: it writes what is still queued
+        except KeyboardInterrupt:  # a second Ctrl-C: stop() still finished the escalation
+            codes = sup.stop()
+            failure = failure or RunInterrupted("interrupted by SIGINT or SIGTERM")
+        # the probe's spin thread must have left rclpy before the node and the context go: a daemon thread
+        # still inside the executor at interpreter exit aborts the process (std::terminate, exit code -6)
+        executor.shutdown(timeout_sec=1.0)
+        if spin.is_alive():
+            spin.join(timeout=5.0)
+        probe.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        release_domain(lock)
+    wall = time.perf_counter() - wall0
+    sim_time = max((t["t_end"] for t in trials), default=0.0)
+    where = {"phase": next((p for p in reversed(phases) if p != "done"), None), "trials_done": len(trials),
+             "last_trial": ({k: trials[-1][k] for k in ("phase", "trial")} if trials else None),
+             "sim_time_s": last["sim"]}
+    summary = {"status": failure.status if failure else "completed", "error": str(failure) if failure else None,
+               "where": None if failure is None else where, "nodes": nodes, "exit_codes": codes, "wall_time_s": wall, "sim_time_s": sim_time,
+            "stepping_wall_time_s": stepping_wall,
+            "real_time_factor": sim_time / stepping_wall if stepping_wall else None,
+            "schedule": sc.values["schedule"],
+            "cpus": {n: (list(c) if c else None) for n, c in cpus.items()},
+            "peak_rss_mib": peak_rss, "stepping_cpu_time_s": stepping_cpu, "trial_wall_time_s": trial_walls, "mode": "graph" if mode == "lockstep" else "graph-realtime",
+            "diagnostics": diagnostics, "phases": phases, "crank_estimate": crank or None, "trials": trials}
+    if failure is not None:
+        failure.summary = summary
+        raise failure
+    return summary
+
+
+def last_words(log: Path, lines: int = 2) -> str:
+    """The last non-empty lines of a node's log, joined: its own message of why it stopped."""
+    try:
+        text = [ln.strip() for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return "(no log)"
+    return " | ".join(text[-lines:]) or "(empty log)"
+
+
+def _spin(executor) -> None:
+    try:
+        executor.spin()
+    except Exception:  # the context was shut down
+        pass
+
+
+def _raise_if_one_died(sup: Supervisor) -> None:
+    """During start-up: a node that exited is a GraphError naming it with its last log line (exit code 2
+    if the node's was 2, a bad parameter)."""
+    dead = sup.poll()
+    if dead:
+        name, rc = dead[0]
+        err = GraphError(f"{name} {describe_exit(rc)} during start-up: {last_words(sup.log_path(name), 1)} "
+                         f"(see {sup.log_path(name)})")
+        err.exit_code = 2 if rc == 2 else 1
+        raise err
+
+
+def step_loop_endpoints() -> dict[str, list[tuple[str, str]]]:
+    """For each node of the cell, the step-loop topics it publishes ("pub") or subscribes to ("sub"), from
+    the interface table: the graph must show them all before sim time starts."""
+    out: dict[str, list[tuple[str, str]]] = {}
+    for t in TOPICS:
+        if t.step_loop:
+            out.setdefault(t.publisher, []).append((t.name, "pub"))
+            for sub in t.subscribers:
+                out.setdefault(sub, []).append((t.name, "sub"))
+    return out
+
+
+def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 60.0) -> None:
+    """Every node discovered and the step loop's topics matched, or GraphError naming what is missing."""
+    need_topics = step_loop_endpoints()
+    end = time.monotonic() + timeout
+    missing = nodes
+    while time.monotonic() < end:
+        _raise_if_one_died(sup)
+        present = {n for n, ns in probe.get_node_names_and_namespaces()}
+        missing = [n for n in nodes if n not in present]
+        if not missing:
+            unmatched = [(t, k) for n in nodes for t, k in need_topics.get(n, ())
+                         if (probe.count_subscribers(t) if k == "sub" else probe.count_publishers(t)) == 0]
+            if "recorder" in nodes:  # the recorder subscribes to each cell topic that has a publisher
+                unmatched += [(t, "recorded") for t in CELL_TOPICS if probe.count_publishers(t)
+                              and not any(i.node_name == "recorder" for i in probe.get_subscriptions_info_by_topic(t))]
+            if not unmatched:
+                return
+            missing = [f"{t} ({k})" for t, k in unmatched]
+        time.sleep(0.1)
+    raise GraphError(f"not discovered within {timeout:.0f} s: {', '.join(missing)}")
+
+
+REPORTING_NODES = ("sim", "controller", "learner", "env_id")  # their /diagnostics carry matched_endpoints
+CELL_NODE_NAMES = frozenset(REPORTING_NODES + ("recorder",))
+
+
+def parse_matched(text: str) -> dict[tuple[str, str], int]:
+    """The ``matched_endpoints`` value of a node's /diagnostics (diagnostics.matched_endpoints):
+    {("p" or "s", topic): matched count}. Malformed parts are skipped."""
+    out = {}
+    for part in text.split():
+        kind, _, rest = part.partition(":")
+        topic, _, count = rest.rpartition("=")
+        if kind in ("p", "s") and topic.startswith("/") and count.isdigit():
+            out[(kind, topic)] = int(count)
+    return out
+
+
+def unmatched_endpoints(matched: dict[tuple[str, str], int], peers) -> list[str]:
+    """The endpoints of one node that have matched fewer than the cell's endpoints on the other side of
+    their topic (``peers(kind, topic)``: how many the graph shows), as "p:/topic=1/2" strings."""
+    out = []
+    for (kind, topic), n in sorted(matched.items()):
+        need = peers(kind, topic)
+        if n < need:
+            out.append(f"{kind}:{topic}={n}/{need}")
+    return out
+
+
+def _wait_for_matching(probe, sup: Supervisor, nodes: list[str], diagnostics: dict, timeout: float = 30.0) -> None:
+    """Until every started node's step-loop endpoints have matched the cell's endpoints on the other side
+    (its /diagnostics ``matched_endpoints``), or GraphError naming what is unmatched. The graph shows an
+    endpoint once discovery has told the probe of it; a pair of nodes may still not have matched each
+    other then, and what one sends the other drops until it is resent: starting sim time then delayed the
+    learner's first weights by 0.3-0.9 s and stalled the real-time loop (docs/method.md)."""
+
+    def peers(kind: str, topic: str) -> int:
+        infos = (probe.get_subscriptions_info_by_topic(topic) if kind == "p"
+                 else probe.get_publishers_info_by_topic(topic))
+        return sum(1 for i in infos if i.node_name in CELL_NODE_NAMES)
+
+    reporting = [n for n in nodes if n in REPORTING_NODES]
+    end = time.monotonic() + timeout
+    pending = {n: ["no /diagnostics yet"] for n in reporting}
+    while time.monotonic() < end:
+        _raise_if_one_died(sup)
+        for n in list(pending):
+            status = next((v for k, v in list(diagnostics.items()) if k.startswith(f"{n}:")), None)
+            text = (status or {}).get("values", {}).get("matched_endpoints")
+            if text is not None:
+                pending[n] = unmatched_endpoints(parse_matched(text), peers)
+                if not pending[n]:
+                    del pending[n]
+        if not pending:
+            return
+        time.sleep(0.1)
+    raise GraphError("endpoints not matched within {:.0f} s: {}".format(
+        timeout, "; ".join(f"{n}: {', '.join(v)}" for n, v in pending.items())))

@@ -1,0 +1,241 @@
+"""The experiment as a step-driven program: the controller side of the cell, written once.
+
+:func:`scenario_program` is a generator. It is sent the measured state (joint angles, velocities and the
+sensed force, as ``/joint_states`` and ``/ft_sensor/wrench`` carry them) and yields what the controller
+side does next:
+
+- :class:`Command`: a torque answering that state, and the sample the learners learn from;
+- :class:`SetEnvironment`: a request to the simulator to select an environment before the next step;
+- :class:`GraspCreated`: the crank task's grasp model, which the environment learner must also train;
+- :class:`TrialDone`: a finished trial's metrics;
+- :class:`PhaseStarted`: the next phase of the scenario begins.
+
+Setting :attr:`ControllerSide.end_phase` (the controller node's ``~/next_phase`` service) ends the current
+phase after the trial in progress; a crank phase still completes its centre and radius estimation.
+
+The in-process runner (:mod:`experiment`) drives it against the simulator object; a controller node can
+drive it against topics. It never reads the simulator's truth: only what a real controller measures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any, Generator, NamedTuple
+
+import numpy as np
+
+from impedance_learning.core.controller import ImpedanceController, Mode, Sample
+from impedance_learning.core.crank import CrankCenterEstimator, CrankEnvironmentModel, CrankModelConfig, GraspModel
+from impedance_learning.core.metrics import TrialLog, trial_metrics
+from impedance_learning.core.networks import MLP
+from impedance_learning.core.settings import setting
+from impedance_learning.core.trajectory import CircleTrajectory, LineTrajectory
+
+
+@dataclass(frozen=True)
+class ProgramConfig:
+    """The timing of the experiment around the learned motions; scenario section ``program``."""
+
+    crank_period: float = setting(8.0, "duration of one crank revolution (section 5.2.3: 8 s)", "s", above=0.0)
+    approach_time: float = setting(2.0, "the move from the end of the last phase to the crank handle", "s",
+                                   above=0.0)
+    hold_time: float = setting(1.5, "holding still on the handle before it is grasped", "s", above=0.0)
+    max_push_time: float = setting(5.0, "the estimation push (section 5.2.1) ends after this at the latest",
+                                   "s", above=0.0)
+    brake_time: float = setting(1.0, "bringing the end-point to rest after the push", "s", above=0.0)
+    baseline_stop: float = setting(0.3, "the no-learning run (before_learning) stops at this tracking error",
+                                   "m", above=0.0)
+
+
+class Command(NamedTuple):
+    tau: np.ndarray
+    sample: Sample
+    learn: bool  # whether the learners learn from this sample
+
+
+class SetEnvironment(NamedTuple):
+    kind: str  # "free", "surface" or "crank"
+
+
+class GraspCreated(NamedTuple):
+    grasp: GraspModel  # the controller's copy; the learner side makes its own from the same initial values
+
+
+class TrialDone(NamedTuple):
+    metrics: dict
+    log: TrialLog
+
+
+class PhaseStarted(NamedTuple):
+    kind: str  # "free_motion", "contact" or "crank"
+    trials: int  # the phase's planned number of trials
+
+
+class Measured(NamedTuple):
+    """What the controller side receives each step (from /joint_states and /ft_sensor/wrench)."""
+
+    q: np.ndarray
+    qdot: np.ndarray
+    F_c: np.ndarray
+
+
+@dataclass
+class ControllerSide:
+    """The objects the program runs with (roles.build_controller_side: the in-process runner's and the
+    controller node's)."""
+
+    controller: ImpedanceController
+    estimator: CrankCenterEstimator
+    circle: CircleTrajectory
+    crank_handle: np.ndarray  # where the crank's handle is known to be at the start (the arm is led there)
+    program: ProgramConfig
+    crank_model: CrankModelConfig  # the given crank model (eq. 46) and initial grasp (eq. 48)
+    x_switch: float  # where the surface's model changes (metrics only: the force error's exclusion)
+    ein_crank: MLP  # the controller's crank EIN
+    truth: dict | None = None  # crank centre/radius for reporting estimation errors (metrics only)
+    end_phase: bool = False  # set from outside: end the current phase after the trial in progress
+
+    def networks(self) -> dict[str, MLP]:
+        """The networks the controller side uses, by name (networks.ORDER)."""
+        c = self.controller
+        return {"pcn": c.pcn, "vcn": c.vcn, "fcn": c.fcn, "ein": c.surface_model.ein, "ein_crank": self.ein_crank}
+
+    def take_end_phase(self) -> bool:
+        """True once per request to end the phase."""
+        asked, self.end_phase = self.end_phase, False
+        return asked
+
+
+Program = Generator[Any, Measured, list]
+
+
+def motion(side: ControllerSide, state: list, mode: Mode, trajectory, duration: float, key: str = "",
+           learn: bool = True, stop=None, t0: float = 0.0) -> Generator[Any, Measured, TrialLog]:
+    """One motion of ``duration`` s starting at sim time t0; ``state`` is a one-element list holding the
+    latest Measured."""
+    ctrl = side.controller
+    dt = ctrl.dt
+    ctrl.start_motion(mode, trajectory, duration, key)
+    n = int(round(duration / dt))
+    log = TrialLog.allocate(n, t0=t0, dt=dt)
+    for k in range(n):
+        m = state[0]
+        tau, sample = ctrl.command(m.q, m.qdot, m.F_c, k)
+        state[0] = yield Command(tau, sample, learn)
+        log.record(k, sample, sample.E_e)
+        if stop is not None and stop(k, sample):
+            log.truncate(k + 1)
+            break
+    ctrl.end_motion()
+    return log
+
+
+def _metrics(side: ControllerSide, phase: str, trial: int, log: TrialLog, extra: dict | None = None):
+    m = trial_metrics(log, side.controller.cfg.F_d, side.x_switch, phase)
+    m.update({"phase": phase, "trial": trial, "impedance": [float(x) for x in log.impedance_at_end()]})
+    if extra:
+        m.update(extra)
+    return TrialDone(m, log)
+
+
+def baseline_program(side: ControllerSide) -> Program:
+    """Before learning (Fig. 7): the circle with the initial networks and no learning, stopped where the
+    error reaches ``program.baseline_stop`` (so its RMS error is a lower bound)."""
+    state = [(yield None)]
+    limit = side.program.baseline_stop
+    log = yield from motion(side, state, Mode.TRACK, side.circle, side.circle.period, learn=False,
+                            stop=lambda k, s: float(np.hypot(*(s.Xd - s.X))) > limit)
+    yield _metrics(side, "before_learning", 0, log, {"truncated_at": log.n * log.dt})
+    return []
+
+
+def scenario_program(side: ControllerSide, phases) -> Program:
+    """Every phase of the scenario, trial after trial without resetting the arm."""
+    state = [(yield None)]
+    dt = side.controller.dt
+    clock = [0.0]  # sim time at the start of the next motion [s]
+
+    def run(*args, **kwargs):
+        log = yield from motion(side, state, *args, t0=clock[0], **kwargs)
+        clock[0] += log.n * dt
+        return log
+
+    for phase in phases:
+        side.end_phase = False  # a request made between phases applies to none
+        yield PhaseStarted(phase.kind, phase.trials)
+        if phase.kind == "free_motion":
+            prev = None
+            for k in range(1, phase.trials + 1):
+                log = yield from run(Mode.TRACK, side.circle, side.circle.period)
+                done = _metrics(side, "free_motion", k, log)
+                yield done
+                rms = done.metrics["rms_tracking_error"]
+                if k >= phase.min_trials and prev is not None and rms > phase.converge_ratio * prev:
+                    break
+                if side.take_end_phase():
+                    break
+                prev = rms
+        elif phase.kind == "contact":
+            yield SetEnvironment("surface")
+            for k in range(1, phase.trials + 1):
+                log = yield from run(Mode.CONTACT, side.circle, side.circle.period, key="contact")
+                yield _metrics(side, "contact", k, log)
+                if side.take_end_phase():
+                    break
+            yield SetEnvironment("free")
+        elif phase.kind == "crank":
+            yield from crank_phase(side, phase, run, state)
+    return []
+
+
+def crank_phase(side: ControllerSide, phase, run, state) -> Program:
+    """Section 5.2: lead the arm to the handle and grasp it, estimate centre and radius (eqs. 36-43), then
+    the crank trials in the task frame (eqs. 44-53)."""
+    ctrl, pc = side.controller, side.program
+    X_now = ctrl.model.position(state[0].q)
+    handle = tuple(side.crank_handle)
+    yield from run(Mode.TRACK, LineTrajectory(tuple(X_now), handle, pc.approach_time), pc.approach_time, learn=False)
+    # hold the handle position until at rest on it (the grasp then starts without a preload)
+    yield from run(Mode.TRACK, LineTrajectory(handle, handle, pc.hold_time), pc.hold_time, learn=False)
+    yield SetEnvironment("crank")
+    ctrl.q_rest = state[0].q.copy()
+    est = side.estimator
+    done: list[int] = []
+
+    def estimated(k, sample):
+        if est.observe(sample.X, sample.Xdot):
+            done.append(k)
+        return len(done) >= phase.estimation_trials
+
+    log = yield from run(Mode.PUSH, None, pc.max_push_time, learn=False, stop=estimated)
+    truth = side.truth or {}
+    for i, (c, r, _, _) in enumerate(est.history, start=1):
+        extra = {"center_estimate": [float(c[0]), float(c[1])], "radius_estimate": float(r)}
+        if truth:
+            extra.update(center_error=float(np.linalg.norm(c - truth["center"])),
+                         radius_error=abs(r - truth["radius"]))
+        yield _metrics(side, "crank_estimation", i, log if i == len(est.history) else log.head(done[i - 1] + 1),
+                       extra)
+    if est.center is None:
+        raise RuntimeError("crank estimation produced no estimate within max_push_time")
+    yield from run(Mode.BRAKE, None, pc.brake_time, learn=False)
+    grasp = side.crank_model.grasp()
+    reply = yield GraspCreated(grasp)
+    state[0] = reply if reply is not None else state[0]
+    cm = CrankEnvironmentModel(est.center, est.radius, side.crank_model.inertia, side.crank_model.damping, grasp,
+                               side.ein_crank, ctrl.dt)
+    ctrl.crank_model = cm
+    ctrl.center = np.asarray(est.center, dtype=float)  # network inputs relative to the task centre
+    # the crank circle turns the posture far from any rest posture: damp the null space, do not pull it
+    ctrl.cfg = replace(ctrl.cfg, null_stiffness=0.0)
+    start = cm.handle_angle(ctrl.model.position(state[0].q))
+    traj = CircleTrajectory(tuple(est.center), float(est.radius), start, pc.crank_period)
+    for k in range(1, phase.trials + 1):
+        log = yield from run(Mode.CRANK, traj, traj.period, key="crank")
+        extra = {"K_c": [float(x) for x in grasp.K_diag], "B_c": [float(x) for x in grasp.B_diag]}
+        if truth:
+            extra.update(center_error=float(np.linalg.norm(est.center - truth["center"])),
+                         radius_error=abs(est.radius - truth["radius"]))
+        yield _metrics(side, "crank", k, log, extra)
+        if side.take_end_phase():
+            break

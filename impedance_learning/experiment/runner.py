@@ -1,0 +1,169 @@
+"""The in-process experiment: simulator, controller side and learners in one process, in lockstep.
+
+:class:`InProcessCell` composes the four roles (roles.py) for a :class:`Scenario`; ``drive`` runs a
+controller-side program (program.py) against the simulator; :func:`run_scenario` runs the no-learning
+baseline and the scenario's phases and returns per-trial metrics. Per step: the weights due at step k are
+applied (core/schedule.py), the program computes tau_k from the state at k, the simulator advances to
+k + 1, the learners learn from sample k. ROS-free: a recorder (bag/inprocess.py) can be handed in.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from impedance_learning.core.controller import Mode
+from impedance_learning.core.crank import GraspModel
+from impedance_learning.core.metrics import TrialLog
+from impedance_learning.core.schedule import WeightSync
+from sim_node.physics import EnvironmentKind
+
+from .networks import ENV_NETWORKS, copy_network, initial_networks
+from .program import (Command, GraspCreated, Measured, PhaseStarted, SetEnvironment, TrialDone, baseline_program,
+                      motion, scenario_program)
+from .roles import build_controller_side, build_env_learner, build_learner, build_simulator
+from .scenario import Scenario
+from .table import format_header, format_row
+
+
+@dataclass
+class TrialRecord:
+    phase: str
+    trial: int
+    metrics: dict
+    log: TrialLog = field(repr=False)
+
+
+class InProcessCell:
+    """The four roles of one experiment in one process, built from a scenario."""
+
+    def __init__(self, scenario: Scenario, share: bool | None = None):
+        """share: let the controller use the learners' networks (default: when the schedule is immediate)."""
+        sc = scenario
+        self.scenario = sc
+        self.dt = sc.dt
+        self.sim = build_simulator(sc)
+        self.schedule, self.env_schedule = sc.schedule.learner, sc.schedule.env
+        self.sync = WeightSync(self.schedule)  # PCN, VCN, FCN: the learner's
+        self.env_sync = WeightSync(self.env_schedule)  # the EINs and the grasp model: env_id's
+        self.nets = initial_networks(sc.networks, sc.seed)  # trained by the learners
+        # the controller's networks: the same objects on an immediate schedule, else copies kept in sync
+        self.share = self.schedule.immediate if share is None else share
+        self.env_share = self.env_schedule.immediate if share is None else share
+        self.used = {}
+        for name, net in self.nets.items():
+            env = name in ENV_NETWORKS
+            self.used[name] = net if (self.env_share if env else self.share) else copy_network(net)
+            if self.used[name] is not net:  # shared networks need no hand-over
+                (self.env_sync if env else self.sync).add_pair(net, self.used[name])
+        self.learner = build_learner(sc, self.nets)
+        self.env_learner = build_env_learner(sc, self.nets)
+        self.side = build_controller_side(sc, self.used)
+        self.controller = self.side.controller
+
+    # -- the in-process runner ----------------------------------------------------------------------------
+    def drive(self, program, on_trial=None, recorder=None):
+        """Run a controller-side program against the simulator, learning on the schedule.
+
+        Per step: apply the weights due at step k, the program computes tau_k from the state at k, the
+        simulator advances to k + 1, the learners learn from sample k. A ``recorder``
+        (bag/inprocess.py) is given each state, command, trial and phase as the nodes publish them.
+        """
+        sim, learner, env_learner, sync, env_sync = self.sim, self.learner, self.env_learner, self.sync, self.env_sync
+        event = next(program)
+        state = sim.state()
+        try:
+            while True:
+                if recorder is not None:
+                    recorder.state(sim.steps, sim)
+                sync.before_step(sim.steps)
+                env_sync.before_step(sim.steps)
+                event = program.send(Measured(state.q, state.qdot, state.F_c))
+                while not isinstance(event, Command):
+                    if isinstance(event, SetEnvironment):
+                        sim.set_environment(EnvironmentKind(event.kind))
+                        state = sim.state()
+                    elif isinstance(event, GraspCreated):
+                        self._add_grasp(event.grasp)
+                    elif isinstance(event, TrialDone):
+                        if on_trial is not None:
+                            on_trial(event)
+                        if recorder is not None:
+                            recorder.trial(event.metrics)
+                    elif isinstance(event, PhaseStarted) and recorder is not None:
+                        recorder.text("/controller/phase", event.kind)
+                    event = program.send(Measured(state.q, state.qdot, state.F_c))
+                k = sim.steps
+                if recorder is not None:
+                    recorder.command(k, event.tau, event.sample)
+                state = sim.step(event.tau)
+                if event.learn:
+                    learner.learn(event.sample)
+                    E_e = env_learner.learn(event.sample)
+                    if recorder is not None and env_learner.trains_on(event.sample):
+                        recorder.identification_error(k, E_e)
+                sync.learned(k)
+                env_sync.learned(k)
+        except StopIteration:  # (the state after the last step was recorded before the program ended)
+            pass
+
+    def _add_grasp(self, grasp_used: GraspModel) -> None:
+        """The environment learner trains its own grasp model (the same one when sharing)."""
+        trained = grasp_used if self.env_share else GraspModel(np.diag(grasp_used.K_diag), np.diag(grasp_used.B_diag))
+        if trained is not grasp_used:
+            self.env_sync.add_pair(trained, grasp_used)
+        self.env_learner.grasp = trained
+
+    def run_motion(self, mode: Mode, trajectory, duration: float, key: str = "", learn: bool = True) -> TrialLog:
+        """One motion on its own (benchmarks, tests)."""
+        out = []
+
+        def one():
+            state = [(yield None)]
+            out.append((yield from motion(self.side, state, mode, trajectory, duration, key, learn)))
+
+        self.drive(one())
+        return out[0]
+
+
+def run_scenario(scenario: Scenario, progress=print, share: bool | None = None, recorder=None) -> dict:
+    """Run every phase of the scenario; returns the run summary (the content of run.json). ``recorder``,
+    a function of the :class:`InProcessCell` (bag/inprocess.py), makes the recorder that is handed the
+    messages the node graph would publish; it is closed at the end, also of an interrupted run."""
+    wall0 = time.perf_counter()
+    trials: list[dict] = []
+    records: list[TrialRecord] = []
+
+    def on_trial(done: TrialDone):
+        trials.append(done.metrics)
+        records.append(TrialRecord(done.metrics["phase"], done.metrics["trial"], done.metrics, done.log))
+        progress(format_row(done.metrics))
+
+    progress(format_header())
+    base = InProcessCell(scenario, share)  # before learning: the same start on a separate copy of the cell
+    base.drive(baseline_program(base.side), on_trial)
+    cell = InProcessCell(scenario, share)
+    rec = None if recorder is None else recorder(cell)
+    done = False
+    try:
+        cell.drive(scenario_program(cell.side, scenario.phases), on_trial, rec)
+        done = True
+    finally:  # an interrupted run's bag is finished too, without the "done" phase
+        if rec is not None:
+            rec.close(done)
+    wall = time.perf_counter() - wall0
+    sim_time = cell.sim.t
+    return {
+        "scenario": scenario.name,
+        "scenario_file": scenario.source,
+        "seed": scenario.seed,
+        "wall_time_s": wall,
+        "sim_time_s": sim_time,
+        "real_time_factor": sim_time / wall if wall > 0 else None,
+        "torque_saturations": cell.sim.saturations,
+        "schedule": scenario.values["schedule"],
+        "trials": trials,
+        "_records": records,
+    }

@@ -1,0 +1,425 @@
+"""``controller_node`` (node ``/controller``): the impedance law, PCN/VCN/FCN forward passes, F_c-hat, the
+reference and virtual trajectories, driven step by step by the scenario program (experiment/program.py).
+
+Each ``/joint_states`` + ``/ft_sensor/wrench`` pair of one stamp is answered with a ``/joint_commands``
+message of that stamp. Samples go to the learner on ``/controller/samples`` and to env_id on
+``/controller/env_samples``, in batches of consecutive steps; weights come back on ``/learner/weights``
+and ``/env_id/weights`` and are used from the step the schedule says (core/schedule.py): the controller waits for them rather than use others, so a lockstep run is
+deterministic. Environment changes are requests to the simulator's ``environment`` parameter, made while
+the simulator waits for the next command. Each phase is announced on ``/controller/phase`` (transient
+local); ``~/next_phase`` (std_srvs/Trigger) ends the current phase after the trial in progress.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import sys
+import time
+
+import numpy as np
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from impedance_learning.core.errors import ImpedanceError, InputError
+from impedance_learning.core.learner import EnvironmentLearner
+from impedance_learning.core.loading import load_now
+from impedance_learning.core.networks import kernels
+from impedance_learning.experiment.networks import ENV_NETWORKS, LEARNER_NETWORKS
+from impedance_learning.experiment.program import (Command, GraspCreated, Measured, PhaseStarted, SetEnvironment,
+                                                   TrialDone, scenario_program)
+from impedance_learning.experiment.roles import build_controller_side
+from impedance_learning.ros import interfaces, streams, wire
+from impedance_learning.ros.diagnostics import Diagnostics
+from impedance_learning.ros.fastpath import IDLE_WAKE_NS, FastPath
+from impedance_learning.ros.parameters import PARAMETERS, declare_all, load_scenario
+from impedance_learning.ros.process import run_node
+
+WRENCH_POLL_NS = 100_000  # a joint state without its wrench: look for the wrench again after this long,
+WRENCH_POLL_LIMIT_NS = 10_000_000  # for at most this long after the joint state came
+
+LEARNER_NETS = LEARNER_NETWORKS
+# The node's sim time (its log stamps) is refreshed from /clock this often [s wall]; the step itself goes
+# by the stamps of /joint_states, so /clock need not be taken every step (fastpath.py).
+CLOCK_POLL_S = 0.01
+ENV_NETS = ENV_NETWORKS + ("grasp",)
+
+
+class ControllerNode(Node):
+    def __init__(self):
+        super().__init__("controller")
+        p = declare_all(self, PARAMETERS["controller"])
+        sc = load_scenario(p)
+        # the controller side of the cell, with its own networks (the learners train theirs from the same
+        # initial weights and stream them back)
+        self.side = build_controller_side(sc)
+        load_now(kernels)  # the compiled passes (numba) load now, not at the first step
+        self.rates = sc.rates
+        self.schedule, self.env_schedule = sc.schedule.learner, sc.schedule.env
+        # env_id publishes weights only for batches with a sample it trains on (EnvironmentLearner.trains_on);
+        # the controller knows which ones those are, and waits for exactly them
+        self._env_expected: collections.deque[int] = collections.deque()
+        self._env_arrived: set[int] = set()
+        # samples not sent yet, per learner, as message rows (streams.sample_row, built once per step for
+        # both): {"learner": (first step, rows), "env_id": ...}; the last batch encoded, (first, n, bytes),
+        # is sent as it is when the other learner's batch is the same
+        self._unsent = {"learner": (0, []), "env_id": (0, [])}
+        self._encoded: tuple[int, int, bytes] = (-1, 0, b"")
+        self.dt_ns = int(round(sc.dt * 1e9))
+        self.names = self.side.controller.model.joint_names
+        self.program = scenario_program(self.side, sc.phases)
+        next(self.program)
+        self.publish_period = p["publish_period"]
+        self.used = self.side.networks()
+        self.grasp = None
+        self.received: dict[str, dict[int, np.ndarray]] = {n: {} for n in LEARNER_NETS + ENV_NETS}
+        self.versions = {"learner": 0, "env_id": 0}
+        self._js: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # stamp -> (q, q-dot)
+        self._wrench: dict[int, np.ndarray] = {}
+        self._wrench_poll_until_ns = 0  # wrench_due looks for a missing wrench until then
+        self._waiting: tuple | None = None  # (k, Measured) while a request or weights are outstanding
+        self.counters = {"rejected_states": 0, "rejected_weights": 0, "steps": 0, "repeated_states": 0, "weight_waits": 0,
+                         "weight_wait_s": 0.0, "late_weight_steps": 0, "failed_steps": 0, "resent_commands": 0,
+                         "weight_timeouts": 0, "late_wrenches": 0}
+        self._last_cmd: tuple[int, bytes] | None = None  # (stamp, CDR bytes) of the last command sent
+        self.wait_for_weights = p["wait_for_weights"]
+        self.weight_timeout = p["weight_timeout"]
+        self.gave_up_waiting = False  # set once a wait for weights timed out
+        self._wait_start = 0.0
+        self._answer_ns = 0
+        self.done = False
+
+        self.pub_cmd = interfaces.publisher(self, "/joint_commands")
+        self.pub_ref = interfaces.publisher(self, "/controller/reference")
+        self.pub_vref = interfaces.publisher(self, "/controller/virtual_reference")
+        self.pub_imp = interfaces.publisher(self, "/controller/impedance")
+        self.pub_samples = {"learner": interfaces.publisher(self, "/controller/samples"),
+                            "env_id": interfaces.publisher(self, "/controller/env_samples")}
+        self.pub_trials = interfaces.publisher(self, "/controller/trials")
+        self.pub_phase = interfaces.publisher(self, "/controller/phase")
+        self.phase = ""
+        interfaces.service(self, "/controller/next_phase", self.on_next_phase)
+        # the step loop's inputs are served by a thread of their own (fastpath.py); the rest by the executor
+        # real time: every queued state is taken first and only the newest answered (a late controller
+        # catches up instead of answering states the simulator has left); lockstep answers each in turn
+        self.loop = FastPath(self, clock_poll_s=CLOCK_POLL_S, drain=not self.wait_for_weights,
+                             batch_dds=p["dds_sched_batch"], priority=p["loop_priority"])
+        self.loop.on_idle = self.answer_newest if not self.wait_for_weights else self.wrench_due
+        self.wire = wire.JointStateWire(self.names)  # the per-step topics travel as CDR bytes
+        self.loop_subs = [
+            self._subscribe("/joint_states", self.on_joint_states),
+            # the wrench comes just before its joint state and is taken when that wakes the loop (passive)
+            self._subscribe("/ft_sensor/wrench", self.on_wrench, passive=True),
+            self._subscribe("/learner/weights", lambda m: self.on_weights("learner", m)),
+            self._subscribe("/env_id/weights", lambda m: self.on_weights("env_id", m))]
+        self.publish_cmd = self.loop.raw_publisher(self.pub_cmd)  # the per-step command, as CDR bytes
+        self.sim_params = self.create_client(SetParameters, f"{p['sim_node']}/set_parameters")
+        self.diagnostics = Diagnostics(self, "controller: impedance law", p["diagnostics_period"],
+                                       self.diagnostic_values, warn_on=("rejected_states", "rejected_weights",
+                                                                        "impedance_fallbacks", "weight_timeouts"),
+                                       rates=("steps",), lock=self.loop.lock,
+                                       endpoints=([self.pub_cmd, *self.pub_samples.values()], self.loop_subs))
+        self.create_timer(0.1, self.check_weight_wait, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.loop.start()
+
+    def _subscribe(self, name: str, callback, passive: bool = False):
+        """A raw subscription of the step loop to topic ``name``."""
+        return interfaces.subscription(self.loop.create_subscription, name, callback, raw=True, passive=passive)
+
+    def check_weight_wait(self) -> None:
+        """Lockstep: a wait for due weights longer than weight_timeout means a learner is gone; go on with the
+        weights at hand from now on (as in real time), rather than hold the cell forever."""
+        with self.loop.lock:
+            if self._waiting is None or self._waiting[2] != "weights":
+                return
+            if time.monotonic() - self._wait_start <= self.weight_timeout:
+                return
+            k, m, _ = self._waiting
+            self._waiting = None
+            self.counters["weight_timeouts"] += 1
+            self.counters["weight_wait_s"] += time.monotonic() - self._wait_start
+            self.gave_up_waiting = True  # (not wait_for_weights: that also selects the real-time answer path)
+            self.get_logger().warning(f"no due weights for {self.weight_timeout:g} s at step {k}: going on with "
+                                      "the last weights (a learner died?); no longer waiting for weights")
+            self.step(k, m)
+
+    def diagnostic_values(self) -> dict:
+        r = self.rates
+        checks = self.side.controller.impedance_checks
+        return dict(self.counters, weight_wait_s=round(self.counters["weight_wait_s"], 3),
+                    learner_version=self.versions["learner"], env_id_version=self.versions["env_id"],
+                    eta_d_max=r.eta_d_max, eta_d_max_crank=r.eta_d_max_crank, p=r.p,
+                    impedance_shifted=checks["shifted"], impedance_fallbacks=checks["fallback"], done=self.done,
+                    dds_threads_batched=self.loop.dds_threads_batched,
+                    dds_threads_fifo=self.loop.dds_threads_fifo, loop_policy=self.loop.loop_policy)
+
+    def destroy_node(self):
+        self.loop.stop()
+        return super().destroy_node()
+
+    # -- inputs ---------------------------------------------------------------------------------------
+    def on_joint_states(self, data: bytes) -> None:
+        try:
+            ns, q, qdot, _ = wire.joint_state_from_wire(self.wire, data)
+        except InputError as exc:
+            self.reject("rejected_states", "/joint_states", exc)
+            return
+        self._js[ns] = (q, qdot)
+        self._wrench_poll_until_ns = time.monotonic_ns() + WRENCH_POLL_LIMIT_NS
+        if self.wait_for_weights:
+            self.try_step(ns)
+
+    def reject(self, counter: str, topic: str, exc: Exception) -> None:
+        """A malformed input: counted in /diagnostics, logged (at most once a second), dropped."""
+        self.counters[counter] += 1
+        self.diagnostics.last_reason = f"{topic}: {exc}"
+        self.get_logger().warning(f"dropped {topic}: {exc}", throttle_duration_sec=1.0)
+
+    def on_wrench(self, data: bytes) -> None:
+        try:
+            ns, F = wire.wrench_from_wire(data)
+        except InputError as exc:
+            self.reject("rejected_states", "/ft_sensor/wrench", exc)
+            return
+        self._wrench[ns] = F
+        if ns in self._js:  # its joint state came first: the loop had to look again (wrench_due)
+            self.counters["late_wrenches"] += 1
+        if self.wait_for_weights:
+            self.try_step(ns)
+
+    def on_weights(self, source: str, data: bytes) -> None:
+        try:
+            version, nets = streams.weights_bundle_from_wire(data)
+        except InputError as exc:
+            self.reject("rejected_weights", f"/{source}/weights", exc)
+            return
+        problem = self.bad_bundle(source, version, nets)
+        if problem:
+            self.reject("rejected_weights", f"/{source}/weights", InputError(problem))
+            return
+        for name, params in nets.items():
+            self.received[name][version] = params
+        self.versions[source] = max(self.versions[source], version)
+        if source == "env_id":
+            self._env_arrived.add(version)
+        if self._waiting is not None and self._waiting[2] == "weights":
+            k, m, _ = self._waiting
+            self._waiting = None
+            self.counters["weight_wait_s"] += time.monotonic() - self._wait_start
+            self.step(k, m)
+
+    def bad_bundle(self, source: str, version: int, nets: dict) -> str:
+        """Why a weights bundle must be dropped (empty if it is fine): an old version (at most the newest
+        received from that source: it would overwrite newer weights), a network this source does not
+        train, or a parameter vector of the wrong size."""
+        if version <= self.versions[source]:
+            return f"old version {version} (have {self.versions[source]})"
+        own = LEARNER_NETS if source == "learner" else ENV_NETS
+        for name, params in nets.items():
+            if name not in own:
+                return f"unknown network {name!r}"
+            target = self.grasp if name == "grasp" else self.used.get(name)
+            if params is not None and target is not None and params.size != target.params.size:
+                return f"{name}: {params.size} parameters, expected {target.params.size}"
+        return ""
+
+    def answer_newest(self, now_ns: int) -> int:
+        """Real time (FastPath.on_idle, after the queued messages were taken): answer the newest state
+        that has both its joint state and its wrench; older ones are dropped by try_step."""
+        both = self._js.keys() & self._wrench.keys()
+        if both:
+            self.try_step(max(both))
+        return self.wrench_due(now_ns)
+
+    def wrench_due(self, now_ns: int) -> int:
+        """FastPath.on_idle: how long the loop may wait. The wrench subscription is not waited on; if a
+        joint state came without its wrench (not yet delivered), look again after WRENCH_POLL_NS."""
+        newest = max(self._js, default=None)
+        if newest is None or newest in self._wrench or now_ns > self._wrench_poll_until_ns:
+            return IDLE_WAKE_NS  # (a wrench lost for good: the next wake-up or state looks again)
+        return WRENCH_POLL_NS
+
+    # -- the step -------------------------------------------------------------------------------------
+    def try_step(self, ns: int) -> None:
+        if self.done or self._waiting is not None or ns not in self._js or ns not in self._wrench:
+            return
+        q, qdot = self._js.pop(ns)
+        F = self._wrench.pop(ns)
+        for old in [t for t in self._js if t < ns]:
+            del self._js[old]
+        for old in [t for t in self._wrench if t < ns]:
+            del self._wrench[old]
+        # k counts the states answered: the stamp's step in lockstep; in real time the simulator may have
+        # stepped more often (holding a command), and the program, schedule and samples go by k
+        if ns <= self._answer_ns and self.counters["steps"]:  # a state answered already (re-published)
+            self.counters["repeated_states"] += 1
+            if self._last_cmd is not None and self._last_cmd[0] == ns:  # our answer was lost (a queue
+                self.publish_cmd(self._last_cmd[1])  # flooded by another publisher): send it again
+                self.counters["resent_commands"] += 1
+            return
+        self._answer_ns = ns
+        self.step(self.counters["steps"], Measured(q, qdot, F))
+
+    def apply_weights(self, k: int) -> bool:
+        """Use the weights of the version due at step k; False if they have not arrived yet. Without
+        ``wait_for_weights`` (real time) use the newest arrived version up to the due one, and count the
+        step as late if that is not the due one."""
+        need = {"learner": self.schedule.batches_used_at(k), "env_id": self.env_schedule.batches_used_at(k)}
+        late = self.versions["learner"] < need["learner"]
+        while self._env_expected and self._env_expected[0] < need["env_id"]:
+            if self._env_expected[0] + 1 not in self._env_arrived:
+                late = True
+                break
+            self._env_arrived.discard(self._env_expected.popleft() + 1)
+        if late and self.wait_for_weights and not self.gave_up_waiting:
+            return False
+        self.counters["late_weight_steps"] += int(late)
+        for name, versions in self.received.items():
+            if not versions:  # (most steps: nothing arrived for this network)
+                continue
+            latest = None
+            limit = need["learner" if name in LEARNER_NETS else "env_id"]
+            for v in sorted(versions):
+                if v > limit:
+                    break
+                if versions[v] is not None:
+                    latest = versions[v]
+                del versions[v]
+            if latest is not None:
+                target = self.grasp if name == "grasp" else self.used.get(name)
+                if target is not None:
+                    target.set_params(latest)
+        return True
+
+    def step(self, k: int, m: Measured) -> None:
+        if not self.apply_weights(k):
+            self._waiting = (k, m, "weights")
+            self.counters["weight_waits"] += 1
+            self._wait_start = time.monotonic()
+            return
+        self.advance(k, m)
+
+    def advance(self, k: int, m: Measured) -> None:
+        """Run the program on the state of step k until it answers with a command (or makes a request)."""
+        try:
+            event = self.program.send(m)
+            while not isinstance(event, Command):
+                if isinstance(event, SetEnvironment):
+                    self._waiting = (k, m, "environment")
+                    self.request_environment(event.kind, k, m)
+                    return
+                if isinstance(event, GraspCreated):
+                    self.grasp = event.grasp
+                elif isinstance(event, TrialDone):
+                    self.publish_trial(event.metrics)
+                elif isinstance(event, PhaseStarted):
+                    self.announce_phase(event.kind, k)
+                event = self.program.send(m)
+        except StopIteration:
+            self.finish()
+            return
+        except ImpedanceError as exc:
+            self.counters["failed_steps"] += 1
+            self.diagnostics.error = f"step {k} failed: {exc}"
+            self.get_logger().error(f"step {k} failed: {exc}")
+            return
+        ns = self._answer_ns  # the command answers the state it was computed from
+        self._last_cmd = (ns, self.wire.encode(ns, (), (), event.tau))
+        self.publish_cmd(self._last_cmd[1])
+        self.counters["steps"] += 1
+        s = event.sample
+        row = streams.sample_row(s, event.learn)
+        for _, rows in self._unsent.values():
+            rows.append(row)
+        env_batch = k // self.env_schedule.batch
+        if event.learn and EnvironmentLearner.trains_on(s) and (not self._env_expected
+                                                                 or self._env_expected[-1] != env_batch):
+            self._env_expected.append(env_batch)
+        # send what the learners need now: at the end of a learner batch, and of an env batch env_id trains on
+        if self.schedule.ends_batch(k):
+            self.send_samples("learner", k)
+        if self.schedule.ends_batch(k) or (self.env_schedule.ends_batch(k) and self._env_expected
+                                           and self._env_expected[-1] == env_batch):
+            self.send_samples("env_id", k)
+        if k % self.publish_period == 0:
+            self.pub_ref.publish(wire.pose_wire(ns, s.Xd))
+            self.pub_vref.publish(wire.pose_wire(ns, s.Xv))
+            self.pub_imp.publish(wire.impedance_wire(s.O_p, s.O_v, s.O_f))
+
+    def send_samples(self, to: str, k: int) -> None:
+        """Send ``to`` (learner or env_id) its samples up to step k: the learner at the end of each of its
+        batches; env_id then too, and at once at the end of a batch it trains on (its weights are due soon)."""
+        first, rows = self._unsent[to]
+        if self._encoded[:2] != (first, len(rows)):
+            self._encoded = (first, len(rows), streams.sample_rows_wire(first, rows))
+        self.pub_samples[to].publish(self._encoded[2])
+        self._unsent[to] = (k + 1, [])
+
+    def request_environment(self, kind: str, k: int, m: Measured) -> None:
+        """Set the simulator's environment while it waits for step k's command, then carry on."""
+        if not self.sim_params.service_is_ready():  # not discovered yet: try again shortly
+            timer = None
+
+            def retry():
+                timer.cancel()
+                with self.loop.lock:
+                    self.request_environment(kind, k, m)
+
+            # on the steady clock: sim time stands still while the simulator waits for this step's command
+            timer = self.create_timer(0.05, retry, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            return
+        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=kind)
+        req = SetParameters.Request(parameters=[ParameterMsg(name="environment", value=value)])
+        future = self.sim_params.call_async(req)
+
+        def resume(_):
+            with self.loop.lock:
+                self._waiting = None
+                self.get_logger().info(f"environment -> {kind} at step {k}")
+                self.advance(k, m)
+
+        future.add_done_callback(resume)
+
+    def announce_phase(self, kind: str, k: int) -> None:
+        self.phase = kind
+        self.pub_phase.publish(String(data=kind))
+        self.get_logger().info(f"phase {kind} starts at step {k}")
+
+    def on_next_phase(self, request, response):
+        """End the current phase after the trial in progress (a crank phase after its estimation)."""
+        with self.loop.lock:
+            if self.done or not self.phase:
+                response.success, response.message = False, "no phase is running"
+                return response
+            self.side.end_phase = True
+            response.success = True
+            response.message = f"{self.phase} ends after the trial in progress"
+        self.get_logger().info(response.message)
+        return response
+
+    def publish_trial(self, metrics: dict) -> None:
+        self.pub_trials.publish(String(data=json.dumps(metrics, default=float)))
+        self.get_logger().info(f"{metrics['phase']} trial {metrics['trial']} done")
+
+    def finish(self) -> None:
+        self.done = True
+        self.phase = "done"
+        # the final counts before "done": run.json keeps the last status the orchestrator got, and the
+        # 1 Hz timer's last one may be up to a second (more than a short run) old
+        self.diagnostics.publish()
+        self.pub_phase.publish(String(data="done"))
+        self.pub_trials.publish(String(data=json.dumps({"done": True})))
+        self.get_logger().info(f"scenario done: {self.counters['steps']} steps, waited for weights "
+                               f"{self.counters['weight_waits']} times, {self.counters['weight_wait_s']:.2f} s")
+
+
+def main(args=None) -> int:
+    return run_node(ControllerNode, "controller_node", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

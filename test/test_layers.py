@@ -1,0 +1,161 @@
+"""The house's rule: imports run one way, down the layers (docs/method.md, "Layout"), and the method and the
+physics are ROS-free. Read from the sources (every import statement, also those inside functions), and at
+run time (what importing them loads)."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# (module prefix, room, layer): a module belongs to the room of its longest matching prefix; a module may
+# import its own room's and lower layers' modules
+ROOMS = [
+    ("impedance_learning", "base", 0),  # the package's __init__ (its version)
+    ("impedance_learning.core", "base", 0),  # the method
+    ("impedance_learning.share", "base", 0),  # where the package's data files are
+    ("impedance_learning.executables", "base", 0),  # the executables, listed once
+    ("sim_node", "physics", 1),  # sim_node's __init__
+    ("sim_node.physics", "physics", 1),
+    ("sim_node.environments", "physics", 1),
+    ("sim_node.safety", "physics", 1),
+    ("sim_node.deadlines", "physics", 1),
+    ("impedance_learning.experiment", "experiment", 2),
+    ("impedance_learning.ros", "ros", 3),
+    ("impedance_learning.bag", "bag", 4),
+    ("impedance_learning.nodes", "nodes", 5),
+    ("sim_node.node", "sim node", 5),
+    ("impedance_learning.bench", "bench", 6),
+    ("impedance_learning.cell", "cell", 7),
+]
+ROS_FREE_BELOW = 3  # layers 0-2: the method, the physics, the experiment
+ROS_PACKAGES = ("rclpy", "rcl_interfaces", "builtin_interfaces", "rosidl_runtime_py", "rosgraph_msgs")
+OURS = ("impedance_learning", "sim_node")
+
+
+def room_of(module: str) -> tuple[str, int]:
+    """(room, layer) of a module of the package."""
+    best = max((p for p in ROOMS if module == p[0] or module.startswith(p[0] + ".")), key=lambda p: len(p[0]))
+    return best[1], best[2]
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def imports(source: str, module: str, is_package: bool) -> list[tuple[int, str]]:
+    """(line, imported module) of every import statement of ``source``, relative ones resolved."""
+    out = []
+    package = module if is_package else module.rpartition(".")[0]
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - node.level + 1]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module
+            out.append((node.lineno, target))
+            # "from package import module": the module is what is imported
+            out += [(node.lineno, f"{target}.{a.name}") for a in node.names
+                    if (ROOT / Path(*f"{target}.{a.name}".split("."))).with_suffix(".py").is_file()]
+    return out
+
+
+def violations(source: str, module: str, is_package: bool = False) -> list[str]:
+    """Each import of ``source`` that climbs: to a higher layer, or across rooms of one layer; and each ROS
+    import below ROS_FREE_BELOW."""
+    here, layer = room_of(module)
+    out = []
+    for line, target in imports(source, module, is_package):
+        top = target.split(".")[0]
+        if top in OURS:
+            there, their_layer = room_of(target)
+            if their_layer > layer or (their_layer == layer and there != here):
+                out.append(f"{module}:{line} imports {target} (layer {their_layer}, {there}) from layer {layer} "
+                           f"({here})")
+        elif layer < ROS_FREE_BELOW and (top in ROS_PACKAGES or top.endswith("_msgs") or top.endswith("_srvs")):
+            out.append(f"{module}:{line} imports {target}: layer {layer} ({here}) is ROS-free")
+    return out
+
+
+def sources() -> list[Path]:
+    return sorted(p for top in OURS for p in (ROOT / top).rglob("*.py") if "__pycache__" not in p.parts)
+
+
+def test_every_module_has_a_room():
+    """Every module of the package lies in a room of the layout (a new folder must be placed)."""
+    prefixes = {p[0] for p in ROOMS} - {"impedance_learning", "sim_node"}
+    unplaced = [m for m in map(module_name, sources()) if m not in ("impedance_learning", "sim_node")
+                and not any(m == p or m.startswith(p + ".") for p in prefixes)]
+    assert not unplaced, unplaced
+
+
+def test_imports_run_down_the_layers():
+    """No module imports one of a higher layer, or of another room of its own layer; the method, the physics
+    and the experiment import nothing of ROS."""
+    found = []
+    for path in sources():
+        found += violations(path.read_text(), module_name(path), path.name == "__init__.py")
+    assert not found, "\n".join(found)
+
+
+@pytest.mark.parametrize("module, source, climbs", [
+    ("impedance_learning.core.controller", "from impedance_learning.experiment import scenario", True),
+    ("impedance_learning.core.controller", "def f():\n    import impedance_learning.cell.cli", True),
+    ("impedance_learning.ros.wire", "from ..nodes import controller", True),
+    ("impedance_learning.bench.bench", "from impedance_learning.cell import orchestrator", True),
+    ("sim_node.node", "from impedance_learning.nodes import learner", True),
+    ("impedance_learning.experiment.roles", "import rclpy", True),
+    ("sim_node.physics", "from std_msgs.msg import String", True),
+    ("impedance_learning.nodes.learner", "from .learning import LearningNode", False),
+    ("impedance_learning.cell.cli", "from impedance_learning.bench.bench import main", False),
+    ("impedance_learning.ros.parameters", "from impedance_learning.experiment import scenario", False),
+])
+def test_the_rule_refuses_an_import_that_climbs(module, source, climbs):
+    """The checker itself: it flags imports up the layers, across rooms and of ROS below the ROS layer, and
+    passes imports down or within a room."""
+    assert bool(violations(source, module)) == climbs
+
+
+def run(code: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+
+
+BAD = "[m for m in sys.modules if m.split('.')[0] == 'rclpy' or m.split('.')[0].endswith('_msgs')]"
+
+
+def test_the_ros_free_layers_load_no_ros():
+    """Importing every module of the core, the simulator's physics and the experiment loads no rclpy and no
+    message package."""
+    code = ("import importlib, pkgutil, sys, impedance_learning.core as core, impedance_learning.experiment as ex\n"
+            "names = ['impedance_learning.core.' + m.name for m in pkgutil.iter_modules(core.__path__)]\n"
+            "names += ['impedance_learning.experiment.' + m.name for m in pkgutil.iter_modules(ex.__path__)]\n"
+            "assert len(names) >= 18, names\n"
+            "for n in names: importlib.import_module(n)\n"
+            "import sim_node.physics, sim_node.environments, sim_node.safety, sim_node.deadlines\n"
+            f"bad = {BAD}; print(bad); sys.exit(1 if bad else 0)")
+    proc = run(code)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_every_name_of_the_core_resolves_and_the_simulator_loads_no_numba():
+    """Each name in impedance_learning.core.__all__ resolves (lazily, from its module); importing the
+    simulator's physics loads neither numba nor the core's networks (about 110 MiB per process)."""
+    proc = run("import impedance_learning.core as core\n"
+               "missing = [n for n in core.__all__ if getattr(core, n, None) is None]\n"
+               "assert not missing, missing\n")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    proc = run("import sys, sim_node.physics; loaded = [m for m in sys.modules if m.split('.')[0] == 'numba' "
+               "or m == 'impedance_learning.core.networks']; print(loaded); sys.exit(1 if loaded else 0)")
+    assert proc.returncode == 0, proc.stdout + proc.stderr

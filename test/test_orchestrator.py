@@ -1,0 +1,665 @@
+"""Launch-free tests of the node graph: real processes, probed from a separate rclpy context."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rcl_interfaces.srv import GetParameters, ListParameters
+from std_srvs.srv import Trigger
+
+from graph_probe import Probe, max_difference
+from impedance_learning.experiment import scenario as sc
+from impedance_learning.bag.inprocess import recorder_for
+from impedance_learning.experiment.runner import run_scenario
+from impedance_learning.cell.orchestrator import CELL_TOPICS, NODES, RECORDER, executable, node_args
+from impedance_learning.cell.supervisor import ProcessSpec, Supervisor
+
+TOPICS = {
+    "/clock": "rosgraph_msgs/msg/Clock",
+    "/joint_states": "sensor_msgs/msg/JointState",
+    "/ft_sensor/wrench": "geometry_msgs/msg/WrenchStamped",
+    "/ee_pose": "geometry_msgs/msg/PoseStamped",
+    "/joint_commands": "sensor_msgs/msg/JointState",
+    "/controller/reference": "geometry_msgs/msg/PoseStamped",
+    "/controller/virtual_reference": "geometry_msgs/msg/PoseStamped",
+    "/controller/impedance": "std_msgs/msg/Float64MultiArray",
+    "/controller/samples": "std_msgs/msg/Float64MultiArray",
+    "/controller/env_samples": "std_msgs/msg/Float64MultiArray",
+    "/controller/trials": "std_msgs/msg/String",
+    "/controller/phase": "std_msgs/msg/String",
+    "/learner/weights": "std_msgs/msg/Float64MultiArray",
+    "/env_id/weights": "std_msgs/msg/Float64MultiArray",
+    "/env_id/identification_error": "std_msgs/msg/Float64",
+    "/env_id/force_estimate": "geometry_msgs/msg/WrenchStamped",
+    "/env_id/crank_center": "geometry_msgs/msg/PointStamped",
+    "/env_id/crank_radius": "std_msgs/msg/Float64",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/robot_description": "std_msgs/msg/String",
+    "/cell/markers": "visualization_msgs/msg/MarkerArray",
+}
+
+
+@pytest.fixture(scope="module")
+def idle_graph(tmp_path_factory):
+    """The four nodes started as ros2 run would start them, with the simulator not yet started."""
+    s = sc.load("smoke")
+    sup = Supervisor(tmp_path_factory.mktemp("graph_logs"))
+    checkpoints = tmp_path_factory.mktemp("checkpoints")
+    for name, exe in NODES.items():
+        extra = ["-p", f"checkpoint_dir:={checkpoints}"] if name in ("learner", "env_id") else []
+        sup.start(ProcessSpec(name, executable(exe) + node_args(exe, s) + extra, env=dict(os.environ)))
+    probe = Probe("graph_probe")
+    probe.checkpoints = checkpoints
+    yield sup, probe
+    probe.close()
+    sup.stop()
+
+
+def test_every_node_is_discovered(idle_graph):
+    """ros2 node list would show /sim, /controller, /learner, /env_id."""
+    sup, probe = idle_graph
+    want = {"sim", "controller", "learner", "env_id"}
+    assert probe.wait_for(lambda: want <= {n for n, _ in probe.node.get_node_names_and_namespaces()}, timeout=30)
+
+
+def test_topics_have_their_types_and_ends(idle_graph):
+    """ros2 topic list -t and topic info: every topic with its type; the step loop matched."""
+    _, probe = idle_graph
+    n = probe.node
+    assert probe.wait_for(lambda: TOPICS.items() <= {k: v[0] for k, v in n.get_topic_names_and_types()}.items()
+                          and n.count_subscribers("/joint_commands") == 1 and n.count_subscribers("/joint_states") >= 1,
+                          timeout=30), sorted(n.get_topic_names_and_types())
+    assert n.count_publishers("/joint_states") == 1 and n.count_publishers("/joint_commands") == 1
+    assert n.count_subscribers("/controller/samples") == 1 and n.count_subscribers("/controller/env_samples") == 1
+    assert n.count_subscribers("/learner/weights") == 1 and n.count_subscribers("/env_id/weights") == 1
+    # /clock (every step) has one reader: the learners take sim time from their samples (sim_time.py)
+    def clock_readers():
+        return [i.node_name for i in n.get_subscriptions_info_by_topic("/clock")]
+
+    assert probe.wait_for(lambda: clock_readers() == ["controller"], timeout=30), clock_readers()
+
+
+def test_services_are_listed_with_types(idle_graph):
+    """ros2 service list -t shows the simulator's start/reset and every node's parameter services."""
+    _, probe = idle_graph
+    n = probe.node
+
+    def services():
+        return {k: v[0] for k, v in n.get_service_names_and_types()}
+
+    assert probe.wait_for(lambda: {"/sim/start", "/sim/reset", "/controller/get_parameters"} <= set(services()),
+                          timeout=30)
+    assert services()["/sim/start"] == "std_srvs/srv/Trigger"
+    assert probe.wait_for(lambda: "/env_id/load_checkpoint" in services(), timeout=30)
+    for node in ("learner", "env_id"):
+        for srv in ("save_checkpoint", "load_checkpoint"):
+            assert services()[f"/{node}/{srv}"] == "std_srvs/srv/Trigger"
+    assert services()["/controller/next_phase"] == "std_srvs/srv/Trigger"
+    for node in ("sim", "controller", "learner", "env_id"):
+        assert services()[f"/{node}/list_parameters"] == "rcl_interfaces/srv/ListParameters"
+
+
+def test_next_phase_is_refused_before_the_scenario_starts(idle_graph):
+    """/controller/next_phase answers success=false while no phase runs (sim time not started)."""
+    _, probe = idle_graph
+    reply = call_trigger(probe, "/controller/next_phase")
+    assert reply.success is False and "no phase" in reply.message
+
+
+@pytest.mark.parametrize("node, name, field, value", [
+    ("sim", "mode", "string_value", "lockstep"),
+    ("controller", "schedule_batch", "integer_value", 10),
+    ("env_id", "env_delay", "integer_value", 2),
+    ("controller", "use_sim_time", "bool_value", True),
+    ("learner", "sim_time_from_samples", "bool_value", True),
+    ("learner", "scenario", "string_value", None),
+])
+def test_parameters_through_parameter_services(idle_graph, node, name, field, value):
+    """ros2 param list/get: each node lists its parameters and returns their values."""
+    _, probe = idle_graph
+    lister = probe.node.create_client(ListParameters, f"/{node}/list_parameters")
+    getter = probe.node.create_client(GetParameters, f"/{node}/get_parameters")
+    assert lister.wait_for_service(timeout_sec=20) and getter.wait_for_service(timeout_sec=20)
+    fut = lister.call_async(ListParameters.Request())
+    assert probe.wait_for(fut.done, timeout=10)
+    assert name in fut.result().result.names
+    fut = getter.call_async(GetParameters.Request(names=[name]))
+    assert probe.wait_for(fut.done, timeout=10)
+    got = getattr(fut.result().values[0], field)
+    assert got == value if value is not None else got.endswith("smoke.yaml")
+
+
+def call_trigger(probe, service):
+    client = probe.node.create_client(Trigger, service)
+    assert client.wait_for_service(timeout_sec=20), service
+    fut = client.call_async(Trigger.Request())
+    assert probe.wait_for(fut.done, timeout=10), service
+    return fut.result()
+
+
+@pytest.mark.parametrize("node, nets", [("learner", ("pcn", "vcn", "fcn")), ("env_id", ("ein", "ein_crank"))])
+def test_checkpoint_save_and_load_services(idle_graph, node, nets):
+    """~/save_checkpoint writes the node's networks; ~/load_checkpoint reads them back; a missing file fails."""
+    _, probe = idle_graph
+    assert call_trigger(probe, f"/{node}/load_checkpoint").success is False  # nothing saved yet
+    saved = call_trigger(probe, f"/{node}/save_checkpoint")
+    assert saved.success, saved.message
+    assert sorted(p.name for p in probe.checkpoints.glob(f"{node}_*.npz")) == sorted(f"{node}_{n}.npz" for n in nets)
+    loaded = call_trigger(probe, f"/{node}/load_checkpoint")
+    assert loaded.success, loaded.message
+
+
+def test_sigint_stops_every_node_cleanly(idle_graph):
+    """SIGINT (then SIGTERM, SIGKILL if needed) ends every node with exit code 0 and a clean line."""
+    sup, _ = idle_graph
+    codes = sup.stop()
+    assert codes == {name: 0 for name in NODES}, codes
+    for name in NODES:
+        assert "shut down cleanly" in sup.log_path(name).read_text()
+
+
+def bag_messages(directory: Path) -> dict[str, list]:
+    """Every message of the bag, decoded by rosbags (the outside reader): {topic: [(log time, msg)]}."""
+    from rosbags.highlevel import AnyReader
+
+    out: dict[str, list] = {}
+    with AnyReader([directory]) as reader:
+        for conn, t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((t, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def graph_bag(graph_run):
+    return bag_messages(Path(graph_run["out_dir"]))
+
+
+def test_the_recorder_records_every_cell_topic(graph_bag):
+    """The bag has every topic of the cell, each with messages, all decoded by rosbags."""
+    assert set(CELL_TOPICS) <= set(graph_bag), sorted(set(CELL_TOPICS) - set(graph_bag))
+    assert all(len(graph_bag[t]) > 0 for t in CELL_TOPICS)
+
+
+def test_markers_draw_the_arm_to_the_end_effector(graph_bag):
+    """/cell/markers every 100 steps: the link strip ends at the end-effector of /ee_pose at that stamp,
+    and the environment marker is the surface during contact."""
+    poses = {(m.header.stamp.sec, m.header.stamp.nanosec): m.pose.position for _, m in graph_bag["/ee_pose"]}
+    kinds = set()
+    for _, arr in graph_bag["/cell/markers"]:
+        links = {m.id: m for m in arr.markers}[0]
+        stamp = (links.header.stamp.sec, links.header.stamp.nanosec)
+        tip, pose = links.points[-1], poses[stamp]
+        assert len(links.points) == 5 and abs(tip.x - pose.x) < 1e-12 and abs(tip.y - pose.y) < 1e-12
+        env = {m.id: m for m in arr.markers}[2]
+        kinds.add((env.action, env.type))
+    assert kinds == {(2, 0), (0, 5), (0, 4)}  # DELETE (free), LINE_LIST (surface), LINE_STRIP (crank)
+
+
+def test_the_bag_holds_one_joint_state_per_step_and_every_command(graph_bag, graph_run):
+    """Lockstep loses nothing: /joint_states has the states of steps 0..N (the last one may be re-published
+    while unanswered), /joint_commands one command per step 0..N-1, in order."""
+    stamps = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in graph_bag["/joint_states"]]
+    n = round(graph_run["sim_time_s"] / 0.001)
+    assert sorted(set(stamps)) == [k * 1_000_000 for k in range(n + 1)]
+    assert all(s == n * 1_000_000 for s in stamps[n + 1:])  # only the final, unanswered state repeats
+    commands = [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in graph_bag["/joint_commands"]]
+    assert commands == [k * 1_000_000 for k in range(n)]
+    assert len(graph_bag["/ft_sensor/wrench"]) >= n + 1
+
+
+def test_the_bag_holds_every_trial_and_matches_its_metadata(graph_bag, graph_run):
+    """/controller/trials in the bag carries the graph's trials (run.json minus the in-process baseline), and
+    metadata.yaml counts what the file holds."""
+    import yaml
+
+    trials = [json.loads(m.data) for _, m in graph_bag["/controller/trials"]]
+    assert trials[:-1] == graph_run["trials"][1:] and trials[-1] == {"done": True}
+    info = yaml.safe_load((Path(graph_run["out_dir"]) / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
+    assert {t: len(v) for t, v in graph_bag.items()} == {t: c for t, c in counts.items() if c}
+
+
+def test_mcap_ros2_decodes_every_message_of_the_graph_bag(graph_bag, graph_run):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    path = Path(graph_run["out_dir"]) / f"{Path(graph_run['out_dir']).name}_0.mcap"
+    counts: dict[str, int] = {}
+    with open(path, "rb") as f:
+        for _, channel, _, _ in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert counts == {t: len(v) for t, v in graph_bag.items()}
+
+
+def test_render_draws_the_markers_of_a_graph_bag(graph_run, in_process_run, tmp_path):
+    """impedance_cell render writes a PNG from a graph bag; a path without a bag: exit code 2, no file."""
+    cli = [sys.executable, "-m", "impedance_learning.cell.cli", "render"]
+    proc = subprocess.run(cli + [graph_run["out_dir"], str(tmp_path / "m.png")], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "m.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    proc = subprocess.run(cli + [str(tmp_path / "nothing"), str(tmp_path / "n.png")], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 2 and "metadata.yaml" in proc.stderr and not (tmp_path / "n.png").exists()
+
+
+def test_report_of_a_graph_bag_matches_its_run_json(graph_run, tmp_path):
+    """impedance_cell report reads the graph's bag as it reads an in-process one: the recomputed metrics
+    match the graph's run.json, and every figure is written."""
+    from test_report import FIGURES, assert_metrics_match, report_cli, run_trials
+
+    proc = report_cli(graph_run["out_dir"], "--out", tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert assert_metrics_match(metrics, run_trials(Path(graph_run["out_dir"]))) >= 30
+    assert FIGURES <= {p.name for p in tmp_path.iterdir()}
+
+
+def test_in_process_markers_draw_the_same_arm(graph_bag, in_process_bag):
+    """The in-process bag's /cell/markers have the graph's links and environment at every stamp (X_d may
+    differ by the reference message the simulator node had received)."""
+    def geometry(arr):
+        by_id = {m.id: m for m in arr.markers}
+        return [plain(by_id[0].points), plain(by_id[2].points), by_id[2].action]
+
+    ip, graph = in_process_bag["/cell/markers"], graph_bag["/cell/markers"]
+    assert len(ip) == len(graph) > 0
+    assert [geometry(a) for _, a in ip] == [geometry(a) for _, a in graph]
+
+
+def run_graph_cli(out: Path, *extra):
+    env = dict(os.environ)
+    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
+                           "--out", str(out), *extra], capture_output=True, text=True, timeout=900, env=env)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return dict(json.loads((out / "run.json").read_text()), out_dir=str(out))
+
+
+@pytest.fixture(scope="module")
+def graph_run(tmp_path_factory):
+    return run_graph_cli(tmp_path_factory.mktemp("graph_run"))
+
+
+def test_graph_run_exits_cleanly_and_learns(graph_run):
+    """impedance_cell run on the graph: every node exits 0; free-motion and contact errors fall."""
+    assert set(graph_run["exit_codes"].values()) == {0}
+    fm = [t for t in graph_run["trials"] if t["phase"] == "free_motion"]
+    base = graph_run["trials"][0]
+    assert base["phase"] == "before_learning"
+    assert fm[-1]["rms_tracking_error"] < base["rms_tracking_error"] / 5
+    c = [t for t in graph_run["trials"] if t["phase"] == "contact"]
+    assert c[-1]["rms_force_error"] < c[0]["rms_force_error"]
+
+
+@pytest.fixture(scope="module")
+def in_process_run(tmp_path_factory):
+    """The smoke scenario in-process on the graph's schedule, with its bag."""
+    out = tmp_path_factory.mktemp("in_process") / "smoke_ip"
+    s = sc.load("smoke")
+    return dict(run_scenario(s, progress=lambda line: None, share=False, recorder=recorder_for(out, s)),
+                out_dir=str(out))
+
+
+def test_graph_metrics_equal_in_process_on_the_same_schedule(graph_run, in_process_run):
+    """Per-trial metrics of the graph equal the in-process runner's on the same schedule to 1e-9."""
+    assert graph_run["schedule"] == sc.load("smoke").values["schedule"]
+    assert max_difference(in_process_run["trials"], graph_run["trials"]) <= 1e-9
+
+
+@pytest.fixture(scope="module")
+def in_process_bag(in_process_run):
+    return bag_messages(Path(in_process_run["out_dir"]))
+
+
+def raw_messages(directory: str, topic: str) -> list[bytes]:
+    from mcap.reader import make_reader
+
+    path = Path(directory) / f"{Path(directory).name}_0.mcap"
+    with open(path, "rb") as f:
+        return [m.data for _, _, m in make_reader(f).iter_messages(topics=[topic])]
+
+
+@pytest.mark.parametrize("topic", ["/joint_commands", "/ft_sensor/wrench"])
+def test_in_process_bag_has_the_graphs_bytes(graph_run, in_process_run, topic):
+    """The per-step topics (CDR written by ros/wire.py) are byte for byte the graph's."""
+    graph, ip = raw_messages(graph_run["out_dir"], topic), raw_messages(in_process_run["out_dir"], topic)
+    assert len(ip) > 0 and ip == graph
+
+
+def plain(value):
+    """A rosbags message as nested Python values (numpy arrays as lists), for comparisons."""
+    if hasattr(value, "__dataclass_fields__"):
+        return {k: plain(getattr(value, k)) for k in value.__dataclass_fields__}
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    return value
+
+
+@pytest.mark.parametrize("topic", ["/robot_description", "/ee_pose", "/controller/reference", "/controller/virtual_reference",
+                                   "/controller/impedance", "/controller/phase"])
+def test_in_process_bag_has_the_graphs_messages(graph_bag, in_process_bag, topic):
+    """The in-process runner writes the same messages to the same topics (rosidl-serialised ones compared
+    decoded: rclpy leaves the padding after a message's last field uninitialised)."""
+    ip = in_process_bag
+    assert len(ip[topic]) > 0 and [plain(m) for _, m in ip[topic]] == [plain(m) for _, m in graph_bag[topic]]
+
+
+def test_in_process_bag_has_one_joint_state_per_step_as_the_graph(graph_run, in_process_run):
+    graph = list(dict.fromkeys(raw_messages(graph_run["out_dir"], "/joint_states")))  # without re-publications
+    assert raw_messages(in_process_run["out_dir"], "/joint_states") == graph
+
+
+OTHER_ENVIRONMENT = """name: other_environment
+seed: 1
+circle: {period: 4.0}
+program: {crank_period: 4.0}
+surface: {y_surface: -0.087, K_nl: 800000.0}
+crank: {center: [0.205, 0.005], damping: 0.45}
+phases:
+  - {kind: free_motion, trials: 2, min_trials: 2}
+  - {kind: contact, trials: 2}
+  - {kind: crank, trials: 1, estimation_trials: 4}
+"""
+
+
+def test_the_simulator_node_runs_the_scenarios_environment(tmp_path):
+    """A scenario with another surface (height, stiffness) and another crank (centre, friction): the graph's
+    per-trial metrics equal the in-process run's (to 1e-9), and differ from those of the default surface and
+    crank, so a simulator node that ran its own default environment would fail this."""
+    path = tmp_path / "other_environment.yaml"
+    path.write_text(OTHER_ENVIRONMENT)
+    out = tmp_path / "graph"
+    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", str(path),
+                           "--out", str(out), "--no-record", "--quiet"], capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    graph = json.loads((out / "run.json").read_text())["trials"]
+    other = sc.load(str(path))
+    in_process = run_scenario(other, progress=lambda line: None)["trials"]
+    assert max_difference(in_process, graph) <= 1e-9
+    default = other.replace("surface", y_surface=-0.09, K_nl=1e6).replace("crank", center=(0.2, 0.0), damping=0.5)
+    assert all(t.get("rms_force_error") is not None for t in in_process if t["phase"] in ("contact", "crank"))
+    assert max_difference(in_process, run_scenario(default, progress=lambda line: None)["trials"]) > 1e-3
+
+
+def test_the_shipped_parameter_files_start_a_consistent_cell_with_ros2_run_alone(tmp_path):
+    """The four nodes started as a user would with ros2 run and nothing but the shipped parameter files
+    (config/<executable>.yaml, no orchestrator, no -p): the cell runs, its first trial's metrics equal the
+    in-process run's of the scenario the files name, and every node exits 0 on SIGINT."""
+    from std_msgs.msg import String
+
+    from impedance_learning.ros.parameters import default
+    from impedance_learning.ros.qos import LATCHED_QOS
+    from impedance_learning.share import config_dir
+
+    files = {exe: config_dir() / f"{exe}.yaml" for exe in NODES.values()}
+    names = {yaml_scenario(f) for f in files.values()}
+    assert names == {default("sim", "scenario")}, names  # every file names the same scenario
+    probe = Probe("ros2_run_probe")
+    trials = []
+    probe.node.create_subscription(String, "/controller/trials", lambda m: trials.append(json.loads(m.data)),
+                                   LATCHED_QOS)
+    sup = Supervisor(tmp_path / "logs")
+    try:
+        for name in ("learner", "env_id", "controller", "sim"):  # (any order works; this one waits least)
+            exe = NODES[name]
+            sup.start(ProcessSpec(name, executable(exe) + ["--ros-args", "--params-file", str(files[exe])],
+                                  env=dict(os.environ), cwd=str(tmp_path)))
+        assert probe.wait_for(lambda: trials or sup.poll(), timeout=300), "no trial within 300 s"
+        assert not sup.poll(), sup.poll()
+    finally:
+        codes = sup.stop()
+        probe.close()
+    assert set(codes.values()) == {0}, codes
+    s = sc.load(default("sim", "scenario"))
+    first = next(t for t in run_scenario(s, progress=lambda line: None)["trials"] if t["phase"] != "before_learning")
+    assert trials[0]["phase"] == first["phase"] and trials[0]["trial"] == 1
+    assert max_difference(first, trials[0]) <= 1e-9
+
+
+def yaml_scenario(path: Path) -> str:
+    """The ``scenario`` a node's parameter file sets."""
+    import yaml
+
+    (section,) = yaml.safe_load(path.read_text()).values()
+    return section["ros__parameters"]["scenario"]
+
+
+def test_two_lockstep_graph_runs_are_identical(graph_run, tmp_path):
+    """A second lockstep run of the same scenario and seed gives exactly the same per-trial results."""
+    again = run_graph_cli(tmp_path / "again")
+    assert max_difference(again["trials"], graph_run["trials"]) == 0.0
+
+
+def junk_commands() -> list[bytes]:
+    """CDR bytes of /joint_commands the simulator must drop: NaN, infinite, wrong length, unknown and
+    repeated names, a stale (0) and a future (10^6 s) stamp, and torques beyond the limits on a stale stamp."""
+    from rclpy.serialization import serialize_message
+
+    import ros_reference
+
+    names = ["joint1", "joint2", "joint3", "joint4"]
+
+    def cmd(ns, effort, joint_names=names):
+        msg = ros_reference.joint_command_msg(ns, joint_names, np.zeros(len(joint_names)))
+        msg.effort = [float(e) for e in effort]
+        return serialize_message(msg)
+
+    future = 10**6 * 10**9
+    return [cmd(future, [float("nan"), 0, 0, 0]), cmd(future, [0, float("inf"), 0, 0]),
+            cmd(future, [0.0, 0.0, 0.0]), cmd(future, [0, 0, 0, 0], ["a", "b", "c", "d"]),
+            cmd(future, [0, 0, 0, 0], ["joint1"] * 4), cmd(0, [1.0, 1.0, 1.0, 1.0]), cmd(future, [1.0, 1, 1, 1]),
+            cmd(0, [1e6, -1e6, 1e6, -1e6])]
+
+
+def junk_inputs() -> dict:
+    """{topic: (type, qos, [CDR bytes])} of malformed inputs to the controller and the learners: states
+    and wrenches with NaN or the wrong joints, weights of the wrong size, NaN or an old version, samples
+    that are NaN, of the wrong size or old (step 0)."""
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from impedance_learning.ros import streams, wire
+    from impedance_learning.ros.qos import STATE_QOS, STREAM_QOS
+
+    future = 10**6 * 10**9
+    js_wire = wire.JointStateWire(["joint1", "joint2", "joint3", "joint4"])
+    states = [js_wire.encode(future, [float("nan")] * 4, [0.0] * 4, [0.0] * 4),
+              wire.JointStateWire(["a", "b", "c", "d"]).encode(future, [0.0] * 4, [0.0] * 4, [0.0] * 4)]
+    wrenches = [wire.wrench_wire(future, [float("nan"), 0.0])]
+    nan = float("nan")
+    weights = [wire.multiarray_wire([("pcn@1000000", 3, 3)], np.zeros(3)),  # wrong size
+               wire.multiarray_wire([("pcn@1000000", 1, 1)], np.array([nan])),
+               wire.multiarray_wire([("vcn@0", 0, 0)], np.zeros(0))]  # old version
+    env_weights = [wire.multiarray_wire([("ein@1000000", 3, 3)], np.zeros(3)),
+                   wire.multiarray_wire([("ein@1000000", 1, 1)], np.array([nan])),
+                   wire.multiarray_wire([("ein@0", 0, 0)], np.zeros(0))]
+    samples = [wire.multiarray_wire([("steps@999999999", 1, streams.SAMPLE_SIZE), ("field", streams.SAMPLE_SIZE, 1)],
+                                        np.full(streams.SAMPLE_SIZE, nan)),
+               wire.multiarray_wire([("steps@999999999", 1, 3), ("field", 3, 1)], np.zeros(3)),
+               wire.multiarray_wire([("steps@0", 1, streams.SAMPLE_SIZE), ("field", streams.SAMPLE_SIZE, 1)],
+                                        np.zeros(streams.SAMPLE_SIZE))]  # old: step 0 was learned long ago
+    return {"/joint_states": (JointState, STATE_QOS, states), "/ft_sensor/wrench": (WrenchStamped, STATE_QOS, wrenches),
+            "/learner/weights": (Float64MultiArray, STREAM_QOS, weights),
+            "/env_id/weights": (Float64MultiArray, STREAM_QOS, env_weights),
+            "/controller/samples": (Float64MultiArray, STREAM_QOS, samples),
+            "/controller/env_samples": (Float64MultiArray, STREAM_QOS, samples)}
+
+
+def status_values(run: dict, prefix: str) -> dict:
+    return next(d["values"] for name, d in run["diagnostics"].items() if name.startswith(prefix))
+
+
+def test_a_junk_flood_beside_the_graph_changes_nothing(graph_run, tmp_path):
+    """During contact learning, for 5 s: 10,000 junk commands per second from a second publisher, and
+    100 malformed messages per second on each input of the controller and the learners (states,
+    wrenches, weights, samples). The run completes, every node counts what it dropped, and every trial's
+    metrics equal the clean run's (to 1e-9): no junk reached the physics or a network."""
+    import time
+
+    from sensor_msgs.msg import JointState
+
+    from impedance_learning.ros.qos import STATE_PUB_QOS
+
+    junk = junk_commands()
+    others = junk_inputs()
+    probe = Probe("junk_flood")
+    pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_PUB_QOS)
+    other_pubs = {t: (probe.node.create_publisher(typ, t, qos), data) for t, (typ, qos, data) in others.items()}
+    out = tmp_path / "flood"
+    proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sent = other = 0
+    try:
+        for line in proc.stdout:
+            if "phase contact" in line:
+                break
+        start = time.monotonic()
+        # at least 5 s and the whole flood: in a slow phase of the VM this loop published only 47,798 of its
+        # 50,000 junk commands in 5 s, so it goes on until they are out (for at most 60 s)
+        while ((elapsed := time.monotonic() - start) < 5.0 or sent < 50_000 or other < 500) and elapsed < 60.0:
+            while sent < 10_000 * elapsed and sent < 50_000:  # 10 kHz on average, in bursts of the loop's period
+                pub.publish(junk[sent % len(junk)])
+                sent += 1
+            while other < 100 * elapsed and other < 500:
+                for p, data in other_pubs.values():
+                    p.publish(data[other % len(data)])
+                other += 1
+            time.sleep(0.0005)
+        rest, err = proc.communicate(timeout=900)
+    finally:
+        probe.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err[-3000:]
+    assert sent >= 49_000 and other >= 490
+    run = json.loads((out / "run.json").read_text())
+    sim = status_values(run, "sim")
+    dropped = int(sim["rejected_commands"]) + int(sim["stale_commands"])
+    ctl = status_values(run, "controller")
+    learner, env_id = status_values(run, "learner"), status_values(run, "env_id")
+    print(f"junk flood: {sent} commands sent in 5 s, {dropped} counted by the simulator "
+          f"({sim['rejected_commands']} rejected, {sim['stale_commands']} stale); controller rejected "
+          f"{ctl['rejected_states']} states and {ctl['rejected_weights']} weights, learner "
+          f"{learner['rejected_samples']} and env_id {env_id['rejected_samples']} samples")
+    assert dropped >= 1000
+    assert int(ctl["rejected_states"]) >= 400 and int(ctl["rejected_weights"]) >= 400
+    assert int(learner["rejected_samples"]) >= 200 and int(env_id["rejected_samples"]) >= 200
+    assert max_difference(run["trials"], graph_run["trials"]) <= 1e-9
+
+
+def test_graph_run_announces_each_phase(graph_run):
+    """/controller/phase carried the scenario's phases in order (transient local: none missed)."""
+    assert [p for p in graph_run["phases"] if p != "done"] == [ph.kind for ph in sc.load("smoke").phases]
+
+
+def test_env_id_publishes_the_controllers_crank_estimate(graph_run):
+    """env_id's estimator, fed the push's samples, publishes every estimate; the last equals the one the
+    controller's program reports for the last estimation trial (bit for bit: same code, same samples)."""
+    est = [t for t in graph_run["trials"] if t["phase"] == "crank_estimation"]
+    got = graph_run["crank_estimate"]
+    assert got is not None and got["centers"] == len(est) == sc.load("smoke").phases[-1].estimation_trials
+    assert got["center"] == est[-1]["center_estimate"] and got["radius"] == est[-1]["radius_estimate"]
+
+
+def test_graph_run_reports_speed_and_memory(graph_run):
+    """run.json of a graph run has the real-time factor, per-trial wall times and each node's peak RSS."""
+    assert graph_run["real_time_factor"] > 0 and graph_run["stepping_wall_time_s"] > 0
+    assert len(graph_run["trial_wall_time_s"]) == len(graph_run["trials"]) - 1  # before_learning: in-process
+    assert set(graph_run["peak_rss_mib"]) == set(NODES) | set(RECORDER)
+    assert all(50.0 < v < 1500.0 for v in graph_run["peak_rss_mib"].values()), graph_run["peak_rss_mib"]
+
+
+def test_graph_run_collects_every_nodes_diagnostics(graph_run):
+    """Every node publishes a /diagnostics status; in a clean lockstep run each is OK (level 0)."""
+    diag = graph_run["diagnostics"]
+    assert {"sim: physics", "controller: impedance law", "learner: PCN, VCN, FCN", "env_id: EIN, grasp"} <= set(diag)
+    assert {name: d["level"] for name, d in diag.items()} == {name: 0 for name in diag}, diag
+    assert int(diag["sim: physics"]["values"]["rejected_commands"]) == 0
+    assert int(diag["controller: impedance law"]["values"]["steps"]) > 1000
+
+
+def _priority_args(exe: str, mode: str, requested=None) -> list[str]:
+    args = node_args(exe, sc.load("smoke"), mode, bag=Path("bag"), loop_priority=requested)
+    return [a for a in args if a.startswith("loop_priority:=")]
+
+
+def test_real_time_runs_the_step_loops_under_fifo_the_simulator_above_and_lockstep_keeps_the_files_value():
+    """The orchestrator gives the controller loop_priority 50 in real time and the simulator 51, nothing
+    in lockstep (the parameter files' 0 holds); an explicit --loop-priority N gives the controller N and
+    the simulator N + 1 in either mode, and 0 gives both 0 (the default policy); never the learners."""
+    from impedance_learning.cell.orchestrator import REALTIME_LOOP_PRIORITY
+
+    assert REALTIME_LOOP_PRIORITY == 50
+    assert _priority_args("controller_node", "realtime") == ["loop_priority:=50"]
+    assert _priority_args("sim_node", "realtime") == ["loop_priority:=51"]
+    assert _priority_args("controller_node", "lockstep", 20) == ["loop_priority:=20"]
+    assert _priority_args("sim_node", "lockstep", 20) == ["loop_priority:=21"]
+    assert _priority_args("sim_node", "realtime", 98) == ["loop_priority:=99"]
+    for exe in ("sim_node", "controller_node"):
+        assert _priority_args(exe, "lockstep") == []
+        assert _priority_args(exe, "realtime", 0) == ["loop_priority:=0"]
+    for exe in ("learner_node", "env_id_node", "recorder"):
+        assert _priority_args(exe, "realtime", 20) == []
+        assert _priority_args(exe, "realtime") == []
+
+
+def test_a_real_time_run_puts_the_simulator_one_fifo_priority_above_the_controller(tmp_path):
+    """impedance_cell run --realtime of a 2 s free-motion trial: every node exits 0, and the simulator's
+    /diagnostics (in run.json) say its loop ran under SCHED_FIFO 51, the controller's under 50 (the
+    orchestrator, the parameter and the loop together). Where SCHED_FIFO is not permitted both say
+    SCHED_OTHER (each node warned and kept the default policy)."""
+    from graph_probe import fifo_permitted
+
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text("name: short\nseed: 1\ncircle: {period: 2.0}\n"
+                        "phases:\n  - {kind: free_motion, trials: 1, min_trials: 1}\n")
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", str(scenario),
+                           "--realtime", "--no-record", "--quiet", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    run = json.loads((out / "run.json").read_text())
+    assert set(run["exit_codes"].values()) == {0}, run["exit_codes"]
+    policy = {name: run["diagnostics"][name]["values"]["loop_policy"]
+              for name in ("sim: physics", "controller: impedance law")}
+    if fifo_permitted():
+        assert policy == {"sim: physics": "SCHED_FIFO 51", "controller: impedance law": "SCHED_FIFO 50"}
+    else:
+        assert policy == {"sim: physics": "SCHED_OTHER", "controller: impedance law": "SCHED_OTHER"}
+
+
+def test_a_loop_priority_out_of_range_is_refused_before_anything_starts(tmp_path):
+    """impedance_cell run --loop-priority 99 (the simulator's would be 100): exit code 2 naming the
+    option; no output directory made."""
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
+                           "--loop-priority", "99", "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert "--loop-priority" in proc.stderr and "[0, 98]" in proc.stderr
+    assert not out.exists()
+
+
+def test_matched_endpoints_are_parsed_as_the_nodes_write_them():
+    from impedance_learning.cell.orchestrator import parse_matched
+
+    got = parse_matched("p:/joint_states=2 p:/ft_sensor/wrench=0 s:/joint_commands=1 junk x:/a=1 p:/b=two")
+    assert got == {("p", "/joint_states"): 2, ("p", "/ft_sensor/wrench"): 0, ("s", "/joint_commands"): 1}
+
+
+def test_an_endpoint_is_unmatched_until_it_has_matched_every_cell_endpoint_the_graph_shows():
+    """A writer that has matched 1 of the 2 cell readers of its topic (say the recorder, not yet the
+    controller) holds the start back; more matches than the graph shows (a foreign reader) do not."""
+    from impedance_learning.cell.orchestrator import unmatched_endpoints
+
+    peers = {("p", "/joint_states"): 2, ("s", "/joint_commands"): 1, ("p", "/learner/weights"): 2}
+    matched = {("p", "/joint_states"): 1, ("s", "/joint_commands"): 1, ("p", "/learner/weights"): 3}
+    assert unmatched_endpoints(matched, lambda k, t: peers[(k, t)]) == ["p:/joint_states=1/2"]
+    matched[("p", "/joint_states")] = 2
+    assert unmatched_endpoints(matched, lambda k, t: peers[(k, t)]) == []
