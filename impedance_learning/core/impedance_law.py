@@ -15,9 +15,9 @@ import math
 import numpy as np
 
 from .errors import SingularityError
-from .loading import lazy_module
+from .loading import LazyModule
 
-kernels = lazy_module("impedance_learning.core.kernels")  # the compiled passes, loaded on first use
+kernels = LazyModule("impedance_learning.core.kernels", globals(), "kernels")  # the compiled passes, on first use
 
 _MAX_COND = 1e8
 

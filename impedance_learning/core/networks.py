@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CheckpointError, ConfigError, InputError
-from .loading import lazy_module
+from .loading import LazyModule
 
-kernels = lazy_module("impedance_learning.core.kernels")  # the compiled passes, loaded on first use
+kernels = LazyModule("impedance_learning.core.kernels", globals(), "kernels")  # the compiled passes, on first use
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,6 @@ from std_msgs.msg import String
 from impedance_learning.core.errors import ImpedanceError, InputError
 from impedance_learning.core.learner import EnvironmentLearner
 from impedance_learning.core.loading import load_now
-from impedance_learning.core.networks import kernels
 from impedance_learning.experiment.networks import ENV_NETWORKS, LEARNER_NETWORKS
 from impedance_learning.experiment.program import (Command, GraspCreated, Measured, PhaseStarted, SetEnvironment,
                                                    TrialDone, scenario_program)
@@ -57,7 +56,7 @@ class ControllerNode(Node):
         # the controller side of the cell, with its own networks (the learners train theirs from the same
         # initial weights and stream them back)
         self.side = build_controller_side(sc)
-        load_now(kernels)  # the compiled passes (numba) load now, not at the first step
+        load_now("impedance_learning.core.kernels")  # the compiled passes (numba) now, not at the first step
         self.rates = sc.rates
         self.schedule, self.env_schedule = sc.schedule.learner, sc.schedule.env
         # env_id publishes weights only for batches with a sample it trains on (EnvironmentLearner.trains_on);

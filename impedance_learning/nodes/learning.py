@@ -17,7 +17,6 @@ from rclpy.node import Node
 from impedance_learning.core.errors import CheckpointError, InputError
 from impedance_learning.core.learning import LearningRates
 from impedance_learning.core.loading import load_now
-from impedance_learning.core.networks import kernels
 from impedance_learning.core.schedule import LearningSchedule
 from impedance_learning.ros import interfaces, sim_time, streams
 from impedance_learning.ros.diagnostics import Diagnostics
@@ -47,7 +46,7 @@ class LearningNode(Node):
         sc = load_scenario(p)
         self.rates: LearningRates = sc.rates
         self.nets = self.build(sc, p)
-        load_now(kernels)  # the compiled passes (numba) load now, not at the first step
+        load_now("impedance_learning.core.kernels")  # the compiled passes (numba) now, not at the first step
         self.schedule: LearningSchedule = self.schedule_of(sc)
         self._sent = {n: net.params.copy() for n, net in self.nets.items()}
         self.version = 0
