@@ -29,13 +29,13 @@ def contact_loop_rate(scenario_name: str = "contact", seconds: float | None = No
     """Best and median steps/s over ``repeats`` contact trials of ``seconds`` simulated seconds."""
     sc = scenarios.load(scenario_name)
     cell = InProcessCell(sc)
-    cell.run_motion(Mode.TRACK, cell.circle, cell.circle.period)
+    cell.run_motion(Mode.TRACK, sc.circle, sc.circle.period)
     cell.sim.set_environment(EnvironmentKind.SURFACE)
-    seconds = seconds or cell.circle.period
+    seconds = seconds or sc.circle.period
     rates = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        log = cell.run_motion(Mode.CONTACT, cell.circle, seconds, key="contact")
+        log = cell.run_motion(Mode.CONTACT, sc.circle, seconds, key="contact")
         rates.append(log.n / (time.perf_counter() - t0))
     rates.sort()
     return {"steps": log.n, "contact_steps": int(log.contact.sum()), "best_steps_per_s": rates[-1],
@@ -47,7 +47,7 @@ def sliding_contact_rate(scenario_name: str = "contact", seconds: float = 4.0, r
     along the surface, 5 mm below it as planned, across the model switch."""
     sc = scenarios.load(scenario_name)
     cell = InProcessCell(sc)
-    cell.run_motion(Mode.TRACK, cell.circle, cell.circle.period)
+    cell.run_motion(Mode.TRACK, sc.circle, sc.circle.period)
     y = sc.surface.y_surface
     start = cell.sim.end_point()[0]
     a, b = (-0.14, y + 0.002), (-0.14, y - 0.005)
