@@ -27,21 +27,32 @@ def test_mask_excludes_onset_switch_and_release():
     assert not (m & near).any() and not m[700:].any()
 
 
-def test_trial_metrics_values():
-    """RMS tracking error 5 mm; RMS force error sqrt(100 * 4 / masked) N; mean E_e over contact."""
+def test_the_force_error_is_the_rms_over_every_step_in_contact():
+    """RMS tracking error 5 mm; rms_force_error is over all 600 contact steps (the 2 N excess on 100 of them),
+    nothing left out; the masked one over the masked steps only; mean E_e over contact."""
     log = synthetic_log()
     met = trial_metrics(log, (0.0, 5.0), -0.1, "contact")
     assert met["rms_tracking_error"] == pytest.approx(0.005) and met["max_tracking_error"] == pytest.approx(0.005)
+    assert met["rms_force_error"] == pytest.approx(np.sqrt(100 * 4.0 / 600), rel=1e-12)
     n = force_error_mask(log, -0.1).sum()
-    assert met["rms_force_error"] == pytest.approx(np.sqrt(100 * 4.0 / n))
+    assert n < 600 and met["rms_force_error_masked"] == pytest.approx(np.sqrt(100 * 4.0 / n), rel=1e-12)
+    assert met["max_force_error"] == pytest.approx(2.0)
     assert met["mean_E_e"] == pytest.approx(0.5) and met["peak_force"] == pytest.approx(7.0)
     assert met["contact_time"] == pytest.approx(0.6)
 
 
-def test_all_contact_error_counts_the_release():
-    """With F_d released (desired 0) the lift-off force of 5 N counts in rms_force_error_all_contact."""
-    met = trial_metrics(synthetic_log(), (0.0, 5.0), -0.1, "contact")
-    assert met["rms_force_error_all_contact"] > met["rms_force_error"]
+def test_each_region_left_out_of_the_masked_error_has_its_own():
+    """The onset (0.1 s after it), the switch (+-5 mm) and the lift-off (in contact, F_d released) each get
+    their RMS error: 3 N too much on half of the onset window, 4 N too little on half of the lift-off, none
+    at the switch."""
+    log = synthetic_log()
+    log.F_c[250:300, 1] = 8.0  # 3 N too much in the onset window
+    log.F_c[750:800, 1] = 1.0  # 4 N too little during the lift-off
+    met = trial_metrics(log, (0.0, 5.0), -0.1, "contact")
+    assert met["rms_force_error_onset"] == pytest.approx(np.sqrt(50 * 9.0 / 100), rel=1e-12)
+    assert met["rms_force_error_liftoff"] == pytest.approx(np.sqrt(50 * 16.0 / 100), rel=1e-12)
+    near = (np.abs(log.X[:, 0] + 0.1) < 0.005) & log.contact
+    assert met["rms_force_error_switch"] == pytest.approx(0.0) and near.any()
 
 
 def test_task_frame_force_uses_rotation():

@@ -20,7 +20,7 @@ FIGURES = {"fig07_free_motion_trajectories.png", "fig08_impedance_free_motion.pn
 # relative tolerances of the recomputed metrics against run.json (the controller's per-step logs): the
 # tracking errors are sampled every 10th step from the bag, the rest use every step
 REL_TOL = {"rms_tracking_error": 0.02, "max_tracking_error": 0.02, "peak_force": 1e-9, "contact_time": 1e-9,
-           "rms_force_error": 0.01}
+           "rms_force_error": 1e-9, "rms_force_error_masked": 0.01}
 
 
 def report_cli(*args):

@@ -11,10 +11,11 @@ Everything is read from the bag (run.json is not opened):
   ``/env_id/identification_error``.
 
 The metrics recomputed from those signals (:func:`signal_metrics`): RMS and max tracking error (at the
-reference's steps, every 10th step), peak force, contact time, and the RMS normal-force error with the
-exclusions of run.json (0.1 s after each onset, +-5 mm around the model switch; in the crank task the
-radial component, in the task frame of the last centre estimate). The force loop's gate is rebuilt as the
-controller decides it (eq. 22's model about the onset point predicts contact at X_d). The values only the
+reference's steps, every 10th step), peak force, contact time, the RMS normal-force error over every step
+in contact (in the crank task the radial component, in the task frame of the last centre estimate), and,
+labelled, the masked one of run.json (the force loop on, leaving out 0.1 s after each onset and +-5 mm
+around the model switch). The force loop's gate is rebuilt as the controller decides it (eq. 22's model
+about the onset point predicts contact at X_d). The values only the
 controller knows are taken from ``/controller/trials`` as published: mean E_e, the crank estimates and
 their errors (the true crank is not in the bag), K_c, B_c. ``metrics.json`` says which is which.
 """
@@ -34,8 +35,9 @@ from impedance_learning.core.metrics import ONSET_EXCLUSION, SWITCH_EXCLUSION
 F_D = np.array([0.0, 5.0])  # the paper's desired force, task frame [N]
 CONTACT_THRESHOLD = 0.05  # [N] the scenarios' contact_threshold default
 X_SWITCH = -0.1  # [m] the surface's model switch (scenario default)
-RECOMPUTED = ("rms_tracking_error", "max_tracking_error", "peak_force", "contact_time", "rms_force_error")
-COPIED = ("mean_E_e", "center_estimate", "radius_estimate", "center_error", "radius_error", "K_c", "B_c",
+RECOMPUTED = ("rms_tracking_error", "max_tracking_error", "peak_force", "contact_time", "rms_force_error",
+              "rms_force_error_masked")
+COPIED = ("mean_E_e", "mean_E_e_initial", "center_estimate", "radius_estimate", "center_error", "radius_error", "K_c", "B_c",
           "impedance")
 NEEDED = ("/robot_description", "/joint_states", "/ft_sensor/wrench", "/controller/trials")
 OPTIONAL = ("/controller/reference", "/controller/virtual_reference", "/controller/impedance",
@@ -187,21 +189,21 @@ def signal_metrics(s: Signals, trial: dict, crank_center=None) -> dict:
     out["contact_time"] = float(contact.sum() * s.dt)
     if not contact.any():
         return out
+    onsets = np.flatnonzero(contact & ~np.concatenate(([False], contact[:-1])))
     if trial["phase"] == "contact":
         gate = _force_gate(s, rows, contact)
-        onsets = np.flatnonzero(contact & ~np.concatenate(([False], contact[:-1])))
-        for i in onsets:
-            gate[i:i + int(round(ONSET_EXCLUSION / s.dt))] = False
         gate &= np.abs(s.X[rows, 0] - X_SWITCH) >= SWITCH_EXCLUSION
         normal = F[:, 1]
     else:  # crank: the radial component, task y = unit vector from X to the estimated centre
         gate = contact.copy()
-        gate[:int(round(ONSET_EXCLUSION / s.dt))] = False
         u = np.asarray(crank_center, float) - s.X[rows]
         u /= np.linalg.norm(u, axis=1, keepdims=True)
         normal = np.einsum("ij,ij->i", F, u)
+    for i in onsets:
+        gate[i:i + int(round(ONSET_EXCLUSION / s.dt))] = False
+    out["rms_force_error"] = float(np.sqrt(np.mean((F_D[1] - normal[contact]) ** 2)))
     if gate.any():
-        out["rms_force_error"] = float(np.sqrt(np.mean((F_D[1] - normal[gate]) ** 2)))
+        out["rms_force_error_masked"] = float(np.sqrt(np.mean((F_D[1] - normal[gate]) ** 2)))
     return out
 
 
@@ -283,23 +285,30 @@ def figures(s: Signals, table: list[dict], out: Path) -> list[tuple[str, str, st
         if not trials or not s.E_e.size:
             continue
         fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.6))
+        t0 = trials[0]["t_start"]  # the start of learning in this task
         for r in trials:
             sel = (s.E_t >= r["t_start"]) & (s.E_t < r["t_end"])
-            a1.plot(s.E_t[sel] - r["t_start"], s.E_e[sel], lw=0.8, label=f"trial {r['trial']}")
-        a1.set_xlabel("time in trial [s]")
+            a1.plot(s.E_t[sel] - t0, s.E_e[sel], lw=0.6, label=f"trial {r['trial']}")
+        a1.set_xlabel("time from the start of learning [s]")
         a1.set_ylabel("E_e [N^2]")
         a1.set_yscale("symlog", linthresh=1e-3)
-        a1.legend(fontsize=7)
-        a2.plot([r["trial"] for r in trials], [r.get("mean_E_e") or 0.0 for r in trials], "o-")
+        a1.legend(fontsize=6, ncol=2)
+        k = [r["trial"] for r in trials]
+        a2.plot(k, [r.get("mean_E_e") or 0.0 for r in trials], "o-", label="learned EIN")
+        if any(r.get("mean_E_e_initial") is not None for r in trials):
+            a2.plot(k, [r.get("mean_E_e_initial") or 0.0 for r in trials], "s--", label="EIN at its initial weights")
+        a2.set_yscale("log")
         a2.set_xlabel("trial")
         a2.xaxis.set_major_locator(MaxNLocator(integer=True))
         a2.set_ylabel("mean E_e in contact [N^2]")
+        a2.legend(fontsize=7)
         for a in (a1, a2):
             a.grid(alpha=0.3)
         save(fig, f"fig{fig_no}_identification_error_{phase}.png",
              f"Fig. {int(fig_no)}: identification error E_e, {phase}",
-             f"E_e(t) of eq. {'24' if phase == 'contact' else '49'} per {phase} trial (/env_id/identification_error) "
-             "and its mean per trial in contact (/controller/trials).")
+             f"E_e(t) of eq. {'24' if phase == 'contact' else '49'} over the {phase} trials, from the start of "
+             "learning (/env_id/identification_error), and its mean per trial in contact, with the learned EIN and "
+             "with the EIN at its initial weights on the same steps (/controller/trials).")
     for fig_no, trials, phase in (("10", contact, "contact"), ("17", crank, "crank")):  # Figs. 10, 17
         if not trials:
             continue
@@ -401,15 +410,18 @@ def report(bag: Path, out: Path | None = None) -> Path:
     for name, title, caption in made:
         lines += [f"## {title}", "", caption, "", f"![{title}]({name})", ""]
     lines += ["## Per-trial metrics", "",
-              "Tracking errors, peak force, contact time and RMS force error are recomputed from the signals; "
-              "mean E_e and the crank errors are the controller's, from `/controller/trials`.", "",
-              "| phase | trial | t_start [s] | t_end [s] | RMS e [m] | max e [m] | RMS dF [N] | peak F [N] "
-              "| contact [s] | mean E_e [N^2] | e_oc [m] | e_r [m] |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "Tracking errors, peak force, contact time and RMS force errors are recomputed from the signals; "
+              "mean E_e and the crank errors are the controller's, from `/controller/trials`. RMS dF is over every "
+              "step in contact; masked leaves out 0.1 s after each onset, +-5 mm around the model switch and the "
+              "lift-off.", "",
+              "| phase | trial | t_start [s] | t_end [s] | RMS e [m] | max e [m] | RMS dF [N] | RMS dF, masked [N] "
+              "| peak F [N] | contact [s] | mean E_e [N^2] | e_oc [m] | e_r [m] |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in table:
         lines.append(f"| {r['phase']} | {r['trial']} | {r['t_start']:.3f} | {r['t_end']:.3f} | "
                      f"{_fmt(r['rms_tracking_error'], '.2e')} | {_fmt(r['max_tracking_error'], '.2e')} | "
-                     f"{_fmt(r['rms_force_error'], '.3f')} | {_fmt(r['peak_force'], '.1f')} | "
+                     f"{_fmt(r['rms_force_error'], '.3f')} | {_fmt(r['rms_force_error_masked'], '.3f')} | "
+                     f"{_fmt(r['peak_force'], '.1f')} | "
                      f"{_fmt(r['contact_time'], '.3f')} | {_fmt(r.get('mean_E_e'), '.3g')} | "
                      f"{_fmt(r.get('center_error'), '.2e')} | {_fmt(r.get('radius_error'), '.2e')} |")
     (out / "report.md").write_text("\n".join(lines) + "\n")

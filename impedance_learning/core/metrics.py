@@ -12,8 +12,9 @@ SWITCH_EXCLUSION = 0.005  # [m] excluded on each side of the x = -0.1 m model sw
 
 @dataclass
 class TrialLog:
-    """Arrays over the steps of one motion: t (n,), X/Xd/Xv/F_c/F_hat (n, 2), E_e (n,), contact (n,),
-    impedance (n, 12) = O_p, O_v, O_f row-major, R (n, 4) the task rotation row-major."""
+    """Arrays over the steps of one motion: t (n,), X/Xd/Xv/F_c/F_hat (n, 2), E_e (n,) and E_e0 (n,) (with the
+    EIN at its initial weights), contact (n,), impedance (n, 12) = O_p, O_v, O_f row-major, R (n, 4) the task
+    rotation row-major."""
 
     t: np.ndarray
     X: np.ndarray
@@ -22,6 +23,7 @@ class TrialLog:
     F_c: np.ndarray
     F_hat: np.ndarray
     E_e: np.ndarray
+    E_e0: np.ndarray
     contact: np.ndarray
     force_active: np.ndarray
     impedance: np.ndarray
@@ -33,7 +35,7 @@ class TrialLog:
     def allocate(cls, n: int, t0: float = 0.0, dt: float = 1e-3) -> "TrialLog":
         z2 = lambda: np.zeros((n, 2))  # noqa: E731
         R = np.tile(np.array([1.0, 0.0, 0.0, 1.0]), (n, 1))
-        return cls(t0 + dt * np.arange(n), z2(), z2(), z2(), z2(), z2(), np.zeros(n), np.zeros(n, bool),
+        return cls(t0 + dt * np.arange(n), z2(), z2(), z2(), z2(), z2(), np.zeros(n), np.zeros(n), np.zeros(n, bool),
                    np.zeros(n, bool), np.zeros((n, 12)), R, dt, n)
 
     def record(self, k: int, s, E_e: float) -> None:
@@ -43,6 +45,7 @@ class TrialLog:
         self.F_c[k] = s.F_c
         self.F_hat[k] = s.F_hat
         self.E_e[k] = E_e
+        self.E_e0[k] = s.E_e_initial
         self.contact[k] = s.in_contact
         self.force_active[k] = s.force_active
         imp = self.impedance[k]
@@ -53,7 +56,7 @@ class TrialLog:
             self.R[k] = s.R.ravel()
 
     def truncate(self, n: int) -> None:
-        for name in ("t", "X", "Xd", "Xv", "F_c", "F_hat", "E_e", "contact", "force_active", "impedance", "R"):
+        for name in ("t", "X", "Xd", "Xv", "F_c", "F_hat", "E_e", "E_e0", "contact", "force_active", "impedance", "R"):
             setattr(self, name, getattr(self, name)[:n])
         self.n = n
 
@@ -78,21 +81,38 @@ class TrialLog:
         return np.einsum("nji,nj->ni", R, self.F_c)
 
 
-def force_error_mask(log: TrialLog, x_switch: float | None) -> np.ndarray:
-    """Steps where the force loop is on (in contact, F_d applied), excluding 0.1 s after each contact
-    onset and |x - x_switch| < 5 mm. The lift-off after F_d is released is reported separately."""
-    mask = log.force_active.copy()
+def onset_window(log: TrialLog) -> np.ndarray:
+    """The steps within ONSET_EXCLUSION (0.1 s) after each contact onset (the impact)."""
+    window = np.zeros(log.n, bool)
     onsets = np.flatnonzero(log.contact & ~np.concatenate(([False], log.contact[:-1])))
     skip = int(round(ONSET_EXCLUSION / log.dt))
     for i in onsets:
-        mask[i:i + skip] = False
+        window[i:i + skip] = True
+    return window
+
+
+def force_error_mask(log: TrialLog, x_switch: float | None) -> np.ndarray:
+    """The steps of the masked force error (``rms_force_error_masked``): the force loop on (in contact,
+    F_d applied), leaving out the 0.1 s after each contact onset and |x - x_switch| < 5 mm."""
+    mask = log.force_active & ~onset_window(log)
     if x_switch is not None:
         mask &= np.abs(log.X[:, 0] - x_switch) >= SWITCH_EXCLUSION
     return mask
 
 
+def _rms(x: np.ndarray) -> float | None:
+    return float(np.sqrt(np.mean(x ** 2))) if x.size else None
+
+
 def trial_metrics(log: TrialLog, F_d, x_switch: float, phase: str) -> dict:
-    """The per-trial metrics of run.json (SI units)."""
+    """The per-trial metrics of run.json (SI units).
+
+    ``rms_force_error`` is the RMS of the normal (task-frame y; radial on the crank) force error F_d - F_c
+    over every step in contact, nothing left out. Beside it, labelled: ``rms_force_error_masked`` leaves out
+    the windows where the errors are largest (the 0.1 s after each onset, +-5 mm around the model switch,
+    the lift-off after the force loop is released), and the error in each of those regions
+    (``..._onset``, ``..._switch``, ``..._liftoff``).
+    """
     err = np.linalg.norm(log.Xd - log.X, axis=1)
     m = {
         "t_start": float(log.t[0]) if log.n else None,
@@ -100,22 +120,25 @@ def trial_metrics(log: TrialLog, F_d, x_switch: float, phase: str) -> dict:
         "rms_tracking_error": float(np.sqrt(np.mean(err ** 2))) if log.n else None,
         "max_tracking_error": float(err.max()) if log.n else None,
         "rms_force_error": None,
+        "rms_force_error_masked": None,
         "peak_force": float(np.linalg.norm(log.F_c, axis=1).max()) if log.n else None,
         "mean_E_e": None,
         "contact_time": float(log.contact.sum() * log.dt),
     }
     if log.contact.any():
-        mask = force_error_mask(log, x_switch if phase == "contact" else None)
-        F_task = log.force_in_task_frame()
-        if mask.any():
-            normal_err = F_d[1] - F_task[mask, 1]
-            m["rms_force_error"] = float(np.sqrt(np.mean(normal_err ** 2)))
-            m["mean_normal_force"] = float(F_task[mask, 1].mean())
-        # every in-contact step, lift-off included (desired force 0 once F_d is released), same exclusions
-        wide = log.contact.copy()
-        wide[~force_error_mask(log, x_switch if phase == "contact" else None) & log.force_active] = False
-        desired = np.where(log.force_active, F_d[1], 0.0)
-        if wide.any():
-            m["rms_force_error_all_contact"] = float(np.sqrt(np.mean((desired[wide] - F_task[wide, 1]) ** 2)))
-        m["mean_E_e"] = float(log.E_e[log.contact].mean())
+        contact = log.contact
+        normal_err = F_d[1] - log.force_in_task_frame()[:, 1]
+        switch = (np.abs(log.X[:, 0] - x_switch) < SWITCH_EXCLUSION) if phase == "contact" else np.zeros(log.n, bool)
+        onset = onset_window(log)
+        masked = force_error_mask(log, x_switch if phase == "contact" else None)
+        m["rms_force_error"] = _rms(normal_err[contact])
+        m["max_force_error"] = float(np.abs(normal_err[contact]).max())
+        m["rms_force_error_masked"] = _rms(normal_err[masked])
+        m["rms_force_error_onset"] = _rms(normal_err[contact & onset])
+        m["rms_force_error_switch"] = _rms(normal_err[contact & switch & ~onset])
+        m["rms_force_error_liftoff"] = _rms(normal_err[contact & ~log.force_active & ~onset])
+        if masked.any():
+            m["mean_normal_force"] = float((F_d[1] - normal_err[masked]).mean())
+        m["mean_E_e"] = float(log.E_e[contact].mean())
+        m["mean_E_e_initial"] = float(log.E_e0[contact].mean())  # the EIN at its initial weights, same steps
     return m
