@@ -53,8 +53,12 @@ def test_tracking_learning_grows_diagonal_gains(cell):
 
 
 def test_end_motion_keeps_smoothed_modification(cell):
-    """end_motion adds the trial's X_d modifications to the virtual trajectory through a moving average."""
+    """With carry_virtual_trajectory (the iterative variant, off by default), end_motion adds the trial's X_d
+    modifications to the virtual trajectory through a moving average."""
+    from dataclasses import replace
+
     ctrl = cell.controller
+    ctrl.cfg = replace(ctrl.cfg, carry_virtual_trajectory=True)
     ctrl.start_motion(Mode.CONTACT, cell.circle, 1.0, key="k")
     ctrl._pending[500, 1] = 1.0
     ctrl.end_motion()
@@ -85,3 +89,98 @@ def test_non_finite_network_weights_never_reach_the_torque(cell):
     tau, s = ctrl.command(cell.q, np.zeros(4), np.zeros(2), 1)
     assert np.all(np.isfinite(tau)) and ctrl.impedance_checks["fallback"] == 1
     assert np.array_equal(s.O_p, s0.O_p)
+
+
+class _Gains:
+    """A stand-in for a trained PCN or VCN: the same diagonal gains whatever the input."""
+
+    def __init__(self, k: float):
+        self.out = np.array([k, 0.0, 0.0, k])
+
+    def forward(self, x):
+        return self.out
+
+
+def _pressing(cell, depth_rate=0.005):
+    """A contact motion whose planned X_d descends (the given model then predicts contact below the onset
+    point), learned-looking PCN/VCN gains, and the state at the start posture."""
+    cell.controller.pcn, cell.controller.vcn = _Gains(10.0), _Gains(15.0)
+    X0 = cell.X0
+    cell.controller.start_motion(Mode.CONTACT, LineTrajectory(tuple(X0), tuple(X0 - [0.0, depth_rate]), 1.0), 1.0,
+                                 key="contact")
+    return cell.q, np.zeros(4)
+
+
+def test_eqs_31_32_modify_x_d_on_line_while_the_force_loop_acts(cell):
+    """In contact with F_c-hat below F_d (the arm at rest at the onset point: the given model predicts no
+    force) the virtual trajectory moves into the surface (-y), a little more every step (the modification
+    accumulates) once the onset hold (0.1 s) is over; out of contact X_v is X_d again."""
+    ctrl = cell.controller
+    q, qd = _pressing(cell)
+    F = np.array([0.0, 8.0])
+    offsets = []
+    for k in range(130):
+        _, s = ctrl.command(q, qd, F, k)
+        offsets.append((s.Xv - s.Xd)[1])
+    assert s.force_active and offsets[99] == 0.0  # (held for 0.1 s after the onset)
+    assert offsets[-1] < offsets[115] < 0.0  # growing, into the surface
+    _, s = ctrl.command(q, qd, np.zeros(2), 130)  # contact lost: the force loop is off from this step
+    assert not s.force_active
+    _, s = ctrl.command(q, qd, np.zeros(2), 131)  # and the modification gone from the next
+    assert np.array_equal(s.Xv, s.Xd)
+
+
+def test_nothing_is_carried_from_one_trial_to_the_next_by_default(cell):
+    """A second trial starts with X_v = X_d: the modifications of the first stay in it (the paper's
+    on-line method "without using past results"); no per-sample offsets are kept."""
+    ctrl = cell.controller
+    q, qd = _pressing(cell)
+    for k in range(130):
+        _, s = ctrl.command(q, qd, np.array([0.0, 8.0]), k)
+    assert (s.Xv - s.Xd)[1] < 0.0
+    ctrl.end_motion()
+    _pressing(cell)
+    _, s = ctrl.command(q, qd, np.array([0.0, 8.0]), 0)
+    assert ctrl.offsets == {} and np.allclose(s.Xv, s.Xd, atol=1e-9)
+
+
+@pytest.mark.parametrize("block, name", [(0, "X"), (1, "X-dot"), (2, "X-ddot")])
+def test_the_sensitivity_includes_the_eins_derivatives_as_finite_differences_give_them(cell, block, name):
+    """surface_model_derivatives is -dF_c-hat/d(X, X-dot, X-ddot) of F_c-hat = F_cm + F_cn (eqs. 22-23), the
+    EIN's part included: equal to central differences (1e-6 relative) with trained-looking EIN weights."""
+    ctrl = cell.controller
+    sm = ctrl.surface_model
+    rng = np.random.default_rng(4)
+    sm.ein.set_params(rng.uniform(-0.5, 0.5, sm.ein.n_params))  # a non-trivial EIN
+    X0 = np.asarray(cell.X0)
+    sm.X_e, sm.in_contact = X0 + [0.0, 0.004], True  # 4 mm into the surface
+    state = [X0, np.array([0.05, -0.02]), np.array([0.3, -0.4])]
+    F_c = np.array([0.5, 40.0])
+    _, env_in, _ = sm.estimate(F_c, *state)
+    got = ctrl.surface_model_derivatives(env_in)[block]
+    h = 1e-6
+    cols = []
+    for e in np.eye(2):
+        plus = [v + h * e if i == block else v for i, v in enumerate(state)]
+        minus = [v - h * e if i == block else v for i, v in enumerate(state)]
+        cols.append(-(sm.estimate(F_c, *plus)[0] - sm.estimate(F_c, *minus)[0]) / (2 * h))
+    assert np.allclose(got, np.column_stack(cols), rtol=1e-6, atol=1e-6 * np.abs(got).max()), name
+
+
+def test_the_crank_starts_from_a_fresh_fcn(cell):
+    """fresh_fcn_for_crank: the learner puts the FCN back at its initial weights on the first crank sample,
+    once (section 5.2.3); the contact phase's FCN is not kept."""
+    from impedance_learning.core.controller import Sample
+
+    learner = cell.learner
+    initial = learner.fcn.params.copy()
+    learner.fcn.set_params(initial + 0.1)  # as if the contact phase had trained it
+    z2, z22 = np.zeros(2), np.zeros((2, 2))
+    crank = Sample(Mode.CRANK, 0, z2, z2, np.zeros(8), None, None, None, None, z2, z2, z2, z2, z2, z2, None,
+                   z22, z22, z22, True, False)
+    learner.learn(crank)
+    assert np.array_equal(learner.fcn.params, initial)
+    learner.fcn.set_params(initial + 0.2)
+    learner.learn(crank)
+    assert np.array_equal(learner.fcn.params, initial + 0.2)  # once only
+

@@ -50,9 +50,22 @@ class ControllerConfig:
                                     "N m/rad", low=0.0)
     null_damping: float = setting(1.0, "null-space joint damping D_n", "N m s/rad", low=0.0)
     onset_hold: float = setting(0.1, "X_d is not modified for this long after a contact onset", "s", low=0.0)
-    ilc_window: float = setting(0.05, "moving average over a trial's X_d modifications before they are kept",
-                                "s", above=0.0)
+    carry_virtual_trajectory: bool = setting(False, "deviation, off by default (docs/method.md): keep each "
+                                             "trial's X_d modifications per sample and add them, smoothed over "
+                                             "ilc_window, from the next trial on (iterative learning); the paper's "
+                                             "eqs. 31-32 modify X_d on-line within the trial")
+    ilc_window: float = setting(0.05, "with carry_virtual_trajectory: moving average over a trial's X_d "
+                                "modifications before they are kept", "s", above=0.0)
     contact_threshold: float = setting(0.05, "contact is sensed when |F_c| exceeds this", "N", low=0.0)
+    force_loop_gate: bool = setting(True, "a deviation (docs/method.md): the force loop acts only "
+                                    "while the given model, about the contact's onset point, also predicts contact "
+                                    "at the planned X_d; the paper applies F_d whenever in contact")
+    modify_stiff_axes_only: bool = setting(True, "a deviation (docs/method.md): eqs. 31-32 modify X_d only along "
+                                           "the axes the given model is stiff along (y on the surface, radial on "
+                                           "the crank); as printed the PCN's off-diagonal gains also move it along "
+                                           "the surface or the tangent, where no force is controlled")
+    sensitivity_with_ein: bool = setting(True, "dF_c-hat/dX of eqs. 30 and 32 includes the EIN's term (eq. 23); "
+                                         "false: the given model's only")
 
 
 @dataclass
@@ -82,6 +95,7 @@ class Sample:
     force_active: bool = False  # F_d applied and the FCN / virtual trajectory learn this step
     env_part: object = None  # what the EIN learner needs besides env_inputs: F_cm (surface) or the crank cache
     E_e: float = 0.0  # 1/2 |F_c-hat - F_c|^2 of this step with the controller's weights (eqs. 24, 49)
+    E_e_initial: float = 0.0  # the same with the EIN at its initial weights (metrics: what learning it did)
 
 
 class ImpedanceController:
@@ -98,14 +112,22 @@ class ImpedanceController:
         self.pcn, self.vcn, self.fcn = pcn, vcn, fcn
         self.surface_model = surface_model
         self.crank_model: CrankEnvironmentModel | None = None
+        # frozen copies of the EINs at their initial weights, for the metrics (E_e without EIN learning)
+        self.initial_ein: MLP | None = None
+        self.initial_ein_crank: MLP | None = None
         self.center = np.asarray(workspace_center, dtype=float)
         self.q_rest = np.asarray(q_rest, dtype=float)
         self.F_d = np.asarray(cfg.F_d, dtype=float)
         self._K, self._B, self._M = surface_model.env.K, surface_model.env.B, surface_model.env.M
         self.mode = Mode.TRACK
         self.trajectory = None
-        self.offsets: dict[str, np.ndarray] = {}  # virtual trajectory: X_v - X_d per step, (n, 4)
-        self._pending: np.ndarray | None = None  # this motion's modifications, folded in by end_motion
+        # eqs. 31-32 on-line: the modifications of X_d accumulated since the force loop came on, (2,) [m]; the
+        # desired velocity is modified by each step's own Delta X_d-dot (docs/method.md)
+        self.virtual = np.zeros(2)
+        # with carry_virtual_trajectory (a deviation): X_v - X_d per step kept from trial to trial, (n, 4) per
+        # key, and this motion's modifications, folded in by end_motion
+        self.offsets: dict[str, np.ndarray] = {}
+        self._pending: np.ndarray | None = None
         self._n_steps = 0
         self._key = ""
         self._prev_Xdot: np.ndarray | None = None
@@ -115,18 +137,21 @@ class ImpedanceController:
         self.impedance_checks = {"shifted": 0, "fallback": 0}
 
     def start_motion(self, mode: Mode, trajectory, duration: float, key: str = "") -> None:
-        """Begin a motion (one trial). ``key`` names the virtual trajectory carried from trial to trial."""
+        """Begin a motion (one trial): the virtual trajectory starts as the planned one. ``key`` names the
+        virtual trajectory carried from trial to trial where ``carry_virtual_trajectory`` is on."""
         self.mode = Mode(mode)
         self.trajectory = trajectory
         self._n_steps = int(round(duration / self.dt)) + 1
-        self._key = key
-        if key and key not in self.offsets:
-            self.offsets[key] = np.zeros((self._n_steps, 4))
-        self._pending = np.zeros((self._n_steps, 4)) if key else None
+        self._key = key if self.cfg.carry_virtual_trajectory else ""
+        self.virtual = np.zeros(2)
+        if self._key and self._key not in self.offsets:
+            self.offsets[self._key] = np.zeros((self._n_steps, 4))
+        self._pending = np.zeros((self._n_steps, 4)) if self._key else None
 
     def end_motion(self) -> None:
-        """Keep this motion's X_d modifications (eqs. 31-32) for the next trial, smoothed by a centred moving
-        average of ``ilc_window`` (a Q-filter: without it, per-sample updates at contact transients pile up)."""
+        """With ``carry_virtual_trajectory``: keep this motion's X_d modifications (eqs. 31-32) for the next
+        trial, smoothed by a centred moving average of ``ilc_window`` (a Q-filter: without it, per-sample
+        updates at contact transients pile up)."""
         if self._pending is None:
             return
         w = max(1, int(round(self.cfg.ilc_window / self.dt)) | 1)
@@ -179,9 +204,10 @@ class ImpedanceController:
         ref = self.trajectory(step * dt)
         offs = self.virtual_offsets()
         n = min(step, self._n_steps - 1)
-        Xv, Xv_dot = ref.X, ref.Xdot
-        if offs is not None:
+        if offs is not None:  # carry_virtual_trajectory: the earlier trials' modifications of this sample
             Xv, Xv_dot = ref.X + offs[n, :2], ref.Xdot + offs[n, 2:]
+        else:  # eqs. 31-32 on-line: the modifications since the force loop came on (none while it is off)
+            Xv, Xv_dot = ref.X + self.virtual, ref.Xdot
         dX, dXdot = Xv - X, Xv_dot - Xdot
         pv_in = np.concatenate((X - self.center, Xdot, dX, dXdot))
         O_p = self.render("p", self.pcn.forward(pv_in).reshape(2, 2))
@@ -193,34 +219,44 @@ class ImpedanceController:
         E_e = 0.0
         O_f = self.O_f_zero
         in_contact = force_active = False
+        E_e0 = 0.0
         if mode is Mode.CONTACT:
             in_contact = self.surface_model.update_contact(F_c, X)
             if in_contact:
                 F_hat, env_in, env_part = self.surface_model.estimate(F_c, X, Xdot, Xddot)
-                S = force_sensitivity(self._K, self._B, self._M, dt)
-                force_active = self.surface_model.expects_contact(ref.X)
+                K, B, M = self.surface_model_derivatives(env_in)
+                S = force_sensitivity(K, B, M, dt)
+                # the force loop acts in contact (F_d applied); with force_loop_gate only while the given model
+                # also predicts contact at the planned X_d
+                force_active = not cfg.force_loop_gate or self.surface_model.expects_contact(ref.X)
+                if self.initial_ein is not None:  # (metrics: the EIN's share of E_e)
+                    E_e0 = identification_energy(env_part + self.initial_ein.forward(env_in), F_c)
         elif mode is Mode.CRANK:
             in_contact = force_active = True
             R = rotation(task_rotation_angle(self.crank_model.center, X))
             F_hat, env_in, env_part = self.crank_model.estimate(F_c, X, Xdot, Xddot, R)
-            grasp = self.crank_model.grasp
-            S = force_sensitivity(np.diag(grasp.K_diag), np.diag(grasp.B_diag), np.zeros((2, 2)), dt)
+            K, B, M = self.crank_model_derivatives(env_in, R)
+            S = force_sensitivity(K, B, M, dt)
+            if self.initial_ein_crank is not None:
+                E_e0 = identification_energy(self.crank_model.force_with(self.initial_ein_crank, env_in, env_part),
+                                             F_c)
         if in_contact:
             E_e = identification_energy(F_hat, F_c)
         if force_active:
-            if R is None:
-                force_error, K, B = self.F_d - F_hat, self._K, self._B
-            else:
-                force_error = self.F_d - R.T @ F_hat
-                K, B = np.diag(self.crank_model.grasp.K_diag), np.diag(self.crank_model.grasp.B_diag)
+            force_error = self.F_d - F_hat if R is None else self.F_d - R.T @ F_hat
             eta_d_max = self.rates.eta_d_max if mode is Mode.CONTACT else self.rates.eta_d_max_crank
             rate = scheduled_rate(eta_d_max, self.rates.p, E_e)  # eq. 34 with this step's E_e
             if mode is Mode.CONTACT and self.surface_model.steps_in_contact * dt < cfg.onset_hold:
                 rate = 0.0  # the impact transient is not a trajectory error (docs/method.md)
-            dXd, dXd_dot = trajectory_modification(force_error, O_p, O_v, K, B, dt, rate, R)
-            if self._pending is not None:  # eqs. 31-32, kept for the next trial by end_motion
+            axes = None
+            if cfg.modify_stiff_axes_only:  # the axes the given model is stiff along: y, or radial on the crank
+                axes = self.surface_model.env.stiff if R is None else self.crank_model.grasp.coupled_K
+            dXd, dXd_dot = trajectory_modification(force_error, O_p, O_v, K, B, dt, rate, R, axes)
+            if self._pending is not None:  # kept for the next trial by end_motion (carry_virtual_trajectory)
                 self._pending[n, :2] += dXd
                 self._pending[n, 2:] += dXd_dot
+            else:  # eqs. 31-32: X_d keeps the modification while the force loop acts
+                self.virtual += dXd
             Xv, Xv_dot = Xv + dXd, Xv_dot + dXd_dot
             dX, dXdot = dX + dXd, dXdot + dXd_dot
             f_in = np.concatenate((X - self.center, Xdot, dX, dXdot, F_c))
@@ -228,8 +264,32 @@ class ImpedanceController:
                 f_in = (f_in.reshape(5, 2) @ R).ravel()
             O_f = self.render("f", self.fcn.forward(f_in).reshape(2, 2))
 
+        if not force_active:  # the modification holds while the force loop acts: off again, X_v is X_d
+            self.virtual[:] = 0.0
         F_act = impedance_force(O_p, O_v, O_f, dX, dXdot, ref.Xddot, force_error, R)
         tau = operational_space_torque(M_hat, h_hat, kin.J, kin.Jdot_qdot, F_act, F_c, tau_null, dyn.Minv)
         sample = Sample(mode, step, dX, dXdot, pv_in, f_in, force_error, S, env_in, F_hat, F_c, X, Xdot, ref.X,
-                        Xv, R, O_p, O_v, O_f, in_contact, force_active, env_part, E_e)
+                        Xv, R, O_p, O_v, O_f, in_contact, force_active, env_part, E_e, E_e0)
         return tau, sample
+
+    def surface_model_derivatives(self, env_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """-dF_c-hat/dX, -dF_c-hat/dX-dot, -dF_c-hat/dX-ddot of the surface's F_c-hat = F_cm + F_cn (eqs. 22-23),
+        for eqs. 30 and 32: K_c, B_c, M_c of the given model, less the EIN's derivatives with respect to its
+        inputs X, X-dot, X-ddot where ``sensitivity_with_ein`` (F_c, also an input, is the environment's)."""
+        K, B, M = self._K, self._B, self._M
+        if self.cfg.sensitivity_with_ein:
+            J = self.surface_model.ein.input_jacobian(env_in)  # inputs: F_c, X - X_origin, X-dot, X-ddot
+            K, B, M = K - J[:, 2:4], B - J[:, 4:6], M - J[:, 6:8]
+        return K, B, M
+
+    def crank_model_derivatives(self, env_in: np.ndarray, R: np.ndarray):
+        """The same for the crank's F_c-hat = R (K_c R^T (X_cm + X_cn - X) + B_c R^T (X_cm-dot - X-dot)) (eqs.
+        46-48), task frame: K_c (I - J_X), B_c - K_c J_X-dot, -K_c J_X-ddot, J the derivatives of the EIN's X_cn
+        (rotated into the task frame) where ``sensitivity_with_ein``; K_c, B_c, 0 otherwise."""
+        grasp = self.crank_model.grasp
+        K, B = np.diag(grasp.K_diag), np.diag(grasp.B_diag)
+        if not self.cfg.sensitivity_with_ein:
+            return K, B, np.zeros((2, 2))
+        J = self.crank_model.ein.input_jacobian(env_in)
+        JX, JXd, JXdd = (R.T @ J[:, a:a + 2] @ R for a in (2, 4, 6))
+        return K @ (np.eye(2) - JX), B - K @ JXd, -(K @ JXdd)

@@ -105,9 +105,12 @@ class CrankModelConfig:
     B_c: tuple[float, float] = setting((0.0, 20.0), "initial grasp viscosity B_c (eq. 48), task frame", "N s/m",
                                        low=0.0)
 
+    adapt_all: bool = setting(False, "eqs. 52-53 adapt every entry of K_c, B_c; false: only those the given "
+                              "model couples (non-zero initially: the radial ones), a deviation (docs/method.md)")
+
     def grasp(self) -> "GraspModel":
         """A fresh grasp model at these initial values (eqs. 52-53 adapt it)."""
-        return GraspModel(np.diag(self.K_c), np.diag(self.B_c))
+        return GraspModel(np.diag(self.K_c), np.diag(self.B_c), self.adapt_all)
 
 
 def task_rotation_angle(center: np.ndarray, X: np.ndarray) -> float:
@@ -122,11 +125,12 @@ class GraspModel:
     given model couples (the entries that are non-zero initially), within [0, 4 x initial maximum].
     ``params`` = (K_t, K_r, B_t, B_r) is the flat vector streamed to the controller."""
 
-    def __init__(self, K_c: np.ndarray, B_c: np.ndarray):
+    def __init__(self, K_c: np.ndarray, B_c: np.ndarray, adapt_all: bool = False):
         self.params = np.concatenate((np.diag(K_c), np.diag(B_c))).astype(float)
         self.K_diag, self.B_diag = self.params[:2], self.params[2:]
-        self._adapt_K = self.K_diag > 0.0
-        self._adapt_B = self.B_diag > 0.0
+        self.coupled_K = (self.K_diag > 0.0).astype(float)  # the axes the given grasp is stiff along, task frame
+        self._adapt_K = np.ones(2, bool) if adapt_all else self.K_diag > 0.0
+        self._adapt_B = np.ones(2, bool) if adapt_all else self.B_diag > 0.0
         self.K_max = 4.0 * float(np.max(self.K_diag))  # [N/m]
         self.B_max = 4.0 * float(np.max(self.B_diag))  # [N s/m]
 
@@ -200,6 +204,12 @@ class CrankEnvironmentModel:
         phi = phi_m + self.dt * phidot
         c, s = np.cos(phi), np.sin(phi)
         return self.center + self.radius * np.array([c, s]), self.radius * phidot * np.array([-s, c])
+
+    def force_with(self, ein: MLP, x_in: np.ndarray, cache: tuple) -> np.ndarray:
+        """F_c-hat of eq. 48 with another EIN's X_cn (``ein``), from a step's EIN inputs and cache."""
+        X_cm, X_cm_dot, X, Xdot, R = cache
+        dX, dXdot = crank_offsets(X_cm, X_cm_dot, ein.forward(x_in), X, Xdot, R)
+        return self.grasp.force(dX, dXdot, R)
 
     def estimate(self, F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray, Xddot: np.ndarray,
                  R: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple]:

@@ -8,6 +8,7 @@ weights reach the controller is :mod:`schedule`'s business.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -16,21 +17,37 @@ from .controller import Mode, Sample
 from .crank import GraspModel, crank_learn_step
 from .environment_model import surface_ein_step
 from .learning import LearningRates, force_output_gradient, scheduled_rate, tracking_output_gradients
+from .settings import setting
 
 if TYPE_CHECKING:
     from .networks import MLP
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """What the learner does besides the learning rules; scenario section ``learner``."""
+
+    fresh_fcn_for_crank: bool = setting(True, "the crank's FCN starts from its initial weights (section 5.2.3: "
+                                        "networks 'identical' in structure to the contact task's); false: it "
+                                        "starts from the FCN the contact phase learned")
 
 
 class Learner:
     """PCN/VCN/FCN learning, one step per sample: PCN/VCN from free-motion samples (TRACK), the FCN from
     samples with the force loop on. The PCN and VCN are thus frozen during contact (section 4.4)."""
 
-    def __init__(self, rates: LearningRates, dt: float, pcn: MLP, vcn: MLP, fcn: MLP):
+    def __init__(self, rates: LearningRates, dt: float, pcn: MLP, vcn: MLP, fcn: MLP,
+                 cfg: LearnerConfig = LearnerConfig()):
         self.rates = rates
         self.dt = dt
+        self.cfg = cfg
         self.pcn, self.vcn, self.fcn = pcn, vcn, fcn
+        self._fcn_initial = fcn.params.copy() if cfg.fresh_fcn_for_crank else None
 
     def learn(self, s: Sample) -> None:
+        if s.mode is Mode.CRANK and self._fcn_initial is not None:  # the first crank sample: a fresh FCN
+            self.fcn.set_params(self._fcn_initial)
+            self._fcn_initial = None
         r = self.rates
         if s.mode is Mode.TRACK:
             g_p, g_v = tracking_output_gradients(s.dX, s.dXdot, self.dt)

@@ -66,15 +66,18 @@ def force_output_gradient(force_error: np.ndarray, S: np.ndarray) -> np.ndarray:
 
 
 def trajectory_modification(force_error: np.ndarray, O_p: np.ndarray, O_v: np.ndarray, K_c: np.ndarray,
-                            B_c: np.ndarray, dt: float, rate: float,
-                            R: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                            B_c: np.ndarray, dt: float, rate: float, R: np.ndarray | None = None,
+                            axes: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Delta X_d and Delta X_d-dot, world frame (eqs. 31-32, the path through F_t as in docs/method.md).
 
     dE_f/dX_d = dE_f/dF_c-hat dF_c-hat/dX dX/dF_t dF_t/dX_d = eps^T K_c O_p R^T dt^2, so
-    Delta X_d = -rate R O_p^T K_c eps dt^2; likewise Delta X_d-dot = -rate R O_v^T B_c eps dt.
+    Delta X_d = -rate R O_p^T K_c eps dt^2; likewise Delta X_d-dot = -rate R O_v^T B_c eps dt. ``axes``, a
+    task-frame mask (a deviation, docs/method.md), keeps only those components.
     """
     dXd = -rate * (dt * dt) * (O_p.T @ (K_c @ force_error))
     dXd_dot = -rate * dt * (O_v.T @ (B_c @ force_error))
+    if axes is not None:
+        dXd, dXd_dot = dXd * axes, dXd_dot * axes
     if R is not None:
         dXd, dXd_dot = R @ dXd, R @ dXd_dot
     return dXd, dXd_dot

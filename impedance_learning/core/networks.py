@@ -81,6 +81,7 @@ class MLP:
         self._inv_scale = 1.0 / np.asarray(cfg.input_scale, dtype=float)
         # the compiled passes (kernels.py) work on flat buffers: every layer's input with its trailing 1
         # (``_inputs`` at ``_in_off[i]``) and every layer's tanh before the gain (``_tanhs`` at ``_t_off[i]``)
+        self._shapes = shapes
         self._sizes = np.asarray(cfg.sizes, dtype=np.int64)
         self._gains = np.array([cfg.hidden_gain] * (len(shapes) - 1) + [cfg.output_gain], dtype=float)
         self._in_off = np.cumsum([0] + [c + 1 for _, c in shapes[:-1]], dtype=np.int64)
@@ -125,6 +126,22 @@ class MLP:
     def descend(self, dE_dy: np.ndarray, rate: float) -> None:
         """One gradient-descent step w <- w - rate * dE/dw (eqs. 15, 16, 25, 29, 50) at the last forward."""
         kernels.descend(self.params, self.gradient(dE_dy), float(rate))
+
+    def input_jacobian(self, x: np.ndarray) -> np.ndarray:
+        """dy/dx, (n_outputs, n_inputs), at input x (unscaled): eq. 9 differentiated layer by layer,
+        J = diag(a_L (1 - t_L^2)) W_L ... diag(a_1 (1 - t_1^2)) W_1 diag(1 / s). Does not touch the cache of
+        :meth:`forward`."""
+        h = np.asarray(x, dtype=float) * self._inv_scale
+        J = np.diag(self._inv_scale)
+        k = 0
+        for (r, c), g in zip(self._shapes, self._gains):
+            block = self.params[k:k + r * (c + 1)].reshape(r, c + 1)
+            k += r * (c + 1)
+            W = block[:, :c]
+            t = np.tanh(W @ h + block[:, c])
+            J = (g * (1.0 - t * t))[:, None] * (W @ J)
+            h = g * t
+        return J
 
     def output_at(self, x: np.ndarray) -> np.ndarray:
         """Outputs for x: the cached ones if x is the very array last passed to :meth:`forward`."""

@@ -79,13 +79,14 @@ class WeightSync:
 class ScheduleConfig:
     """When the learners' weights reach the controller (scenario section ``schedule``): the learner's (PCN,
     VCN, FCN) batches of ``batch`` steps used ``delay`` steps after their last sample, env_id's (EINs, grasp)
-    ``env_batch`` and ``env_delay``. 1 and 1 is the paper's every-step update; the defaults are the node
-    graph's batching (docs/method.md, "The learning schedule")."""
+    ``env_batch`` and ``env_delay``. The defaults, 1 and 1, are the paper's every-step update; the node
+    graph runs its own batched schedule unless told otherwise (:data:`GRAPH_SCHEDULE`; docs/method.md, "The
+    learning schedule")."""
 
-    batch: int = setting(10, "learner: steps per batch of samples, N", low=1)
-    delay: int = setting(20, "learner: steps from a batch's last sample to the use of its weights, D", low=1)
+    batch: int = setting(1, "learner: steps per batch of samples, N", low=1)
+    delay: int = setting(1, "learner: steps from a batch's last sample to the use of its weights, D", low=1)
     env_batch: int = setting(1, "env_id: steps per batch, N_e", low=1)
-    env_delay: int = setting(2, "env_id: delay of its weights, D_e", low=1)
+    env_delay: int = setting(1, "env_id: delay of its weights, D_e", low=1)
 
     @property
     def learner(self) -> LearningSchedule:
@@ -94,3 +95,9 @@ class ScheduleConfig:
     @property
     def env(self) -> LearningSchedule:
         return LearningSchedule(self.env_batch, self.env_delay)
+
+
+# The node graph's own schedule (impedance_cell run without --in-process, unless --batch, --delay, --env-batch or
+# --env-delay say otherwise): the learner's weights every 10 steps, 20 steps after the batch, env_id's every
+# step, 2 steps after. Samples and weights of every step would cost the graph more than its step budget.
+GRAPH_SCHEDULE = ScheduleConfig(batch=10, delay=20, env_batch=1, env_delay=2)

@@ -19,7 +19,7 @@ from impedance_learning.core.learner import EnvironmentLearner, Learner
 from impedance_learning.core.networks import MLP
 from sim_node.physics import ArmSimulator
 
-from .networks import ENV_NETWORKS, LEARNER_NETWORKS, ORDER, initial_networks
+from .networks import ENV_NETWORKS, LEARNER_NETWORKS, ORDER, copy_network, initial_networks
 from .program import ControllerSide
 from .scenario import Scenario
 
@@ -47,17 +47,20 @@ def build_controller_side(sc: Scenario, networks: dict[str, MLP] | None = None) 
                                             sc.controller.contact_threshold, center)
     controller = ImpedanceController(model, sc.controller, sc.rates, sc.dt, nets["pcn"], nets["vcn"], nets["fcn"],
                                      surface_model, center, start_posture(model, sc))
+    # (the networks are at their initial weights now: frozen copies give the metrics E_e without EIN learning)
+    controller.initial_ein, controller.initial_ein_crank = copy_network(nets["ein"]), copy_network(nets["ein_crank"])
     return ControllerSide(
         controller=controller, estimator=CrankCenterEstimator(sc.estimation), circle=sc.circle,
         crank_handle=sc.crank.handle(), program=sc.program, crank_model=sc.crank_model,
-        x_switch=sc.surface.x_switch, ein_crank=nets["ein_crank"],
+        x_switch=sc.surface.x_switch, ein_crank=nets["ein_crank"], varied_start=sc.varied_start,
+        draws=np.random.default_rng((sc.seed, sc.varied_start.seed)),
         truth={"center": np.asarray(sc.crank.center, dtype=float), "radius": sc.crank.radius})
 
 
 def build_learner(sc: Scenario, networks: dict[str, MLP] | None = None) -> Learner:
     """The learner's PCN, VCN and FCN learning (eqs. 14-20, 28-30)."""
     nets = networks if networks is not None else initial_networks(sc.networks, sc.seed, LEARNER_NETWORKS)
-    return Learner(sc.rates, sc.dt, nets["pcn"], nets["vcn"], nets["fcn"])
+    return Learner(sc.rates, sc.dt, nets["pcn"], nets["vcn"], nets["fcn"], sc.learner)
 
 
 def build_env_learner(sc: Scenario, networks: dict[str, MLP] | None = None) -> EnvironmentLearner:

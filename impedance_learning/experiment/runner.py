@@ -83,7 +83,7 @@ class InProcessCell:
                 event = program.send(Measured(state.q, state.qdot, state.F_c))
                 while not isinstance(event, Command):
                     if isinstance(event, SetEnvironment):
-                        sim.set_environment(EnvironmentKind(event.kind))
+                        sim.set_environment(EnvironmentKind(event.kind), event.surface_offset)
                         state = sim.state()
                     elif isinstance(event, GraspCreated):
                         self._add_grasp(event.grasp)
