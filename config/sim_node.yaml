@@ -13,6 +13,9 @@ sim:
     # environment in contact with the end-effector (the controller sets it between two steps) (one of
     #   free, surface, crank)
     environment: free
+    # the surface moved up (+) or down from the scenario's height [m] (the controller's program sets it
+    #   between trials of a varied start) (range [-0.1, 0.1])
+    surface_offset: 0.0
     # start stepping at once; if false, wait for ~/start (read-only)
     autostart: true
     # real-time mode: a command older than this triggers a safe stop [s] (range [0.001, 10]; read-only)

@@ -59,7 +59,9 @@ class CrankConfig:
 
     The true crank obeys I_c phi-ddot + B_phi phi-dot = tau (eq. 46 with the true values), where tau is the
     torque of the force the end-effector applies to the handle. The handle X_c = X_oc + r (cos phi, sin phi)
-    is connected to the end-effector by an isotropic spring-damper K_grasp, B_grasp.
+    is connected to the end-effector by a spring-damper K_grasp, B_grasp, diagonal in the handle's frame
+    (tangential, radial): the paper gives the controller's initial model of it (diag(0, 1e4) N/m, diag(0, 20)
+    N s/m), not the true grasp; this one differs from that model in both axes (docs/method.md).
     """
 
     center: tuple[float, float] = setting((0.2, 0.0), "centre of rotation X_oc (section 5.2.3)", "m")
@@ -69,9 +71,10 @@ class CrankConfig:
     damping: float = setting(0.5, "viscous friction B_phi of eq. 46", "N m s/rad", low=0.0)
     phi0_deg: float = setting(225.0, "initial handle angle (225: the opening push (5, -5) N is tangential)",
                               "deg")
-    K_grasp: float = setting(10_000.0, "stiffness of the grasp between handle and end-effector (isotropic)",
-                             "N/m", low=0.0)
-    B_grasp: float = setting(20.0, "viscosity of the grasp (isotropic)", "N s/m", low=0.0)
+    K_grasp: tuple[float, float] = setting((8_000.0, 15_000.0), "stiffness of the grasp between handle and "
+                                           "end-effector (tangential, radial)", "N/m", low=0.0)
+    B_grasp: tuple[float, float] = setting((30.0, 15.0), "viscosity of the grasp (tangential, radial)", "N s/m",
+                                           low=0.0)
 
     @property
     def phi0(self) -> float:
@@ -99,9 +102,13 @@ class Crank:
         return self.center + r * np.array([c, s]), r * self.phidot * np.array([-s, c])
 
     def force(self, X: np.ndarray, Xdot: np.ndarray) -> np.ndarray:
-        """Grasp force on the end-effector F_c = K (X_c - X) + B (X_c-dot - X-dot) [N]."""
+        """Grasp force on the end-effector F_c = R (K R^T (X_c - X) + B R^T (X_c-dot - X-dot)) [N], R the
+        handle's frame (tangential, radial towards the centre)."""
         Xc, Xc_dot = self.handle()
-        return self.cfg.K_grasp * (Xc - X) + self.cfg.B_grasp * (Xc_dot - Xdot)
+        c, s = np.cos(self.phi), np.sin(self.phi)
+        R = np.array([[-s, -c], [c, -s]])  # columns: tangential (counter-clockwise), radial (to the centre)
+        K, B = self.cfg.K_grasp, self.cfg.B_grasp
+        return R @ (np.asarray(K) * (R.T @ (Xc - X)) + np.asarray(B) * (R.T @ (Xc_dot - Xdot)))
 
     def step(self, F_c: np.ndarray, dt: float) -> None:
         """Advance eq. 46 (true I_c, B_phi) by dt, semi-implicit Euler; the handle feels -F_c."""

@@ -41,7 +41,7 @@ class SimNode(Node):
         # the true arm at the start posture, with the scenario's surface and crank (the same builder as
         # the in-process runner's: the graph and one process simulate the same physics)
         self.sim = build_simulator(sc)
-        self.sim.set_environment(p["environment"])
+        self.sim.set_environment(p["environment"], p["surface_offset"])
         arm = self.sim.arm
         self.names = arm.joint_names
         self.q0 = self.sim.q.copy()
@@ -274,13 +274,20 @@ class SimNode(Node):
         return response
 
     def on_parameters(self, params) -> SetParametersResult:
+        """``environment`` and ``surface_offset``, set together (one request) or alone, between two steps."""
+        kind, offset = None, None
         for prm in params:
             if prm.name == "environment":
                 if prm.value not in ("free", "surface", "crank"):
                     return SetParametersResult(successful=False, reason="environment: free, surface or crank")
-                with self.loop.lock:
-                    self.sim.set_environment(EnvironmentKind(prm.value))
-                self.get_logger().info(f"environment set to {prm.value}")
+                kind = prm.value
+            elif prm.name == "surface_offset":
+                offset = float(prm.value)
+        if kind is not None or offset is not None:
+            with self.loop.lock:
+                self.sim.set_environment(EnvironmentKind(kind) if kind else self.sim.kind, offset)
+            self.get_logger().info(f"environment set to {self.sim.kind.value}, surface offset "
+                                   f"{self.sim.surface_offset:+.4f} m")
         return SetParametersResult(successful=True)
 
     def diagnostic_values(self) -> dict:

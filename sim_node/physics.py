@@ -9,6 +9,7 @@ theta-dot gives (M - J^T A J) theta-ddot = tau - h + J^T (f0 + A J-dot theta-dot
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from enum import Enum
 from typing import NamedTuple
@@ -52,7 +53,9 @@ class ArmSimulator:
         self.qdot = np.zeros(arm.n_joints)
         self.t = 0.0
         self.steps = 0
-        self.surface_cfg = surface or SurfaceConfig()
+        self._surface = surface or SurfaceConfig()  # as configured
+        self.surface_cfg = self._surface  # as it is now (set_environment may move it)
+        self.surface_offset = 0.0
         self.crank_cfg = crank or CrankConfig()
         self.crank: Crank | None = None
         self.kind = EnvironmentKind.FREE
@@ -63,9 +66,13 @@ class ArmSimulator:
         self._tool_key = b""  # the state (q, q-dot bytes) that _tool belongs to
         self._tool: tuple[np.ndarray, np.ndarray] = (np.zeros(2), np.zeros(2))
 
-    def set_environment(self, kind: EnvironmentKind | str) -> None:
-        """Select free space, the surface, or the crank (the crank is grasped where its handle is)."""
+    def set_environment(self, kind: EnvironmentKind | str, surface_offset: float | None = None) -> None:
+        """Select free space, the surface, or the crank (the crank is grasped where its handle is);
+        ``surface_offset`` [m] moves the surface from the configured height (None: where it is)."""
         self.kind = EnvironmentKind(kind)
+        if surface_offset is not None:
+            self.surface_offset = float(surface_offset)
+            self.surface_cfg = dataclasses.replace(self._surface, y_surface=self._surface.y_surface + self.surface_offset)
         self.crank = Crank(self.crank_cfg) if self.kind is EnvironmentKind.CRANK else None
         self._F_c = self._force_now()
 

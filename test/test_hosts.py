@@ -4,6 +4,7 @@ controller; host B runs learner_node and env_id_node as `ros2 run` would, with t
 parameters. Fast DDS is limited to UDPv4 and discovery to the subnet, so every sample and weight crosses
 the veth link; the per-trial metrics must equal the in-process run's."""
 
+import dataclasses
 import json
 import os
 import shutil
@@ -13,6 +14,7 @@ import sys
 
 import pytest
 
+from impedance_learning.core.schedule import GRAPH_SCHEDULE
 from impedance_learning.experiment import scenario as sc
 from impedance_learning.experiment.runner import run_scenario
 from impedance_learning.cell.orchestrator import executable, node_args
@@ -69,7 +71,7 @@ def rx_bytes(ns: str, dev: str) -> int:
 
 
 def test_learners_on_a_second_host_give_the_in_process_metrics(two_hosts, tmp_path):
-    smoke = sc.load("smoke")
+    smoke = sc.load("smoke").replace("schedule", **dataclasses.asdict(GRAPH_SCHEDULE))  # the graph's
     learners = []
     for exe in ("learner_node", "env_id_node"):
         argv = executable(exe) + node_args(exe, smoke) + ["-p", f"checkpoint_dir:={tmp_path / 'checkpoints'}"]

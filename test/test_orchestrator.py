@@ -1,5 +1,6 @@
 """Launch-free tests of the node graph: real processes, probed from a separate rclpy context."""
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -14,6 +15,7 @@ from std_srvs.srv import Trigger
 from graph_probe import Probe, max_difference
 from impedance_learning.experiment import scenario as sc
 from impedance_learning.bag.inprocess import recorder_for
+from impedance_learning.core.schedule import GRAPH_SCHEDULE
 from impedance_learning.experiment.runner import run_scenario
 from impedance_learning.cell.orchestrator import CELL_TOPICS, NODES, RECORDER, executable, node_args
 from impedance_learning.cell.supervisor import ProcessSpec, Supervisor
@@ -43,10 +45,15 @@ TOPICS = {
 }
 
 
+def on_the_graph_schedule(s):
+    """The scenario with the schedule the graph runs by default (impedance_cell run without --in-process)."""
+    return s.replace("schedule", **dataclasses.asdict(GRAPH_SCHEDULE))
+
+
 @pytest.fixture(scope="module")
 def idle_graph(tmp_path_factory):
-    """The four nodes started as ros2 run would start them, with the simulator not yet started."""
-    s = sc.load("smoke")
+    """The four nodes started as the orchestrator starts them, with the simulator not yet started."""
+    s = on_the_graph_schedule(sc.load("smoke"))
     sup = Supervisor(tmp_path_factory.mktemp("graph_logs"))
     checkpoints = tmp_path_factory.mktemp("checkpoints")
     for name, exe in NODES.items():
@@ -299,14 +306,15 @@ def test_graph_run_exits_cleanly_and_learns(graph_run):
 def in_process_run(tmp_path_factory):
     """The smoke scenario in-process on the graph's schedule, with its bag."""
     out = tmp_path_factory.mktemp("in_process") / "smoke_ip"
-    s = sc.load("smoke")
+    s = on_the_graph_schedule(sc.load("smoke"))
     return dict(run_scenario(s, progress=lambda line: None, share=False, recorder=recorder_for(out, s)),
                 out_dir=str(out))
 
 
 def test_graph_metrics_equal_in_process_on_the_same_schedule(graph_run, in_process_run):
-    """Per-trial metrics of the graph equal the in-process runner's on the same schedule to 1e-9."""
-    assert graph_run["schedule"] == sc.load("smoke").values["schedule"]
+    """Per-trial metrics of the graph (its own batched schedule) equal the in-process runner's on the same
+    schedule to 1e-9."""
+    assert graph_run["schedule"] == dataclasses.asdict(GRAPH_SCHEDULE)
     assert max_difference(in_process_run["trials"], graph_run["trials"]) <= 1e-9
 
 
@@ -379,7 +387,7 @@ def test_the_simulator_node_runs_the_scenarios_environment(tmp_path):
                            "--out", str(out), "--no-record", "--quiet"], capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     graph = json.loads((out / "run.json").read_text())["trials"]
-    other = sc.load(str(path))
+    other = on_the_graph_schedule(sc.load(str(path)))
     in_process = run_scenario(other, progress=lambda line: None)["trials"]
     assert max_difference(in_process, graph) <= 1e-9
     default = other.replace("surface", y_surface=-0.09, K_nl=1e6).replace("crank", center=(0.2, 0.0), damping=0.5)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import json
 import platform
@@ -12,6 +13,7 @@ import numpy as np
 
 import impedance_learning
 from impedance_learning.core.errors import ConfigError
+from impedance_learning.core.schedule import GRAPH_SCHEDULE
 from impedance_learning.experiment import scenario as scenarios
 from impedance_learning.experiment.program import baseline_program
 from impedance_learning.experiment.runner import InProcessCell, run_scenario
@@ -33,15 +35,18 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
                 nodes: list[str] | None = None, schedule: dict | None = None, affinity: str = "auto",
                 realtime: bool = False, record: bool = True, params_dir: str | None = None,
                 loop_priority: int | None = None) -> int:
-    """Run a scenario in-process or on the graph. ``schedule`` overrides entries of the scenario's schedule
-    block (batch, delay, env_batch, env_delay), for both runners alike."""
+    """Run a scenario in-process or on the graph. ``schedule`` overrides entries of the schedule (batch, delay,
+    env_batch, env_delay): in-process the scenario's, on the graph GRAPH_SCHEDULE (core/schedule.py)."""
     sc = scenarios.load(scenario_name, seed)  # raises ConfigError before anything runs
     if loop_priority is not None and not 0 <= loop_priority <= 98:  # (the simulator's is one more)
         raise ConfigError("--loop-priority", f"must be in [0, 98], got {loop_priority}")
+    schedule = dict(schedule or {})
+    for key, value in schedule.items():
+        if value < 1:
+            raise ConfigError(f"--{key.replace('_', '-')}", f"must be >= 1, got {value}")
+    if graph:  # the graph's own schedule, unless told otherwise
+        schedule = {**dataclasses.asdict(GRAPH_SCHEDULE), **schedule}
     if schedule:
-        for key, value in schedule.items():
-            if value < 1:
-                raise ConfigError(f"--{key.replace('_', '-')}", f"must be >= 1, got {value}")
         sc = sc.replace("schedule", **schedule)
     if graph:
         from .orchestrator import NODES, RECORDER

@@ -33,6 +33,27 @@ from impedance_learning.core.trajectory import CircleTrajectory, LineTrajectory
 
 
 @dataclass(frozen=True)
+class VariedStartConfig:
+    """Each contact trial from another initial condition (the paper's claim of section 6: its method "is
+    applicable even if the initial condition was changed at every trial"); scenario section
+    ``varied_start``. Before each contact trial a start is drawn uniformly within these half-ranges, and
+    the arm moves there; zero (the default): every trial starts where the last ended, as in the paper's runs."""
+
+    start_angle: float = setting(0.0, "the trial's start point on the circle: its angle moves by up to this",
+                                 "rad", low=0.0)
+    posture: float = setting(0.0, "the arm's rest posture (null space, redundancy) moves by up to this per joint",
+                             "rad", low=0.0)
+    surface_height: float = setting(0.0, "the surface moves up or down by up to this (the controller is not told)",
+                                    "m", low=0.0)
+    seed: int = setting(0, "the draws' seed (with the scenario's seed)", low=0)
+    transfer_time: float = setting(2.0, "the move to the trial's start point", "s", above=0.0)
+
+    @property
+    def active(self) -> bool:
+        return bool(self.start_angle or self.posture or self.surface_height)
+
+
+@dataclass(frozen=True)
 class ProgramConfig:
     """The timing of the experiment around the learned motions; scenario section ``program``."""
 
@@ -55,6 +76,7 @@ class Command(NamedTuple):
 
 class SetEnvironment(NamedTuple):
     kind: str  # "free", "surface" or "crank"
+    surface_offset: float | None = None  # [m] the surface moved from its configured height (None: unchanged)
 
 
 class GraspCreated(NamedTuple):
@@ -94,6 +116,9 @@ class ControllerSide:
     ein_crank: MLP  # the controller's crank EIN
     truth: dict | None = None  # crank centre/radius for reporting estimation errors (metrics only)
     end_phase: bool = False  # set from outside: end the current phase after the trial in progress
+    varied_start: VariedStartConfig = VariedStartConfig()
+    draws: np.random.Generator | None = None  # the varied starts' draws (roles.build_controller_side)
+    rest_posture: np.ndarray | None = None  # the null-space rest posture before the varied starts
 
     def networks(self) -> dict[str, MLP]:
         """The networks the controller side uses, by name (networks.ORDER)."""
@@ -178,14 +203,36 @@ def scenario_program(side: ControllerSide, phases) -> Program:
         elif phase.kind == "contact":
             yield SetEnvironment("surface")
             for k in range(1, phase.trials + 1):
-                log = yield from run(Mode.CONTACT, side.circle, side.circle.period, key="contact")
-                yield _metrics(side, "contact", k, log)
+                circle, extra = side.circle, None
+                if side.varied_start.active:
+                    circle, extra = yield from varied_start(side, run, state)
+                log = yield from run(Mode.CONTACT, circle, circle.period, key="contact")
+                yield _metrics(side, "contact", k, log, extra)
                 if side.take_end_phase():
                     break
-            yield SetEnvironment("free")
+            yield SetEnvironment("free", 0.0 if side.varied_start.active else None)
         elif phase.kind == "crank":
             yield from crank_phase(side, phase, run, state)
     return []
+
+
+def varied_start(side: ControllerSide, run, state):
+    """Draw a trial's initial condition (VariedStartConfig), move the surface and the arm to it; returns the
+    trial's circle and the draws (for run.json)."""
+    cfg, rng, ctrl = side.varied_start, side.draws, side.controller
+    d_angle = float(rng.uniform(-cfg.start_angle, cfg.start_angle))
+    d_posture = rng.uniform(-cfg.posture, cfg.posture, ctrl.q_rest.size)
+    d_height = float(rng.uniform(-cfg.surface_height, cfg.surface_height))
+    yield SetEnvironment("surface", d_height)
+    circle = replace(side.circle, start_angle=side.circle.start_angle + d_angle)
+    if side.rest_posture is None:
+        side.rest_posture = ctrl.q_rest.copy()
+    ctrl.q_rest = side.rest_posture + d_posture
+    X_now = ctrl.model.position(state[0].q)
+    start = tuple(circle(0.0).X)
+    yield from run(Mode.TRACK, LineTrajectory(tuple(X_now), start, cfg.transfer_time), cfg.transfer_time, learn=False)
+    return circle, {"start_angle_offset": d_angle, "surface_offset": d_height,
+                    "posture_offset": [float(x) for x in d_posture]}
 
 
 def crank_phase(side: ControllerSide, phase, run, state) -> Program:

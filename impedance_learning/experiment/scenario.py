@@ -21,6 +21,7 @@ from impedance_learning.core.controller import ControllerConfig
 from impedance_learning.core.crank import CrankModelConfig, EstimatorConfig
 from impedance_learning.core.environment_model import LinearModelConfig
 from impedance_learning.core.errors import ConfigError
+from impedance_learning.core.learner import LearnerConfig
 from impedance_learning.core.learning import LearningRates
 from impedance_learning.core.schedule import ScheduleConfig
 from impedance_learning.core.settings import plain, setting, settings_of
@@ -29,7 +30,7 @@ from impedance_learning.share import config_dir
 from sim_node.environments import CrankConfig, SurfaceConfig
 
 from .networks import NetworkGains
-from .program import ProgramConfig
+from .program import ProgramConfig, VariedStartConfig
 
 
 @dataclass(frozen=True)
@@ -56,9 +57,11 @@ SECTIONS: dict[str, type] = {
     "estimation": EstimatorConfig,
     "controller": ControllerConfig,
     "rates": LearningRates,
+    "learner": LearnerConfig,
     "networks": NetworkGains,
     "schedule": ScheduleConfig,
     "program": ProgramConfig,
+    "varied_start": VariedStartConfig,
 }
 
 PHASE_KINDS = ("free_motion", "contact", "crank")

@@ -309,7 +309,7 @@ class ControllerNode(Node):
             while not isinstance(event, Command):
                 if isinstance(event, SetEnvironment):
                     self._waiting = (k, m, "environment")
-                    self.request_environment(event.kind, k, m)
+                    self.request_environment(event, k, m)
                     return
                 if isinstance(event, GraspCreated):
                     self.grasp = event.grasp
@@ -358,21 +358,27 @@ class ControllerNode(Node):
         self.pub_samples[to].publish(self._encoded[2])
         self._unsent[to] = (k + 1, [])
 
-    def request_environment(self, kind: str, k: int, m: Measured) -> None:
-        """Set the simulator's environment while it waits for step k's command, then carry on."""
+    def request_environment(self, event: SetEnvironment, k: int, m: Measured) -> None:
+        """Set the simulator's environment (and surface offset) while it waits for step k's command, then carry
+        on."""
         if not self.sim_params.service_is_ready():  # not discovered yet: try again shortly
             timer = None
 
             def retry():
                 timer.cancel()
                 with self.loop.lock:
-                    self.request_environment(kind, k, m)
+                    self.request_environment(event, k, m)
 
             # on the steady clock: sim time stands still while the simulator waits for this step's command
             timer = self.create_timer(0.05, retry, clock=Clock(clock_type=ClockType.STEADY_TIME))
             return
-        value = ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=kind)
-        req = SetParameters.Request(parameters=[ParameterMsg(name="environment", value=value)])
+        kind = event.kind
+        params = [ParameterMsg(name="environment", value=ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                                       string_value=kind))]
+        if event.surface_offset is not None:
+            params.append(ParameterMsg(name="surface_offset", value=ParameterValue(
+                type=ParameterType.PARAMETER_DOUBLE, double_value=float(event.surface_offset))))
+        req = SetParameters.Request(parameters=params)
         future = self.sim_params.call_async(req)
 
         def resume(_):

@@ -106,6 +106,8 @@ PARAMETERS: dict[str, list[Param]] = {
               read_only=True, choices=("lockstep", "realtime")),
         Param("environment", "free", "environment in contact with the end-effector (the controller sets it "
               "between two steps)", choices=("free", "surface", "crank")),
+        Param("surface_offset", 0.0, "the surface moved up (+) or down from the scenario's height [m] (the "
+              "controller's program sets it between trials of a varied start)", range=(-0.1, 0.1)),
         Param("autostart", True, "start stepping at once; if false, wait for ~/start", read_only=True),
         Param("command_timeout", 0.05, "real-time mode: a command older than this triggers a safe stop [s]",
               read_only=True, range=(0.001, 10.0)),
