@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from impedance_learning.core.errors import ConfigError, ImpedanceError, ModelError
 
@@ -24,11 +25,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--nodes", default=None, help="graph: start only these nodes (comma-separated: "
                      "sim,controller,learner,env_id), the others run elsewhere on the same domain")
     run.add_argument("--batch", type=int, default=None,
-                     help="learner (PCN, VCN, FCN): steps per batch of samples, N (default: the scenario's)")
+                     help="learner (PCN, VCN, FCN): steps per batch of samples, N (default: in-process the "
+                          "scenario's, 1 as in the paper; on the graph 10)")
     run.add_argument("--delay", type=int, default=None,
-                     help="learner: steps from a batch's last sample to the use of its weights, D")
-    run.add_argument("--env-batch", type=int, default=None, help="env_id (EINs, grasp): steps per batch, N_e")
-    run.add_argument("--env-delay", type=int, default=None, help="env_id: delay of its weights, D_e")
+                     help="learner: steps from a batch's last sample to the use of its weights, D (graph: 20)")
+    run.add_argument("--env-batch", type=int, default=None, help="env_id (EINs, grasp): steps per batch, N_e "
+                     "(graph: 1)")
+    run.add_argument("--env-delay", type=int, default=None, help="env_id: delay of its weights, D_e (graph: 2)")
     run.add_argument("--realtime", action="store_true",
                      help="graph: the simulator steps at wall-clock pace (default: lockstep)")
     run.add_argument("--loop-priority", type=int, default=None, metavar="N",
@@ -43,6 +46,23 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--params-dir", default=None,
                      help="graph: the nodes' parameter files (<executable>.yaml) from this directory "
                           "(default: the package's config/)")
+    swp = sub.add_parser("sweep", help="run a scenario for many seeds in parallel; a table of median, min, max")
+    swp.add_argument("--scenario", required=True, help="scenario name or YAML path")
+    swp.add_argument("--seeds", default="1-10", help="seeds: 1-10, 1,3,5 or 4 (default 1-10)")
+    swp.add_argument("--graph", action="store_true", help="on the node graph (each run in a domain of its own)")
+    swp.add_argument("--processes", type=int, default=None, help="runs at a time (default: the CPUs)")
+    swp.add_argument("--out", default=None, help="output directory (default: bags/sweep-<scenario>-<UTC time>)")
+    abl = sub.add_parser("ablate", help="the scenario with each learned part switched off in turn, over seeds")
+    abl.add_argument("--scenario", required=True, help="scenario name or YAML path (contact or crank task)")
+    abl.add_argument("--seeds", default="1-3", help="seeds (default 1-3)")
+    abl.add_argument("--processes", type=int, default=None, help="runs at a time (default: the CPUs)")
+    abl.add_argument("--out", default=None, help="output directory (default: bags/ablate-<scenario>-<UTC time>)")
+    res = sub.add_parser("results", help="the results table (the paper's claims, measured, with targets) from "
+                         "run directories")
+    res.add_argument("runs", nargs="+", help="run directories (each with run.json)")
+    res.add_argument("--sweep", nargs="*", default=[], help="sweep directories, one per run directory, in order")
+    res.add_argument("--update", nargs="*", default=[], metavar="FILE",
+                     help="write the table between <!-- BEGIN results --> and <!-- END results --> of each FILE")
     play = sub.add_parser("play", help="republish a bag as ros2 bag play does")
     play.add_argument("bag", help="bag directory (with metadata.yaml) or .mcap file")
     play.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
@@ -153,6 +173,35 @@ def main(argv: list[str] | None = None) -> int:
             return 130
     if args.command in ("play", "render", "report", "recover"):
         return _bag_command(args)
+    if args.command == "results":
+        from .results import results_markdown, update
+
+        try:
+            text = results_markdown([Path(r) for r in args.runs], [Path(s) for s in args.sweep])
+            for f in args.update:
+                update(Path(f), text)
+        except (ConfigError, OSError, ValueError) as exc:
+            print(f"impedance_cell results: {exc}", file=sys.stderr)
+            return 2
+        print(text)
+        return 0
+    if args.command in ("sweep", "ablate"):
+        from .run import default_out
+        from .sweep import ablate, parse_seeds, sweep
+
+        try:
+            seeds = parse_seeds(args.seeds)
+            out = Path(args.out) if args.out else default_out(f"{args.command}-{Path(args.scenario).stem}")
+            if args.command == "sweep":
+                md = sweep(args.scenario, seeds, out, graph=args.graph, processes=args.processes)
+            else:
+                md = ablate(args.scenario, seeds, out, processes=args.processes)
+        except ConfigError as exc:
+            print(f"impedance_cell {args.command}: {exc}", file=sys.stderr)
+            return 2
+        print(md.read_text())
+        print(f"wrote {md}", file=sys.stderr)
+        return 0
     if args.command == "latency":
         from impedance_learning.bench.latency import main as latency_main
 

@@ -1,0 +1,180 @@
+"""The results table: the paper's claims, each with what a run measured and the target, computed from run
+directories alone (their run.json), so that the README, docs/method.md and the reproduction tests cannot
+disagree. ``impedance_cell results RUN_DIR [--sweep SWEEP_DIR] [--update FILE]``.
+
+Every force figure is the RMS over all steps in contact (run.json's ``rms_force_error``); the masked one
+is shown beside it, labelled.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from impedance_learning.core.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One row: what the paper claims, how it is measured, the target and whether a run meets it."""
+
+    key: str
+    label: str
+    target: str
+    unit: str
+    scale: float
+    spec: str
+
+
+CLAIMS = (
+    Claim("free_trial2", "free motion: RMS tracking error, trial 2", "<= 2 mm and <= 1/5 of no learning", "mm",
+          1e3, ".2f"),
+    Claim("pcn_off_diagonal", "free motion: PCN off-diagonal / smaller diagonal, last trial", "< 10 %", "%", 100,
+          ".0f"),
+    Claim("vcn_off_diagonal", "free motion: VCN off-diagonal / smaller diagonal, last trial", "< 10 %", "%", 100,
+          ".0f"),
+    Claim("contact_force_first", "contact: force error over all contact, trial 1", "", "N", 1, ".2f"),
+    Claim("contact_force_last", "contact: force error over all contact, trial 10", "<= 0.5 N", "N", 1, ".2f"),
+    Claim("contact_masked_last", "contact: the same, masked (onset, switch, lift-off left out), trial 10",
+          "(not a target)", "N", 1, ".2f"),
+    Claim("contact_E_e_ratio", "contact: mean E_e learned / with the EIN at its initial weights, trial 10",
+          "<= 1/10", "", 1, ".3g"),
+    Claim("contact_Minv22", "contact: M^-1 (2,2) over the largest other element, trial 10", "> 10 (Fig. 11)", "",
+          1, ".0f"),
+    Claim("crank_estimate", "crank: centre / radius error after 5 estimates", "< 1 mm", "mm", 1e3, ".2f"),
+    Claim("crank_force_first", "crank: radial force error, trial 1", "", "N", 1, ".2f"),
+    Claim("crank_force_last", "crank: radial force error, trial 10", "<= 0.5 N and <= 1/3 of trial 1", "N", 1,
+          ".2f"),
+    Claim("crank_E_e_ratio", "crank: mean E_e learned / with the EIN at its initial weights, trial 10", "<= 1/10",
+          "", 1, ".3g"),
+)
+
+
+def _trials(run: dict, phase: str) -> list[dict]:
+    return [t for t in run["trials"] if t["phase"] == phase]
+
+
+def _off_diagonal(imp, block: int) -> float:
+    M = np.asarray(imp[4 * block:4 * block + 4]).reshape(2, 2)
+    return max(abs(M[0, 1]), abs(M[1, 0])) / min(M[0, 0], M[1, 1])
+
+
+def measure(run: dict) -> dict[str, tuple[float | None, bool | None]]:
+    """{claim key: (value, met)} of one run; a claim the run has no trials for is absent."""
+    out: dict[str, tuple[float | None, bool | None]] = {}
+    base = _trials(run, "before_learning")
+    free = _trials(run, "free_motion")
+    if len(free) >= 2:
+        e2 = free[1]["rms_tracking_error"]
+        limit = min(2e-3, base[0]["rms_tracking_error"] / 5) if base else 2e-3
+        out["free_trial2"] = (e2, e2 <= limit)
+        for key, block in (("pcn_off_diagonal", 0), ("vcn_off_diagonal", 1)):
+            share = _off_diagonal(free[-1]["impedance"], block)
+            out[key] = (share, share < 0.1)
+    for phase, prefix in (("contact", "contact"), ("crank", "crank")):
+        ts = _trials(run, phase)
+        if not ts:
+            continue
+        first, last = ts[0], ts[-1]
+        out[f"{prefix}_force_first"] = (first.get("rms_force_error"), None)
+        f_last = last.get("rms_force_error")
+        ok = f_last is not None and f_last <= 0.5
+        if phase == "crank" and f_last is not None and first.get("rms_force_error"):
+            ok = ok and f_last <= first["rms_force_error"] / 3
+        out[f"{prefix}_force_last"] = (f_last, ok)
+        if phase == "contact":
+            out["contact_masked_last"] = (last.get("rms_force_error_masked"), None)
+            m_inv = np.abs(np.asarray(last["impedance"][8:12]))
+            ratio = m_inv[3] / max(m_inv[0], m_inv[1], m_inv[2], 1e-12)
+            out["contact_Minv22"] = (float(ratio), bool(ratio > 10))
+        if last.get("mean_E_e") is not None and last.get("mean_E_e_initial"):
+            r = last["mean_E_e"] / last["mean_E_e_initial"]
+            out[f"{prefix}_E_e_ratio"] = (r, r <= 0.1)
+    est = _trials(run, "crank_estimation")[:5]
+    if est:
+        worst = max(est[-1]["center_error"], est[-1]["radius_error"])
+        out["crank_estimate"] = (worst, worst < 1e-3)
+    return out
+
+
+def _fmt(claim: Claim, value: float | None) -> str:
+    if value is None:
+        return "-"
+    return f"{claim.scale * value:{claim.spec}}" + (f" {claim.unit}" if claim.unit and claim.unit != "%" else
+                                                    (" %" if claim.unit == "%" else ""))
+
+
+def _met(met: bool | None) -> str:
+    return "" if met is None else ("met" if met else "**not met**")
+
+
+def table(run: dict, sweep_runs: list[dict] | None = None, seeds: str = "") -> str:
+    """The markdown table of one scenario: seed 1 (``run``), and over the sweep's runs the median [min, max]
+    and how many meet the target."""
+    mine = measure(run)
+    sweep_values = [measure(r) for r in sweep_runs or []]
+    head = "| claim | seed %s | target | |" % run.get("seed")
+    sep = "|---|---|---|---|"
+    if sweep_runs:
+        head = f"| claim | seed {run.get('seed')} | seeds {seeds}: median [min, max] | met in | target | |"
+        sep = "|---|---|---|---|---|---|"
+    lines = [head, sep]
+    for c in CLAIMS:
+        if c.key not in mine:
+            continue
+        value, met = mine[c.key]
+        row = f"| {c.label} | {_fmt(c, value)} |"
+        if sweep_runs:
+            vals = [v[c.key] for v in sweep_values if c.key in v and v[c.key][0] is not None]
+            if vals:
+                xs = sorted(x for x, _ in vals)
+                median = float(np.median(xs))
+                row += f" {_fmt(c, median)} [{_fmt(c, xs[0])}, {_fmt(c, xs[-1])}] |"
+                known = [m for _, m in vals if m is not None]
+                row += f" {sum(known)}/{len(known)} |" if known else " |"
+            else:
+                row += " - | |"
+        row += f" {c.target} | {_met(met)} |"
+        lines.append(row)
+    return "\n".join(lines) + "\n"
+
+
+def load_run(directory: Path) -> dict:
+    path = Path(directory) / "run.json"
+    if not path.is_file():
+        raise ConfigError("results", f"{directory}: no run.json")
+    return json.loads(path.read_text())
+
+
+def load_sweep(directory: Path) -> tuple[list[dict], str]:
+    """The run.json of every run of a sweep directory (cell/sweep.py), and its seeds as text."""
+    info = json.loads((Path(directory) / "sweep.json").read_text())
+    runs = [json.loads(p.read_text()) for p in sorted(Path(directory).glob("*/run.json"))]
+    seeds = info["seeds"]
+    text = f"{seeds[0]}-{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
+    return runs, text
+
+
+def results_markdown(runs: list[Path], sweeps: list[Path | None]) -> str:
+    """One section per run directory: its scenario's table (with the sweep's columns where given)."""
+    parts = []
+    for run_dir, sweep_dir in zip(runs, sweeps + [None] * (len(runs) - len(sweeps))):
+        run = load_run(run_dir)
+        sweep_runs, seeds = load_sweep(sweep_dir) if sweep_dir else (None, "")
+        parts.append(f"`{run['scenario']}` ({run.get('mode', 'in-process')}, schedule "
+                     f"{'/'.join(str(run['schedule'][k]) for k in ('batch', 'delay', 'env_batch', 'env_delay'))}):"
+                     f"\n\n" + table(run, sweep_runs, seeds))
+    return "\n".join(parts)
+
+
+def update(path: Path, text: str, name: str = "results") -> None:
+    """Replace the part of ``path`` between <!-- BEGIN name --> and <!-- END name --> by ``text``."""
+    source = Path(path).read_text()
+    pattern = re.compile(rf"(<!-- BEGIN {name} -->\n).*?(<!-- END {name} -->)", re.S)
+    if not pattern.search(source):
+        raise ConfigError("results", f"{path} has no <!-- BEGIN {name} --> ... <!-- END {name} --> part")
+    Path(path).write_text(pattern.sub(lambda m: m.group(1) + text + m.group(2), source))

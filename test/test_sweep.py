@@ -1,0 +1,149 @@
+"""cell/sweep.py and cell/results.py: many runs side by side (seeds, ablations) and the results table, on
+scenarios small enough for CI; each asserts the direction of an effect, with fixed seeds."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from impedance_learning.cell import results, sweep
+from impedance_learning.core.errors import ConfigError
+
+# smoke-sized: a 4 s circle, two free-motion trials, four contact trials
+SMALL_CONTACT = """name: small_contact
+seed: 1
+circle: {period: 4.0}
+phases:
+  - {kind: free_motion, trials: 2, min_trials: 2}
+  - {kind: contact, trials: 4}
+"""
+SMALL_VARIED = SMALL_CONTACT.replace("name: small_contact", "name: small_varied") + \
+    "surface: {y_surface: -0.075}\nvaried_start: {start_angle: 0.3, posture: 0.3, surface_height: 0.02}\n"
+
+
+def cli(*args, timeout=900):
+    return subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("text, seeds", [("1-4", [1, 2, 3, 4]), ("1,3,5", [1, 3, 5]), ("7", [7]),
+                                         ("1-2,5", [1, 2, 5])])
+def test_seeds_are_parsed_as_ranges_and_lists(text, seeds):
+    assert sweep.parse_seeds(text) == seeds
+
+
+@pytest.mark.parametrize("text", ["", "a-b", "-1", "3-x"])
+def test_bad_seeds_are_refused_naming_the_option(text):
+    with pytest.raises(ConfigError, match="--seeds"):
+        sweep.parse_seeds(text)
+
+
+def test_trial_statistics_are_the_median_min_and_max_over_runs():
+    """Per (phase, trial), every numeric metric's median, min and max over the runs; None and text skipped."""
+    runs = [{"trials": [{"phase": "contact", "trial": 1, "rms_force_error": v, "note": "x", "peak": None}]}
+            for v in (3.0, 1.0, 2.0, 10.0)]
+    (row,) = sweep.trial_statistics(runs)
+    assert row["runs"] == 4 and row["rms_force_error"] == {"median": 2.5, "min": 1.0, "max": 10.0}
+    assert "note" not in row and "peak" not in row
+
+
+@pytest.fixture(scope="module")
+def ablation(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ablation")
+    scenario = out / "small_contact.yaml"
+    scenario.write_text(SMALL_CONTACT)
+    proc = cli("ablate", "--scenario", scenario, "--seeds", "1", "--out", out / "runs")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads((out / "runs" / "ablation.json").read_text())["table"], proc.stdout
+
+
+def _last(table, variant, key):
+    return table[variant][f"{key}_last"]["median"]
+
+
+def test_ablation_runs_every_variant_and_prints_the_table(ablation):
+    """ablate runs the five variants (each completed) and prints one row each."""
+    table, stdout = ablation
+    assert set(table) == set(sweep.ABLATIONS) and all(row["runs"] == 1 for row in table.values())
+    assert all(f"| {label} |" in stdout for label in sweep.ABLATIONS)
+
+
+def test_learning_the_fcn_lowers_the_force_error(ablation):
+    """With the FCN frozen at its initial weights the last contact trial's force error (over all contact) is
+    higher than with everything learning."""
+    table, _ = ablation
+    assert _last(table, "FCN frozen at its initial weights", "rms_force_error") > \
+        _last(table, "everything learning", "rms_force_error")
+
+
+def test_learning_the_ein_lowers_the_identification_error(ablation):
+    """With the EIN frozen at its initial weights the last contact trial's E_e is higher (twice, at least)
+    than with the EIN learning."""
+    table, _ = ablation
+    frozen = _last(table, "EIN frozen at its initial weights", "mean_E_e")
+    assert frozen > 2 * _last(table, "everything learning", "mean_E_e")
+
+
+def test_learning_pcn_and_vcn_lowers_the_tracking_error(ablation):
+    """With PCN and VCN at their initial weights the arm tracks far worse (5x) than with them learned."""
+    table, _ = ablation
+    assert _last(table, "PCN/VCN at their initial weights", "rms_tracking_error") > \
+        5 * _last(table, "everything learning", "rms_tracking_error")
+
+
+@pytest.fixture(scope="module")
+def small_sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep")
+    scenario = out / "small_varied.yaml"
+    scenario.write_text(SMALL_VARIED)
+    proc = cli("sweep", "--scenario", scenario, "--seeds", "1-2", "--out", out / "runs")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out / "runs", json.loads((out / "runs" / "sweep.json").read_text())
+
+
+def test_a_sweep_runs_every_seed_and_tabulates_them(small_sweep):
+    """Both seeds complete; every row's statistics are ordered (min <= median <= max); sweep.md is written."""
+    out, data = small_sweep
+    assert sorted(data["completed"]) == [1, 2]
+    for row in data["trials"]:
+        for key, stat in row.items():
+            if isinstance(stat, dict):
+                assert stat["min"] <= stat["median"] <= stat["max"], (row["phase"], key)
+    assert "| contact | 4 |" in (out / "sweep.md").read_text()
+
+
+def test_varied_starts_differ_by_seed_and_contact_learning_still_lowers_the_errors(small_sweep):
+    """Smoke-sized varied_start: the two seeds draw other starts; in each, the force error over all contact
+    falls from the first contact trial to the last and the EIN learns (E_e at most a tenth of the initial
+    EIN's in the last trial)."""
+    out, _ = small_sweep
+    runs = [json.loads(p.read_text()) for p in sorted(out.glob("*/run.json"))]
+    contact = [[t for t in r["trials"] if t["phase"] == "contact"] for r in runs]
+    assert contact[0][0]["start_angle_offset"] != contact[1][0]["start_angle_offset"]
+    for c in contact:
+        assert c[-1]["rms_force_error"] < c[0]["rms_force_error"]
+        assert c[-1]["mean_E_e"] <= 0.1 * c[-1]["mean_E_e_initial"]
+
+
+def test_the_results_table_is_written_from_run_directories(small_sweep, tmp_path):
+    """impedance_cell results RUN --sweep SWEEP --update FILE: the table (a row per claim the run has, seed
+    1's figure, the sweep's median [min, max]) between the markers of FILE, and nothing else changed."""
+    out, _ = small_sweep
+    run_dir = next(p.parent for p in sorted(out.glob("*seed1/run.json")))
+    doc = tmp_path / "doc.md"
+    doc.write_text("before\n<!-- BEGIN results -->\nold\n<!-- END results -->\nafter\n")
+    proc = cli("results", run_dir, "--sweep", out, "--update", doc)
+    assert proc.returncode == 0, proc.stderr
+    text = doc.read_text()
+    assert text.startswith("before\n<!-- BEGIN results -->\n`small_varied`") and text.endswith("<!-- END results -->\nafter\n")
+    run = results.load_run(run_dir)
+    value, _ = results.measure(run)["contact_force_last"]
+    claim = next(c for c in results.CLAIMS if c.key == "contact_force_last")
+    row = next(line for line in text.splitlines() if line.startswith(f"| {claim.label} |"))
+    assert row.split("|")[2].strip() == results._fmt(claim, value) and "seeds 1-2" in text
+
+
+def test_results_refuses_a_directory_without_run_json(tmp_path):
+    proc = cli("results", tmp_path)
+    assert proc.returncode == 2 and "no run.json" in proc.stderr
