@@ -184,3 +184,31 @@ def test_the_crank_starts_from_a_fresh_fcn(cell):
     learner.learn(crank)
     assert np.array_equal(learner.fcn.params, initial + 0.2)  # once only
 
+
+
+def test_on_the_crank_the_modification_of_x_d_stays_radial_as_the_handle_turns(cell):
+    """Eqs. 31-32 on the crank: the accumulated modification of X_d is kept in the task frame, so an offset
+    built up along the radius at one handle angle is along the radius at the next (a world-frame offset
+    would be tangential a quarter turn later)."""
+    from impedance_learning.core.crank import CrankEnvironmentModel, CrankModelConfig
+    from impedance_learning.core.trajectory import CircleTrajectory
+
+    ctrl = cell.controller
+    ctrl.pcn, ctrl.vcn = _Gains(10.0), _Gains(15.0)
+    center, radius = np.array([0.2, 0.0]), 0.2
+    cm = CrankEnvironmentModel(center, radius, 0.066, 0.0, CrankModelConfig().grasp(), ctrl.surface_model.ein,
+                               ctrl.dt)
+    cm.ein.set_params(np.zeros(cm.ein.n_params))
+    ctrl.crank_model = cm
+    ctrl.start_motion(Mode.CRANK, CircleTrajectory(tuple(center), radius, np.pi, 8.0), 8.0, key="crank")
+    q_guess = np.array([1.2, 0.6, 0.6, 0.6])
+    angles = (np.pi, np.pi / 2)  # handle at (0, 0), then a quarter turn back at (0.2, 0.2)
+    for i, phi in enumerate(angles):
+        X = center + radius * np.array([np.cos(phi), np.sin(phi)])
+        q = ctrl.model.inverse_kinematics(X, q_guess)
+        for k in range(20 * i, 20 * i + 20):
+            _, s = ctrl.command(q, np.zeros(4), np.zeros(2), k)  # no force: F_c-hat below F_d
+        offset = s.Xv - s.Xd
+        radial = (center - X) / radius
+        assert np.linalg.norm(offset) > 1e-9
+        assert abs(radial[0] * offset[1] - radial[1] * offset[0]) < 1e-6 * np.linalg.norm(offset), phi

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from impedance_learning.core.crank import CrankCenterEstimator, EstimatorConfig, intersect_normals, task_rotation_angle
+from impedance_learning.core.crank import (CrankCenterEstimator, EstimatorConfig, GraspModel, intersect_normals,
+                                           task_rotation_angle)
 from impedance_learning.core.impedance_law import rotation
 
 
@@ -66,3 +67,15 @@ def test_task_frame_y_axis_points_to_centre():
         alpha = task_rotation_angle(centre, X)
         assert 0 <= alpha < 2 * np.pi
         assert np.allclose(rotation(alpha) @ [0, 1], (centre - X) / 0.2, atol=1e-12)
+
+
+@pytest.mark.parametrize("adapt_all", [False, True])
+def test_a_grasp_copy_adapts_the_same_entries(adapt_all):
+    """GraspModel.copy (the learner's own copy of the controller's grasp) adapts the entries the original
+    does: with adapt_all the tangential ones too, otherwise only the radial ones (eqs. 52-53)."""
+    a = GraspModel(np.diag([0.0, 1e4]), np.diag([0.0, 20.0]), adapt_all)
+    b = a.copy()
+    for g in (a, b):
+        g.adapt(np.array([-1.0, -1.0]), np.array([1e-3, 1e-3]), np.array([1e-2, 1e-2]), 100.0, 50.0)
+    np.testing.assert_array_equal(a.params, b.params)
+    assert (b.K_diag[0] > 0.0) == adapt_all and b.K_diag[1] > 1e4

@@ -56,3 +56,32 @@ def test_end_phase_ends_the_phase_after_the_trial_in_progress(tmp_path):
     events = drive_recording(cell, scenario_program(cell.side, s.phases), on_trial)
     trials = [(e.metrics["phase"], e.metrics["trial"]) for e in events if isinstance(e, TrialDone)]
     assert trials == [("free_motion", 1), ("contact", 1), ("contact", 2)]
+
+
+
+def test_the_crank_trials_pull_the_null_space_towards_the_posture_they_start_in(tmp_path):
+    """On the crank the null-space stiffness is crank_null_stiffness, towards the posture the arm holds the
+    handle in before the first crank trial: the same rest posture in every crank trial, its end point on
+    the crank's circle (within 2 mm). (Without the pull the posture drifts from trial to trial: on the
+    `crank` scenario the last joint turned from 0.96 to 4.57 rad over ten trials, docs/method.md.)"""
+    import numpy as np
+
+    path = tmp_path / "crank.yaml"
+    path.write_text("name: short_crank\nseed: 1\ncircle: {period: 4.0}\nprogram: {crank_period: 2.0}\n"
+                    "controller: {crank_null_stiffness: 1.5}\n"
+                    "phases:\n  - {kind: free_motion, trials: 2, min_trials: 2}\n"
+                    "  - {kind: crank, trials: 2, estimation_trials: 3}\n")
+    s = sc.load(str(path))
+    cell = InProcessCell(s)
+    ctrl = cell.controller
+    seen = []
+
+    def on_trial(done):
+        if done.metrics["phase"] == "crank":
+            seen.append((ctrl.cfg.null_stiffness, ctrl.q_rest.copy()))
+
+    drive_recording(cell, scenario_program(cell.side, s.phases), on_trial)
+    assert [k for k, _ in seen] == [1.5, 1.5]
+    assert np.array_equal(seen[0][1], seen[1][1])
+    est = cell.side.estimator  # the rest posture holds the handle: its end point is on the estimated crank
+    assert abs(np.linalg.norm(ctrl.model.position(seen[0][1]) - est.center) - est.radius) < 2e-3

@@ -46,9 +46,12 @@ class ControllerConfig:
     push_force: tuple[float, float] = setting((5.0, -5.0), "the opening push F on the crank handle (section "
                                               "5.2.1)", "N")
     brake_damping: float = setting(30.0, "F_act = -b X-dot while braking after the push", "1/s", low=0.0)
-    null_stiffness: float = setting(2.0, "null-space posture stiffness K_n (redundancy; 0 on the crank)",
+    null_stiffness: float = setting(2.0, "null-space posture stiffness K_n (redundancy)",
                                     "N m/rad", low=0.0)
     null_damping: float = setting(1.0, "null-space joint damping D_n", "N m s/rad", low=0.0)
+    crank_null_stiffness: float = setting(2.0, "K_n on the crank, towards the posture the crank trials start "
+                                          "in (0: the posture drifts from trial to trial, docs/method.md)",
+                                          "N m/rad", low=0.0)
     onset_hold: float = setting(0.1, "X_d is not modified for this long after a contact onset", "s", low=0.0)
     carry_virtual_trajectory: bool = setting(False, "deviation, off by default (docs/method.md): keep each "
                                              "trial's X_d modifications per sample and add them, smoothed over "
@@ -204,16 +207,18 @@ class ImpedanceController:
         ref = self.trajectory(step * dt)
         offs = self.virtual_offsets()
         n = min(step, self._n_steps - 1)
+        # the crank's task frame (eq. 41): its y axis points from X to the estimated centre
+        R = rotation(task_rotation_angle(self.crank_model.center, X)) if mode is Mode.CRANK else None
         if offs is not None:  # carry_virtual_trajectory: the earlier trials' modifications of this sample
             Xv, Xv_dot = ref.X + offs[n, :2], ref.Xdot + offs[n, 2:]
-        else:  # eqs. 31-32 on-line: the modifications since the force loop came on (none while it is off)
-            Xv, Xv_dot = ref.X + self.virtual, ref.Xdot
+        else:  # eqs. 31-32 on-line: the modifications since the force loop came on (none while it is off),
+            # kept in the task frame on the crank (a radial offset stays radial as the handle turns)
+            Xv, Xv_dot = ref.X + (self.virtual if R is None else R @ self.virtual), ref.Xdot
         dX, dXdot = Xv - X, Xv_dot - Xdot
         pv_in = np.concatenate((X - self.center, Xdot, dX, dXdot))
         O_p = self.render("p", self.pcn.forward(pv_in).reshape(2, 2))
         O_v = self.render("v", self.vcn.forward(pv_in).reshape(2, 2))
 
-        R = None
         force_error = f_in = S = env_in = env_part = None
         F_hat = zero2
         E_e = 0.0
@@ -233,7 +238,6 @@ class ImpedanceController:
                     E_e0 = identification_energy(env_part + self.initial_ein.forward(env_in), F_c)
         elif mode is Mode.CRANK:
             in_contact = force_active = True
-            R = rotation(task_rotation_angle(self.crank_model.center, X))
             F_hat, env_in, env_part = self.crank_model.estimate(F_c, X, Xdot, Xddot, R)
             K, B, M = self.crank_model_derivatives(env_in, R)
             S = force_sensitivity(K, B, M, dt)
@@ -255,8 +259,8 @@ class ImpedanceController:
             if self._pending is not None:  # kept for the next trial by end_motion (carry_virtual_trajectory)
                 self._pending[n, :2] += dXd
                 self._pending[n, 2:] += dXd_dot
-            else:  # eqs. 31-32: X_d keeps the modification while the force loop acts
-                self.virtual += dXd
+            else:  # eqs. 31-32: X_d keeps the modification while the force loop acts (task frame on the crank)
+                self.virtual += dXd if R is None else R.T @ dXd
             Xv, Xv_dot = Xv + dXd, Xv_dot + dXd_dot
             dX, dXdot = dX + dXd, dXdot + dXd_dot
             f_in = np.concatenate((X - self.center, Xdot, dX, dXdot, F_c))

@@ -126,6 +126,7 @@ class GraspModel:
     ``params`` = (K_t, K_r, B_t, B_r) is the flat vector streamed to the controller."""
 
     def __init__(self, K_c: np.ndarray, B_c: np.ndarray, adapt_all: bool = False):
+        self.adapt_all = adapt_all
         self.params = np.concatenate((np.diag(K_c), np.diag(B_c))).astype(float)
         self.K_diag, self.B_diag = self.params[:2], self.params[2:]
         self.coupled_K = (self.K_diag > 0.0).astype(float)  # the axes the given grasp is stiff along, task frame
@@ -136,6 +137,13 @@ class GraspModel:
 
     def set_params(self, flat: np.ndarray) -> None:
         self.params[:] = flat
+
+    def copy(self) -> "GraspModel":
+        """Another grasp model with these K_c, B_c, adapting the same entries within the same bounds."""
+        new = GraspModel(np.diag(self.K_diag), np.diag(self.B_diag), self.adapt_all)
+        new.coupled_K, new._adapt_K, new._adapt_B = self.coupled_K.copy(), self._adapt_K.copy(), self._adapt_B.copy()
+        new.K_max, new.B_max = self.K_max, self.B_max
+        return new
 
     def force(self, dX: np.ndarray, dXdot: np.ndarray, R: np.ndarray) -> np.ndarray:
         """eq. 48: R (K dX + B dX-dot), dX = R^T (X-hat_c - X) [N]."""

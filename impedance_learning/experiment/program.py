@@ -273,8 +273,9 @@ def crank_phase(side: ControllerSide, phase, run, state) -> Program:
                                side.ein_crank, ctrl.dt)
     ctrl.crank_model = cm
     ctrl.center = np.asarray(est.center, dtype=float)  # network inputs relative to the task centre
-    # the crank circle turns the posture far from any rest posture: damp the null space, do not pull it
-    ctrl.cfg = replace(ctrl.cfg, null_stiffness=0.0)
+    # the null space pulls towards the posture the crank trials start in (without, it drifts trial by trial)
+    ctrl.q_rest = state[0].q.copy()
+    ctrl.cfg = replace(ctrl.cfg, null_stiffness=ctrl.cfg.crank_null_stiffness)
     start = cm.handle_angle(ctrl.model.position(state[0].q))
     traj = CircleTrajectory(tuple(est.center), float(est.radius), start, pc.crank_period)
     for k in range(1, phase.trials + 1):

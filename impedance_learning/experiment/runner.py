@@ -12,7 +12,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
 
 from impedance_learning.core.controller import Mode
 from impedance_learning.core.crank import GraspModel
@@ -111,7 +110,7 @@ class InProcessCell:
 
     def _add_grasp(self, grasp_used: GraspModel) -> None:
         """The environment learner trains its own grasp model (the same one when sharing)."""
-        trained = grasp_used if self.env_share else GraspModel(np.diag(grasp_used.K_diag), np.diag(grasp_used.B_diag))
+        trained = grasp_used if self.env_share else grasp_used.copy()
         if trained is not grasp_used:
             self.env_sync.add_pair(trained, grasp_used)
         self.env_learner.grasp = trained
