@@ -55,6 +55,19 @@ def test_each_region_left_out_of_the_masked_error_has_its_own():
     assert met["rms_force_error_switch"] == pytest.approx(0.0) and near.any()
 
 
+def test_each_region_has_its_mean_e_e():
+    """mean_E_e_onset, _switch, _liftoff: the mean E_e over the same regions (1, 2 and 3 N^2 put there);
+    mean_E_e_masked over the rest of the contact (0.5 N^2)."""
+    log = synthetic_log()
+    log.E_e[200:300] = 1.0  # the onset window
+    near = (np.abs(log.X[:, 0] + 0.1) < 0.005)
+    log.E_e[near] = 2.0
+    log.E_e[700:800] = 3.0  # the lift-off
+    met = trial_metrics(log, (0.0, 5.0), -0.1, "contact")
+    assert (met["mean_E_e_onset"], met["mean_E_e_switch"], met["mean_E_e_liftoff"]) == pytest.approx((1.0, 2.0, 3.0))
+    assert met["mean_E_e_masked"] == pytest.approx(0.5)  # the rest of the contact
+
+
 def test_task_frame_force_uses_rotation():
     """force_in_task_frame applies R^T per step."""
     log = TrialLog.allocate(1)
@@ -62,6 +75,18 @@ def test_task_frame_force_uses_rotation():
     log.R[0] = [np.cos(a), -np.sin(a), np.sin(a), np.cos(a)]
     log.F_c[0] = [np.cos(a), np.sin(a)]
     assert np.allclose(log.force_in_task_frame()[0], [1.0, 0.0])
+
+
+def test_the_tangential_part_of_e_e_is_the_task_frame_x_error():
+    """mean_E_e_tangential is the mean over contact of 1/2 (R^T (F_c-hat - F_c))_x^2: a task frame turned by
+    90 deg makes the world y error (2 N on every contact step) tangential (2 N^2), the world x error not."""
+    log = TrialLog.allocate(10)
+    log.contact[:] = True
+    log.R[:] = [0.0, -1.0, 1.0, 0.0]  # R = rotation by 90 deg: task x is world y
+    log.F_c[:] = [0.0, 5.0]
+    log.F_hat[:] = [1.0, 7.0]
+    met = trial_metrics(log, (0.0, 5.0), -0.1, "crank")
+    assert met["mean_E_e_tangential"] == pytest.approx(2.0, rel=1e-12)
 
 
 def test_no_contact_leaves_force_metrics_empty():

@@ -111,7 +111,10 @@ def trial_metrics(log: TrialLog, F_d, x_switch: float, phase: str) -> dict:
     over every step in contact, nothing left out. Beside it, labelled: ``rms_force_error_masked`` leaves out
     the windows where the errors are largest (the 0.1 s after each onset, +-5 mm around the model switch,
     the lift-off after the force loop is released), and the error in each of those regions
-    (``..._onset``, ``..._switch``, ``..._liftoff``).
+    (``..._onset``, ``..._switch``, ``..._liftoff``), and the mean E_e in each (``mean_E_e_onset`` ...) and outside them
+    (``mean_E_e_masked``).
+    ``mean_E_e_tangential`` is the part of ``mean_E_e``
+    (eqs. 24, 49) from the task frame's x component (along the surface; tangential on the crank).
     """
     err = np.linalg.norm(log.Xd - log.X, axis=1)
     m = {
@@ -134,11 +137,17 @@ def trial_metrics(log: TrialLog, F_d, x_switch: float, phase: str) -> dict:
         m["rms_force_error"] = _rms(normal_err[contact])
         m["max_force_error"] = float(np.abs(normal_err[contact]).max())
         m["rms_force_error_masked"] = _rms(normal_err[masked])
-        m["rms_force_error_onset"] = _rms(normal_err[contact & onset])
-        m["rms_force_error_switch"] = _rms(normal_err[contact & switch & ~onset])
-        m["rms_force_error_liftoff"] = _rms(normal_err[contact & ~log.force_active & ~onset])
+        regions = {"onset": contact & onset, "switch": contact & switch & ~onset,
+                   "liftoff": contact & ~log.force_active & ~onset}
+        for name, region in regions.items():
+            m[f"rms_force_error_{name}"] = _rms(normal_err[region])
+            m[f"mean_E_e_{name}"] = float(log.E_e[region].mean()) if region.any() else None
         if masked.any():
             m["mean_normal_force"] = float((F_d[1] - normal_err[masked]).mean())
         m["mean_E_e"] = float(log.E_e[contact].mean())
+        m["mean_E_e_masked"] = float(log.E_e[masked].mean()) if masked.any() else None
+        R = log.R.reshape(-1, 2, 2)
+        tangential = np.einsum("nji,nj->ni", R, log.F_hat - log.F_c)[:, 0]
+        m["mean_E_e_tangential"] = float((0.5 * tangential[contact] ** 2).mean())
         m["mean_E_e_initial"] = float(log.E_e0[contact].mean())  # the EIN at its initial weights, same steps
     return m
