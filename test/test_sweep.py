@@ -53,9 +53,11 @@ def ablation(tmp_path_factory):
     out = tmp_path_factory.mktemp("ablation")
     scenario = out / "small_contact.yaml"
     scenario.write_text(SMALL_CONTACT)
-    proc = cli("ablate", "--scenario", scenario, "--seeds", "1", "--out", out / "runs")
+    doc = out / "doc.md"
+    doc.write_text("a\n<!-- BEGIN ablations-small_contact -->\n<!-- END ablations-small_contact -->\nb\n")
+    proc = cli("ablate", "--scenario", scenario, "--seeds", "1", "--out", out / "runs", "--update", doc)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    return json.loads((out / "runs" / "ablation.json").read_text())["table"], proc.stdout
+    return json.loads((out / "runs" / "ablation.json").read_text())["tables"]["contact"], proc.stdout, doc
 
 
 def _last(table, variant, key):
@@ -64,15 +66,24 @@ def _last(table, variant, key):
 
 def test_ablation_runs_every_variant_and_prints_the_table(ablation):
     """ablate runs the five variants (each completed) and prints one row each."""
-    table, stdout = ablation
+    table, stdout, _ = ablation
     assert set(table) == set(sweep.ABLATIONS) and all(row["runs"] == 1 for row in table.values())
     assert all(f"| {label} |" in stdout for label in sweep.ABLATIONS)
+
+
+def test_ablate_writes_its_tables_into_the_documents_it_is_given(ablation):
+    """--update FILE: the tables between <!-- BEGIN ablations-small_contact --> and its END, the rest kept."""
+    _, stdout, doc = ablation
+    text = doc.read_text()
+    body = text.split("<!-- BEGIN ablations-small_contact -->\n", 1)[1].split("<!-- END ablations-small_contact -->")[0]
+    assert text.startswith("a\n") and text.endswith("-->\nb\n")
+    assert body.strip() and body in stdout and all(f"| {label} |" in body for label in sweep.ABLATIONS)
 
 
 def test_learning_the_fcn_lowers_the_force_error(ablation):
     """With the FCN frozen at its initial weights the last contact trial's force error (over all contact) is
     higher than with everything learning."""
-    table, _ = ablation
+    table, _, _ = ablation
     assert _last(table, "FCN frozen at its initial weights", "rms_force_error") > \
         _last(table, "everything learning", "rms_force_error")
 
@@ -80,14 +91,14 @@ def test_learning_the_fcn_lowers_the_force_error(ablation):
 def test_learning_the_ein_lowers_the_identification_error(ablation):
     """With the EIN frozen at its initial weights the last contact trial's E_e is higher (twice, at least)
     than with the EIN learning."""
-    table, _ = ablation
+    table, _, _ = ablation
     frozen = _last(table, "EIN frozen at its initial weights", "mean_E_e")
     assert frozen > 2 * _last(table, "everything learning", "mean_E_e")
 
 
 def test_learning_pcn_and_vcn_lowers_the_tracking_error(ablation):
     """With PCN and VCN at their initial weights the arm tracks far worse (5x) than with them learned."""
-    table, _ = ablation
+    table, _, _ = ablation
     assert _last(table, "PCN/VCN at their initial weights", "rms_tracking_error") > \
         5 * _last(table, "everything learning", "rms_tracking_error")
 
@@ -128,15 +139,20 @@ def test_varied_starts_differ_by_seed_and_contact_learning_still_lowers_the_erro
 
 def test_the_results_table_is_written_from_run_directories(small_sweep, tmp_path):
     """impedance_cell results RUN --sweep SWEEP --update FILE: the table (a row per claim the run has, seed
-    1's figure, the sweep's median [min, max]) between the markers of FILE, and nothing else changed."""
+    1's figure, the sweep's median [min, max]) between the markers of FILE, the run's regions table
+    between its own, and nothing else changed."""
     out, _ = small_sweep
     run_dir = next(p.parent for p in sorted(out.glob("*seed1/run.json")))
     doc = tmp_path / "doc.md"
-    doc.write_text("before\n<!-- BEGIN results -->\nold\n<!-- END results -->\nafter\n")
+    doc.write_text("before\n<!-- BEGIN results -->\nold\n<!-- END results -->\nafter\n"
+                   "<!-- BEGIN regions-small_varied -->\n<!-- END regions-small_varied -->\n")
     proc = cli("results", run_dir, "--sweep", out, "--update", doc)
     assert proc.returncode == 0, proc.stderr
     text = doc.read_text()
-    assert text.startswith("before\n<!-- BEGIN results -->\n`small_varied`") and text.endswith("<!-- END results -->\nafter\n")
+    assert text.startswith("before\n<!-- BEGIN results -->\n`small_varied`")
+    assert "<!-- END results -->\nafter\n" in text
+    regions = text.split("<!-- BEGIN regions-small_varied -->\n")[1]
+    assert all(f"| contact | {k} |" in regions for k in (1, 2, 3, 4))
     run = results.load_run(run_dir)
     value, _ = results.measure(run)["contact_force_last"]
     claim = next(c for c in results.CLAIMS if c.key == "contact_force_last")
@@ -147,3 +163,39 @@ def test_the_results_table_is_written_from_run_directories(small_sweep, tmp_path
 def test_results_refuses_a_directory_without_run_json(tmp_path):
     proc = cli("results", tmp_path)
     assert proc.returncode == 2 and "no run.json" in proc.stderr
+
+
+def test_every_variant_is_a_valid_change_of_the_paper_scenario(tmp_path):
+    """Every ablation and deviation names sections and keys the scenario has, with values its file accepts
+    (a typo would otherwise surface only as a failed run)."""
+    from impedance_learning.experiment import scenario as sc
+
+    paper = sc.load("paper")
+    for variants in sweep.VARIANTS.values():
+        for label, variant in variants.items():
+            changed = sweep.apply_variant(paper, variant)
+            for section, changes in variant.items():
+                for key, value in changes.items():
+                    got = getattr(changed.sections[section], key)
+                    assert (list(got) if isinstance(got, tuple) else got) == \
+                        (list(value) if isinstance(value, tuple) else value), label
+            assert sc.load(str(sweep.write_scenario(changed, tmp_path / "v.yaml"))).values == changed.values
+
+
+def test_ablate_refuses_unknown_variants_naming_the_option(tmp_path):
+    proc = cli("ablate", "--scenario", "contact", "--variants", "nonsense", "--out", tmp_path)
+    assert proc.returncode == 2 and "--variants" in proc.stderr
+
+
+def test_a_graph_sweep_runs_every_seed_on_the_node_graph_each_in_a_domain_of_its_own(tmp_path):
+    """sweep --graph: each seed runs on the node graph (mode graph, the graph's schedule) in a ROS domain of
+    its own."""
+    scenario = tmp_path / "tiny.yaml"
+    scenario.write_text("name: tiny\nseed: 1\ncircle: {period: 1.0}\n"
+                        "phases:\n  - {kind: free_motion, trials: 1, min_trials: 1}\n")
+    proc = cli("sweep", "--scenario", scenario, "--seeds", "1-2", "--graph", "--out", tmp_path / "runs")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    runs = [json.loads(p.read_text()) for p in sorted((tmp_path / "runs").glob("*/run.json"))]
+    assert [r["seed"] for r in runs] == [1, 2] and all(r["mode"] == "graph" for r in runs)
+    assert runs[0]["ros_domain_id"] != runs[1]["ros_domain_id"]
+    assert all(r["schedule"] == {"batch": 10, "delay": 20, "env_batch": 1, "env_delay": 2} for r in runs)

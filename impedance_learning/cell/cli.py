@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -55,14 +56,24 @@ def build_parser() -> argparse.ArgumentParser:
     abl = sub.add_parser("ablate", help="the scenario with each learned part switched off in turn, over seeds")
     abl.add_argument("--scenario", required=True, help="scenario name or YAML path (contact or crank task)")
     abl.add_argument("--seeds", default="1-3", help="seeds (default 1-3)")
+    abl.add_argument("--variants", default="ablations", choices=("ablations", "deviations"),
+                     help="ablations (default): each learned part switched off; deviations: each deviation from "
+                          "the paper undone, each option switched on (docs/method.md)")
     abl.add_argument("--processes", type=int, default=None, help="runs at a time (default: the CPUs)")
     abl.add_argument("--out", default=None, help="output directory (default: bags/ablate-<scenario>-<UTC time>)")
+    abl.add_argument("--update", nargs="*", default=[], metavar="FILE",
+                     help="write the tables between <!-- BEGIN <variants>-<scenario> --> and its END of each FILE")
     res = sub.add_parser("results", help="the results table (the paper's claims, measured, with targets) from "
                          "run directories")
     res.add_argument("runs", nargs="+", help="run directories (each with run.json)")
     res.add_argument("--sweep", nargs="*", default=[], help="sweep directories, one per run directory, in order")
     res.add_argument("--update", nargs="*", default=[], metavar="FILE",
-                     help="write the table between <!-- BEGIN results --> and <!-- END results --> of each FILE")
+                     help="write the table between <!-- BEGIN results --> and <!-- END results --> of each FILE "
+                          "(and each run's per-trial regions table between <!-- BEGIN regions-<scenario> --> and "
+                          "its END, where FILE has that part)")
+    res.add_argument("--ablation", nargs="*", default=[], metavar="DIR",
+                     help="also write the tables of these `ablate` output directories into the FILEs that have "
+                          "a <!-- BEGIN <variants>-<scenario> --> part (one at least)")
     play = sub.add_parser("play", help="republish a bag as ros2 bag play does")
     play.add_argument("bag", help="bag directory (with metadata.yaml) or .mcap file")
     play.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
@@ -174,12 +185,22 @@ def main(argv: list[str] | None = None) -> int:
     if args.command in ("play", "render", "report", "recover"):
         return _bag_command(args)
     if args.command == "results":
-        from .results import results_markdown, update
+        from .results import results_markdown, update, update_regions
+        from .sweep import ablation_markdown, ablation_marker
 
         try:
             text = results_markdown([Path(r) for r in args.runs], [Path(s) for s in args.sweep])
             for f in args.update:
                 update(Path(f), text)
+                update_regions(Path(f), [Path(r) for r in args.runs])
+            for d in args.ablation:  # into each FILE that has its part; at least one must
+                data = json.loads((Path(d) / "ablation.json").read_text())
+                name = ablation_marker(data)
+                files = [Path(f) for f in args.update if f"<!-- BEGIN {name} -->" in Path(f).read_text()]
+                if args.update and not files:
+                    raise ConfigError("--ablation", f"no FILE has a <!-- BEGIN {name} --> part")
+                for f in files:
+                    update(f, ablation_markdown(data), name)
         except (ConfigError, OSError, ValueError) as exc:
             print(f"impedance_cell results: {exc}", file=sys.stderr)
             return 2
@@ -195,7 +216,14 @@ def main(argv: list[str] | None = None) -> int:
             if args.command == "sweep":
                 md = sweep(args.scenario, seeds, out, graph=args.graph, processes=args.processes)
             else:
-                md = ablate(args.scenario, seeds, out, processes=args.processes)
+                md = ablate(args.scenario, seeds, out, processes=args.processes, variants=args.variants)
+                if args.update:
+                    from .results import update
+                    from .sweep import ablation_markdown, ablation_marker
+
+                    data = json.loads((out / "ablation.json").read_text())
+                    for f in args.update:
+                        update(Path(f), ablation_markdown(data), ablation_marker(data))
         except ConfigError as exc:
             print(f"impedance_cell {args.command}: {exc}", file=sys.stderr)
             return 2

@@ -315,7 +315,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
                "where": None if failure is None else where, "nodes": nodes, "exit_codes": codes, "wall_time_s": wall, "sim_time_s": sim_time,
             "stepping_wall_time_s": stepping_wall,
             "real_time_factor": sim_time / stepping_wall if stepping_wall else None,
-            "schedule": sc.values["schedule"],
+            "schedule": sc.values["schedule"], "ros_domain_id": int(domain),
             "cpus": {n: (list(c) if c else None) for n, c in cpus.items()},
             "peak_rss_mib": peak_rss, "stepping_cpu_time_s": stepping_cpu, "trial_wall_time_s": trial_walls, "mode": "graph" if mode == "lockstep" else "graph-realtime",
             "diagnostics": diagnostics, "phases": phases, "crank_estimate": crank or None, "trials": trials}

@@ -51,6 +51,8 @@ CLAIMS = (
           ".2f"),
     Claim("crank_E_e_ratio", "crank: mean E_e learned / with the EIN at its initial weights, trial 10", "<= 1/10",
           "", 1, ".3g"),
+    Claim("crank_E_e_tangential", "crank: the tangential part of the learned mean E_e, trial 10",
+          "(not a target)", "%", 100, ".0f"),
 )
 
 
@@ -94,6 +96,8 @@ def measure(run: dict) -> dict[str, tuple[float | None, bool | None]]:
         if last.get("mean_E_e") is not None and last.get("mean_E_e_initial"):
             r = last["mean_E_e"] / last["mean_E_e_initial"]
             out[f"{prefix}_E_e_ratio"] = (r, r <= 0.1)
+        if phase == "crank" and last.get("mean_E_e") and last.get("mean_E_e_tangential") is not None:
+            out["crank_E_e_tangential"] = (last["mean_E_e_tangential"] / last["mean_E_e"], None)
     est = _trials(run, "crank_estimation")[:5]
     if est:
         worst = max(est[-1]["center_error"], est[-1]["radius_error"])
@@ -169,6 +173,37 @@ def results_markdown(runs: list[Path], sweeps: list[Path | None]) -> str:
                      f"{'/'.join(str(run['schedule'][k]) for k in ('batch', 'delay', 'env_batch', 'env_delay'))}):"
                      f"\n\n" + table(run, sweep_runs, seeds))
     return "\n".join(parts)
+
+
+REGION_COLUMNS = (("rms_force_error", "force error, all contact [N]", ".2f"),
+                  ("rms_force_error_onset", "onset [N]", ".2f"), ("rms_force_error_switch", "switch [N]", ".2f"),
+                  ("rms_force_error_liftoff", "lift-off [N]", ".2f"), ("rms_force_error_masked", "the rest [N]", ".2f"),
+                  ("mean_E_e", "mean E_e [N^2]", ".3g"), ("mean_E_e_onset", "onset", ".3g"),
+                  ("mean_E_e_switch", "switch", ".3g"), ("mean_E_e_liftoff", "lift-off", ".3g"),
+                  ("mean_E_e_masked", "the rest", ".3g"), ("mean_E_e_tangential", "tangential part", ".3g"),
+                  ("mean_E_e_initial", "E_e, initial EIN [N^2]", ".3g"), ("contact_time", "contact [s]", ".2f"))
+
+
+def regions_markdown(run: dict) -> str:
+    """Per contact and crank trial of one run: the force error and the mean E_e over all contact and in each
+    region (the 0.1 s after each onset, +-5 mm about the model switch, the lift-off, the rest)."""
+    lines = [f"`{run['scenario']}`, seed {run.get('seed')}:", "",
+             "| phase | trial | " + " | ".join(label for _, label, _ in REGION_COLUMNS) + " |",
+             "|---|---|" + "---|" * len(REGION_COLUMNS)]
+    for t in run["trials"]:
+        if t["phase"] not in ("contact", "crank"):
+            continue
+        cells = ["-" if t.get(k) is None else f"{t[k]:{spec}}" for k, _, spec in REGION_COLUMNS]
+        lines.append(f"| {t['phase']} | {t['trial']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def update_regions(path: Path, runs: list[Path]) -> None:
+    """Where ``path`` has a <!-- BEGIN regions-<scenario> --> part, the regions table of that run."""
+    for run_dir in runs:
+        run = load_run(run_dir)
+        if f"<!-- BEGIN regions-{run['scenario']} -->" in Path(path).read_text():
+            update(path, regions_markdown(run), f"regions-{run['scenario']}")
 
 
 def update(path: Path, text: str, name: str = "results") -> None:

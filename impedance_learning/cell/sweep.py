@@ -20,19 +20,43 @@ import yaml
 from impedance_learning.core.errors import ConfigError
 from impedance_learning.experiment import scenario as scenarios
 
-# The variants of an ablation: what each switches off, as learning rates set to zero (docs/method.md).
+# The variants of an ablation: what each switches off, as learning rates set to zero (docs/method.md);
+# each variant is {scenario section: {key: value}} over the scenario.
 ABLATIONS = {
     "everything learning": {},
-    "FCN frozen at its initial weights": {"eta_f_max": 0.0, "eta_f_max_crank": 0.0},
-    "EIN frozen at its initial weights": {"eta_e": 0.0, "eta_e_crank": 0.0},
-    "no trajectory modification (eqs. 31-32)": {"eta_d_max": 0.0, "eta_d_max_crank": 0.0},
-    "PCN/VCN at their initial weights": {"eta_p": 0.0, "eta_v": 0.0},
+    "FCN frozen at its initial weights": {"rates": {"eta_f_max": 0.0, "eta_f_max_crank": 0.0}},
+    "EIN frozen at its initial weights": {"rates": {"eta_e": 0.0, "eta_e_crank": 0.0}},
+    "no trajectory modification (eqs. 31-32)": {"rates": {"eta_d_max": 0.0, "eta_d_max_crank": 0.0}},
+    "PCN/VCN at their initial weights": {"rates": {"eta_p": 0.0, "eta_v": 0.0}},
 }
-# The metrics of the ablation table, per task phase: (run.json key, label, unit scale, format)
-SUMMARY = (("rms_force_error", "force error, all contact [N]", 1.0, ".2f"),
-           ("mean_E_e", "mean E_e [N^2]", 1.0, ".3g"),
-           ("mean_E_e_initial", "mean E_e, EIN at its initial weights [N^2]", 1.0, ".3g"),
-           ("rms_tracking_error", "tracking error [mm]", 1e3, ".2f"))
+# The deviations from the paper (docs/method.md, "Deviations"), each switched back to the paper as printed,
+# and the options that are off by default, switched on.
+DEVIATIONS = {
+    "as built (defaults)": {},
+    "no force-loop gate (paper)": {"controller": {"force_loop_gate": False}},
+    "no onset hold (paper)": {"controller": {"onset_hold": 0.0}},
+    "X_d modified along both axes (paper)": {"controller": {"modify_stiff_axes_only": False}},
+    "dF-hat/dX without the EIN term": {"controller": {"sensitivity_with_ein": False}},
+    "X_d carried from trial to trial (option)": {"controller": {"carry_virtual_trajectory": True}},
+    "the graph's schedule (10, 20; 1, 2)": {"schedule": {"batch": 10, "delay": 20, "env_batch": 1, "env_delay": 2}},
+    "FCN carried over into the crank (option)": {"learner": {"fresh_fcn_for_crank": False}},
+    "every K_c, B_c entry adapts (paper)": {"crank_model": {"adapt_all": True}},
+    "true grasp = the given K_c, B_c (1e4, 20)": {"crank": {"K_grasp": (10_000.0, 10_000.0),
+                                                              "B_grasp": (20.0, 20.0)}},
+    "no null-space stiffness on the crank": {"controller": {"crank_null_stiffness": 0.0}},
+}
+VARIANTS = {"ablations": ABLATIONS, "deviations": DEVIATIONS}
+# variants that only act on a crank phase: left out of a scenario without one
+CRANK_ONLY = ("FCN carried over into the crank (option)", "every K_c, B_c entry adapts (paper)",
+              "true grasp = the given K_c, B_c (1e4, 20)", "no null-space stiffness on the crank")
+# The metrics of the ablation table, per task phase: (run.json key, label, unit scale, format, columns shown)
+SUMMARY = (("rms_force_error", "force error, all contact [N]", 1.0, ".2f", ("first", "last")),
+           ("rms_force_error_masked", "masked [N]", 1.0, ".2f", ("last",)),
+           ("mean_E_e", "mean E_e [N^2]", 1.0, ".3g", ("last",)),
+           ("mean_E_e_initial", "E_e, initial EIN [N^2]", 1.0, ".3g", ("last",)),
+           ("mean_E_e_tangential", "E_e, tangential part [N^2]", 1.0, ".3g", ("last",)),
+           ("rms_tracking_error", "tracking error [mm]", 1e3, ".2f", ("last",)),
+           ("contact_time", "contact [s]", 1.0, ".2f", ("last",)))
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -152,39 +176,68 @@ def sweep(scenario_name: str, seeds: list[int], out: Path, graph: bool = False, 
     return md
 
 
-def ablate(scenario_name: str, seeds: list[int], out: Path, processes: int | None = None, progress=print) -> Path:
-    """The scenario with each learned part switched off (ABLATIONS), over the seeds, in-process; writes
-    ablation.json and ablation.md into ``out``; returns ablation.md."""
+def apply_variant(sc: scenarios.Scenario, variant: dict) -> scenarios.Scenario:
+    """The scenario with a variant's {section: {key: value}} changes."""
+    for section, changes in variant.items():
+        sc = sc.replace(section, **changes)
+    return sc
+
+
+def ablate(scenario_name: str, seeds: list[int], out: Path, processes: int | None = None, progress=print,
+           variants: str = "ablations") -> Path:
+    """The scenario in each variant of VARIANTS[variants] (ABLATIONS: each learned part switched off;
+    DEVIATIONS: each deviation from the paper undone), over the seeds, in-process; writes ablation.json and
+    ablation.md into ``out`` (a table per task phase: contact, crank); returns ablation.md."""
+    if variants not in VARIANTS:
+        raise ConfigError("--variants", f"one of {', '.join(VARIANTS)}, got {variants!r}")
     sc = scenarios.load(scenario_name)
-    task = "crank" if any(p.kind == "crank" for p in sc.phases) else "contact"
+    tasks = [k for k in ("contact", "crank") if any(p.kind == k for p in sc.phases)]
+    if not tasks:
+        raise ConfigError("--scenario", f"{sc.name} has no contact or crank phase")
+    chosen = {label: v for label, v in VARIANTS[variants].items() if "crank" in tasks or label not in CRANK_ONLY}
     out.mkdir(parents=True, exist_ok=True)
     jobs = []
-    for label, rates in ABLATIONS.items():
-        path = write_scenario(sc.replace("rates", **rates) if rates else sc, out / f"{_slug(label)}.yaml")
+    for label, variant in chosen.items():
+        path = write_scenario(apply_variant(sc, variant), out / f"{_slug(label)}.yaml")
         jobs += [(label, path, s) for s in seeds]
     results = run_many(jobs, out, False, processes, progress)
-    table = {}
-    for label in ABLATIONS:
-        runs = [results[(label, s)] for s in seeds if (label, s) in results]
-        trials = [[t for t in r["trials"] if t["phase"] == task] for r in runs]
-        row = {"runs": len(runs)}
-        for key, *_ in SUMMARY:
-            for which, pick in (("first", 0), ("last", -1)):
-                vals = [ts[pick].get(key) for ts in trials if ts and ts[pick].get(key) is not None]
-                row[f"{key}_{which}"] = dict(zip(("median", "min", "max"), _stats(vals))) if vals else None
-        table[label] = row
-    (out / "ablation.json").write_text(json.dumps({"scenario": sc.name, "task": task, "seeds": seeds,
-                                                   "variants": ABLATIONS, "table": table}, indent=1))
-    lines = [f"# Ablation of `{sc.name}` ({task} trials)", "",
-             f"Each learned part switched off in turn (its learning rates set to 0), in-process; median [min, max] "
-             f"over seeds {_seed_text(seeds)}; first and last {task} trial.", "",
-             "| variant | " + " | ".join(f"{label}, first | last" for _, label, _, _ in SUMMARY) + " |",
-             "|---|" + "---|---|" * len(SUMMARY)]
-    for label, row in table.items():
-        cells = []
-        for key, _, scale, spec in SUMMARY:
-            cells += [_cell(row[f"{key}_first"], scale, spec), _cell(row[f"{key}_last"], scale, spec)]
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    tables: dict[str, dict] = {}
+    for task in tasks:
+        table = tables[task] = {}
+        for label in chosen:
+            runs = [results[(label, s)] for s in seeds if (label, s) in results]
+            trials = [[t for t in r["trials"] if t["phase"] == task] for r in runs]
+            row = {"runs": len(runs)}
+            for key, *_ in SUMMARY:
+                for which, pick in (("first", 0), ("last", -1)):
+                    vals = [ts[pick].get(key) for ts in trials if ts and ts[pick].get(key) is not None]
+                    row[f"{key}_{which}"] = dict(zip(("median", "min", "max"), _stats(vals))) if vals else None
+            table[label] = row
+    data = {"scenario": sc.name, "variants": variants, "seeds": seeds, "changes": chosen, "tables": tables}
+    (out / "ablation.json").write_text(json.dumps(data, indent=1))
     md = out / "ablation.md"
-    md.write_text("\n".join(lines) + "\n")
+    md.write_text(f"# {variants.capitalize()} of `{sc.name}`\n\n" + ablation_markdown(data))
     return md
+
+
+def ablation_marker(data: dict) -> str:
+    """The name of the part of a document an ablation's table goes in: <!-- BEGIN deviations-paper -->."""
+    return f"{data['variants']}-{data['scenario']}"
+
+
+def ablation_markdown(data: dict) -> str:
+    """The tables of an ablation.json (one per task phase)."""
+    what = ("each learned part switched off in turn (its learning rates set to 0)" if data["variants"] == "ablations"
+            else "each deviation from the paper undone in turn, and each option switched on")
+    lines = [f"`{data['scenario']}` with {what}, in-process; median [min, max] over seeds "
+             f"{_seed_text(data['seeds'])}; the first and the last trial of each task "
+             f"(`impedance_cell ablate --scenario {data['scenario']} --variants {data['variants']} --seeds "
+             f"{_seed_text(data['seeds']).replace(', ', ',')}`)."]
+    for task, table in data["tables"].items():
+        heads = [f"{label}, {'trial 1' if w == 'first' else 'last trial'}" for _, label, _, _, shown in SUMMARY
+                 for w in shown]
+        lines += ["", f"**{task}**", "", "| variant | " + " | ".join(heads) + " |", "|---|" + "---|" * len(heads)]
+        for label, row in table.items():
+            cells = [_cell(row[f"{key}_{w}"], scale, spec) for key, _, scale, spec, shown in SUMMARY for w in shown]
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
