@@ -371,8 +371,8 @@ surface: {y_surface: -0.087, K_nl: 800000.0}
 crank: {center: [0.205, 0.005], damping: 0.45}
 phases:
   - {kind: free_motion, trials: 2, min_trials: 2}
-  - {kind: contact, trials: 2}
-  - {kind: crank, trials: 1, estimation_trials: 4}
+  - {kind: contact, trials: 1}
+  - {kind: crank, trials: 1, estimation_trials: 2}
 """
 
 

@@ -14,11 +14,20 @@ from impedance_learning.experiment import scenario as sc
 from impedance_learning.experiment.runner import run_scenario
 
 
+def start_cli(name, out):
+    return subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--in-process",
+                             "--scenario", name, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def finish_cli(proc, out):
+    stdout, stderr = proc.communicate(timeout=1200)
+    assert proc.returncode == 0, stderr[-2000:]
+    return json.loads((out / "run.json").read_text()), stdout
+
+
 def run_cli(name, out):
-    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--in-process",
-                           "--scenario", name, "--out", str(out)], capture_output=True, text=True, timeout=1200)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    return json.loads((out / "run.json").read_text()), proc.stdout
+    return finish_cli(start_cli(name, out), out)
 
 
 def trials(run, phase):
@@ -92,17 +101,26 @@ NOT_MET = "not met on seed 1: the figures are in the README's results table (imp
 
 
 @pytest.fixture(scope="module")
-def paper(tmp_path_factory):
-    out = tmp_path_factory.mktemp("paper")
-    run, _ = run_cli("paper", out)
-    return dict(run, out_dir=str(out))
+def paper_and_varied(tmp_path_factory):
+    """The `paper` and `varied_start` runs, started together (one process each: two CPUs)."""
+    outs = {name: tmp_path_factory.mktemp(name) for name in ("paper", "varied_start")}
+    procs = {name: start_cli(name, out) for name, out in outs.items()}
+    try:
+        return {name: dict(finish_cli(proc, outs[name])[0], out_dir=str(outs[name])) for name, proc in procs.items()}
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
 
 
 @pytest.fixture(scope="module")
-def varied(tmp_path_factory):
-    out = tmp_path_factory.mktemp("varied_start")
-    run, _ = run_cli("varied_start", out)
-    return dict(run, out_dir=str(out))
+def paper(paper_and_varied):
+    return paper_and_varied["paper"]
+
+
+@pytest.fixture(scope="module")
+def varied(paper_and_varied):
+    return paper_and_varied["varied_start"]
 
 
 def claim(run, key):
