@@ -152,7 +152,15 @@ def _realtime_run(label: str, lock_force: list) -> None:
               f"{_values(force)} N (lockstep {_values(lock_force)} N)")
 
 
+def _reference_pair(first: dict, last: dict) -> dict:
+    """The mean of the references measured before and after a set of figures."""
+    return {k: 0.5 * (first[k] + last[k]) for k in first}
+
+
 def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
+    from . import workloads
+
+    round_trip_us = None
     if graph:
         from .pingpong import measure
 
@@ -162,16 +170,26 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
             print(f"rclpy ping-pong between two processes ({mode.lower()} publication): median "
                   f"{p['median_us']:.0f} us, p99 {p['p99_us']:.0f} us over {p['round_trips']} round trips; "
                   f"{_steal(steal_fraction(before, cpu_times()))}")
+        round_trip_us = p["median_us"]  # synchronous: the cell's publication mode
+    first = workloads.measure()
+    print(f"before the in-process figures, {workloads.describe(first)}")
     before = cpu_times()
     r = contact_loop_rate(repeats=repeats)
+    steal = _steal(steal_fraction(before, cpu_times()))
+    s = sliding_contact_rate(repeats=repeats)
+    last = workloads.measure()
+    print(f"after the in-process figures, {workloads.describe(last)}")
+    ref = _reference_pair(first, last)
     print(f"in-process contact trial (circle, surface, all learning on): {r['median_steps_per_s']:.0f} steps/s "
           f"median, {r['best_steps_per_s']:.0f} best, over {r['steps']} steps per run "
           f"({r['contact_steps']} in contact); {r['real_time_factor_at_1kHz']:.2f}x real time at 1 kHz; "
-          f"{_steal(steal_fraction(before, cpu_times()))}")
-    s = sliding_contact_rate(repeats=repeats)
+          f"{steal}; {workloads.rate_ratio(r['median_steps_per_s'], ref['python_us']):.2f} steps per Python "
+          f"workload, {workloads.rate_ratio(r['median_steps_per_s'], ref['numpy_us']):.2f} per numpy workload")
     print(f"in-process sliding contact (every step in contact, force loop on "
           f"{100 * s['force_loop_fraction']:.0f} %): {s['median_steps_per_s']:.0f} steps/s median, "
-          f"{s['best_steps_per_s']:.0f} best, over {s['steps']} steps per run")
+          f"{s['best_steps_per_s']:.0f} best, over {s['steps']} steps per run; "
+          f"{workloads.rate_ratio(s['median_steps_per_s'], ref['python_us']):.2f} steps per Python workload, "
+          f"{workloads.rate_ratio(s['median_steps_per_s'], ref['numpy_us']):.2f} per numpy workload")
     if graph:
         factors = {True: [], False: []}
         for i in range(graph_runs):  # alternated, so both see the same phases of a noisy machine
@@ -181,11 +199,18 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
                 trials = ", ".join(f"{ph} {r:.2f}x" for ph, r in g["trial_rtf"])
                 rss = ", ".join(f"{n} {v:.0f}" for n, v in g["peak_rss_mib"].items())
                 cpu = ", ".join(f"{n} {v:.0f}" for n, v in g["cpu_us_per_step"].items())
+                share = workloads.round_trip_share(g["real_time_factor"], round_trip_us)
+                cpu_ref = ", ".join(f"{n} {workloads.cpu_ratio(v, ref['python_us']):.3f}"
+                                    for n, v in g["cpu_us_per_step"].items())
                 print(f"graph run {i + 1} (lockstep, {'with' if record else 'without'} the recorder, CPUs "
-                      f"{g['cpus']}): {g['real_time_factor']:.2f}x real time overall; {_steal(g['steal'])}; "
+                      f"{g['cpus']}): {g['real_time_factor']:.2f}x real time overall ({share:.2f} of the "
+                      f"round-trip limit); {_steal(g['steal'])}; "
                       f"per trial: {trials}; "
-                      f"CPU per step [us]: {cpu}; "
+                      f"CPU per step [us]: {cpu} (in Python workloads: {cpu_ref}); "
                       f"peak RSS [MiB]: {rss} (total {sum(g['peak_rss_mib'].values()):.0f})")
+        p = measure(n=2000, publication_mode="SYNCHRONOUS")
+        print(f"rclpy ping-pong after the lockstep runs (synchronous publication): median {p['median_us']:.0f} us "
+              f"(the shares above are of the {round_trip_us:.0f} us measured before them)")
         cost = 1.0 - sum(factors[True]) / sum(factors[False])
         print(f"recording costs {100 * cost:.0f} % of the real-time factor (mean "
               f"{sum(factors[False]) / graph_runs:.2f}x without, {sum(factors[True]) / graph_runs:.2f}x with)")
