@@ -215,6 +215,9 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
         print(f"recording costs {100 * cost:.0f} % of the real-time factor (mean "
               f"{sum(factors[False]) / graph_runs:.2f}x without, {sum(factors[True]) / graph_runs:.2f}x with)")
         lock_force = [t["rms_force_error"] for t in g["trials"] if t["phase"] == "contact"]
+        from . import discovery
+
+        print(f"newcomers joining a lockstep run (discovery.py): {discovery.describe(discovery.probe())}")
         _realtime_run("real time", lock_force)
         # the same under an emulated slow phase of this VM (slowdown.py), lockstep first: the limit on
         # deadline misses applies where the graph keeps up

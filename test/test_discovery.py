@@ -1,0 +1,57 @@
+"""bench/discovery.py: the newcomer probe sees what is published, on the node that publishes it, and
+says what it did not see; the cell's Fast DDS profile announces its participants often."""
+
+import os
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+from impedance_learning.bench import discovery
+from impedance_learning.ros import dds, interfaces
+from impedance_learning.share import config_dir
+
+PUBLISHER = """
+import sys, time
+import rclpy
+from rclpy.node import Node
+from std_msgs.msg import String
+rclpy.init()
+node = Node(sys.argv[1])
+pubs = [node.create_publisher(String, t, 10) for t in sys.argv[2:]]
+print("up", flush=True)
+time.sleep(60)
+"""
+
+
+def test_every_publisher_of_the_interface_table_is_expected_of_its_node():
+    expected = discovery.expected_publishers()
+    for t in interfaces.TOPICS:
+        if t.publisher in discovery.NODES:
+            assert t.name in expected[t.publisher], t.name
+    assert all("/diagnostics" in topics for topics in expected.values())
+    assert set(expected) == set(discovery.NODES)
+
+
+def test_a_newcomer_sees_what_a_node_publishes_and_names_what_it_does_not():
+    proc = subprocess.Popen([sys.executable, "-c", PUBLISHER, "probe_target", "/probe_a", "/probe_b"],
+                            stdout=subprocess.PIPE, text=True, env=dict(os.environ))
+    try:
+        assert proc.stdout.readline().strip() == "up"
+        seen, missing = discovery.join(timeout=20.0, expected={"probe_target": {"/probe_a", "/probe_b"}})
+        assert seen is not None and missing == {}
+        seen, missing = discovery.join(timeout=1.0, expected={"probe_target": {"/probe_a", "/probe_c"}})
+        assert seen is None and missing == {"probe_target": {"/probe_c"}}
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def test_the_cell_profile_announces_each_participant_four_times_a_second():
+    """leaseAnnouncement of the default participant profile at most 0.25 s (Fast DDS's default: 3 s)."""
+    root = ET.parse(config_dir() / dds.PROFILES_FILE).getroot()
+    ns = {"d": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    part = [p for p in root.iterfind(".//d:participant", ns) if p.get("is_default_profile") == "true"]
+    assert len(part) == 1
+    period = part[0].find(".//d:discovery_config/d:leaseAnnouncement", ns)
+    seconds = int(period.find("d:sec", ns).text) + 1e-9 * int(period.find("d:nanosec", ns).text)
+    assert seconds <= 0.25
