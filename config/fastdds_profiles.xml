@@ -15,9 +15,22 @@
     before is ignored; the reader repeats it at the next heartbeat.
   - disable_heartbeat_piggyback + heartbeatPeriod 100 ms: readers acknowledge ten times a second. A keep-last
     1000 history holds 1 s of samples at 1 kHz, so a sample lost in transport is still there to resend.
+  - The participant's announcement period (leaseAnnouncement) 250 ms instead of 3 s: a participant that joins
+    the running cell (`ros2 topic list`, Foxglove's bridge, a test's probe) learns of each node's participant
+    from that node's next announcement; with 3 s a newcomer took 0.2-3.2 s to see the whole graph (median
+    2.8 s during a lockstep run, bench/discovery.py), longer than the CLI's 0.5 s of discovery.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
+    <participant profile_name="impedance_learning_participant" is_default_profile="true">
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <leaseAnnouncement><sec>0</sec><nanosec>250000000</nanosec></leaseAnnouncement>
+          </discovery_config>
+        </builtin>
+      </rtps>
+    </participant>
     <data_writer profile_name="impedance_learning_writer" is_default_profile="true">
       <qos>
         <disable_heartbeat_piggyback>true</disable_heartbeat_piggyback>
