@@ -116,8 +116,9 @@ def write_chunked(directory, fast: bool):
 
 
 def test_the_fast_message_path_writes_the_file_mcaps_writer_writes(tmp_path):
-    """BagWriter's own message path (bag._MessagePath) gives the same .mcap, byte for byte, as every
-    message through mcap's Writer.add_message: records, chunks, message indexes, statistics, summary."""
+    """BagWriter's own message path (bag._MessagePath, its message indexes packed by _PackedMessageIndex)
+    gives the same .mcap, byte for byte, as every message through mcap's Writer.add_message: records,
+    chunks, message indexes, statistics, summary."""
     from mcap.reader import make_reader
 
     fast, plain = write_chunked(tmp_path / "fast", True), write_chunked(tmp_path / "plain", False)

@@ -59,7 +59,9 @@ class InProcessRecorder:
         ns = self._ns = k * self.dt_ns
         self.bag.write("/clock", wire.clock_wire(ns), ns)
         self.bag.write("/ft_sensor/wrench", wire.wrench_wire(ns, sim._F_c), ns)
-        self.bag.write("/joint_states", self.wire.encode(ns, sim.q, sim.qdot, sim._tau), ns)
+        # (lists: packing Python floats is faster than mapping float() over numpy arrays; the same bytes)
+        self.bag.write("/joint_states", self.wire.encode(ns, sim.q.tolist(), sim.qdot.tolist(), sim._tau.tolist()),
+                       ns)
         if k % POSE_PERIOD == 0:
             X, _ = sim.end_point()
             self.bag.write("/ee_pose", wire.pose_wire(ns, X, float(sim.q.sum())), ns)
@@ -69,7 +71,8 @@ class InProcessRecorder:
     def command(self, k: int, tau, sample) -> None:
         """The controller node's answer to state k."""
         ns = k * self.dt_ns
-        self.bag.write("/joint_commands", self.wire.encode(ns, (), (), tau), ns)
+        self.bag.write("/joint_commands", self.wire.encode(ns, (), (), tau.tolist() if hasattr(tau, "tolist") else tau),
+                       ns)
         if k % PUBLISH_PERIOD == 0:  # the simulator node's markers show the last reference it received
             self._refs = (sample.Xd, sample.Xv)
             self.bag.write("/controller/reference", wire.pose_wire(ns, sample.Xd), ns)

@@ -15,6 +15,7 @@ Python's prefix). No rclpy: messages are given as CDR bytes (a raw subscription'
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import re
@@ -24,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
+from mcap.opcode import Opcode
 from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
@@ -140,6 +142,18 @@ _MESSAGE = struct.Struct("<BQHIQQ")
 _MESSAGE_OPCODE, _MESSAGE_FIXED = 0x05, 22
 
 
+class _PackedMessageIndex(MessageIndex):
+    """mcap's MessageIndex written with one ``struct`` call for all its entries instead of two ``write8``
+    calls per entry (a third of the in-process recorder's time per step went there); the same bytes."""
+
+    def write(self, stream) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(self.records) * 16)
+        stream.write(struct.pack(f"<{2 * len(self.records)}Q", *itertools.chain.from_iterable(self.records)))
+        stream.finish_record()
+
+
 class _MessagePath:
     """Messages into mcap's Writer without its per-message Python (a Message record object, six ``struct``
     calls and two seeks per message: 40-100 us of the recorder's thread per message in the cell): the
@@ -171,7 +185,7 @@ class _MessagePath:
             chunk.message_end_time = log_time
         index = chunk.message_indices.get(channel)
         if index is None:
-            index = chunk.message_indices[channel] = MessageIndex(channel_id=channel, records=[])
+            index = chunk.message_indices[channel] = _PackedMessageIndex(channel_id=channel, records=[])
         buffer = chunk.record_writer._buffer
         index.records.append((log_time, buffer.tell()))
         chunk.num_messages += 1
