@@ -92,6 +92,8 @@ class Crank:
     def __init__(self, cfg: CrankConfig):
         self.cfg = cfg
         self.center = np.array(cfg.center, dtype=float)
+        self._K = np.asarray(cfg.K_grasp, dtype=float)  # (tangential, radial), once: force() runs every step
+        self._B = np.asarray(cfg.B_grasp, dtype=float)
         self.phi = float(cfg.phi0)
         self.phidot = 0.0
 
@@ -107,8 +109,7 @@ class Crank:
         Xc, Xc_dot = self.handle()
         c, s = np.cos(self.phi), np.sin(self.phi)
         R = np.array([[-s, -c], [c, -s]])  # columns: tangential (counter-clockwise), radial (to the centre)
-        K, B = self.cfg.K_grasp, self.cfg.B_grasp
-        return R @ (np.asarray(K) * (R.T @ (Xc - X)) + np.asarray(B) * (R.T @ (Xc_dot - Xdot)))
+        return R @ (self._K * (R.T @ (Xc - X)) + self._B * (R.T @ (Xc_dot - Xdot)))
 
     def step(self, F_c: np.ndarray, dt: float) -> None:
         """Advance eq. 46 (true I_c, B_phi) by dt, semi-implicit Euler; the handle feels -F_c."""

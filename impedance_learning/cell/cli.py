@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -186,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         return _bag_command(args)
     if args.command == "results":
         from .results import results_markdown, update, update_regions
-        from .sweep import ablation_markdown, ablation_marker
+        from .sweep import ablation_tables
 
         try:
             text = results_markdown([Path(r) for r in args.runs], [Path(s) for s in args.sweep])
@@ -194,13 +193,12 @@ def main(argv: list[str] | None = None) -> int:
                 update(Path(f), text)
                 update_regions(Path(f), [Path(r) for r in args.runs])
             for d in args.ablation:  # into each FILE that has its part; at least one must
-                data = json.loads((Path(d) / "ablation.json").read_text())
-                name = ablation_marker(data)
+                name, table = ablation_tables(Path(d))
                 files = [Path(f) for f in args.update if f"<!-- BEGIN {name} -->" in Path(f).read_text()]
                 if args.update and not files:
                     raise ConfigError("--ablation", f"no FILE has a <!-- BEGIN {name} --> part")
                 for f in files:
-                    update(f, ablation_markdown(data), name)
+                    update(f, table, name)
         except (ConfigError, OSError, ValueError) as exc:
             print(f"impedance_cell results: {exc}", file=sys.stderr)
             return 2
@@ -219,11 +217,11 @@ def main(argv: list[str] | None = None) -> int:
                 md = ablate(args.scenario, seeds, out, processes=args.processes, variants=args.variants)
                 if args.update:
                     from .results import update
-                    from .sweep import ablation_markdown, ablation_marker
+                    from .sweep import ablation_tables
 
-                    data = json.loads((out / "ablation.json").read_text())
+                    name, table = ablation_tables(out)
                     for f in args.update:
-                        update(Path(f), ablation_markdown(data), ablation_marker(data))
+                        update(Path(f), table, name)
         except ConfigError as exc:
             print(f"impedance_cell {args.command}: {exc}", file=sys.stderr)
             return 2

@@ -220,6 +220,12 @@ def ablate(scenario_name: str, seeds: list[int], out: Path, processes: int | Non
     return md
 
 
+def ablation_tables(directory: Path) -> tuple[str, str]:
+    """(marker, markdown) of an ``ablate`` output directory's ablation.json."""
+    data = json.loads((Path(directory) / "ablation.json").read_text())
+    return ablation_marker(data), ablation_markdown(data)
+
+
 def ablation_marker(data: dict) -> str:
     """The name of the part of a document an ablation's table goes in: <!-- BEGIN deviations-paper -->."""
     return f"{data['variants']}-{data['scenario']}"

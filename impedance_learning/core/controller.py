@@ -36,6 +36,10 @@ class Mode(str, Enum):
     CRANK = "crank"  # crank rotation in the task frame (eqs. 44-53)
 
 
+_I2 = np.eye(2)
+_I2.flags.writeable = False
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Constants of the controller the paper leaves open, or gives once (F_d, the opening push); scenario
@@ -296,4 +300,4 @@ class ImpedanceController:
             return K, B, np.zeros((2, 2))
         J = self.crank_model.ein.input_jacobian(env_in)
         JX, JXd, JXdd = (R.T @ J[:, a:a + 2] @ R for a in (2, 4, 6))
-        return K @ (np.eye(2) - JX), B - K @ JXd, -(K @ JXdd)
+        return K @ (_I2 - JX), B - K @ JXd, -(K @ JXdd)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-
 from impedance_learning.core.controller import Mode
 from impedance_learning.core.crank import GraspModel
 from impedance_learning.core.metrics import TrialLog
