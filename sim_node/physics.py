@@ -10,14 +10,13 @@ theta-dot gives (M - J^T A J) theta-ddot = tau - h + J^T (f0 + A J-dot theta-dot
 from __future__ import annotations
 
 import dataclasses
-import math
 from enum import Enum
 from typing import NamedTuple
 
 import numpy as np
 
 from impedance_learning.core.arm_model import ArmModel
-from impedance_learning.core.errors import SimulationError
+from impedance_learning.core.errors import SimulationError, all_finite
 
 from .environments import Crank, CrankConfig, SurfaceConfig, surface_force
 
@@ -135,7 +134,7 @@ class ArmSimulator:
                 F_c = f0 + A @ (J @ qddot + dyn.kin.Jdot_qdot)
         qdot_new = self.qdot + self.dt * qddot
         q_new = self.q + self.dt * qdot_new
-        if not math.isfinite(float(q_new.sum() + qdot_new.sum() + F_c.sum())):  # a NaN or inf anywhere (or a sum past 1e308)
+        if not all_finite(q_new, qdot_new, F_c):  # a NaN or inf anywhere (or a sum past 1e308)
             raise SimulationError(f"step {self.steps}: the state would become non-finite (the loop diverged)")
         if self.crank is not None:
             self.crank.step(F_c, self.dt)

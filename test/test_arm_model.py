@@ -82,3 +82,34 @@ def test_joint_positions_start_at_the_base_and_end_at_the_tool():
     assert pts.shape == (arm.n_joints + 1, 2)
     assert np.allclose(pts[-1], arm.position(q), atol=1e-12, rtol=0)
     assert np.allclose(pts[0], arm.joint_positions(np.zeros(4))[0], atol=1e-12)  # the base does not move
+
+
+@pytest.mark.parametrize("error", [None, ModelErrorConfig(mass_scale=1.2, friction_known=False)])
+def test_compiled_dynamics_equal_pinocchios_to_rounding(error):
+    """compiled=True (kernels.planar_dynamics): X, X-dot, J, J-dot theta-dot, M, h equal Pinocchio's to
+    1e-13 and M^-1 to 1e-12 (relative to the largest entry) at 100 random states, with and without a
+    model error."""
+    exact, compiled = ArmModel(URDF, error), ArmModel(URDF, error, compiled=True)
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        q, qd = rng.uniform(-3.0, 3.0, 4), rng.uniform(-5.0, 5.0, 4)
+        a, b = exact.dynamics(q, qd), compiled.dynamics(q, qd)
+        pairs = [*zip(a.kin, b.kin), (a.M, b.M), (a.h, b.h)]
+        for x, y in pairs:
+            assert np.max(np.abs(x - y)) <= 1e-13 * max(1.0, np.max(np.abs(x)))
+        assert np.max(np.abs(a.Minv - b.Minv)) <= 1e-12 * np.max(np.abs(a.Minv))
+
+
+def test_compiled_dynamics_refuse_an_arm_that_is_not_planar(tmp_path):
+    """A joint about x cannot be compiled: ModelError naming the need, at construction."""
+    urdf = tmp_path / "bent.urdf"
+    urdf.write_text(URDF.read_text().replace('<axis xyz="0 0 1"/>', '<axis xyz="1 0 0"/>', 1))
+    ArmModel(urdf)  # (Pinocchio's dynamics take it)
+    with pytest.raises(ModelError, match="revolute joints about z"):
+        ArmModel(urdf, compiled=True)
+
+
+def test_compiled_dynamics_refuse_a_wrong_state_length():
+    """Three joint positions for a four-joint arm: ModelError, not a read past the array."""
+    with pytest.raises(ModelError, match="expected 4"):
+        ArmModel(URDF, compiled=True).dynamics(Q[:3], QD[:3])

@@ -7,6 +7,7 @@ into the simulated truth. Only the x-y components of the tool frame are used: th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -15,7 +16,10 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ModelError
+from .loading import LazyModule
 from .settings import setting
+
+kernels = LazyModule("impedance_learning.core.kernels", globals(), "kernels")  # numba only where compiled=True
 
 TOOL_FRAME = "tool"
 
@@ -51,7 +55,9 @@ class Dynamics(NamedTuple):
 class ArmModel:
     """Planar m-joint arm: kinematics of the tool point, M(theta), h(theta, theta-dot) of eq. 1."""
 
-    def __init__(self, urdf_path: str | Path, error: ModelErrorConfig | None = None):
+    def __init__(self, urdf_path: str | Path, error: ModelErrorConfig | None = None, compiled: bool = False):
+        """``compiled``: :meth:`dynamics` by one compiled call (kernels.planar_dynamics, the same quantities
+        to rounding) instead of Pinocchio's; needs a planar chain of revolute joints about z (the paper's arm)."""
         urdf_path = Path(urdf_path)
         if not urdf_path.is_file():
             raise ModelError(f"URDF not found: {urdf_path}")
@@ -77,6 +83,36 @@ class ArmModel:
         self.joint_names = [self.model.names[i] for i in range(1, self.model.njoints)]
         self.effort_limit = np.array(self.model.effortLimit, dtype=float)
         self._zero = np.zeros(self.model.nv)
+        self.compiled = bool(compiled)
+        if self.compiled:
+            self._planar = self._planar_parameters()
+            nv = self.model.nv
+            self._pts, self._scratch, self._col = np.zeros((nv, 6)), np.zeros(2 * nv), np.zeros(nv)
+
+    def _planar_parameters(self) -> tuple[np.ndarray, np.ndarray]:
+        """The chain as kernels.planar_dynamics takes it: per joint (placement x, y, angle about z, mass,
+        centre of mass x, y, I_zz about it), and the tool point in the last joint's frame. ModelError
+        unless every joint is revolute about z, placed by a rotation about z, each joint the child of the
+        one before, the tool on the last, and gravity has no x-y component."""
+        model = self.model
+        kinds = [model.joints[i].shortname() for i in range(1, model.njoints)]
+        if any(k != "JointModelRZ" for k in kinds) or any(model.parents[i] != i - 1 for i in range(1, model.njoints)):
+            raise ModelError("compiled dynamics need a chain of revolute joints about z (a planar arm)")
+        frame = model.frames[self.tool]
+        if frame.parentJoint != model.njoints - 1 or np.any(model.gravity.linear[:2]):
+            raise ModelError("compiled dynamics need the tool on the last joint and no gravity in the plane")
+        rows = []
+        for i in range(1, model.njoints):
+            placement, inertia = model.jointPlacements[i], model.inertias[i]
+            R = placement.rotation
+            if not np.allclose(R[2], [0.0, 0.0, 1.0], atol=1e-12) or not np.allclose(inertia.lever[2], 0.0):
+                raise ModelError(f"compiled dynamics: joint {model.names[i]} is not placed in the plane")
+            rows.append([*placement.translation[:2], math.atan2(R[1, 0], R[0, 0]), inertia.mass,
+                         *inertia.lever[:2], inertia.inertia[2, 2]])
+        R = frame.placement.rotation
+        if not np.allclose(R[2], [0.0, 0.0, 1.0], atol=1e-12):
+            raise ModelError("compiled dynamics: the tool frame is not in the plane")
+        return np.array(rows, dtype=float), np.array(frame.placement.translation[:2], dtype=float)
 
     @property
     def n_joints(self) -> int:
@@ -94,7 +130,10 @@ class ArmModel:
         return Kinematics(X=X, Xdot=J @ qdot, J=J, Jdot_qdot=Jdot_qdot)
 
     def dynamics(self, q: np.ndarray, qdot: np.ndarray) -> Dynamics:
-        """Kinematics, M and h in one pass (pin.computeAllTerms): the per-step call of simulator and controller."""
+        """Kinematics, M and h in one pass (pin.computeAllTerms, or kernels.planar_dynamics where compiled):
+        the per-step call of the controller (and of the simulator in contact with the surface)."""
+        if self.compiled:
+            return self._compiled_dynamics(q, qdot)
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, qdot)
         J = pin.getFrameJacobian(model, data, self.tool, pin.LOCAL_WORLD_ALIGNED)[:2]
@@ -103,6 +142,18 @@ class ArmModel:
         M = data.M.copy()
         Minv = pin.computeMinverse(model, data, q).copy()
         return Dynamics(Kinematics(X, J @ qdot, J, acc), M, Minv, data.nle + self.friction * qdot)
+
+    def _compiled_dynamics(self, q: np.ndarray, qdot: np.ndarray) -> Dynamics:
+        nv = self.model.nv
+        qa, qda = np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(qdot, dtype=float)  # (read only)
+        if qa.shape != (nv,) or qda.shape != (nv,):
+            raise ModelError(f"expected {nv} joint positions and velocities, got {qa.shape} and {qda.shape}")
+        X, Xdot, Jdq, h = np.empty(2), np.empty(2), np.empty(2), np.empty(nv)
+        J, M, Minv = np.empty((2, nv)), np.empty((nv, nv)), np.empty((nv, nv))
+        link, tool = self._planar
+        kernels.planar_dynamics(qa, qda, link, tool, self.friction, X, Xdot, Jdq, h, self._pts, J, self._scratch,
+                                M, Minv, self._col)
+        return Dynamics(Kinematics(X, Xdot, J, Jdq), M, Minv, h)
 
     def tool_state(self, q: np.ndarray, qdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """X [m] and X-dot [m/s] of the tool point only (cheaper than :meth:`kinematics`)."""

@@ -6,7 +6,6 @@ Time is passed in (``t`` since the start of the current motion), never read.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING
@@ -16,7 +15,7 @@ import numpy as np
 from .arm_model import ArmModel
 from .crank import CrankEnvironmentModel, task_rotation_angle
 from .environment_model import SurfaceEnvironmentModel, identification_energy
-from .errors import InputError
+from .errors import InputError, all_finite
 from .impedance_law import (impedance_force, null_space_posture, null_space_projection, operational_space_torque,
                             passive_gain, rotation)
 from .learning import LearningRates, force_sensitivity, scheduled_rate, trajectory_modification
@@ -182,7 +181,7 @@ class ImpedanceController:
 
     def command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray, step: int) -> tuple[np.ndarray, Sample]:
         """Torque for the state at ``step`` of the current motion (t = step * dt), and the step's sample."""
-        if not math.isfinite(float(q.sum() + qdot.sum() + F_c.sum())):
+        if not all_finite(q, qdot, F_c):
             raise InputError("state or force is not finite")
         cfg, dt = self.cfg, self.dt
         dyn = self.model.dynamics(q, qdot)

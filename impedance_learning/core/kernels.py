@@ -141,3 +141,107 @@ def operational_space_torque(M_inv, J, h_hat, Jdot_qdot, F_act, F_c, tau_null, u
         if use_null:
             tau[k] += tau_null[k]
     return tau, True
+
+
+_M = "float64[:, ::1]"  # C-contiguous, writable matrices
+
+
+@_jit(f"void({_V}, {_V}, {_M}, {_V}, {_V}, {_V}, {_V}, {_V}, {_V}, {_M}, {_M}, {_V}, {_M}, {_M}, {_V})")
+def planar_dynamics(q, qdot, link, tool, friction, X, Xdot, Jdq, h, pts, J, scratch, M, Minv, col):
+    """Kinematics of the tool point, M(theta) and h(theta, theta-dot) of eq. 1 for a planar chain of
+    revolute joints about z (arm_model.ArmModel.dynamics says what each output is). ``link`` holds one row
+    per joint: the joint's placement in its parent's frame (x, y, angle), then its body's mass, centre of
+    mass (x, y) in the joint's frame and rotational inertia about z through the centre of mass; ``tool``
+    is the tool point (x, y) in the last joint's frame. By Kane's equations: M = sum_i m_i Jc_i^T Jc_i +
+    I_i Jw_i^T Jw_i, h = sum_i m_i Jc_i^T (Jc-dot theta-dot)_i + friction theta-dot (with theta-ddot = 0 no
+    link accelerates angularly, and about z there is no gyroscopic term). Minv by Cholesky (M is symmetric
+    positive definite). ``pts`` (m, 6): per joint its origin, the velocity and the acceleration of it at
+    theta-ddot = 0; ``scratch`` (2 m) and ``col`` (m) are work buffers."""
+    m = q.shape[0]
+    ox = oy = vx = vy = ax = ay = 0.0
+    th = w = 0.0
+    for i in range(m):
+        c, s = math.cos(th), math.sin(th)
+        rx = c * link[i, 0] - s * link[i, 1]
+        ry = s * link[i, 0] + c * link[i, 1]
+        # the joint's origin, its velocity and its acceleration (theta-ddot = 0) from the parent's
+        ax += -w * w * rx
+        ay += -w * w * ry
+        vx += -w * ry
+        vy += w * rx
+        ox += rx
+        oy += ry
+        pts[i, 0], pts[i, 1], pts[i, 2], pts[i, 3], pts[i, 4], pts[i, 5] = ox, oy, vx, vy, ax, ay
+        th += link[i, 2] + q[i]
+        w += qdot[i]
+    for a in range(m):
+        h[a] = friction[a] * qdot[a]
+        for b in range(m):
+            M[a, b] = 0.0
+    # each body's centre of mass (the Jacobian columns of joints 0..i), then the tool point's
+    th = w = 0.0
+    for i in range(m + 1):
+        if i < m:
+            th += link[i, 2] + q[i]
+            w += qdot[i]
+            px, py = link[i, 4], link[i, 5]
+            k = i
+        else:
+            px, py = tool[0], tool[1]
+            k = m - 1
+        c, s = math.cos(th), math.sin(th)
+        rx = c * px - s * py
+        ry = s * px + c * py
+        Px, Py = pts[k, 0] + rx, pts[k, 1] + ry
+        Pax = pts[k, 4] - w * w * rx  # the point's acceleration at theta-ddot = 0
+        Pay = pts[k, 5] - w * w * ry
+        for j in range(k + 1):
+            scratch[2 * j] = -(Py - pts[j, 1])
+            scratch[2 * j + 1] = Px - pts[j, 0]
+        if i < m:
+            mass, izz = link[i, 3], link[i, 6]
+            for a in range(k + 1):
+                h[a] += mass * (scratch[2 * a] * Pax + scratch[2 * a + 1] * Pay)
+                for b in range(k + 1):
+                    M[a, b] += mass * (scratch[2 * a] * scratch[2 * b] + scratch[2 * a + 1] * scratch[2 * b + 1]) + izz
+        else:
+            X[0], X[1] = Px, Py
+            Jdq[0], Jdq[1] = Pax, Pay
+            for j in range(m):
+                J[0, j] = scratch[2 * j]
+                J[1, j] = scratch[2 * j + 1]
+            Xdot[0] = Xdot[1] = 0.0
+            for j in range(m):
+                Xdot[0] += J[0, j] * qdot[j]
+                Xdot[1] += J[1, j] * qdot[j]
+    # Minv: M = L L^T (L in Minv's lower triangle, scratch), then each column of the inverse
+    L = Minv
+    for a in range(m):
+        for b in range(a + 1):
+            s = M[a, b]
+            for k in range(b):
+                s -= L[a, k] * L[b, k]
+            if a == b:
+                scratch[a] = math.sqrt(s) if s > 0.0 else math.nan
+            else:
+                L[a, b] = s / scratch[b]
+        L[a, a] = scratch[a]
+    # the inverse of L in place of its lower triangle, then Minv = L^-T L^-1
+    for a in range(m):
+        L[a, a] = 1.0 / L[a, a]
+        for b in range(a):
+            s = 0.0
+            for k in range(b, a):
+                s -= L[a, k] * L[k, b]
+            L[a, b] = s * L[a, a]
+    for a in range(m):
+        for b in range(a + 1):  # (L^-T L^-1)[a, b] = sum_k Linv[k, a] Linv[k, b], k >= a
+            s = 0.0
+            for k in range(a, m):
+                s += L[k, a] * L[k, b]
+            col[b] = s
+        for b in range(a + 1):  # into the upper triangle (L's diagonal a is no longer needed)
+            Minv[b, a] = col[b]
+    for a in range(m):
+        for b in range(a):
+            Minv[a, b] = Minv[b, a]
