@@ -135,4 +135,4 @@ def test_the_fast_message_path_is_the_one_in_use():
     from mcap.writer import Writer
 
     w = Writer(io.BytesIO(), chunk_size=bag.CHUNK_SIZE)
-    assert getattr(bag.message_path(w, bag.CHUNK_SIZE), "__self__", None).__class__ is bag._MessagePath
+    assert bag.message_path(w, bag.CHUNK_SIZE).__class__ is bag._MessagePath

@@ -24,6 +24,7 @@ from std_msgs.msg import Float64, String
 from impedance_learning.ros import interfaces, markers, wire
 from impedance_learning.ros.parameters import default
 
+from .blocks import FixedKind, MessageBlock
 from .writer import BagWriter, qos_dict
 
 # the periods of the nodes' defaults, as a graph run with the shipped parameter files has them
@@ -47,54 +48,76 @@ class InProcessRecorder:
         self.bag = BagWriter(Path(directory))
         for topic in TOPICS:
             self.bag.add_topic(topic.name, topic.type, offered(topic))
-        self.bag.write("/robot_description", serialize_message(String(data=urdf)), 0)
         self.wire = wire.JointStateWire(joint_names)
+        self.n = n = len(joint_names)
+        js = self.wire
+        # the per-step messages, written a block at a time (bag/blocks.py): the same bytes as one by one
+        kinds = [FixedKind("/clock", 0, lambda ns, v: wire.clock_wire(ns)),
+                 FixedKind("/ft_sensor/wrench", 2, wire.wrench_wire),
+                 FixedKind("/joint_states", 3 * n, lambda ns, v: js.encode(ns, v[:n], v[n:2 * n], v[2 * n:])),
+                 FixedKind("/joint_commands", n, lambda ns, v: js.encode(ns, (), (), v)),
+                 FixedKind("/env_id/identification_error", 1,
+                           lambda ns, v: serialize_message(Float64(data=float(v[0]))), stamped=False)]
+        self.block = MessageBlock(self.bag, kinds)
+        self._clock, self._wrench, self._joints, self._command, self._E_e = range(len(kinds))
+        self._code = {t.name: self.block.bytes_code(t.name) for t in TOPICS}
+        self.block.add_bytes(self._code["/robot_description"], 0, serialize_message(String(data=urdf)))
         self.marker_wire = markers.MarkerWire()
         self.dt_ns = int(round(dt * 1e9))
         self._ns = 0
         self._refs = (None, None)  # X_d and the virtual X_d of the last command, for the markers
 
+    def _bytes(self, topic: str, data: bytes, ns: int) -> None:
+        self.block.add_bytes(self._code[topic], ns, data)
+
     def state(self, k: int, sim) -> None:
         """The simulator node's messages for state k."""
         ns = self._ns = k * self.dt_ns
-        self.bag.write("/clock", wire.clock_wire(ns), ns)
-        self.bag.write("/ft_sensor/wrench", wire.wrench_wire(ns, sim._F_c), ns)
-        # (lists: packing Python floats is faster than mapping float() over numpy arrays; the same bytes)
-        self.bag.write("/joint_states", self.wire.encode(ns, sim.q.tolist(), sim.qdot.tolist(), sim._tau.tolist()),
-                       ns)
+        add = self.block.add
+        add(self._clock, ns, ())
+        add(self._wrench, ns, sim._F_c.tolist())
+        add(self._joints, ns, sim.q.tolist() + sim.qdot.tolist() + sim._tau.tolist())
         if k % POSE_PERIOD == 0:
             X, _ = sim.end_point()
-            self.bag.write("/ee_pose", wire.pose_wire(ns, X, float(sim.q.sum())), ns)
+            self._bytes("/ee_pose", wire.pose_wire(ns, X, float(sim.q.sum())), ns)
         if k % MARKER_PERIOD == 0:
-            self.bag.write("/cell/markers", self.marker_wire.simulator(ns, sim, *self._refs), ns)
+            self._bytes("/cell/markers", self.marker_wire.simulator(ns, sim, *self._refs), ns)
 
     def command(self, k: int, tau, sample) -> None:
         """The controller node's answer to state k."""
         ns = k * self.dt_ns
-        self.bag.write("/joint_commands", self.wire.encode(ns, (), (), tau.tolist() if hasattr(tau, "tolist") else tau),
-                       ns)
+        effort = tau.tolist() if hasattr(tau, "tolist") else list(tau)
+        if len(effort) == self.n:
+            self.block.add(self._command, ns, effort)
+        else:  # (not a command the controller sends; encoded as the node would)
+            self._bytes("/joint_commands", self.wire.encode(ns, (), (), effort), ns)
         if k % PUBLISH_PERIOD == 0:  # the simulator node's markers show the last reference it received
             self._refs = (sample.Xd, sample.Xv)
-            self.bag.write("/controller/reference", wire.pose_wire(ns, sample.Xd), ns)
-            self.bag.write("/controller/virtual_reference", wire.pose_wire(ns, sample.Xv), ns)
-            self.bag.write("/controller/impedance",
-                           wire.impedance_wire(sample.O_p, sample.O_v, sample.O_f), ns)
+            self._bytes("/controller/reference", wire.pose_wire(ns, sample.Xd), ns)
+            self._bytes("/controller/virtual_reference", wire.pose_wire(ns, sample.Xv), ns)
+            self._bytes("/controller/impedance", wire.impedance_wire(sample.O_p, sample.O_v, sample.O_f), ns)
 
     def identification_error(self, k: int, E_e: float) -> None:
         """env_id's E_e (eq. 24 / 49) of a sample it trained on (in contact)."""
-        self.bag.write("/env_id/identification_error", serialize_message(Float64(data=float(E_e))), k * self.dt_ns)
+        self.block.add(self._E_e, k * self.dt_ns, (float(E_e),))
 
     def text(self, topic: str, data: str) -> None:
-        self.bag.write(topic, serialize_message(String(data=data)), self._ns)
+        self._bytes(topic, serialize_message(String(data=data)), self._ns)
 
     def trial(self, metrics: dict) -> None:
         self.text("/controller/trials", json.dumps(metrics, default=float))
 
     def close(self, done: bool = True) -> None:
+        """Finish the bag (once; a second call does nothing)."""
+        if self.bag.closed:
+            return
         if done:
             self.text("/controller/phase", "done")
             self.text("/controller/trials", json.dumps({"done": True}))
-        self.bag.close()
+        try:
+            self.block.flush()
+        finally:
+            self.bag.close()
 
 
 def recorder_for(directory: Path, scenario):

@@ -144,13 +144,35 @@ _MESSAGE_OPCODE, _MESSAGE_FIXED = 0x05, 22
 
 class _PackedMessageIndex(MessageIndex):
     """mcap's MessageIndex written with one ``struct`` call for all its entries instead of two ``write8``
-    calls per entry (a third of the in-process recorder's time per step went there); the same bytes."""
+    calls per entry (a third of the in-process recorder's time per step went there); the same bytes.
+    Entries come as (log time, offset) tuples in ``records`` (one message) or as arrays (a block of them,
+    :meth:`extend`), kept in the order they came."""
+
+    def extend(self, log_times, offsets) -> None:
+        """The entries of a block of messages: numpy arrays of log times and offsets."""
+        import numpy as np
+
+        parts = self.__dict__.setdefault("_parts", [])
+        if self.records:  # (tuples that came before the block stay before it)
+            parts.append(np.array(self.records, dtype="<u8").reshape(-1, 2))
+            self.records.clear()
+        parts.append(np.stack((log_times, offsets), axis=1).astype("<u8"))
 
     def write(self, stream) -> None:
+        parts = self.__dict__.get("_parts")
         stream.start_record(Opcode.MESSAGE_INDEX)
         stream.write2(self.channel_id)
-        stream.write4(len(self.records) * 16)
-        stream.write(struct.pack(f"<{2 * len(self.records)}Q", *itertools.chain.from_iterable(self.records)))
+        if parts:
+            import numpy as np
+
+            if self.records:
+                parts = parts + [np.array(self.records, dtype="<u8").reshape(-1, 2)]
+            entries = np.concatenate(parts) if len(parts) > 1 else parts[0]
+            stream.write4(len(entries) * 16)
+            stream.write(entries.tobytes())
+        else:
+            stream.write4(len(self.records) * 16)
+            stream.write(struct.pack(f"<{2 * len(self.records)}Q", *itertools.chain.from_iterable(self.records)))
         stream.finish_record()
 
 
@@ -195,16 +217,76 @@ class _MessagePath:
             self._finalize_chunk()
 
 
+    def add_block(self, channels, log_times, starts, data) -> None:
+        """Many messages at once, as :meth:`add` one after another would write them: ``data`` holds their
+        Message records (opcode, length, channel, sequence 0, log time, publish time, payload) back to back,
+        record i at ``starts[i]`` (numpy int64 arrays, one entry per message, and a last entry of ``starts``
+        where the block ends). The chunk is finished after the same message as :meth:`add` finishes it."""
+        import numpy as np  # (the per-message path needs no numpy)
+
+        stats, chunk, view = self._stats, self._chunk, memoryview(data)
+        n, first = len(channels), 0
+        while first < n:
+            buffer = chunk.record_writer._buffer
+            base = buffer.tell() - int(starts[first])  # file offset = base + starts[i] in this chunk
+            ends = starts[first + 1:n + 1] + base
+            # the first message after which the chunk is bigger than chunk_size ends it (as add does)
+            last = first + int(np.searchsorted(ends, self._chunk_size, side="right"))
+            stop = min(last + 1, n)
+            lt = log_times[first:stop]
+            lo, hi = int(lt.min()), int(lt.max())
+            if stats.message_count == 0 or lo < stats.message_start_time:
+                stats.message_start_time = lo
+            if hi > stats.message_end_time:
+                stats.message_end_time = hi
+            if chunk.num_messages == 0 or lo < chunk.message_start_time:
+                chunk.message_start_time = lo
+            if hi > chunk.message_end_time:
+                chunk.message_end_time = hi
+            ch = channels[first:stop]
+            offsets = starts[first:stop] + base
+            present, first_at = np.unique(ch, return_index=True)
+            for channel in present[np.argsort(first_at)].tolist():  # (a chunk's indexes: in order of first use)
+                mask = ch == channel
+                index = chunk.message_indices.get(channel)
+                if index is None:
+                    index = chunk.message_indices[channel] = _PackedMessageIndex(channel_id=channel, records=[])
+                index.extend(lt[mask], offsets[mask])
+                stats.channel_message_counts[channel] += int(mask.sum())
+            stats.message_count += stop - first
+            chunk.num_messages += stop - first
+            buffer.write(view[int(starts[first]):int(starts[stop])])
+            if buffer.tell() > self._chunk_size:
+                self._finalize_chunk()
+            first = stop
+
+
+class _WriterPath:
+    """The same interface through mcap's own ``Writer.add_message``, one message at a time."""
+
+    def __init__(self, writer: Writer):
+        self._writer = writer
+
+    def add(self, channel: int, log_time: int, publish_time: int, data: bytes) -> None:
+        self._writer.add_message(channel, log_time=log_time, data=data, publish_time=publish_time)
+
+    def add_block(self, channels, log_times, starts, data) -> None:
+        view = memoryview(data)
+        for i, (channel, log_time) in enumerate(zip(channels.tolist(), log_times.tolist())):
+            record = view[int(starts[i]):int(starts[i + 1])]
+            publish_time = struct.unpack_from("<Q", record, 23)[0]
+            self.add(channel, log_time, publish_time, bytes(record[31:]))
+
+
 def message_path(writer: Writer, chunk_size: int, fast: bool = True):
-    """``add(channel, log_time, publish_time, data)`` for ``writer``: :class:`_MessagePath` (``fast``, where
-    the Writer's state is found), else the Writer's own ``add_message``."""
+    """What writes messages into ``writer`` (``add`` one, ``add_block`` many): :class:`_MessagePath`
+    (``fast``, where the Writer's state is found), else :class:`_WriterPath`."""
     if fast:
         try:
-            return _MessagePath(writer, chunk_size).add
+            return _MessagePath(writer, chunk_size)
         except AttributeError:
             pass
-    return lambda channel, log_time, publish_time, data: writer.add_message(
-        channel, log_time=log_time, data=data, publish_time=publish_time)
+    return _WriterPath(writer)
 
 
 @dataclass
@@ -226,7 +308,8 @@ class BagWriter:
         self._stream = open(self.directory / self.file_name, "wb")
         self._writer = Writer(self._stream, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library="impedance_learning")
-        self._add = message_path(self._writer, CHUNK_SIZE, self.fast_messages)
+        self._path = message_path(self._writer, CHUNK_SIZE, self.fast_messages)
+        self._add = self._path.add
         self._schemas: dict[str, int] = {}
         self._first: int | None = None
         self._last: int | None = None
@@ -258,6 +341,26 @@ class BagWriter:
             self._first = log_time
         elif log_time > self._last:
             self._last = log_time
+
+    def write_block(self, topics: list[str], indices, log_times, starts, data) -> None:
+        """Many messages at once (bag/blocks.py builds them), in the order given, the same file as
+        :meth:`write` of each in turn: message i is on topic ``topics[indices[i]]`` at ``log_times[i]``
+        (publish time the same), its MCAP Message record (channel ids of this bag) in ``data`` from
+        ``starts[i]`` to ``starts[i + 1]`` (numpy int64 arrays)."""
+        import numpy as np
+
+        if not len(indices):
+            return
+        known = [self.topics[name] for name in topics]
+        channel_of = np.array([t.channel for t in known], dtype=np.int64)
+        self._path.add_block(channel_of[indices], log_times, starts, data)
+        for i, count in enumerate(np.bincount(indices, minlength=len(known)).tolist()):
+            known[i].count += count
+        lo, hi = int(log_times.min()), int(log_times.max())
+        if self._first is None:
+            self._first, self._last = lo, hi
+        else:
+            self._first, self._last = min(self._first, lo), max(self._last, hi)
 
     def flush(self) -> None:
         """Finish the chunk in progress and hand everything to the OS: a kill -9 after this loses nothing

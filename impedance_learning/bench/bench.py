@@ -66,6 +66,38 @@ def sliding_contact_rate(scenario_name: str = "contact", seconds: float = 4.0, r
             "best_steps_per_s": rates[-1]}
 
 
+def recording_cost(scenario_name: str = "contact", repeats: int = 3) -> dict:
+    """Steps/s of contact trials recorded by the in-process recorder (bag/inprocess.py, into a temporary
+    bag) and not recorded, alternated in one process (both see the same phases of the machine); the cost
+    of recording as the share of a recorded trial's time, from the medians."""
+    from impedance_learning.bag.inprocess import InProcessRecorder
+
+    sc = scenarios.load(scenario_name)
+    cell = InProcessCell(sc)
+    cell.run_motion(Mode.TRACK, sc.circle, sc.circle.period)
+    cell.sim.set_environment(EnvironmentKind.SURFACE)
+    rates: dict[bool, list[float]] = {True: [], False: []}
+    with tempfile.TemporaryDirectory() as tmp:
+        recorder = InProcessRecorder(Path(tmp) / "bag", cell.sim.arm.joint_names, cell.dt, sc.urdf.read_text())
+        try:
+            for _ in range(repeats):
+                for record in (True, False):
+                    t0 = time.perf_counter()
+                    log = cell.run_motion(Mode.CONTACT, sc.circle, sc.circle.period, key="contact",
+                                          recorder=recorder if record else None)
+                    rates[record].append(log.n / (time.perf_counter() - t0))
+            t0 = time.perf_counter()
+            recorder.close()  # (the last block, the summary: part of recording's cost)
+            closing = time.perf_counter() - t0
+        finally:
+            recorder.close()
+    med = {k: sorted(v)[len(v) // 2] for k, v in rates.items()}
+    steps = log.n * repeats
+    recorded_time = steps / med[True] + closing
+    return {"recorded_steps_per_s": med[True], "unrecorded_steps_per_s": med[False], "close_s": closing,
+            "cost": 1.0 - (steps / med[False]) / recorded_time, "repeats": repeats}
+
+
 class GraphRunFailed(RuntimeError):
     """A graph run that did not complete; ``summary`` is its run.json (status, error, where)."""
 
@@ -177,6 +209,7 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
     r = contact_loop_rate(repeats=repeats)
     steal = _steal(steal_fraction(before, cpu_times()))
     s = sliding_contact_rate(repeats=repeats)
+    rec = recording_cost(repeats=repeats)
     last = workloads.measure()
     print(f"after the in-process figures, {workloads.describe(last)}")
     ref = _reference_pair(first, last)
@@ -190,6 +223,9 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
           f"{s['best_steps_per_s']:.0f} best, over {s['steps']} steps per run; "
           f"{workloads.rate_ratio(s['median_steps_per_s'], ref['python_us']):.2f} steps per Python workload, "
           f"{workloads.rate_ratio(s['median_steps_per_s'], ref['numpy_us']):.2f} per numpy workload")
+    print(f"in-process contact trials recorded (bag/inprocess.py) and not, alternated: "
+          f"{rec['recorded_steps_per_s']:.0f} and {rec['unrecorded_steps_per_s']:.0f} steps/s median; recording "
+          f"(closing the bag included, {rec['close_s']:.2f} s) costs {100 * rec['cost']:.1f} % of a recorded run")
     if graph:
         factors = {True: [], False: []}
         for i in range(graph_runs):  # alternated, so both see the same phases of a noisy machine

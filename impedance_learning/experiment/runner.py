@@ -114,15 +114,16 @@ class InProcessCell:
             self.env_sync.add_pair(trained, grasp_used)
         self.env_learner.grasp = trained
 
-    def run_motion(self, mode: Mode, trajectory, duration: float, key: str = "", learn: bool = True) -> TrialLog:
-        """One motion on its own (benchmarks, tests)."""
+    def run_motion(self, mode: Mode, trajectory, duration: float, key: str = "", learn: bool = True,
+                   recorder=None) -> TrialLog:
+        """One motion on its own (benchmarks, tests), recorded where a ``recorder`` is given (as drive's)."""
         out = []
 
         def one():
             state = [(yield None)]
             out.append((yield from motion(self.side, state, mode, trajectory, duration, key, learn)))
 
-        self.drive(one())
+        self.drive(one(), recorder=recorder)
         return out[0]
 
 

@@ -1,0 +1,188 @@
+"""Messages written a block at a time: the in-process recorder's per-step messages encoded with numpy.
+
+Writing a message one at a time costs the in-process recorder about 10 us of Python each (its CDR
+encoding, then the MCAP record, the chunk's message index and the statistics), four to five messages per
+step. A :class:`MessageBlock` collects a few thousand messages instead (a kind code and the values for the
+fixed-layout ones, the bytes of the others) and writes them all with a few numpy operations per kind:
+the same file, byte for byte, as writing each in turn (``test_blocks.py``).
+
+A :class:`FixedKind` is a message whose CDR bytes depend only on a stamp and some float64 values at fixed
+places (a /joint_states with its four names, a wrench, a clock). Its layout is not written down twice: it
+is found by encoding once with marker values through the encoder the nodes use (ros/wire.py) and looking
+where the markers landed, then checked against that encoder with random values.
+"""
+
+from __future__ import annotations
+
+import array
+import struct
+from typing import Callable
+
+import numba
+import numpy as np
+
+from .writer import BagWriter
+
+_NS = 1_000_000_000
+_STAMP = struct.Struct("<iI")
+_MARK_SEC, _MARK_NSEC = 0x01020304, 0x05060708  # a stamp whose 8 bytes occur nowhere else
+_RECORD = 31  # (the _records kernel has it too) MCAP Message record: opcode 1, length 8, channel 2, sequence 4, log time 8, publish time 8
+
+
+def _marker(j: int) -> float:
+    """The j-th marker value: 8 distinct bytes, none of them zero, unlike the stamp's."""
+    return struct.unpack("<d", bytes([0x11 + j, 0x9a, 0x8b, 0x7c, 0x6d, 0x5e, 0x4f, 0x3e]))[0]
+
+
+class LayoutError(ValueError):
+    """An encoder whose bytes do not have the fixed layout a FixedKind needs."""
+
+
+class FixedKind:
+    """Messages of one topic whose CDR bytes are ``encode(ns, values)`` with ``n_values`` float64 values at
+    fixed offsets (and the stamp at a fixed offset, where ``stamped``)."""
+
+    def __init__(self, topic: str, n_values: int, encode: Callable[[int, list], bytes], stamped: bool = True):
+        self.topic, self.n_values, self.encode, self.stamped = topic, n_values, encode, stamped
+        mark_ns = _MARK_SEC * _NS + _MARK_NSEC
+        marks = [_marker(j) for j in range(n_values)]
+        template = bytearray(encode(mark_ns, marks))
+        self.size = len(template)
+        self.stamp_at = self._find(template, _STAMP.pack(_MARK_SEC, _MARK_NSEC)) if stamped else -1
+        self.value_at = [self._find(template, struct.pack("<d", m)) for m in marks]
+        for at, width in [(self.stamp_at, 8)] * stamped + [(a, 8) for a in self.value_at]:
+            template[at:at + width] = bytes(width)
+        self.template = np.frombuffer(bytes(template), dtype=np.uint8)
+        rng = np.random.default_rng(0)
+        for _ in range(3):  # the layout found must be the encoder's for any values
+            ns = int(rng.integers(0, 2**40))
+            values = rng.normal(size=n_values) * 10.0 ** rng.integers(-3, 4, size=n_values)
+            got = self.payloads(np.array([ns]), values.reshape(1, -1)).tobytes()
+            if got != encode(ns, values.tolist()):
+                raise LayoutError(f"{topic}: the encoder's bytes do not have a fixed layout")
+
+    @staticmethod
+    def _find(template: bytearray, pattern: bytes) -> int:
+        at = template.find(pattern)
+        if at < 0 or template.find(pattern, at + 1) >= 0:
+            raise LayoutError("a marker value is not found exactly once in the encoder's bytes")
+        return at
+
+    def payloads(self, ns: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """The CDR bytes of len(ns) messages, (n, size) uint8."""
+        n = len(ns)
+        out = np.tile(self.template, (n, 1))
+        if self.stamped:
+            stamp = np.empty(n, dtype=[("sec", "<i4"), ("nsec", "<u4")])
+            stamp["sec"], stamp["nsec"] = ns // _NS, ns % _NS
+            out[:, self.stamp_at:self.stamp_at + 8] = stamp.view(np.uint8).reshape(n, 8)
+        if self.n_values:
+            v = np.ascontiguousarray(values, dtype="<f8").view(np.uint8).reshape(n, self.n_values, 8)
+            for j, at in enumerate(self.value_at):
+                out[:, at:at + 8] = v[:, j]
+        return out
+
+
+class MessageBlock:
+    """Messages for one bag, collected in order and written by :meth:`flush` (when ``capacity`` messages
+    are held, and always before the bag is closed). ``kinds``: the fixed-layout topics; any topic of the bag
+    can also be given as bytes (:meth:`add_bytes`)."""
+
+    def __init__(self, bag: BagWriter, kinds: list[FixedKind], capacity: int = 8192):
+        self.bag = bag
+        self.kinds = kinds
+        self.capacity = capacity
+        self.topics = [k.topic for k in kinds]  # per code its topic: the fixed kinds first (code = index)
+        self._topic_index: dict[str, int] = {}  # topic -> its code for add_bytes (after the fixed kinds')
+        self._bytes: list[bytes] = []  # the messages given as CDR bytes, in order
+        self._clear()
+
+    def _clear(self) -> None:
+        # (array.array: appending is as quick as to a list, and numpy reads it without a conversion)
+        self._codes = array.array("q")  # per message: its topic's index in self.topics
+        self._ns = array.array("q")  # per message: log time = stamp [ns]
+        self._values = [array.array("d") for _ in self.kinds]  # per fixed kind: its messages' values, flat
+        self._bytes.clear()
+
+    def bytes_code(self, topic: str) -> int:
+        """The code of a topic for :meth:`add_bytes` (any topic of the bag, a fixed kind's too); a fixed
+        kind's code for :meth:`add` is its index in ``kinds``."""
+        i = self._topic_index.get(topic)
+        if i is None:
+            i = self._topic_index[topic] = len(self.topics)
+            self.topics.append(topic)
+        return i
+
+    def add(self, code: int, ns: int, values) -> None:
+        """One message of fixed kind ``code`` at ``ns`` with its values (a list of n_values floats)."""
+        self._codes.append(code)
+        self._ns.append(ns)
+        self._values[code].extend(values)
+        if len(self._codes) >= self.capacity:
+            self.flush()
+
+    def add_bytes(self, code: int, ns: int, data: bytes) -> None:
+        """One message given as CDR bytes."""
+        self._codes.append(code)
+        self._ns.append(ns)
+        self._bytes.append(data)
+        if len(self._codes) >= self.capacity:
+            self.flush()
+
+    def __len__(self) -> int:
+        return len(self._codes)
+
+    def flush(self) -> None:
+        """Write what is held to the bag, in the order it came."""
+        if not self._codes:
+            return
+        codes = np.frombuffer(self._codes, dtype=np.int64)
+        ns = np.frombuffer(self._ns, dtype=np.int64)
+        n, n_fixed = len(codes), len(self.kinds)
+        sizes = np.empty(n, dtype=np.int64)  # each message's CDR bytes
+        source = np.empty(n, dtype=np.int64)  # where they are in ``payloads``
+        pieces, base = [], 0
+        for code, kind in enumerate(self.kinds):
+            where = np.flatnonzero(codes == code)
+            if len(where):
+                values = np.frombuffer(self._values[code], dtype=float).reshape(len(where), kind.n_values)
+                pieces.append(kind.payloads(ns[where], values).ravel())
+                sizes[where] = kind.size
+                source[where] = base + kind.size * np.arange(len(where))
+                base += kind.size * len(where)
+        others = np.flatnonzero(codes >= n_fixed)
+        if len(others):
+            lengths = np.array([len(b) for b in self._bytes], dtype=np.int64)
+            pieces.append(np.frombuffer(b"".join(self._bytes), dtype=np.uint8))
+            sizes[others] = lengths
+            source[others] = base + np.cumsum(lengths) - lengths
+        payloads = np.concatenate(pieces) if len(pieces) > 1 else pieces[0]
+        starts = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(sizes + _RECORD, out=starts[1:])
+        channels = np.array([self.bag.topics[t].channel for t in self.topics], dtype=np.int64)
+        header = np.empty(n, dtype=[("op", "u1"), ("len", "<u8"), ("channel", "<u2"), ("seq", "<u4"),
+                                    ("log", "<u8"), ("pub", "<u8")])
+        header["op"], header["len"], header["channel"], header["seq"] = 0x05, sizes + (_RECORD - 9), channels[codes], 0
+        header["log"] = header["pub"] = ns
+        data = np.empty(int(starts[-1]), dtype=np.uint8)
+        _records(data, starts, header.view(np.uint8), payloads, source, sizes)
+        self.bag.write_block(self.topics, codes.copy(), ns.copy(), starts, data)
+        self._clear()
+
+
+_BYTES = numba.types.Array(numba.uint8, 1, "C", readonly=True)  # (writable arrays convert)
+
+
+@numba.njit(numba.void(numba.uint8[::1], numba.int64[::1], _BYTES, _BYTES, numba.int64[::1], numba.int64[::1]),
+            cache=True, nogil=True)
+def _records(data, starts, headers, payloads, source, sizes):
+    """Record i into ``data`` at starts[i]: its 31 header bytes, then sizes[i] payload bytes from source[i]."""
+    for i in range(sizes.shape[0]):
+        at = starts[i]
+        h = i * 31
+        for b in range(31):
+            data[at + b] = headers[h + b]
+        at += 31
+        src = source[i]
+        for b in range(sizes[i]):
+            data[at + b] = payloads[src + b]
