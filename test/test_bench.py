@@ -26,6 +26,7 @@ def test_a_graph_run_that_fails_is_reported_with_its_run_json():
 
 def test_the_recording_cost_compares_recorded_and_unrecorded_trials_of_one_cell():
     """recording_cost: a recorded and an unrecorded contact trial of the smoke scenario, both timed (the bag
-    closed without an error); the cost is a share of the recorded run, below 1."""
+    closed without an error); the recorder's own time is a share of the recorded trials' time, above 0 and
+    below 1."""
     r = bench.recording_cost("smoke", repeats=1)
-    assert r["recorded_steps_per_s"] > 0 and r["unrecorded_steps_per_s"] > 0 and r["cost"] < 1.0
+    assert r["recorded_steps_per_s"] > 0 and r["unrecorded_steps_per_s"] > 0 and 0.0 < r["recorder_share"] < 1.0

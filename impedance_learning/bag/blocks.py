@@ -42,8 +42,12 @@ class FixedKind:
     """Messages of one topic whose CDR bytes are ``encode(ns, values)`` with ``n_values`` float64 values at
     fixed offsets (and the stamp at a fixed offset, where ``stamped``)."""
 
-    def __init__(self, topic: str, n_values: int, encode: Callable[[int, list], bytes], stamped: bool = True):
+    def __init__(self, topic: str, n_values: int, encode: Callable[[int, list], bytes], stamped: bool = True,
+                 extract: Callable[[list], np.ndarray] | None = None):
+        """``extract``: where the messages' values come as objects (:meth:`MessageBlock.objects`), what makes
+        them an (n, n_values) array at a flush; else they come as floats (:meth:`MessageBlock.values`)."""
         self.topic, self.n_values, self.encode, self.stamped = topic, n_values, encode, stamped
+        self.extract = extract
         mark_ns = _MARK_SEC * _NS + _MARK_NSEC
         marks = [_marker(j) for j in range(n_values)]
         template = bytearray(encode(mark_ns, marks))
@@ -88,56 +92,95 @@ class MessageBlock:
     are held, and always before the bag is closed). ``kinds``: the fixed-layout topics; any topic of the bag
     can also be given as bytes (:meth:`add_bytes`)."""
 
-    def __init__(self, bag: BagWriter, kinds: list[FixedKind], capacity: int = 8192):
+    def __init__(self, bag: BagWriter, kinds: list[FixedKind], capacity: int = 4096):
+        """``capacity``: the entries (messages, or groups of them, :meth:`group`) held before a flush."""
         self.bag = bag
         self.kinds = kinds
         self.capacity = capacity
         self.topics = [k.topic for k in kinds]  # per code its topic: the fixed kinds first (code = index)
         self._topic_index: dict[str, int] = {}  # topic -> its code for add_bytes (after the fixed kinds')
+        # entries: a code (one message) or a group (several at one time); entry id = code, or a group's id
+        self._group_codes: dict[int, tuple[int, ...]] = {}
+        # (array.array: appending is as quick as to a list, and numpy copies it in one go; cleared in place,
+        # so that the arrays and lists values() and objects() hand out stay the block's)
+        self._entries = array.array("q")  # per entry its id
+        self._ns = array.array("q")  # per entry: log time = stamp [ns]
+        self._values = [array.array("d") for _ in kinds]  # per fixed kind: its messages' values, flat
         self._bytes: list[bytes] = []  # the messages given as CDR bytes, in order
-        self._clear()
-
-    def _clear(self) -> None:
-        # (array.array: appending is as quick as to a list, and numpy reads it without a conversion)
-        self._codes = array.array("q")  # per message: its topic's index in self.topics
-        self._ns = array.array("q")  # per message: log time = stamp [ns]
-        self._values = [array.array("d") for _ in self.kinds]  # per fixed kind: its messages' values, flat
-        self._bytes.clear()
+        self._objects: list[list] = [[] for _ in kinds]  # per fixed kind with ``extract``: its values' objects
 
     def bytes_code(self, topic: str) -> int:
         """The code of a topic for :meth:`add_bytes` (any topic of the bag, a fixed kind's too); a fixed
         kind's code for :meth:`add` is its index in ``kinds``."""
         i = self._topic_index.get(topic)
         if i is None:
+            if self._group_codes:
+                raise ValueError("topics are added before groups")
             i = self._topic_index[topic] = len(self.topics)
             self.topics.append(topic)
         return i
 
+    def group(self, codes: tuple[int, ...]) -> int:
+        """The id of a group of fixed kinds' messages written together (in this order, at one time) by
+        :meth:`mark`."""
+        if any(not 0 <= c < len(self.kinds) for c in codes):
+            raise ValueError(f"a group holds fixed kinds only: {codes}")
+        gid = len(self.topics) + len(self._group_codes)
+        self._group_codes[gid] = tuple(codes)
+        return gid
+
+    def values(self, code: int) -> array.array:
+        """The flat array of fixed kind ``code``'s values, to extend directly before :meth:`mark`."""
+        return self._values[code]
+
+    def objects(self, code: int) -> list:
+        """The list of fixed kind ``code``'s value objects (one per message, turned into values by its
+        ``extract`` at a flush), to append to directly before :meth:`mark`."""
+        return self._objects[code]
+
+    def mark(self, entry: int, ns: int) -> None:
+        """The messages of ``entry`` (a fixed kind's code, or a :meth:`group`) at ``ns``, whose values were
+        appended to :meth:`values` (n_values each) or :meth:`objects` (one each): the quick path."""
+        self._entries.append(entry)
+        self._ns.append(ns)
+        if len(self._entries) >= self.capacity:
+            self.flush()
+
     def add(self, code: int, ns: int, values) -> None:
         """One message of fixed kind ``code`` at ``ns`` with its values (a list of n_values floats)."""
-        self._codes.append(code)
-        self._ns.append(ns)
         self._values[code].extend(values)
-        if len(self._codes) >= self.capacity:
-            self.flush()
+        self.mark(code, ns)
 
     def add_bytes(self, code: int, ns: int, data: bytes) -> None:
         """One message given as CDR bytes."""
-        self._codes.append(code)
-        self._ns.append(ns)
         self._bytes.append(data)
-        if len(self._codes) >= self.capacity:
-            self.flush()
+        self.mark(code, ns)
 
     def __len__(self) -> int:
-        return len(self._codes)
+        return len(self._entries)
+
+    def _messages(self) -> tuple[np.ndarray, np.ndarray]:
+        """The held messages' codes and log times, groups expanded."""
+        entries = np.array(self._entries, dtype=np.int64)
+        ns = np.array(self._ns, dtype=np.int64)
+        if not self._group_codes:
+            return entries, ns
+        n_ids = len(self.topics) + len(self._group_codes)
+        width = max(len(c) for c in self._group_codes.values())
+        table = np.full((n_ids, width), -1, dtype=np.int64)
+        table[:len(self.topics), 0] = np.arange(len(self.topics))
+        for gid, codes in self._group_codes.items():
+            table[gid, :len(codes)] = codes
+        lengths = (table >= 0).sum(axis=1)[entries]
+        which = np.repeat(np.arange(len(entries)), lengths)
+        within = np.arange(len(which)) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+        return table[entries[which], within], ns[which]
 
     def flush(self) -> None:
         """Write what is held to the bag, in the order it came."""
-        if not self._codes:
+        if not self._entries:
             return
-        codes = np.frombuffer(self._codes, dtype=np.int64)
-        ns = np.frombuffer(self._ns, dtype=np.int64)
+        codes, ns = self._messages()
         n, n_fixed = len(codes), len(self.kinds)
         sizes = np.empty(n, dtype=np.int64)  # each message's CDR bytes
         source = np.empty(n, dtype=np.int64)  # where they are in ``payloads``
@@ -145,7 +188,15 @@ class MessageBlock:
         for code, kind in enumerate(self.kinds):
             where = np.flatnonzero(codes == code)
             if len(where):
-                values = np.frombuffer(self._values[code], dtype=float).reshape(len(where), kind.n_values)
+                if kind.extract is not None:
+                    values = np.asarray(kind.extract(self._objects[code]), dtype=float) if kind.n_values else \
+                        np.zeros((len(where), 0))
+                else:
+                    values = np.array(self._values[code], dtype=float)
+                if values.size != len(where) * kind.n_values:
+                    raise LayoutError(f"{kind.topic}: {values.size} values for {len(where)} messages of "
+                                      f"{kind.n_values}")
+                values = values.reshape(len(where), kind.n_values)
                 pieces.append(kind.payloads(ns[where], values).ravel())
                 sizes[where] = kind.size
                 source[where] = base + kind.size * np.arange(len(where))
@@ -166,8 +217,10 @@ class MessageBlock:
         header["log"] = header["pub"] = ns
         data = np.empty(int(starts[-1]), dtype=np.uint8)
         _records(data, starts, header.view(np.uint8), payloads, source, sizes)
-        self.bag.write_block(self.topics, codes.copy(), ns.copy(), starts, data)
-        self._clear()
+        self.bag.write_block(self.topics, codes, ns, starts, data)
+        del self._entries[:], self._ns[:], self._bytes[:]
+        for v, o in zip(self._values, self._objects):
+            del v[:], o[:]
 
 
 _BYTES = numba.types.Array(numba.uint8, 1, "C", readonly=True)  # (writable arrays convert)

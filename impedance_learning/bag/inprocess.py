@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64, String
 
@@ -43,6 +44,12 @@ def offered(topic: interfaces.Topic) -> list[dict]:
     return [qos_dict(q.reliability.name.lower(), q.durability.name.lower(), q.depth)]
 
 
+def _joint_values(states: list) -> np.ndarray:
+    """/joint_states' values of SimStates: positions, velocities, efforts, (n, 3 m)."""
+    return np.hstack([np.array([s.q for s in states]), np.array([s.qdot for s in states]),
+                      np.array([s.tau for s in states])])
+
+
 class InProcessRecorder:
     def __init__(self, directory: Path, joint_names: list[str], dt: float, urdf: str):
         self.bag = BagWriter(Path(directory))
@@ -52,15 +59,28 @@ class InProcessRecorder:
         self.n = n = len(joint_names)
         js = self.wire
         # the per-step messages, written a block at a time (bag/blocks.py): the same bytes as one by one
+        # (values as the simulator's states and the controller's torques: numpy turns a block of them into
+        # arrays at once, far quicker than a step at a time)
         kinds = [FixedKind("/clock", 0, lambda ns, v: wire.clock_wire(ns)),
-                 FixedKind("/ft_sensor/wrench", 2, wire.wrench_wire),
-                 FixedKind("/joint_states", 3 * n, lambda ns, v: js.encode(ns, v[:n], v[n:2 * n], v[2 * n:])),
-                 FixedKind("/joint_commands", n, lambda ns, v: js.encode(ns, (), (), v)),
+                 FixedKind("/ft_sensor/wrench", 2, wire.wrench_wire, extract=lambda states: [s.F_c for s in states]),
+                 FixedKind("/joint_states", 3 * n, lambda ns, v: js.encode(ns, v[:n], v[n:2 * n], v[2 * n:]),
+                           extract=_joint_values),
+                 FixedKind("/joint_commands", n, lambda ns, v: js.encode(ns, (), (), v), extract=lambda taus: taus),
                  FixedKind("/env_id/identification_error", 1,
-                           lambda ns, v: serialize_message(Float64(data=float(v[0]))), stamped=False)]
+                           lambda ns, v: serialize_message(Float64(data=float(v[0]))), stamped=False),
+                 FixedKind("/ee_pose", 4, wire.pose_values_wire),
+                 FixedKind("/controller/reference", 4, wire.pose_values_wire),
+                 FixedKind("/controller/virtual_reference", 4, wire.pose_values_wire),
+                 FixedKind("/controller/impedance", 12, lambda ns, v: wire.impedance_values_wire(v), stamped=False)]
         self.block = MessageBlock(self.bag, kinds)
-        self._clock, self._wrench, self._joints, self._command, self._E_e = range(len(kinds))
+        (self._clock, self._wrench, self._joints, self._command, self._E_e, self._pose, self._reference,
+         self._virtual, self._impedance) = range(len(kinds))
+        self._unturned = wire.yaw_quaternion(0.0)  # (the references' orientation)
+        self._wrench_states = self.block.objects(self._wrench)
+        self._joint_states = self.block.objects(self._joints)
+        self._commands = self.block.objects(self._command)
         self._code = {t.name: self.block.bytes_code(t.name) for t in TOPICS}
+        self._state_group = self.block.group((self._clock, self._wrench, self._joints))  # a state's messages
         self.block.add_bytes(self._code["/robot_description"], 0, serialize_message(String(data=urdf)))
         self.marker_wire = markers.MarkerWire()
         self.dt_ns = int(round(dt * 1e9))
@@ -70,32 +90,35 @@ class InProcessRecorder:
     def _bytes(self, topic: str, data: bytes, ns: int) -> None:
         self.block.add_bytes(self._code[topic], ns, data)
 
-    def state(self, k: int, sim) -> None:
-        """The simulator node's messages for state k."""
+    def state(self, k: int, sim, state=None) -> None:
+        """The simulator node's messages for state k; ``state``: the simulator's SimState of it, kept (its
+        arrays are never changed after), else taken from ``sim`` (sim.state())."""
         ns = self._ns = k * self.dt_ns
-        add = self.block.add
-        add(self._clock, ns, ())
-        add(self._wrench, ns, sim._F_c.tolist())
-        add(self._joints, ns, sim.q.tolist() + sim.qdot.tolist() + sim._tau.tolist())
+        st = sim.state() if state is None else state
+        self._wrench_states.append(st)
+        self._joint_states.append(st)
+        self.block.mark(self._state_group, ns)
         if k % POSE_PERIOD == 0:
             X, _ = sim.end_point()
-            self._bytes("/ee_pose", wire.pose_wire(ns, X, float(sim.q.sum())), ns)
+            self.block.add(self._pose, ns, (X[0], X[1], *wire.yaw_quaternion(float(sim.q.sum()))))
         if k % MARKER_PERIOD == 0:
             self._bytes("/cell/markers", self.marker_wire.simulator(ns, sim, *self._refs), ns)
 
     def command(self, k: int, tau, sample) -> None:
         """The controller node's answer to state k."""
         ns = k * self.dt_ns
-        effort = tau.tolist() if hasattr(tau, "tolist") else list(tau)
-        if len(effort) == self.n:
-            self.block.add(self._command, ns, effort)
+        if len(tau) == self.n:
+            self._commands.append(tau)  # (the controller's torque of a step is a new array, never changed)
+            self.block.mark(self._command, ns)
         else:  # (not a command the controller sends; encoded as the node would)
-            self._bytes("/joint_commands", self.wire.encode(ns, (), (), effort), ns)
+            self._bytes("/joint_commands", self.wire.encode(ns, (), (), [float(t) for t in tau]), ns)
         if k % PUBLISH_PERIOD == 0:  # the simulator node's markers show the last reference it received
             self._refs = (sample.Xd, sample.Xv)
-            self._bytes("/controller/reference", wire.pose_wire(ns, sample.Xd), ns)
-            self._bytes("/controller/virtual_reference", wire.pose_wire(ns, sample.Xv), ns)
-            self._bytes("/controller/impedance", wire.impedance_wire(sample.O_p, sample.O_v, sample.O_f), ns)
+            add = self.block.add
+            add(self._reference, ns, (sample.Xd[0], sample.Xd[1], *self._unturned))
+            add(self._virtual, ns, (sample.Xv[0], sample.Xv[1], *self._unturned))
+            add(self._impedance, ns, (*sample.O_p.ravel().tolist(), *sample.O_v.ravel().tolist(),
+                                      *sample.O_f.ravel().tolist()))
 
     def identification_error(self, k: int, E_e: float) -> None:
         """env_id's E_e (eq. 24 / 49) of a sample it trained on (in contact)."""

@@ -66,10 +66,31 @@ def sliding_contact_rate(scenario_name: str = "contact", seconds: float = 4.0, r
             "best_steps_per_s": rates[-1]}
 
 
+class _TimedRecorder:
+    """A recorder's calls, timed: ``seconds`` spent inside them."""
+
+    def __init__(self, recorder):
+        self.recorder, self.seconds = recorder, 0.0
+
+    def __getattr__(self, name):  # (once per name: the timed method is kept on the instance)
+        method = getattr(self.recorder, name)
+
+        def timed(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                self.seconds += time.perf_counter() - t0
+
+        setattr(self, name, timed)
+        return timed
+
+
 def recording_cost(scenario_name: str = "contact", repeats: int = 3) -> dict:
-    """Steps/s of contact trials recorded by the in-process recorder (bag/inprocess.py, into a temporary
-    bag) and not recorded, alternated in one process (both see the same phases of the machine); the cost
-    of recording as the share of a recorded trial's time, from the medians."""
+    """What the in-process recorder (bag/inprocess.py, into a temporary bag) costs contact trials: the time
+    spent inside its calls (closing the bag included) as a share of the recorded trials' time, and the
+    steps/s of recorded and unrecorded trials alternated in one process (both see the same phases of the
+    machine; their ratio also counts what the recorder does to the caches, and the machine's noise)."""
     from impedance_learning.bag.inprocess import InProcessRecorder
 
     sc = scenarios.load(scenario_name)
@@ -77,25 +98,27 @@ def recording_cost(scenario_name: str = "contact", repeats: int = 3) -> dict:
     cell.run_motion(Mode.TRACK, sc.circle, sc.circle.period)
     cell.sim.set_environment(EnvironmentKind.SURFACE)
     rates: dict[bool, list[float]] = {True: [], False: []}
+    recorded_s = 0.0
     with tempfile.TemporaryDirectory() as tmp:
-        recorder = InProcessRecorder(Path(tmp) / "bag", cell.sim.arm.joint_names, cell.dt, sc.urdf.read_text())
+        recorder = _TimedRecorder(InProcessRecorder(Path(tmp) / "bag", cell.sim.arm.joint_names, cell.dt,
+                                                    sc.urdf.read_text()))
         try:
             for _ in range(repeats):
                 for record in (True, False):
                     t0 = time.perf_counter()
                     log = cell.run_motion(Mode.CONTACT, sc.circle, sc.circle.period, key="contact",
                                           recorder=recorder if record else None)
-                    rates[record].append(log.n / (time.perf_counter() - t0))
+                    elapsed = time.perf_counter() - t0
+                    rates[record].append(log.n / elapsed)
+                    recorded_s += elapsed if record else 0.0
             t0 = time.perf_counter()
             recorder.close()  # (the last block, the summary: part of recording's cost)
-            closing = time.perf_counter() - t0
+            recorded_s += time.perf_counter() - t0
         finally:
-            recorder.close()
+            recorder.recorder.close()
     med = {k: sorted(v)[len(v) // 2] for k, v in rates.items()}
-    steps = log.n * repeats
-    recorded_time = steps / med[True] + closing
-    return {"recorded_steps_per_s": med[True], "unrecorded_steps_per_s": med[False], "close_s": closing,
-            "cost": 1.0 - (steps / med[False]) / recorded_time, "repeats": repeats}
+    return {"recorded_steps_per_s": med[True], "unrecorded_steps_per_s": med[False], "repeats": repeats,
+            "recorder_share": recorder.seconds / recorded_s, "rate_ratio": med[True] / med[False]}
 
 
 class GraphRunFailed(RuntimeError):
@@ -223,9 +246,10 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
           f"{s['best_steps_per_s']:.0f} best, over {s['steps']} steps per run; "
           f"{workloads.rate_ratio(s['median_steps_per_s'], ref['python_us']):.2f} steps per Python workload, "
           f"{workloads.rate_ratio(s['median_steps_per_s'], ref['numpy_us']):.2f} per numpy workload")
-    print(f"in-process contact trials recorded (bag/inprocess.py) and not, alternated: "
-          f"{rec['recorded_steps_per_s']:.0f} and {rec['unrecorded_steps_per_s']:.0f} steps/s median; recording "
-          f"(closing the bag included, {rec['close_s']:.2f} s) costs {100 * rec['cost']:.1f} % of a recorded run")
+    print(f"in-process recording (bag/inprocess.py): {100 * rec['recorder_share']:.1f} % of the recorded contact "
+          f"trials' time was spent in the recorder (closing the bag included); recorded and unrecorded trials "
+          f"alternated: {rec['recorded_steps_per_s']:.0f} and {rec['unrecorded_steps_per_s']:.0f} steps/s median "
+          f"(ratio {rec['rate_ratio']:.2f})")
     if graph:
         factors = {True: [], False: []}
         for i in range(graph_runs):  # alternated, so both see the same phases of a noisy machine

@@ -75,7 +75,7 @@ class InProcessCell:
         try:
             while True:
                 if recorder is not None:
-                    recorder.state(sim.steps, sim)
+                    recorder.state(sim.steps, sim, state)
                 sync.before_step(sim.steps)
                 env_sync.before_step(sim.steps)
                 event = program.send(Measured(state.q, state.qdot, state.F_c))

@@ -249,10 +249,20 @@ def wrench_wire(ns: int, F: np.ndarray) -> bytes:
     return _world_header(ns) + struct.pack("<6d", float(F[0]), float(F[1]), 0.0, 0.0, 0.0, 0.0)
 
 
+def yaw_quaternion(yaw: float) -> tuple[float, float]:
+    """(z, w) of the unit quaternion of a rotation by ``yaw`` about z."""
+    return math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+
+
 def pose_wire(ns: int, X: np.ndarray, yaw: float = 0.0) -> bytes:
     """CDR bytes of a geometry_msgs/PoseStamped at (x, y, 0), rotated by ``yaw`` about z, frame ``world``."""
-    return _world_header(ns) + struct.pack("<7d", float(X[0]), float(X[1]), 0.0, 0.0, 0.0, math.sin(0.5 * yaw),
-                                           math.cos(0.5 * yaw))
+    return pose_values_wire(ns, (float(X[0]), float(X[1]), *yaw_quaternion(yaw)))
+
+
+def pose_values_wire(ns: int, values) -> bytes:
+    """:func:`pose_wire` from its values (x, y, quaternion z, w), as bag/blocks.py takes an encoder."""
+    x, y, qz, qw = values
+    return _world_header(ns) + struct.pack("<7d", float(x), float(y), 0.0, 0.0, 0.0, float(qz), float(qw))
 
 
 def wrench_from_wire(data: bytes) -> tuple[int, np.ndarray]:
@@ -330,4 +340,9 @@ _IMPEDANCE_DIMS = [(",".join(IMPEDANCE_LABELS), 3, 12), ("row", 2, 4), ("col", 2
 def impedance_wire(O_p: np.ndarray, O_v: np.ndarray, O_f: np.ndarray) -> bytes:
     """CDR bytes of /controller/impedance: 12 values M^-1 K, M^-1 B, M^-1 (2 x 2 row-major), the three
     matrices named in the first dimension's label."""
-    return multiarray_wire(_IMPEDANCE_DIMS, np.concatenate((O_p.ravel(), O_v.ravel(), O_f.ravel())))
+    return impedance_values_wire(np.concatenate((O_p.ravel(), O_v.ravel(), O_f.ravel())))
+
+
+def impedance_values_wire(values) -> bytes:
+    """:func:`impedance_wire` from its 12 values in order."""
+    return multiarray_wire(_IMPEDANCE_DIMS, np.asarray(values, dtype=float))
