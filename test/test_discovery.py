@@ -55,3 +55,20 @@ def test_the_cell_profile_announces_each_participant_four_times_a_second():
     period = part[0].find(".//d:discovery_config/d:leaseAnnouncement", ns)
     seconds = int(period.find("d:sec", ns).text) + 1e-9 * int(period.find("d:nanosec", ns).text)
     assert seconds <= 0.25
+
+
+def test_the_probe_gives_its_run_and_its_newcomers_one_domain():
+    """Without ROS_DOMAIN_ID the probe reserves a domain and the run's environment carries it with LOCALHOST
+    discovery (the newcomers join with the same two variables); with one set, that one, nothing reserved.
+    (Before this, a probe started from a shell without ROS_DOMAIN_ID joined domain 0 while the run picked its
+    own, and saw nothing.)"""
+    from impedance_learning.ros.domains import release_domain
+
+    env, lock = discovery.newcomer_domain({"PATH": os.environ.get("PATH", "")})
+    try:
+        assert lock is not None and 1 <= int(env["ROS_DOMAIN_ID"]) < 101
+        assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    finally:
+        release_domain(lock)
+    env, lock = discovery.newcomer_domain({"ROS_DOMAIN_ID": "42"})
+    assert lock is None and env["ROS_DOMAIN_ID"] == "42"

@@ -70,30 +70,71 @@ def probe(scenario: str = "bench", joins: int = 20, pause: float = 0.05, timeout
     first trial runs, and join it ``joins`` times (one after another, ``pause`` s apart) while it runs.
     Returns the join times [s] (None: not within ``timeout``), how many within 0.5 s, and the run's exit
     code."""
+    import os
     import tempfile
 
-    with tempfile.TemporaryDirectory() as tmp:
-        proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", scenario,
-                                 "--out", tmp], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        times, missing = [], []
-        try:
-            for line in proc.stdout:
-                words = line.split()
-                if len(words) == 2 and words[0] == "phase":  # "phase <kind>": sim time runs, the cell steps
-                    break
-            while len(times) < joins and proc.poll() is None:
-                t, left = join(timeout)
-                times.append(t)
-                if left:
-                    missing.append(left)
-                time.sleep(pause)
-            for _ in proc.stdout:
-                pass
-            code = proc.wait(timeout=600)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+    from impedance_learning.ros.domains import release_domain
+
+    run_env, lock = newcomer_domain()
+    saved = {k: os.environ.get(k) for k in _DISCOVERY_VARIABLES}
+    os.environ.update({k: run_env[k] for k in _DISCOVERY_VARIABLES})  # the newcomers join the run's domain
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            return _probe(scenario, joins, pause, timeout, tmp, run_env)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+        release_domain(lock)
+
+
+_DISCOVERY_VARIABLES = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")
+
+
+def newcomer_domain(base: dict | None = None):
+    """(the run's environment, a domain reservation or None): the run takes ROS_DOMAIN_ID from ``base``
+    (default os.environ) where it is set, else a domain reserved here (ros/domains.py, held until the
+    probe ends), with LOCALHOST discovery as the orchestrator gives it; the newcomers join with the same two
+    variables (and Fast DDS's defaults otherwise, as a stock ``ros2`` CLI would)."""
+    import os
+
+    from impedance_learning.ros.domains import pick_domain_id, ros_env
+
+    base = dict(os.environ if base is None else base)
+    lock = None
+    if "ROS_DOMAIN_ID" in base:
+        domain = int(base["ROS_DOMAIN_ID"])
+    else:
+        domain, lock = pick_domain_id()
+    return ros_env(domain, base=base), lock
+
+
+def _probe(scenario: str, joins: int, pause: float, timeout: float, tmp: str, run_env: dict) -> dict:
+    """probe's run and joins, the newcomers' variables set."""
+    proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", scenario,
+                             "--out", tmp], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                            env=run_env)
+    times, missing = [], []
+    try:
+        for line in proc.stdout:
+            words = line.split()
+            if len(words) == 2 and words[0] == "phase":  # "phase <kind>": sim time runs, the cell steps
+                break
+        while len(times) < joins and proc.poll() is None:
+            t, left = join(timeout)
+            times.append(t)
+            if left:
+                missing.append(left)
+            time.sleep(pause)
+        for _ in proc.stdout:
+            pass
+        code = proc.wait(timeout=600)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
     seen = [t for t in times if t is not None]
     return {"times_s": times, "joins": len(times), "within_0_5_s": sum(t <= 0.5 for t in seen),
             "median_s": statistics.median(seen) if seen else None, "max_s": max(seen) if seen else None,
