@@ -72,3 +72,12 @@ def test_the_probe_gives_its_run_and_its_newcomers_one_domain():
         release_domain(lock)
     env, lock = discovery.newcomer_domain({"ROS_DOMAIN_ID": "42"})
     assert lock is None and env["ROS_DOMAIN_ID"] == "42"
+
+
+def test_the_description_counts_joins_from_init_and_from_the_nodes_creation():
+    """describe(): both counts, each of all the joins, and the run's exit code."""
+    r = {"joins": 4, "within_0_5_s": 2, "within_0_5_s_of_creation": 3, "median_s": 0.45, "max_s": 1.2,
+         "missing": [], "run_exit_code": 0}
+    text = discovery.describe(r)
+    assert "2 of 4 (counted from rclpy.init)" in text and "node creation" in text and "3 of 4" in text
+    assert "median 450 ms, slowest 1200 ms" in text and "(run exit code 0)" in text

@@ -29,10 +29,17 @@ def expected_publishers() -> dict[str, set[str]]:
     return out
 
 
+last_creation_s = 0.0  # the last join's context and node creation [s]
+
+
 def join(timeout: float = 5.0, poll: float = 0.005,
          expected: dict[str, set[str]] | None = None) -> tuple[float | None, dict[str, set[str]]]:
     """One newcomer: (seconds until every expected publisher ({node: topics}, default the cell's) was
-    seen, or None within ``timeout``; what was still missing at the end)."""
+    seen, or None within ``timeout``; what was still missing at the end). Counted from ``rclpy.init``; the
+    time its context and node took to be made (its participant: about 8 ms, and the process's first one
+    also loads the libraries, about 250 ms) is kept in :data:`last_creation_s`, since ``ros2 topic list
+    --no-daemon`` spins its 0.5 s after its node exists."""
+    global last_creation_s
     import rclpy
     from rclpy.node import Node
 
@@ -41,6 +48,7 @@ def join(timeout: float = 5.0, poll: float = 0.005,
     context = rclpy.Context()
     rclpy.init(context=context)
     node = Node(f"discovery_probe_{int(t0 * 1e6) % 10**9}", context=context)
+    last_creation_s = time.perf_counter() - t0
     try:
         missing = dict(expected)
         while True:
@@ -116,7 +124,7 @@ def _probe(scenario: str, joins: int, pause: float, timeout: float, tmp: str, ru
     proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", scenario,
                              "--out", tmp], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
                             env=run_env)
-    times, missing = [], []
+    times, missing, after_creation = [], [], []
     try:
         for line in proc.stdout:
             words = line.split()
@@ -125,6 +133,7 @@ def _probe(scenario: str, joins: int, pause: float, timeout: float, tmp: str, ru
         while len(times) < joins and proc.poll() is None:
             t, left = join(timeout)
             times.append(t)
+            after_creation.append(None if t is None else t - last_creation_s)
             if left:
                 missing.append(left)
             time.sleep(pause)
@@ -137,6 +146,9 @@ def _probe(scenario: str, joins: int, pause: float, timeout: float, tmp: str, ru
             proc.wait()
     seen = [t for t in times if t is not None]
     return {"times_s": times, "joins": len(times), "within_0_5_s": sum(t <= 0.5 for t in seen),
+            "within_0_5_s_of_creation": sum(t is not None and t <= 0.5 for t in after_creation),
+            "median_after_creation_s": statistics.median([t for t in after_creation if t is not None])
+            if seen else None,
             "median_s": statistics.median(seen) if seen else None, "max_s": max(seen) if seen else None,
             "missing": missing, "run_exit_code": code}
 
@@ -145,7 +157,9 @@ def describe(r: dict) -> str:
     med = "-" if r["median_s"] is None else f"{1e3 * r['median_s']:.0f} ms"
     worst = "-" if r["max_s"] is None else f"{1e3 * r['max_s']:.0f} ms"
     return (f"{r['joins']} joins during the run: every node's publishers seen within 0.5 s in "
-            f"{r['within_0_5_s']} of {r['joins']}; median {med}, slowest {worst}"
+            f"{r['within_0_5_s']} of {r['joins']} (counted from rclpy.init); median {med}, slowest {worst}; "
+            f"within 0.5 s of the newcomer's node creation (when the CLI's 0.5 s of spinning starts): "
+            f"{r['within_0_5_s_of_creation']} of {r['joins']}"
             + (f"; {len(r['missing'])} joins did not see the whole graph in time" if r["missing"] else "")
             + f" (run exit code {r['run_exit_code']})")
 
