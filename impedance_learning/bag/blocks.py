@@ -21,12 +21,14 @@ from typing import Callable
 import numba
 import numpy as np
 
-from .writer import BagWriter
+from .writer import _MESSAGE_FIXED, _MESSAGE_OPCODE, MESSAGE_HEADER, BagWriter
 
 _NS = 1_000_000_000
 _STAMP = struct.Struct("<iI")
 _MARK_SEC, _MARK_NSEC = 0x01020304, 0x05060708  # a stamp whose 8 bytes occur nowhere else
-_RECORD = 31  # (the _records kernel has it too) MCAP Message record: opcode 1, length 8, channel 2, sequence 4, log time 8, publish time 8
+# an MCAP Message record's header, as writer.py packs it: opcode, length, channel, sequence, log and publish time
+_HEADER = np.dtype([("op", "u1"), ("len", "<u8"), ("channel", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")])
+assert _HEADER.itemsize == MESSAGE_HEADER
 
 
 def _marker(j: int) -> float:
@@ -101,6 +103,7 @@ class MessageBlock:
         self._topic_index: dict[str, int] = {}  # topic -> its code for add_bytes (after the fixed kinds')
         # entries: a code (one message) or a group (several at one time); entry id = code, or a group's id
         self._group_codes: dict[int, tuple[int, ...]] = {}
+        self._table: np.ndarray | None = None  # per entry id its messages' codes (-1: none), from the groups
         # (array.array: appending is as quick as to a list, and numpy copies it in one go; cleared in place,
         # so that the arrays and lists values() and objects() hand out stay the block's)
         self._entries = array.array("q")  # per entry its id
@@ -127,6 +130,11 @@ class MessageBlock:
             raise ValueError(f"a group holds fixed kinds only: {codes}")
         gid = len(self.topics) + len(self._group_codes)
         self._group_codes[gid] = tuple(codes)
+        width = max(len(c) for c in self._group_codes.values())
+        self._table = np.full((gid + 1, width), -1, dtype=np.int64)
+        self._table[:len(self.topics), 0] = np.arange(len(self.topics))
+        for i, group_codes in self._group_codes.items():
+            self._table[i, :len(group_codes)] = group_codes
         return gid
 
     def values(self, code: int) -> array.array:
@@ -163,14 +171,9 @@ class MessageBlock:
         """The held messages' codes and log times, groups expanded."""
         entries = np.array(self._entries, dtype=np.int64)
         ns = np.array(self._ns, dtype=np.int64)
-        if not self._group_codes:
+        table = self._table
+        if table is None:
             return entries, ns
-        n_ids = len(self.topics) + len(self._group_codes)
-        width = max(len(c) for c in self._group_codes.values())
-        table = np.full((n_ids, width), -1, dtype=np.int64)
-        table[:len(self.topics), 0] = np.arange(len(self.topics))
-        for gid, codes in self._group_codes.items():
-            table[gid, :len(codes)] = codes
         lengths = (table >= 0).sum(axis=1)[entries]
         which = np.repeat(np.arange(len(entries)), lengths)
         within = np.arange(len(which)) - np.repeat(np.cumsum(lengths) - lengths, lengths)
@@ -189,8 +192,7 @@ class MessageBlock:
             where = np.flatnonzero(codes == code)
             if len(where):
                 if kind.extract is not None:
-                    values = np.asarray(kind.extract(self._objects[code]), dtype=float) if kind.n_values else \
-                        np.zeros((len(where), 0))
+                    values = np.asarray(kind.extract(self._objects[code]), dtype=float)
                 else:
                     values = np.array(self._values[code], dtype=float)
                 if values.size != len(where) * kind.n_values:
@@ -209,14 +211,14 @@ class MessageBlock:
             source[others] = base + np.cumsum(lengths) - lengths
         payloads = np.concatenate(pieces) if len(pieces) > 1 else pieces[0]
         starts = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(sizes + _RECORD, out=starts[1:])
+        np.cumsum(sizes + MESSAGE_HEADER, out=starts[1:])
         channels = np.array([self.bag.topics[t].channel for t in self.topics], dtype=np.int64)
-        header = np.empty(n, dtype=[("op", "u1"), ("len", "<u8"), ("channel", "<u2"), ("seq", "<u4"),
-                                    ("log", "<u8"), ("pub", "<u8")])
-        header["op"], header["len"], header["channel"], header["seq"] = 0x05, sizes + (_RECORD - 9), channels[codes], 0
+        header = np.empty(n, dtype=_HEADER)
+        header["op"], header["len"], header["channel"], header["seq"] = (_MESSAGE_OPCODE, sizes + _MESSAGE_FIXED,
+                                                                          channels[codes], 0)
         header["log"] = header["pub"] = ns
         data = np.empty(int(starts[-1]), dtype=np.uint8)
-        _records(data, starts, header.view(np.uint8), payloads, source, sizes)
+        _records(data, starts, header.view(np.uint8), MESSAGE_HEADER, payloads, source, sizes)
         self.bag.write_block(self.topics, codes, ns, starts, data)
         del self._entries[:], self._ns[:], self._bytes[:]
         for v, o in zip(self._values, self._objects):
@@ -226,16 +228,17 @@ class MessageBlock:
 _BYTES = numba.types.Array(numba.uint8, 1, "C", readonly=True)  # (writable arrays convert)
 
 
-@numba.njit(numba.void(numba.uint8[::1], numba.int64[::1], _BYTES, _BYTES, numba.int64[::1], numba.int64[::1]),
-            cache=True, nogil=True)
-def _records(data, starts, headers, payloads, source, sizes):
-    """Record i into ``data`` at starts[i]: its 31 header bytes, then sizes[i] payload bytes from source[i]."""
+@numba.njit(numba.void(numba.uint8[::1], numba.int64[::1], _BYTES, numba.int64, _BYTES, numba.int64[::1],
+                       numba.int64[::1]), cache=True, nogil=True)
+def _records(data, starts, headers, width, payloads, source, sizes):
+    """Record i into ``data`` at starts[i]: its ``width`` header bytes, then sizes[i] payload bytes from
+    source[i]."""
     for i in range(sizes.shape[0]):
         at = starts[i]
-        h = i * 31
-        for b in range(31):
+        h = i * width
+        for b in range(width):
             data[at + b] = headers[h + b]
-        at += 31
+        at += width
         src = source[i]
         for b in range(sizes[i]):
             data[at + b] = payloads[src + b]

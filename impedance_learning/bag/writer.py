@@ -140,6 +140,7 @@ class _Topic:
 # an MCAP Message record's opcode, length and fixed fields: channel id, sequence, log time, publish time
 _MESSAGE = struct.Struct("<BQHIQQ")
 _MESSAGE_OPCODE, _MESSAGE_FIXED = 0x05, 22
+MESSAGE_HEADER = _MESSAGE.size  # a Message record's bytes before its payload (bag/blocks.py builds them too)
 
 
 class _PackedMessageIndex(MessageIndex):
@@ -274,8 +275,8 @@ class _WriterPath:
         view = memoryview(data)
         for i, (channel, log_time) in enumerate(zip(channels.tolist(), log_times.tolist())):
             record = view[int(starts[i]):int(starts[i + 1])]
-            publish_time = struct.unpack_from("<Q", record, 23)[0]
-            self.add(channel, log_time, publish_time, bytes(record[31:]))
+            publish_time = _MESSAGE.unpack_from(record)[5]
+            self.add(channel, log_time, publish_time, bytes(record[MESSAGE_HEADER:]))
 
 
 def message_path(writer: Writer, chunk_size: int, fast: bool = True):

@@ -29,17 +29,13 @@ def expected_publishers() -> dict[str, set[str]]:
     return out
 
 
-last_creation_s = 0.0  # the last join's context and node creation [s]
-
-
-def join(timeout: float = 5.0, poll: float = 0.005,
-         expected: dict[str, set[str]] | None = None) -> tuple[float | None, dict[str, set[str]]]:
+def join(timeout: float = 5.0, poll: float = 0.005, expected: dict[str, set[str]] | None = None,
+         created: list[float] | None = None) -> tuple[float | None, dict[str, set[str]]]:
     """One newcomer: (seconds until every expected publisher ({node: topics}, default the cell's) was
     seen, or None within ``timeout``; what was still missing at the end). Counted from ``rclpy.init``; the
     time its context and node took to be made (its participant: about 8 ms, and the process's first one
-    also loads the libraries, about 250 ms) is kept in :data:`last_creation_s`, since ``ros2 topic list
+    also loads the libraries, about 250 ms) is appended to ``created``, since ``ros2 topic list
     --no-daemon`` spins its 0.5 s after its node exists."""
-    global last_creation_s
     import rclpy
     from rclpy.node import Node
 
@@ -48,7 +44,8 @@ def join(timeout: float = 5.0, poll: float = 0.005,
     context = rclpy.Context()
     rclpy.init(context=context)
     node = Node(f"discovery_probe_{int(t0 * 1e6) % 10**9}", context=context)
-    last_creation_s = time.perf_counter() - t0
+    if created is not None:
+        created.append(time.perf_counter() - t0)
     try:
         missing = dict(expected)
         while True:
@@ -131,9 +128,10 @@ def _probe(scenario: str, joins: int, pause: float, timeout: float, tmp: str, ru
             if len(words) == 2 and words[0] == "phase":  # "phase <kind>": sim time runs, the cell steps
                 break
         while len(times) < joins and proc.poll() is None:
-            t, left = join(timeout)
+            created: list[float] = []
+            t, left = join(timeout, created=created)
             times.append(t)
-            after_creation.append(None if t is None else t - last_creation_s)
+            after_creation.append(None if t is None else t - created[0])
             if left:
                 missing.append(left)
             time.sleep(pause)
