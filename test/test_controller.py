@@ -212,3 +212,76 @@ def test_on_the_crank_the_modification_of_x_d_stays_radial_as_the_handle_turns(c
         radial = (center - X) / radius
         assert np.linalg.norm(offset) > 1e-9
         assert abs(radial[0] * offset[1] - radial[1] * offset[0]) < 1e-6 * np.linalg.norm(offset), phi
+
+
+SAMPLE_ARRAYS = ("dX", "dXdot", "pv_inputs", "f_inputs", "force_error", "S", "env_inputs", "F_hat", "X", "Xdot", "Xd",
+                 "Xv", "O_p", "O_v", "O_f", "env_part")
+SAMPLE_SCALARS = ("in_contact", "force_active", "E_e", "E_e_initial")
+
+
+@pytest.mark.parametrize("change", [{}, {"force_loop_gate": False}, {"sensitivity_with_ein": False},
+                                    {"modify_stiff_axes_only": False}, {"carry_virtual_trajectory": True}])
+def test_the_compiled_step_equals_the_python_step(change):
+    """kernels.impedance_step (TRACK, then CONTACT with onsets, the onset hold, the force loop) against the
+    Python path of command on the same states, both learning from their own samples each step (so the
+    networks' cached activations are used as the learners find them): torque, every sample array, the
+    safety check's counts, the virtual trajectory and the contact state equal to 1e-10 of each one's
+    scale at every step, the flags exactly."""
+    from dataclasses import replace
+
+    s = sc.load("smoke")
+    cells = []
+    for compiled in (True, False):
+        side = roles.build_controller_side(s)
+        ctrl = side.controller
+        ctrl.cfg = replace(ctrl.cfg, **change)
+        ctrl.compiled = compiled
+        nets = side.networks()
+        cells.append((ctrl, roles.build_learner(s, nets), roles.build_env_learner(s, nets)))
+    assert cells[0][0].compiled and not cells[1][0].compiled
+    q0 = cells[0][0].q_rest.copy()
+    X0 = cells[0][0].model.position(q0)
+    rng = np.random.default_rng(7)
+    plan = [(Mode.TRACK, cells[0][0].dt * 300, lambda k: np.zeros(2))]
+    plan.append((Mode.CONTACT, cells[0][0].dt * 400,  # contact from step 20 to 330, lost for 5 steps at 150
+                 lambda k: np.array([0.3, 6.0]) + rng.normal(0.0, 0.5, 2) if 20 <= k < 330 and not 150 <= k < 155
+                 else np.zeros(2)))
+    worst = 0.0
+    for mode, duration, force in plan:
+        traj = LineTrajectory(tuple(X0), tuple(X0 + [0.01, -0.004]), duration)
+        for ctrl, _, _ in cells:
+            ctrl.start_motion(mode, traj, duration, key=mode.value)
+        for k in range(int(round(duration / cells[0][0].dt))):
+            q = q0 + rng.normal(0.0, 0.01, 4)
+            qd, F = rng.normal(0.0, 0.1, 4), force(k)
+            out = [ctrl.command(q, qd, F, k) for ctrl, _, _ in cells]
+            (tau_a, a), (tau_b, b) = out
+            pairs = [(tau_a, tau_b)] + [(getattr(a, f), getattr(b, f)) for f in SAMPLE_ARRAYS]
+            pairs += [(cells[0][0].virtual, cells[1][0].virtual)]
+            for x, y in pairs:
+                assert (x is None) == (y is None)
+                if x is not None:
+                    d = np.max(np.abs(np.asarray(x) - y)) / max(np.max(np.abs(y)), 1e-9)
+                    worst = max(worst, d)
+                    assert d <= 1e-10, (mode, k)
+            assert [getattr(a, f) == pytest.approx(getattr(b, f), rel=1e-10, abs=1e-15) for f in SAMPLE_SCALARS]
+            assert (a.in_contact, a.force_active) == (b.in_contact, b.force_active)
+            for ctrl, learner, env_learner in cells:
+                sample = out[0][1] if ctrl is cells[0][0] else out[1][1]
+                learner.learn(sample)
+                env_learner.learn(sample)
+        for ctrl, _, _ in cells:
+            ctrl.end_motion()
+    a, b = cells[0][0], cells[1][0]
+    assert a.impedance_checks == b.impedance_checks
+    assert np.allclose(a.surface_model.contact_state, b.surface_model.contact_state, rtol=0, atol=1e-12)
+    assert a.surface_model.onsets == 2 and a.impedance_checks["shifted"] > 0
+    print(f"largest relative difference {worst:.1e}")
+
+
+def test_a_state_of_the_wrong_size_is_refused_before_the_compiled_step(cell):
+    """Three joint positions for a four-joint arm: InputError (the kernel reads without bounds checks)."""
+    cell.controller.start_motion(Mode.TRACK, cell.circle, 4.0)
+    assert cell.controller.compiled
+    with pytest.raises(InputError, match="expected 4 joint positions"):
+        cell.controller.command(cell.q[:3], np.zeros(3), np.zeros(2), 0)

@@ -88,6 +88,8 @@ class ArmModel:
             self._planar = self._planar_parameters()
             nv = self.model.nv
             self._pts, self._scratch, self._col = np.zeros((nv, 6)), np.zeros(2 * nv), np.zeros(nv)
+            # what kernels.planar_dynamics needs besides the state and its outputs (kernels.impedance_step too)
+            self.kernel_args = (*self._planar, self.friction, self._pts, self._scratch, self._col)
 
     def _planar_parameters(self) -> tuple[np.ndarray, np.ndarray]:
         """The chain as kernels.planar_dynamics takes it: per joint (placement x, y, angle about z, mass,
@@ -150,9 +152,8 @@ class ArmModel:
             raise ModelError(f"expected {nv} joint positions and velocities, got {qa.shape} and {qda.shape}")
         X, Xdot, Jdq, h = np.empty(2), np.empty(2), np.empty(2), np.empty(nv)
         J, M, Minv = np.empty((2, nv)), np.empty((nv, nv)), np.empty((nv, nv))
-        link, tool = self._planar
-        kernels.planar_dynamics(qa, qda, link, tool, self.friction, X, Xdot, Jdq, h, self._pts, J, self._scratch,
-                                M, Minv, self._col)
+        link, tool, friction, pts, scratch, col = self.kernel_args
+        kernels.planar_dynamics(qa, qda, link, tool, friction, X, Xdot, Jdq, h, pts, J, scratch, M, Minv, col)
         return Dynamics(Kinematics(X, Xdot, J, Jdq), M, Minv, h)
 
     def tool_state(self, q: np.ndarray, qdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

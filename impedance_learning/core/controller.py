@@ -6,6 +6,7 @@ Time is passed in (``t`` since the start of the current motion), never read.
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING
@@ -15,11 +16,14 @@ import numpy as np
 from .arm_model import ArmModel
 from .crank import CrankEnvironmentModel, task_rotation_angle
 from .environment_model import SurfaceEnvironmentModel, identification_energy
-from .errors import InputError, all_finite
-from .impedance_law import (impedance_force, null_space_posture, null_space_projection, operational_space_torque,
-                            passive_gain, rotation)
+from .errors import InputError, SingularityError, all_finite
+from .impedance_law import (MAX_COND, impedance_force, null_space_posture, null_space_projection,
+                            operational_space_torque, passive_gain, rotation)
 from .learning import LearningRates, force_sensitivity, scheduled_rate, trajectory_modification
+from .loading import LazyModule
 from .settings import setting
+
+kernels = LazyModule("impedance_learning.core.kernels", globals(), "kernels")  # the compiled step, on first use
 
 if TYPE_CHECKING:
     from .networks import MLP
@@ -108,9 +112,13 @@ class ImpedanceController:
     """Computes tau from (q, q-dot, F_c, t) for the current motion; holds the virtual trajectory."""
 
     def __init__(self, model: ArmModel, cfg: ControllerConfig, rates: LearningRates, dt: float, pcn: MLP, vcn: MLP,
-                 fcn: MLP, surface_model: SurfaceEnvironmentModel, workspace_center: np.ndarray, q_rest: np.ndarray):
+                 fcn: MLP, surface_model: SurfaceEnvironmentModel, workspace_center: np.ndarray, q_rest: np.ndarray,
+                 compiled: bool = True):
         """model: the controller's own arm model (M-hat, h-hat); rates: eta_d^MAX and p of eq. 34 (the
-        networks are trained elsewhere); dt: the sampling interval Delta t_s [s]."""
+        networks are trained elsewhere); dt: the sampling interval Delta t_s [s]. ``compiled``: free motion and
+        the surface by one compiled call a step (kernels.impedance_step) where the model's dynamics are
+        compiled and the networks are MLPs; the Python below computes the same to rounding (and the push,
+        the brake and the crank)."""
         self.model = model
         self.cfg = cfg
         self.rates = rates
@@ -136,11 +144,29 @@ class ImpedanceController:
         self._pending: np.ndarray | None = None
         self._n_steps = 0
         self._key = ""
-        self._prev_Xdot: np.ndarray | None = None
         self.O_f_zero = np.zeros((2, 2))
-        # the last rendered gains (the fallback for a non-finite output: zero gains, passive, at first)
-        self._rendered = {k: np.zeros((2, 2)) for k in "pvf"}
-        self.impedance_checks = {"shifted": 0, "fallback": 0}
+        # X-dot of the last step, the last rendered gains (the fallback for a non-finite output: zero gains,
+        # passive, at first) and the safety check's counts, in one array (kernels.S_ layout)
+        self._state = np.zeros(kernels.S_SIZE)
+        self.compiled = bool(compiled) and getattr(model, "compiled", False)
+        self._static_for = None  # (what _static_arguments were built from, them, the flags among them)
+        self._zero4 = np.zeros(4)
+        m = self.q_rest.shape[0]  # kernels.impedance_step's output: the torque, then the OUT_ layout
+        self._out_size = m + kernels.OUT_SIZE
+        self._out_slices = {name: slice(m + at, m + at + size) for name, at, size in (
+            ("dX", kernels.OUT_DX, 2), ("dXdot", kernels.OUT_DXDOT, 2), ("pv", kernels.OUT_PV, 8),
+            ("f_in", kernels.OUT_FIN, 10), ("force_error", kernels.OUT_FERR, 2), ("S", kernels.OUT_S, 4),
+            ("env", kernels.OUT_ENV, 8), ("F_hat", kernels.OUT_FHAT, 2), ("X", kernels.OUT_X, 2),
+            ("Xdot", kernels.OUT_XDOT, 2), ("Xv", kernels.OUT_XV, 2), ("O_p", kernels.OUT_OP, 4),
+            ("O_v", kernels.OUT_OV, 4), ("O_f", kernels.OUT_OF, 4), ("F_cm", kernels.OUT_FCM, 2),
+            ("dXd", kernels.OUT_DXD, 2), ("dXd_dot", kernels.OUT_DXD_DOT, 2), ("y_p", kernels.OUT_YP, 4),
+            ("y_v", kernels.OUT_YV, 4), ("y_f", kernels.OUT_YF, 4), ("y_e", kernels.OUT_YE, 2),
+            ("flags", kernels.OUT_EE, 4))}
+
+    @property
+    def impedance_checks(self) -> dict[str, int]:
+        """How often the safety check shifted a rendered gain matrix and fell back to the last one."""
+        return {"shifted": int(self._state[kernels.S_SHIFTED]), "fallback": int(self._state[kernels.S_FALLBACK])}
 
     def start_motion(self, mode: Mode, trajectory, duration: float, key: str = "") -> None:
         """Begin a motion (one trial): the virtual trajectory starts as the planned one. ``key`` names the
@@ -173,22 +199,35 @@ class ImpedanceController:
     def render(self, which: str, O: np.ndarray) -> np.ndarray:
         """The gain matrix the law uses this step: the network's output after the safety check
         (impedance_law.passive_gain; docs/method.md "Safety"), counted in ``impedance_checks``."""
-        out, what = passive_gain(O, self._rendered[which])
+        at = kernels.S_GAINS + 4 * "pvf".index(which)
+        kept = self._state[at:at + 4]
+        out, what = passive_gain(O, kept.reshape(2, 2).copy())
         if what:
-            self.impedance_checks[what] += 1
-        self._rendered[which] = out
+            self._state[kernels.S_SHIFTED if what == "shifted" else kernels.S_FALLBACK] += 1.0
+        kept[:] = out.ravel()
         return out
+
+    def _xddot(self, Xdot: np.ndarray) -> np.ndarray:
+        """X-ddot by the difference of this step's X-dot and the last step's (zero at the first step)."""
+        st = self._state
+        i = kernels.S_PREV
+        Xddot = (Xdot - st[i:i + 2]) / self.dt if st[kernels.S_HAS_PREV] else np.zeros(2)
+        st[kernels.S_HAS_PREV], st[i:i + 2] = 1.0, Xdot
+        return Xddot
 
     def command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray, step: int) -> tuple[np.ndarray, Sample]:
         """Torque for the state at ``step`` of the current motion (t = step * dt), and the step's sample."""
         if not all_finite(q, qdot, F_c):
             raise InputError("state or force is not finite")
+        if self.compiled and self.mode in (Mode.TRACK, Mode.CONTACT):
+            compiled = self._compiled_command(q, qdot, F_c, step)
+            if compiled is not None:
+                return compiled
         cfg, dt = self.cfg, self.dt
         dyn = self.model.dynamics(q, qdot)
         kin, M_hat, h_hat = dyn.kin, dyn.M, dyn.h
         X, Xdot = kin.X, kin.Xdot
-        Xddot = np.zeros(2) if self._prev_Xdot is None else (Xdot - self._prev_Xdot) / dt
-        self._prev_Xdot = Xdot
+        Xddot = self._xddot(Xdot)
         tau_null = null_space_posture(q, qdot, self.q_rest, h_hat, cfg.null_stiffness, cfg.null_damping)
         mode = self.mode
         zero2 = np.zeros(2)
@@ -278,6 +317,82 @@ class ImpedanceController:
         sample = Sample(mode, step, dX, dXdot, pv_in, f_in, force_error, S, env_in, F_hat, F_c, X, Xdot, ref.X,
                         Xv, R, O_p, O_v, O_f, in_contact, force_active, env_part, E_e, E_e0)
         return tau, sample
+
+    def _static_arguments(self) -> tuple | None:
+        """kernels.impedance_step's arguments after ``out``: the model's, the constants vector and flags
+        (kernels.C_ and F_ layouts), the states and the networks' arrays; rebuilt when an object they come
+        from (the configuration, the rates, the given model, the centre, a network) is replaced. None where a
+        network is not an MLP."""
+        sm = self.surface_model
+        key = (self.cfg, self.rates, sm.env, sm.X_origin, sm.contact_threshold, self.center, self.F_d, self.pcn,
+               self.vcn, self.fcn, sm.ein, self.initial_ein)
+        built = self._static_for
+        if built is not None and all(map(operator.is_, key, built[0])):
+            return built[1]
+        ein0 = self.initial_ein if self.initial_ein is not None else sm.ein
+        try:
+            nets = (*self.pcn._kernel_args, *self.vcn._kernel_args, *self.fcn._kernel_args, *sm.ein._kernel_args,
+                    *ein0._kernel_args)
+        except AttributeError:
+            return None
+        cfg, env = self.cfg, sm.env
+        c = np.concatenate(([self.dt, cfg.null_stiffness, cfg.null_damping, sm.contact_threshold, cfg.onset_hold,
+                             self.rates.eta_d_max, self.rates.p, MAX_COND], env.K.ravel(), env.B.ravel(),
+                            env.M.ravel(), env.stiff.astype(float), sm.X_origin, self.center, self.F_d))
+        flags = np.array([0, cfg.force_loop_gate, cfg.modify_stiff_axes_only, cfg.sensitivity_with_ein, 0,
+                          self.initial_ein is not None], dtype=np.int64)
+        args = (*self.model.kernel_args, np.ascontiguousarray(c, dtype=float), flags, self._state, sm.contact_state,
+                *nets)
+        self._static_for = (key, args, flags)
+        return args
+
+    def _compiled_command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray,
+                          step: int) -> tuple[np.ndarray, Sample] | None:
+        """:meth:`command` in TRACK and CONTACT by kernels.impedance_step; None where a network is not an MLP
+        (a stand-in the compiled step cannot run: the Python path then)."""
+        static = self._static_arguments()
+        if static is None:
+            return None
+        m = self._out_size - kernels.OUT_SIZE
+        if len(q) != m or len(qdot) != m or len(F_c) != 2:  # (the kernel does not check)
+            raise InputError(f"expected {m} joint positions and velocities and 2 forces, got {len(q)}, {len(qdot)} "
+                             f"and {len(F_c)}")
+        sm = self.surface_model
+        pcn, vcn, fcn, ein, ein0 = self.pcn, self.vcn, self.fcn, sm.ein, self.initial_ein
+        flags = self._static_for[2]
+        mode = self.mode
+        offs = self.virtual_offsets()
+        n = min(step, self._n_steps - 1)
+        flags[kernels.F_CONTACT], flags[kernels.F_CARRY] = mode is Mode.CONTACT, offs is not None
+        ref = self.trajectory(step * self.dt)
+        out = np.empty(self._out_size)
+        if kernels.impedance_step(q, qdot, F_c, ref.X, ref.Xdot, ref.Xddot, self._zero4 if offs is None else offs[n],
+                                  self.virtual, self.q_rest, out, *static):
+            raise SingularityError("J M^-1 J^T is singular: the arm is at a kinematic singularity")
+        sl = self._out_slices
+        E_e, E_e0, in_contact, active = out[sl["flags"]].tolist()
+        in_contact, active = in_contact != 0.0, active != 0.0
+        pv_in = out[sl["pv"]]
+        pcn.forwarded(pv_in, out[sl["y_p"]])
+        vcn.forwarded(pv_in, out[sl["y_v"]])
+        env_in = env_part = S = f_in = force_error = None
+        O_f = self.O_f_zero
+        if in_contact:
+            env_in, env_part, S = out[sl["env"]], out[sl["F_cm"]], out[sl["S"]].reshape(2, 2)
+            ein.forwarded(env_in, out[sl["y_e"]])
+            if ein0 is not None:
+                ein0.forwarded(None, None)  # (its buffers hold this pass; no cached input)
+        if active:
+            f_in, force_error, O_f = out[sl["f_in"]], out[sl["force_error"]], out[sl["O_f"]].reshape(2, 2)
+            fcn.forwarded(f_in, out[sl["y_f"]])
+            if self._pending is not None:  # kept for the next trial by end_motion (carry_virtual_trajectory)
+                self._pending[n, :2] += out[sl["dXd"]]
+                self._pending[n, 2:] += out[sl["dXd_dot"]]
+        sample = Sample(mode, step, out[sl["dX"]], out[sl["dXdot"]], pv_in, f_in, force_error, S, env_in,
+                        out[sl["F_hat"]], F_c, out[sl["X"]], out[sl["Xdot"]], ref.X, out[sl["Xv"]], None,
+                        out[sl["O_p"]].reshape(2, 2), out[sl["O_v"]].reshape(2, 2), O_f, in_contact, active, env_part,
+                        E_e, E_e0)
+        return out[:m], sample
 
     def surface_model_derivatives(self, env_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """-dF_c-hat/dX, -dF_c-hat/dX-dot, -dF_c-hat/dX-ddot of the surface's F_c-hat = F_cm + F_cn (eqs. 22-23),

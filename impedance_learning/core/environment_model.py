@@ -12,7 +12,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .loading import LazyModule
 from .settings import setting
+
+kernels = LazyModule("impedance_learning.core.kernels", globals(), "kernels")  # the state layout, on first use
 
 if TYPE_CHECKING:
     from .networks import MLP
@@ -86,21 +89,50 @@ class SurfaceEnvironmentModel:
         self.ein = ein
         self.contact_threshold = float(contact_threshold)
         self.X_origin = np.asarray(X_origin, dtype=float)
-        self.X_e: np.ndarray | None = None  # X_o^e, recorded at contact onset
-        self.in_contact = False
-        self.onsets = 0
-        self.steps_in_contact = 0  # steps since the last onset
+        # the contact state in one array (kernels.K_ layout; the compiled controller step updates it):
+        # in contact, X_o^e recorded at the last onset, the onsets, the steps since the last onset
+        self.contact_state = np.zeros(kernels.K_SIZE)
+
+    @property
+    def in_contact(self) -> bool:
+        return bool(self.contact_state[kernels.K_IN])
+
+    @in_contact.setter
+    def in_contact(self, value: bool) -> None:
+        self.contact_state[kernels.K_IN] = float(bool(value))
+
+    @property
+    def X_e(self) -> np.ndarray | None:
+        """X_o^e, recorded at contact onset (None before the first)."""
+        st = self.contact_state
+        return st[kernels.K_XE:kernels.K_XE + 2].copy() if st[kernels.K_HAS_XE] else None
+
+    @X_e.setter
+    def X_e(self, value) -> None:
+        st = self.contact_state
+        st[kernels.K_HAS_XE] = value is not None
+        st[kernels.K_XE:kernels.K_XE + 2] = 0.0 if value is None else np.asarray(value, dtype=float)
+
+    @property
+    def onsets(self) -> int:
+        return int(self.contact_state[kernels.K_ONSETS])
+
+    @property
+    def steps_in_contact(self) -> int:
+        """Steps since the last onset."""
+        return int(self.contact_state[kernels.K_STEPS])
 
     def update_contact(self, F_c: np.ndarray, X: np.ndarray) -> bool:
         """Contact state from the sensed force; records X_o^e at each onset. Returns True in contact."""
+        st = self.contact_state
         touching = float(np.hypot(F_c[0], F_c[1])) > self.contact_threshold
-        if touching and not self.in_contact:
-            self.X_e = np.array(X, dtype=float)
-            self.onsets += 1
-            self.steps_in_contact = 0
+        if touching and not st[kernels.K_IN]:
+            self.X_e = X
+            st[kernels.K_ONSETS] += 1.0
+            st[kernels.K_STEPS] = 0.0
         elif touching:
-            self.steps_in_contact += 1
-        self.in_contact = touching
+            st[kernels.K_STEPS] += 1.0
+        st[kernels.K_IN] = float(touching)
         return touching
 
     def expects_contact(self, X_d: np.ndarray) -> bool:

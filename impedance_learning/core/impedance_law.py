@@ -19,7 +19,7 @@ from .loading import LazyModule
 
 kernels = LazyModule("impedance_learning.core.kernels", globals(), "kernels")  # the compiled passes, on first use
 
-_MAX_COND = 1e8
+MAX_COND = 1e8  # a larger cond(J M^-1 J^T) is a kinematic singularity
 
 
 def rotation(alpha: float) -> np.ndarray:
@@ -78,7 +78,7 @@ def operational_space_torque(M_hat: np.ndarray, h_hat: np.ndarray, J: np.ndarray
     M_inv = np.linalg.inv(M_hat) if M_hat_inv is None else M_hat_inv
     use_null = tau_null is not None
     tau, ok = kernels.operational_space_torque(M_inv, J, h_hat, Jdot_qdot, F_act, F_c,
-                                               tau_null if use_null else h_hat, use_null, _MAX_COND)
+                                               tau_null if use_null else h_hat, use_null, MAX_COND)
     if not ok:
         raise SingularityError("J M^-1 J^T is singular: the arm is at a kinematic singularity")
     return tau

@@ -92,6 +92,9 @@ class MLP:
         self._delta, self._delta_next = np.zeros(widest), np.zeros(widest)
         self._last_x: np.ndarray | None = None
         self._last_y: np.ndarray | None = None
+        # a forward pass's arrays in the order kernels.mlp_forward takes them (without x), for compiled callers
+        self._kernel_args = (self.params, self._inv_scale, self._sizes, self._gains, self._inputs, self._in_off,
+                             self._tanhs, self._t_off)
 
     @property
     def n_inputs(self) -> int:
@@ -110,6 +113,11 @@ class MLP:
         self._last_y = kernels.mlp_forward(self.params, xa, self._inv_scale, self._sizes, self._gains,
                                            self._inputs, self._in_off, self._tanhs, self._t_off)
         return self._last_y
+
+    def forwarded(self, x: np.ndarray, y: np.ndarray) -> None:
+        """A compiled caller ran the forward pass at x with the arrays of ``_kernel_args``: y is its output,
+        the activations for :meth:`gradient` are in the buffers, as :meth:`forward` leaves them."""
+        self._last_x, self._last_y = x, y
 
     def gradient(self, dE_dy: np.ndarray) -> np.ndarray:
         """dE/dw for all parameters, given dE/dy at the outputs of the last :meth:`forward` (back-propagation).
