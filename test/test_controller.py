@@ -222,7 +222,7 @@ SAMPLE_SCALARS = ("in_contact", "force_active", "E_e", "E_e_initial")
 @pytest.mark.parametrize("change", [{}, {"force_loop_gate": False}, {"sensitivity_with_ein": False},
                                     {"modify_stiff_axes_only": False}, {"carry_virtual_trajectory": True}])
 def test_the_compiled_step_equals_the_python_step(change):
-    """kernels.impedance_step (TRACK, then CONTACT with onsets, the onset hold, the force loop) against the
+    """step_kernel.impedance_step (TRACK, then CONTACT with onsets, the onset hold, the force loop) against the
     Python path of command on the same states, both learning from their own samples each step (so the
     networks' cached activations are used as the learners find them): torque, every sample array, the
     safety check's counts, the virtual trajectory and the contact state equal to 1e-10 of each one's

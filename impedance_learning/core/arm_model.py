@@ -88,7 +88,7 @@ class ArmModel:
             self._planar = self._planar_parameters()
             nv = self.model.nv
             self._pts, self._scratch, self._col = np.zeros((nv, 6)), np.zeros(2 * nv), np.zeros(nv)
-            # what kernels.planar_dynamics needs besides the state and its outputs (kernels.impedance_step too)
+            # what kernels.planar_dynamics needs besides the state and its outputs (step_kernel.impedance_step too)
             self.kernel_args = (*self._planar, self.friction, self._pts, self._scratch, self._col)
 
     def _planar_parameters(self) -> tuple[np.ndarray, np.ndarray]:

@@ -23,7 +23,7 @@ from .learning import LearningRates, force_sensitivity, scheduled_rate, trajecto
 from .loading import LazyModule
 from .settings import setting
 
-kernels = LazyModule("impedance_learning.core.kernels", globals(), "kernels")  # the compiled step, on first use
+step_kernel = LazyModule("impedance_learning.core.step_kernel", globals(), "step_kernel")  # on first use
 
 if TYPE_CHECKING:
     from .networks import MLP
@@ -116,7 +116,7 @@ class ImpedanceController:
                  compiled: bool = True):
         """model: the controller's own arm model (M-hat, h-hat); rates: eta_d^MAX and p of eq. 34 (the
         networks are trained elsewhere); dt: the sampling interval Delta t_s [s]. ``compiled``: free motion and
-        the surface by one compiled call a step (kernels.impedance_step) where the model's dynamics are
+        the surface by one compiled call a step (step_kernel.impedance_step) where the model's dynamics are
         compiled and the networks are MLPs; the Python below computes the same to rounding (and the push,
         the brake and the crank)."""
         self.model = model
@@ -146,27 +146,27 @@ class ImpedanceController:
         self._key = ""
         self.O_f_zero = np.zeros((2, 2))
         # X-dot of the last step, the last rendered gains (the fallback for a non-finite output: zero gains,
-        # passive, at first) and the safety check's counts, in one array (kernels.S_ layout)
-        self._state = np.zeros(kernels.S_SIZE)
+        # passive, at first) and the safety check's counts, in one array (step_kernel.S_ layout)
+        self._state = np.zeros(step_kernel.S_SIZE)
         self.compiled = bool(compiled) and getattr(model, "compiled", False)
         self._static_for = None  # (what _static_arguments were built from, them, the flags among them)
         self._zero4 = np.zeros(4)
-        m = self.q_rest.shape[0]  # kernels.impedance_step's output: the torque, then the OUT_ layout
-        self._out_size = m + kernels.OUT_SIZE
+        m = self.q_rest.shape[0]  # step_kernel.impedance_step's output: the torque, then the OUT_ layout
+        self._out_size = m + step_kernel.OUT_SIZE
         self._out_slices = {name: slice(m + at, m + at + size) for name, at, size in (
-            ("dX", kernels.OUT_DX, 2), ("dXdot", kernels.OUT_DXDOT, 2), ("pv", kernels.OUT_PV, 8),
-            ("f_in", kernels.OUT_FIN, 10), ("force_error", kernels.OUT_FERR, 2), ("S", kernels.OUT_S, 4),
-            ("env", kernels.OUT_ENV, 8), ("F_hat", kernels.OUT_FHAT, 2), ("X", kernels.OUT_X, 2),
-            ("Xdot", kernels.OUT_XDOT, 2), ("Xv", kernels.OUT_XV, 2), ("O_p", kernels.OUT_OP, 4),
-            ("O_v", kernels.OUT_OV, 4), ("O_f", kernels.OUT_OF, 4), ("F_cm", kernels.OUT_FCM, 2),
-            ("dXd", kernels.OUT_DXD, 2), ("dXd_dot", kernels.OUT_DXD_DOT, 2), ("y_p", kernels.OUT_YP, 4),
-            ("y_v", kernels.OUT_YV, 4), ("y_f", kernels.OUT_YF, 4), ("y_e", kernels.OUT_YE, 2),
-            ("flags", kernels.OUT_EE, 4))}
+            ("dX", step_kernel.OUT_DX, 2), ("dXdot", step_kernel.OUT_DXDOT, 2), ("pv", step_kernel.OUT_PV, 8),
+            ("f_in", step_kernel.OUT_FIN, 10), ("force_error", step_kernel.OUT_FERR, 2), ("S", step_kernel.OUT_S, 4),
+            ("env", step_kernel.OUT_ENV, 8), ("F_hat", step_kernel.OUT_FHAT, 2), ("X", step_kernel.OUT_X, 2),
+            ("Xdot", step_kernel.OUT_XDOT, 2), ("Xv", step_kernel.OUT_XV, 2), ("O_p", step_kernel.OUT_OP, 4),
+            ("O_v", step_kernel.OUT_OV, 4), ("O_f", step_kernel.OUT_OF, 4), ("F_cm", step_kernel.OUT_FCM, 2),
+            ("dXd", step_kernel.OUT_DXD, 2), ("dXd_dot", step_kernel.OUT_DXD_DOT, 2), ("y_p", step_kernel.OUT_YP, 4),
+            ("y_v", step_kernel.OUT_YV, 4), ("y_f", step_kernel.OUT_YF, 4), ("y_e", step_kernel.OUT_YE, 2),
+            ("flags", step_kernel.OUT_EE, 4))}
 
     @property
     def impedance_checks(self) -> dict[str, int]:
         """How often the safety check shifted a rendered gain matrix and fell back to the last one."""
-        return {"shifted": int(self._state[kernels.S_SHIFTED]), "fallback": int(self._state[kernels.S_FALLBACK])}
+        return {"shifted": int(self._state[step_kernel.S_SHIFTED]), "fallback": int(self._state[step_kernel.S_FALLBACK])}
 
     def start_motion(self, mode: Mode, trajectory, duration: float, key: str = "") -> None:
         """Begin a motion (one trial): the virtual trajectory starts as the planned one. ``key`` names the
@@ -199,20 +199,20 @@ class ImpedanceController:
     def render(self, which: str, O: np.ndarray) -> np.ndarray:
         """The gain matrix the law uses this step: the network's output after the safety check
         (impedance_law.passive_gain; docs/method.md "Safety"), counted in ``impedance_checks``."""
-        at = kernels.S_GAINS + 4 * "pvf".index(which)
+        at = step_kernel.S_GAINS + 4 * "pvf".index(which)
         kept = self._state[at:at + 4]
         out, what = passive_gain(O, kept.reshape(2, 2).copy())
         if what:
-            self._state[kernels.S_SHIFTED if what == "shifted" else kernels.S_FALLBACK] += 1.0
+            self._state[step_kernel.S_SHIFTED if what == "shifted" else step_kernel.S_FALLBACK] += 1.0
         kept[:] = out.ravel()
         return out
 
     def _xddot(self, Xdot: np.ndarray) -> np.ndarray:
         """X-ddot by the difference of this step's X-dot and the last step's (zero at the first step)."""
         st = self._state
-        i = kernels.S_PREV
-        Xddot = (Xdot - st[i:i + 2]) / self.dt if st[kernels.S_HAS_PREV] else np.zeros(2)
-        st[kernels.S_HAS_PREV], st[i:i + 2] = 1.0, Xdot
+        i = step_kernel.S_PREV
+        Xddot = (Xdot - st[i:i + 2]) / self.dt if st[step_kernel.S_HAS_PREV] else np.zeros(2)
+        st[step_kernel.S_HAS_PREV], st[i:i + 2] = 1.0, Xdot
         return Xddot
 
     def command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray, step: int) -> tuple[np.ndarray, Sample]:
@@ -319,8 +319,8 @@ class ImpedanceController:
         return tau, sample
 
     def _static_arguments(self) -> tuple | None:
-        """kernels.impedance_step's arguments after ``out``: the model's, the constants vector and flags
-        (kernels.C_ and F_ layouts), the states and the networks' arrays; rebuilt when an object they come
+        """step_kernel.impedance_step's arguments after ``out``: the model's, the constants vector and flags
+        (step_kernel.C_ and F_ layouts), the states and the networks' arrays; rebuilt when an object they come
         from (the configuration, the rates, the given model, the centre, a network) is replaced. None where a
         network is not an MLP."""
         sm = self.surface_model
@@ -348,12 +348,12 @@ class ImpedanceController:
 
     def _compiled_command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray,
                           step: int) -> tuple[np.ndarray, Sample] | None:
-        """:meth:`command` in TRACK and CONTACT by kernels.impedance_step; None where a network is not an MLP
+        """:meth:`command` in TRACK and CONTACT by step_kernel.impedance_step; None where a network is not an MLP
         (a stand-in the compiled step cannot run: the Python path then)."""
         static = self._static_arguments()
         if static is None:
             return None
-        m = self._out_size - kernels.OUT_SIZE
+        m = self._out_size - step_kernel.OUT_SIZE
         if len(q) != m or len(qdot) != m or len(F_c) != 2:  # (the kernel does not check)
             raise InputError(f"expected {m} joint positions and velocities and 2 forces, got {len(q)}, {len(qdot)} "
                              f"and {len(F_c)}")
@@ -363,10 +363,10 @@ class ImpedanceController:
         mode = self.mode
         offs = self.virtual_offsets()
         n = min(step, self._n_steps - 1)
-        flags[kernels.F_CONTACT], flags[kernels.F_CARRY] = mode is Mode.CONTACT, offs is not None
+        flags[step_kernel.F_CONTACT], flags[step_kernel.F_CARRY] = mode is Mode.CONTACT, offs is not None
         ref = self.trajectory(step * self.dt)
         out = np.empty(self._out_size)
-        if kernels.impedance_step(q, qdot, F_c, ref.X, ref.Xdot, ref.Xddot, self._zero4 if offs is None else offs[n],
+        if step_kernel.impedance_step(q, qdot, F_c, ref.X, ref.Xdot, ref.Xddot, self._zero4 if offs is None else offs[n],
                                   self.virtual, self.q_rest, out, *static):
             raise SingularityError("J M^-1 J^T is singular: the arm is at a kinematic singularity")
         sl = self._out_slices

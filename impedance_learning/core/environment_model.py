@@ -15,7 +15,7 @@ import numpy as np
 from .loading import LazyModule
 from .settings import setting
 
-kernels = LazyModule("impedance_learning.core.kernels", globals(), "kernels")  # the state layout, on first use
+step_kernel = LazyModule("impedance_learning.core.step_kernel", globals(), "step_kernel")  # (the layout)
 
 if TYPE_CHECKING:
     from .networks import MLP
@@ -89,50 +89,50 @@ class SurfaceEnvironmentModel:
         self.ein = ein
         self.contact_threshold = float(contact_threshold)
         self.X_origin = np.asarray(X_origin, dtype=float)
-        # the contact state in one array (kernels.K_ layout; the compiled controller step updates it):
+        # the contact state in one array (step_kernel.K_ layout; the compiled controller step updates it):
         # in contact, X_o^e recorded at the last onset, the onsets, the steps since the last onset
-        self.contact_state = np.zeros(kernels.K_SIZE)
+        self.contact_state = np.zeros(step_kernel.K_SIZE)
 
     @property
     def in_contact(self) -> bool:
-        return bool(self.contact_state[kernels.K_IN])
+        return bool(self.contact_state[step_kernel.K_IN])
 
     @in_contact.setter
     def in_contact(self, value: bool) -> None:
-        self.contact_state[kernels.K_IN] = float(bool(value))
+        self.contact_state[step_kernel.K_IN] = float(bool(value))
 
     @property
     def X_e(self) -> np.ndarray | None:
         """X_o^e, recorded at contact onset (None before the first)."""
         st = self.contact_state
-        return st[kernels.K_XE:kernels.K_XE + 2].copy() if st[kernels.K_HAS_XE] else None
+        return st[step_kernel.K_XE:step_kernel.K_XE + 2].copy() if st[step_kernel.K_HAS_XE] else None
 
     @X_e.setter
     def X_e(self, value) -> None:
         st = self.contact_state
-        st[kernels.K_HAS_XE] = value is not None
-        st[kernels.K_XE:kernels.K_XE + 2] = 0.0 if value is None else np.asarray(value, dtype=float)
+        st[step_kernel.K_HAS_XE] = value is not None
+        st[step_kernel.K_XE:step_kernel.K_XE + 2] = 0.0 if value is None else np.asarray(value, dtype=float)
 
     @property
     def onsets(self) -> int:
-        return int(self.contact_state[kernels.K_ONSETS])
+        return int(self.contact_state[step_kernel.K_ONSETS])
 
     @property
     def steps_in_contact(self) -> int:
         """Steps since the last onset."""
-        return int(self.contact_state[kernels.K_STEPS])
+        return int(self.contact_state[step_kernel.K_STEPS])
 
     def update_contact(self, F_c: np.ndarray, X: np.ndarray) -> bool:
         """Contact state from the sensed force; records X_o^e at each onset. Returns True in contact."""
         st = self.contact_state
         touching = float(np.hypot(F_c[0], F_c[1])) > self.contact_threshold
-        if touching and not st[kernels.K_IN]:
+        if touching and not st[step_kernel.K_IN]:
             self.X_e = X
-            st[kernels.K_ONSETS] += 1.0
-            st[kernels.K_STEPS] = 0.0
+            st[step_kernel.K_ONSETS] += 1.0
+            st[step_kernel.K_STEPS] = 0.0
         elif touching:
-            st[kernels.K_STEPS] += 1.0
-        st[kernels.K_IN] = float(touching)
+            st[step_kernel.K_STEPS] += 1.0
+        st[step_kernel.K_IN] = float(touching)
         return touching
 
     def expects_contact(self, X_d: np.ndarray) -> bool:

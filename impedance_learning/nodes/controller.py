@@ -56,7 +56,7 @@ class ControllerNode(Node):
         # the controller side of the cell, with its own networks (the learners train theirs from the same
         # initial weights and stream them back)
         self.side = build_controller_side(sc)
-        load_now("impedance_learning.core.kernels")  # the compiled passes (numba) now, not at the first step
+        load_now("impedance_learning.core.step_kernel")  # the compiled step (numba) now, not at the first one
         self.rates = sc.rates
         self.schedule, self.env_schedule = sc.schedule.learner, sc.schedule.env
         # env_id publishes weights only for batches with a sample it trains on (EnvironmentLearner.trains_on);
