@@ -1,6 +1,6 @@
 """Compiled kernels of the per-step arithmetic: the networks' forward and backward passes (eq. 9 and
 back-propagation), the operational-space torque of eq. 4 and the planar arm's M, h and tool kinematics of
-eq. 1 (the controller's model).
+eq. 1 (the controller's model). The controller's whole step, built from these, is step_kernel.py's.
 
 Why compiled: in the node graph the controller's step runs with cold caches, right after the simulator's
 on the same CPU, and there each small numpy call costs several times what it costs in a loop in one
