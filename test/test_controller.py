@@ -215,19 +215,21 @@ def test_on_the_crank_the_modification_of_x_d_stays_radial_as_the_handle_turns(c
 
 
 SAMPLE_ARRAYS = ("dX", "dXdot", "pv_inputs", "f_inputs", "force_error", "S", "env_inputs", "F_hat", "X", "Xdot", "Xd",
-                 "Xv", "O_p", "O_v", "O_f", "env_part")
+                 "Xv", "R", "O_p", "O_v", "O_f")
 SAMPLE_SCALARS = ("in_contact", "force_active", "E_e", "E_e_initial")
 
 
 @pytest.mark.parametrize("change", [{}, {"force_loop_gate": False}, {"sensitivity_with_ein": False},
                                     {"modify_stiff_axes_only": False}, {"carry_virtual_trajectory": True}])
 def test_the_compiled_step_equals_the_python_step(change):
-    """step_kernel.impedance_step (TRACK, then CONTACT with onsets, the onset hold, the force loop) against the
-    Python path of command on the same states, both learning from their own samples each step (so the
+    """step_kernel.impedance_step (TRACK, then CONTACT with onsets, the onset hold, the force loop, then CRANK
+    in its task frame) against the Python path of command on the same states, both learning from their own samples each step (so the
     networks' cached activations are used as the learners find them): torque, every sample array, the
     safety check's counts, the virtual trajectory and the contact state equal to 1e-10 of each one's
     scale at every step, the flags exactly."""
     from dataclasses import replace
+
+    from impedance_learning.core.crank import CrankEnvironmentModel, CrankModelConfig
 
     s = sc.load("smoke")
     cells = []
@@ -237,7 +239,12 @@ def test_the_compiled_step_equals_the_python_step(change):
         ctrl.cfg = replace(ctrl.cfg, **change)
         ctrl.compiled = compiled
         nets = side.networks()
-        cells.append((ctrl, roles.build_learner(s, nets), roles.build_env_learner(s, nets)))
+        env_learner = roles.build_env_learner(s, nets)
+        X_rest = ctrl.model.position(ctrl.q_rest)
+        env_learner.grasp = CrankModelConfig().grasp()
+        ctrl.crank_model = CrankEnvironmentModel(X_rest + [0.02, 0.2], 0.2, 0.066, 0.01, env_learner.grasp,
+                                                 side.ein_crank, ctrl.dt)
+        cells.append((ctrl, roles.build_learner(s, nets), env_learner))
     assert cells[0][0].compiled and not cells[1][0].compiled
     q0 = cells[0][0].q_rest.copy()
     X0 = cells[0][0].model.position(q0)
@@ -246,6 +253,7 @@ def test_the_compiled_step_equals_the_python_step(change):
     plan.append((Mode.CONTACT, cells[0][0].dt * 400,  # contact from step 20 to 330, lost for 5 steps at 150
                  lambda k: np.array([0.3, 6.0]) + rng.normal(0.0, 0.5, 2) if 20 <= k < 330 and not 150 <= k < 155
                  else np.zeros(2)))
+    plan.append((Mode.CRANK, cells[0][0].dt * 300, lambda k: rng.normal(0.0, 3.0, 2)))
     worst = 0.0
     for mode, duration, force in plan:
         traj = LineTrajectory(tuple(X0), tuple(X0 + [0.01, -0.004]), duration)
@@ -257,6 +265,9 @@ def test_the_compiled_step_equals_the_python_step(change):
             out = [ctrl.command(q, qd, F, k) for ctrl, _, _ in cells]
             (tau_a, a), (tau_b, b) = out
             pairs = [(tau_a, tau_b)] + [(getattr(a, f), getattr(b, f)) for f in SAMPLE_ARRAYS]
+            parts = (a.env_part, b.env_part) if isinstance(a.env_part, tuple) else ((a.env_part,), (b.env_part,))
+            assert len(parts[0]) == len(parts[1])  # the surface's F_cm, or the crank's cache
+            pairs += list(zip(*parts))
             pairs += [(cells[0][0].virtual, cells[1][0].virtual)]
             for x, y in pairs:
                 assert (x is None) == (y is None)
@@ -264,7 +275,7 @@ def test_the_compiled_step_equals_the_python_step(change):
                     d = np.max(np.abs(np.asarray(x) - y)) / max(np.max(np.abs(y)), 1e-9)
                     worst = max(worst, d)
                     assert d <= 1e-10, (mode, k)
-            assert [getattr(a, f) == pytest.approx(getattr(b, f), rel=1e-10, abs=1e-15) for f in SAMPLE_SCALARS]
+            assert all(getattr(a, f) == pytest.approx(getattr(b, f), rel=1e-10, abs=1e-15) for f in SAMPLE_SCALARS)
             assert (a.in_contact, a.force_active) == (b.in_contact, b.force_active)
             for ctrl, learner, env_learner in cells:
                 sample = out[0][1] if ctrl is cells[0][0] else out[1][1]
@@ -275,6 +286,7 @@ def test_the_compiled_step_equals_the_python_step(change):
     a, b = cells[0][0], cells[1][0]
     assert a.impedance_checks == b.impedance_checks
     assert np.allclose(a.surface_model.contact_state, b.surface_model.contact_state, rtol=0, atol=1e-12)
+    assert np.allclose(a.crank_model.grasp.params, b.crank_model.grasp.params, rtol=1e-10, atol=0)
     assert a.surface_model.onsets == 2 and a.impedance_checks["shifted"] > 0
     print(f"largest relative difference {worst:.1e}")
 

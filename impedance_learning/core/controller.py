@@ -115,10 +115,10 @@ class ImpedanceController:
                  fcn: MLP, surface_model: SurfaceEnvironmentModel, workspace_center: np.ndarray, q_rest: np.ndarray,
                  compiled: bool = True):
         """model: the controller's own arm model (M-hat, h-hat); rates: eta_d^MAX and p of eq. 34 (the
-        networks are trained elsewhere); dt: the sampling interval Delta t_s [s]. ``compiled``: free motion and
-        the surface by one compiled call a step (step_kernel.impedance_step) where the model's dynamics are
-        compiled and the networks are MLPs; the Python below computes the same to rounding (and the push,
-        the brake and the crank)."""
+        networks are trained elsewhere); dt: the sampling interval Delta t_s [s]. ``compiled``: free motion,
+        the surface and the crank by one compiled call a step (step_kernel.impedance_step) where the model's
+        dynamics are compiled and the networks are MLPs; the Python below computes the same to rounding (and
+        the push and the brake)."""
         self.model = model
         self.cfg = cfg
         self.rates = rates
@@ -149,7 +149,7 @@ class ImpedanceController:
         # passive, at first) and the safety check's counts, in one array (step_kernel.S_ layout)
         self._state = np.zeros(step_kernel.S_SIZE)
         self.compiled = bool(compiled) and getattr(model, "compiled", False)
-        self._static_for = None  # (what _static_arguments were built from, them, the flags among them)
+        self._static_for = {}  # crank or not: (what _static_arguments were built from, them, their flags, EINs)
         self._zero4 = np.zeros(4)
         m = self.q_rest.shape[0]  # step_kernel.impedance_step's output: the torque, then the OUT_ layout
         self._out_size = m + step_kernel.OUT_SIZE
@@ -161,7 +161,8 @@ class ImpedanceController:
             ("O_v", step_kernel.OUT_OV, 4), ("O_f", step_kernel.OUT_OF, 4), ("F_cm", step_kernel.OUT_FCM, 2),
             ("dXd", step_kernel.OUT_DXD, 2), ("dXd_dot", step_kernel.OUT_DXD_DOT, 2), ("y_p", step_kernel.OUT_YP, 4),
             ("y_v", step_kernel.OUT_YV, 4), ("y_f", step_kernel.OUT_YF, 4), ("y_e", step_kernel.OUT_YE, 2),
-            ("flags", step_kernel.OUT_EE, 4))}
+            ("flags", step_kernel.OUT_EE, 4), ("X_cm", step_kernel.OUT_XCM, 2),
+            ("X_cm_dot", step_kernel.OUT_XCM_DOT, 2), ("R", step_kernel.OUT_R, 4))}
 
     @property
     def impedance_checks(self) -> dict[str, int]:
@@ -219,7 +220,7 @@ class ImpedanceController:
         """Torque for the state at ``step`` of the current motion (t = step * dt), and the step's sample."""
         if not all_finite(q, qdot, F_c):
             raise InputError("state or force is not finite")
-        if self.compiled and self.mode in (Mode.TRACK, Mode.CONTACT):
+        if self.compiled and self.mode in (Mode.TRACK, Mode.CONTACT, Mode.CRANK):
             compiled = self._compiled_command(q, qdot, F_c, step)
             if compiled is not None:
                 return compiled
@@ -318,56 +319,66 @@ class ImpedanceController:
                         Xv, R, O_p, O_v, O_f, in_contact, force_active, env_part, E_e, E_e0)
         return tau, sample
 
-    def _static_arguments(self) -> tuple | None:
-        """step_kernel.impedance_step's arguments after ``out``: the model's, the constants vector and flags
-        (step_kernel.C_ and F_ layouts), the states and the networks' arrays; rebuilt when an object they come
-        from (the configuration, the rates, the given model, the centre, a network) is replaced. None where a
-        network is not an MLP."""
-        sm = self.surface_model
-        key = (self.cfg, self.rates, sm.env, sm.X_origin, sm.contact_threshold, self.center, self.F_d, self.pcn,
-               self.vcn, self.fcn, sm.ein, self.initial_ein)
-        built = self._static_for
+    def _static_arguments(self, crank: bool) -> tuple | None:
+        """step_kernel.impedance_step's arguments after ``out``, for the crank or for free motion and the
+        surface: the model's, the constants vector and flags (step_kernel.C_ and F_ layouts), the states, the
+        grasp's K_c, B_c and the networks' arrays; rebuilt when an object they come from (the configuration,
+        the rates, the given model, the centre, the crank model, a network) is replaced. None where a network
+        is not an MLP."""
+        sm, cm = self.surface_model, self.crank_model
+        if crank:
+            ein, ein0 = cm.ein, self.initial_ein_crank
+            key = (self.cfg, self.rates, cm, cm.center, cm.grasp, cm.grasp.params, cm.ein, ein0, self.center, self.F_d,
+                   self.pcn, self.vcn, self.fcn)
+        else:
+            ein, ein0 = sm.ein, self.initial_ein
+            key = (self.cfg, self.rates, sm.env, sm.X_origin, sm.contact_threshold, sm.ein, ein0, self.center,
+                   self.F_d, self.pcn, self.vcn, self.fcn)
+        built = self._static_for.get(crank)
         if built is not None and all(map(operator.is_, key, built[0])):
             return built[1]
-        ein0 = self.initial_ein if self.initial_ein is not None else sm.ein
         try:
-            nets = (*self.pcn._kernel_args, *self.vcn._kernel_args, *self.fcn._kernel_args, *sm.ein._kernel_args,
-                    *ein0._kernel_args)
+            nets = (*self.pcn._kernel_args, *self.vcn._kernel_args, *self.fcn._kernel_args, *ein._kernel_args,
+                    *(ein if ein0 is None else ein0)._kernel_args)
         except AttributeError:
             return None
-        cfg, env = self.cfg, sm.env
+        cfg, env, r = self.cfg, sm.env, self.rates
+        crank_part = ([*cm.center, cm.radius, cm.inertia, cm.damping, *cm.grasp.coupled_K] if crank
+                      else [0.0] * (step_kernel.C_SIZE - step_kernel.C_CRANK_CENTER))
         c = np.concatenate(([self.dt, cfg.null_stiffness, cfg.null_damping, sm.contact_threshold, cfg.onset_hold,
-                             self.rates.eta_d_max, self.rates.p, MAX_COND], env.K.ravel(), env.B.ravel(),
-                            env.M.ravel(), env.stiff.astype(float), sm.X_origin, self.center, self.F_d))
+                             r.eta_d_max_crank if crank else r.eta_d_max, r.p, MAX_COND], env.K.ravel(),
+                            env.B.ravel(), env.M.ravel(), env.stiff.astype(float),
+                            cm.center if crank else sm.X_origin, self.center, self.F_d, crank_part))
         flags = np.array([0, cfg.force_loop_gate, cfg.modify_stiff_axes_only, cfg.sensitivity_with_ein, 0,
-                          self.initial_ein is not None], dtype=np.int64)
+                          ein0 is not None, crank], dtype=np.int64)
         args = (*self.model.kernel_args, np.ascontiguousarray(c, dtype=float), flags, self._state, sm.contact_state,
-                *nets)
-        self._static_for = (key, args, flags)
+                cm.grasp.params if crank else self._zero4, *nets)
+        self._static_for[crank] = (key, args, flags, ein, ein0)
         return args
 
     def _compiled_command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray,
                           step: int) -> tuple[np.ndarray, Sample] | None:
-        """:meth:`command` in TRACK and CONTACT by step_kernel.impedance_step; None where a network is not an MLP
-        (a stand-in the compiled step cannot run: the Python path then)."""
-        static = self._static_arguments()
+        """:meth:`command` in TRACK, CONTACT and CRANK by step_kernel.impedance_step; None where a network is not
+        an MLP (a stand-in the compiled step cannot run: the Python path then)."""
+        mode = self.mode
+        crank = mode is Mode.CRANK
+        static = self._static_arguments(crank)
         if static is None:
             return None
         m = self._out_size - step_kernel.OUT_SIZE
         if len(q) != m or len(qdot) != m or len(F_c) != 2:  # (the kernel does not check)
             raise InputError(f"expected {m} joint positions and velocities and 2 forces, got {len(q)}, {len(qdot)} "
                              f"and {len(F_c)}")
-        sm = self.surface_model
-        pcn, vcn, fcn, ein, ein0 = self.pcn, self.vcn, self.fcn, sm.ein, self.initial_ein
-        flags = self._static_for[2]
-        mode = self.mode
+        _, _, flags, ein, ein0 = self._static_for[crank]
+        pcn, vcn, fcn = self.pcn, self.vcn, self.fcn
         offs = self.virtual_offsets()
         n = min(step, self._n_steps - 1)
         flags[step_kernel.F_CONTACT], flags[step_kernel.F_CARRY] = mode is Mode.CONTACT, offs is not None
         ref = self.trajectory(step * self.dt)
         out = np.empty(self._out_size)
-        if step_kernel.impedance_step(q, qdot, F_c, ref.X, ref.Xdot, ref.Xddot, self._zero4 if offs is None else offs[n],
-                                  self.virtual, self.q_rest, out, *static):
+        if step_kernel.impedance_step(q, qdot, F_c, ref.X, ref.Xdot, ref.Xddot,
+                                      self._zero4 if offs is None else offs[n], self.virtual, self.q_rest, out,
+                                      *static):
             raise SingularityError("J M^-1 J^T is singular: the arm is at a kinematic singularity")
         sl = self._out_slices
         E_e, E_e0, in_contact, active = out[sl["flags"]].tolist()
@@ -375,13 +386,19 @@ class ImpedanceController:
         pv_in = out[sl["pv"]]
         pcn.forwarded(pv_in, out[sl["y_p"]])
         vcn.forwarded(pv_in, out[sl["y_v"]])
-        env_in = env_part = S = f_in = force_error = None
+        env_in = env_part = S = f_in = force_error = R = None
         O_f = self.O_f_zero
+        X, Xdot = out[sl["X"]], out[sl["Xdot"]]
         if in_contact:
-            env_in, env_part, S = out[sl["env"]], out[sl["F_cm"]], out[sl["S"]].reshape(2, 2)
+            env_in, S = out[sl["env"]], out[sl["S"]].reshape(2, 2)
             ein.forwarded(env_in, out[sl["y_e"]])
             if ein0 is not None:
                 ein0.forwarded(None, None)  # (its buffers hold this pass; no cached input)
+            if crank:  # what the crank's EIN learner needs (crank.crank_learn_step's cache)
+                R = out[sl["R"]].reshape(2, 2)
+                env_part = (out[sl["X_cm"]], out[sl["X_cm_dot"]], X, Xdot, R)
+            else:
+                env_part = out[sl["F_cm"]]
         if active:
             f_in, force_error, O_f = out[sl["f_in"]], out[sl["force_error"]], out[sl["O_f"]].reshape(2, 2)
             fcn.forwarded(f_in, out[sl["y_f"]])
@@ -389,9 +406,8 @@ class ImpedanceController:
                 self._pending[n, :2] += out[sl["dXd"]]
                 self._pending[n, 2:] += out[sl["dXd_dot"]]
         sample = Sample(mode, step, out[sl["dX"]], out[sl["dXdot"]], pv_in, f_in, force_error, S, env_in,
-                        out[sl["F_hat"]], F_c, out[sl["X"]], out[sl["Xdot"]], ref.X, out[sl["Xv"]], None,
-                        out[sl["O_p"]].reshape(2, 2), out[sl["O_v"]].reshape(2, 2), O_f, in_contact, active, env_part,
-                        E_e, E_e0)
+                        out[sl["F_hat"]], F_c, X, Xdot, ref.X, out[sl["Xv"]], R, out[sl["O_p"]].reshape(2, 2),
+                        out[sl["O_v"]].reshape(2, 2), O_f, in_contact, active, env_part, E_e, E_e0)
         return out[:m], sample
 
     def surface_model_derivatives(self, env_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
