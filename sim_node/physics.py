@@ -117,8 +117,9 @@ class ArmSimulator:
                 f0, A = surface_force(self.surface_cfg, X, Xdot)
             else:
                 f0, A = self.crank.force(X, Xdot), None
-            if A is None or not A.any():  # force independent of the acceleration: ABA with J^T f0
-                if f0.any():
+            # (A is m_c in y only, environments.py; Python floats rather than numpy reductions)
+            if A is None or not A[1, 1]:  # force independent of the acceleration: ABA with J^T f0
+                if f0[0] or f0[1]:
                     J = arm.tool_jacobian(q)
                     qddot = arm.forward_dynamics(q, qdot, clipped + J.T @ f0)
                 else:
