@@ -223,10 +223,10 @@ SAMPLE_SCALARS = ("in_contact", "force_active", "E_e", "E_e_initial")
                                     {"modify_stiff_axes_only": False}, {"carry_virtual_trajectory": True}])
 def test_the_compiled_step_equals_the_python_step(change):
     """step_kernel.impedance_step (TRACK, then CONTACT with onsets, the onset hold, the force loop, then CRANK
-    in its task frame) against the Python path of command on the same states, both learning from their own samples each step (so the
-    networks' cached activations are used as the learners find them): torque, every sample array, the
-    safety check's counts, the virtual trajectory and the contact state equal to 1e-10 of each one's
-    scale at every step, the flags exactly."""
+    in its task frame) against the Python path of command on the same states, both learning from their own
+    samples each step (so the networks' cached activations are used as the learners find them): torque,
+    every sample array (the crank's cache too), the safety check's counts, the virtual trajectory, the
+    contact state and the grasp equal to 1e-10 of each one's scale at every step, the flags exactly."""
     from dataclasses import replace
 
     from impedance_learning.core.crank import CrankEnvironmentModel, CrankModelConfig

@@ -167,7 +167,8 @@ class ImpedanceController:
     @property
     def impedance_checks(self) -> dict[str, int]:
         """How often the safety check shifted a rendered gain matrix and fell back to the last one."""
-        return {"shifted": int(self._state[step_kernel.S_SHIFTED]), "fallback": int(self._state[step_kernel.S_FALLBACK])}
+        st = self._state
+        return {"shifted": int(st[step_kernel.S_SHIFTED]), "fallback": int(st[step_kernel.S_FALLBACK])}
 
     def start_motion(self, mode: Mode, trajectory, duration: float, key: str = "") -> None:
         """Begin a motion (one trial): the virtual trajectory starts as the planned one. ``key`` names the

@@ -1,6 +1,7 @@
 """The impedance controller's step in free motion, on the surface and on the crank, compiled whole (one call
-per step: controller.ImpedanceController uses it in TRACK, CONTACT and CRANK). Its own module, beside kernels.py's passes,
-so that the processes that only train networks (the learner, env_id) do not load its compiled code.
+per step: controller.ImpedanceController uses it in TRACK, CONTACT and CRANK). Its own module, beside
+kernels.py's passes, so that the processes that only train networks (the learner, env_id) do not load its
+compiled code.
 
 The arrays it reads and writes are laid out as the constants below say: the step's output vector (OUT_),
 the constants (C_), the flags (F_), the controller's state (S_) and the surface model's contact state
@@ -109,8 +110,6 @@ def _input_jacobian(params, inv_scale, sizes, gains, tanhs, t_off, J):
             J[row, j] = A[row, j]
 
 
-
-
 @exact_jit(numba.int64(_RV, _RV, _RV, _RV, _RV, _RV, _RV, _VT, _RV, _VT, _MT, _VT, _VT, _MT, _VT, _VT, _RV,
                   numba.int64[::1], _VT, _VT, _RV, *_NET, *_NET, *_NET, *_NET, *_NET))
 def impedance_step(q, qdot, F_c, Xd, Xd_dot, Xd_ddot, offset, virtual, q_rest, out,
@@ -128,10 +127,9 @@ def impedance_step(q, qdot, F_c, Xd, Xd_dot, Xd_ddot, offset, virtual, q_rest, o
     ``virtual`` (eqs. 31-32 on-line), ``state`` and ``contact`` (the S_ and K_ layouts) are updated in place;
     ``offset`` is the carried X_d modification of this sample (flag F_CARRY) or unused. The arguments after
     ``out`` change seldom (controller._static_arguments keeps them): the model's (ArmModel.kernel_args), the
-    constants, the states, and the networks PCN, VCN, FCN, EIN and the EIN at its initial weights (the
-    crank's EIN and its initial copy on the crank), each as
-    networks.MLP._kernel_args, their activations left in their buffers as MLP.forward leaves them. Returns 0,
-    or 1 at a kinematic singularity."""
+    constants, the states, the grasp, and the networks PCN, VCN, FCN, EIN and the EIN at its initial weights
+    (the crank's EIN and its initial copy on the crank), each as networks.MLP._kernel_args, their activations
+    left in their buffers as MLP.forward leaves them. Returns 0, or 1 at a kinematic singularity."""
     m = q.shape[0]
     o = m  # where the OUT_ layout starts
     dt = c[C_DT]
@@ -248,7 +246,8 @@ def impedance_step(q, qdot, F_c, Xd, Xd_dot, Xd_ddot, offset, virtual, q_rest, o
         Xcm0, Xcm1 = cc0 + r * cs, cc1 + r * sn
         rp = r * phidot
         Xcmd0, Xcmd1 = rp * -sn, rp * cs
-        out[o + OUT_XCM], out[o + OUT_XCM + 1], out[o + OUT_XCM_DOT], out[o + OUT_XCM_DOT + 1] = Xcm0, Xcm1, Xcmd0, Xcmd1
+        out[o + OUT_XCM], out[o + OUT_XCM + 1] = Xcm0, Xcm1
+        out[o + OUT_XCM_DOT], out[o + OUT_XCM_DOT + 1] = Xcmd0, Xcmd1
         out[o + OUT_R], out[o + OUT_R + 1], out[o + OUT_R + 2], out[o + OUT_R + 3] = R00, R01, R10, R11
         env = out[o + OUT_ENV:o + OUT_ENV + 8]  # ein_inputs about the crank's centre
         env[0], env[1], env[2], env[3] = F_c[0], F_c[1], X[0] - cc0, X[1] - cc1
