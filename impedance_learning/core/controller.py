@@ -329,8 +329,8 @@ class ImpedanceController:
         sm, cm = self.surface_model, self.crank_model
         if crank:
             ein, ein0 = cm.ein, self.initial_ein_crank
-            key = (self.cfg, self.rates, cm, cm.center, cm.grasp, cm.grasp.params, cm.ein, ein0, self.center, self.F_d,
-                   self.pcn, self.vcn, self.fcn)
+            key = (self.cfg, self.rates, cm, cm.center, cm.grasp, cm.ein, ein0, self.center, self.F_d, self.pcn,
+                   self.vcn, self.fcn)
         else:
             ein, ein0 = sm.ein, self.initial_ein
             key = (self.cfg, self.rates, sm.env, sm.X_origin, sm.contact_threshold, sm.ein, ein0, self.center,

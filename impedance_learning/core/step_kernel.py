@@ -169,10 +169,10 @@ def impedance_step(q, qdot, F_c, Xd, Xd_dot, Xd_ddot, offset, virtual, q_rest, o
     pv = out[o + OUT_PV:o + OUT_PV + 8]
     pv[0], pv[1] = X[0] - c[C_CENTER], X[1] - c[C_CENTER + 1]
     pv[2], pv[3], pv[4], pv[5], pv[6], pv[7] = Xdot[0], Xdot[1], dX0, dX1, dXd0, dXd1
-    y = mlp_forward(p_w, pv.copy(), p_s, p_n, p_g, p_i, p_io, p_t, p_to)
+    y = mlp_forward(p_w, pv, p_s, p_n, p_g, p_i, p_io, p_t, p_to)
     out[o + OUT_YP:o + OUT_YP + 4] = y
     _render(y, 0, state, out, o + OUT_OP)
-    y = mlp_forward(v_w, pv.copy(), v_s, v_n, v_g, v_i, v_io, v_t, v_to)
+    y = mlp_forward(v_w, pv, v_s, v_n, v_g, v_i, v_io, v_t, v_to)
     out[o + OUT_YV:o + OUT_YV + 4] = y
     _render(y, 1, state, out, o + OUT_OV)
     Op = out[o + OUT_OP:o + OUT_OP + 4]
@@ -206,7 +206,7 @@ def impedance_step(q, qdot, F_c, Xd, Xd_dot, Xd_ddot, offset, virtual, q_rest, o
                 if c[C_STIFF + i] != 0.0 and f < 0.0:
                     f = 0.0
                 out[o + OUT_FCM + i] = f + (c[C_M + 2 * i] * -Xddot0 + c[C_M + 2 * i + 1] * -Xddot1)
-            y = mlp_forward(e_w, env.copy(), e_s, e_n, e_g, e_i, e_io, e_t, e_to)
+            y = mlp_forward(e_w, env, e_s, e_n, e_g, e_i, e_io, e_t, e_to)
             out[o + OUT_YE:o + OUT_YE + 2] = y
             for i in range(2):
                 out[o + OUT_FHAT + i] = out[o + OUT_FCM + i] + y[i]
@@ -228,7 +228,7 @@ def impedance_step(q, qdot, F_c, Xd, Xd_dot, Xd_ddot, offset, virtual, q_rest, o
                 if c[C_STIFF + i] != 0.0 and contact[K_XE + i] - Xd[i] > 0.0:
                     active = True
             if flags[F_EIN0]:  # (metrics: E_e with the EIN at its initial weights)
-                y0 = mlp_forward(e0_w, env.copy(), e0_s, e0_n, e0_g, e0_i, e0_io, e0_t, e0_to)
+                y0 = mlp_forward(e0_w, env, e0_s, e0_n, e0_g, e0_i, e0_io, e0_t, e0_to)
                 d0 = out[o + OUT_FCM] + y0[0] - F_c[0]
                 d1 = out[o + OUT_FCM + 1] + y0[1] - F_c[1]
                 E_e0 = 0.5 * (d0 * d0 + d1 * d1)
@@ -252,7 +252,7 @@ def impedance_step(q, qdot, F_c, Xd, Xd_dot, Xd_ddot, offset, virtual, q_rest, o
         env = out[o + OUT_ENV:o + OUT_ENV + 8]  # ein_inputs about the crank's centre
         env[0], env[1], env[2], env[3] = F_c[0], F_c[1], X[0] - cc0, X[1] - cc1
         env[4], env[5], env[6], env[7] = Xdot[0], Xdot[1], Xddot0, Xddot1
-        y = mlp_forward(e_w, env.copy(), e_s, e_n, e_g, e_i, e_io, e_t, e_to)  # X_cn
+        y = mlp_forward(e_w, env, e_s, e_n, e_g, e_i, e_io, e_t, e_to)  # X_cn
         out[o + OUT_YE:o + OUT_YE + 2] = y
         F0, F1 = _grasp_force(Xcm0, Xcm1, Xcmd0, Xcmd1, y[0], y[1], X, Xdot, R00, R01, R10, R11, grasp)
         out[o + OUT_FHAT], out[o + OUT_FHAT + 1] = F0, F1
@@ -284,7 +284,7 @@ def impedance_step(q, qdot, F_c, Xd, Xd_dot, Xd_ddot, offset, virtual, q_rest, o
         for j in range(4):  # eq. 30
             out[o + OUT_S + j] = Kc[j] * (dt * dt) + Bc[j] * dt + Mc[j]
         if flags[F_EIN0]:  # (metrics: E_e with the crank's EIN at its initial weights)
-            y0 = mlp_forward(e0_w, env.copy(), e0_s, e0_n, e0_g, e0_i, e0_io, e0_t, e0_to)
+            y0 = mlp_forward(e0_w, env, e0_s, e0_n, e0_g, e0_i, e0_io, e0_t, e0_to)
             G0, G1 = _grasp_force(Xcm0, Xcm1, Xcmd0, Xcmd1, y0[0], y0[1], X, Xdot, R00, R01, R10, R11, grasp)
             d0, d1 = G0 - F_c[0], G1 - F_c[1]
             E_e0 = 0.5 * (d0 * d0 + d1 * d1)
@@ -331,7 +331,7 @@ def impedance_step(q, qdot, F_c, Xd, Xd_dot, Xd_ddot, offset, virtual, q_rest, o
             for j in range(5):
                 a, b = fin[2 * j], fin[2 * j + 1]
                 fin[2 * j], fin[2 * j + 1] = a * R00 + b * R10, a * R01 + b * R11
-        y = mlp_forward(f_w, fin.copy(), f_s, f_n, f_g, f_i, f_io, f_t, f_to)
+        y = mlp_forward(f_w, fin, f_s, f_n, f_g, f_i, f_io, f_t, f_to)
         out[o + OUT_YF:o + OUT_YF + 4] = y
         _render(y, 2, state, out, o + OUT_OF)
     else:
