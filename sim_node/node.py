@@ -6,6 +6,11 @@ only when the command answering the current state (same stamp) has arrived; in r
 on a wall-clock timer holding the last command, and a command older than ``command_timeout`` triggers a
 safe stop (zero torque plus joint damping). Malformed commands are logged, counted in ``/diagnostics``
 and dropped; they never reach the physics.
+
+One commander: while ``/joint_commands`` has more than one publisher matched, no command is applied (a
+message carries no identity of its publisher that rclpy exposes, so the rightful one cannot be told from
+a rogue): lockstep waits, real time makes its safe stop. Said once at ERROR with the publishers' node
+names, counted (``command_conflicts``, ``refused_commands``), and over when one publisher is left.
 """
 
 from __future__ import annotations
@@ -51,7 +56,9 @@ class SimNode(Node):
         self.damping = p["safe_stop_damping"]
         self.counters = {"steps": 0, "rejected_commands": 0, "stale_commands": 0, "republished_states": 0,
                          "deadline_misses": 0, "safe_stop_steps": 0,
-                         "held_commands": 0, "failed_steps": 0, "command_timeouts": 0, "safety_trips": 0}
+                         "held_commands": 0, "failed_steps": 0, "command_timeouts": 0, "safety_trips": 0,
+                         "command_conflicts": 0, "refused_commands": 0}
+        self.conflict = ""  # while /joint_commands has more than one publisher: what the ERROR said
         ws = [float(v) for v in p["workspace"]]
         if len(ws) != 4 or not (ws[0] < ws[1] and ws[2] < ws[3]):
             raise ConfigError("workspace", f"must be [x_min, x_max, y_min, y_max] with min < max, got {ws}")
@@ -99,7 +106,7 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self.on_parameters)
         self.diagnostics = Diagnostics(self, "sim: physics", p["diagnostics_period"], self.diagnostic_values,
                                        warn_on=("rejected_commands", "deadline_misses", "safe_stop_steps",
-                                                "extra_command_publishers"),
+                                                "command_conflicts"),
                                        rates=("steps",), lock=self.loop.lock,
                                        endpoints=([self.pub_js, self.pub_wrench], [self.sub_cmd]))
         if self.lockstep:
@@ -164,6 +171,9 @@ class SimNode(Node):
         received_ns = info.get("received_timestamp") or time.time_ns()  # (0 or absent: an RMW without it)
         if ns == self.stamp_ns and received_ns >= self._last_publish_ns:
             self._latency.append((received_ns - self._last_publish_ns) * 1e-9)
+        if not self.one_commander():
+            self.counters["refused_commands"] += 1
+            return
         if self.lockstep:
             if not self.running or ns != self.stamp_ns:
                 self.counters["stale_commands"] += 1
@@ -175,6 +185,27 @@ class SimNode(Node):
                 return
             received_ago = max(0.0, (time.time_ns() - received_ns) * 1e-9)  # taken at the deadline after it came
             self._tau, self._tau_wall, self._tau_step = tau, time.monotonic() - received_ago, ns // self.dt_ns
+
+    def one_commander(self) -> bool:
+        """Whether ``/joint_commands`` has at most one publisher matched (rmw's count, about 2 us): commands
+        are applied only then. A second one starts a conflict, said once at ERROR with the publishers' node
+        names (as the graph shows them by then) and counted; it ends when one publisher is left."""
+        n = self.sub_cmd.get_publisher_count()
+        if n <= 1:
+            if self.conflict:
+                self.get_logger().info("one publisher on /joint_commands again: commands applied")
+                if self.diagnostics.error == self.conflict:
+                    self.diagnostics.error = ""
+                self.conflict = ""
+            return True
+        if not self.conflict:
+            names = sorted(i.node_name for i in self.get_publishers_info_by_topic("/joint_commands"))
+            self.conflict = (f"{n} publishers on /joint_commands ({', '.join(names) or 'not on the graph yet'}): "
+                             f"no command applied until one is left")
+            self.counters["command_conflicts"] += 1
+            self.diagnostics.error = self.conflict
+            self.get_logger().error(self.conflict)
+        return False
 
     def advance(self, tau: np.ndarray, safe_stop: bool = False) -> None:
         """One step with tau, or with the safe-stop torque (``safe_stop``, or the latched trip of the
@@ -217,7 +248,9 @@ class SimNode(Node):
         if now_ns - self._deadline_ns > self.dt_ns:
             self.counters["deadline_misses"] += 1
         self._deadline_ns = next_deadline(self._deadline_ns, now_ns, self.dt_ns)
-        if (time.monotonic() - self._tau_wall) * 1e9 > self.timeout_ns:
+        if not self.one_commander():  # two commanders: none is obeyed (on_command refused what came)
+            tau, safe = self._tau, True
+        elif (time.monotonic() - self._tau_wall) * 1e9 > self.timeout_ns:
             if not self.safe_stopped:
                 self.get_logger().error("no command for command_timeout: safe stop (zero torque, joint damping)")
             self.safe_stopped = True
@@ -239,7 +272,7 @@ class SimNode(Node):
                 self.counters["republished_states"] += 1
                 self.publish_state()
             waited = time.monotonic() - self._step_wall
-            if self.running and not self._stalled and waited > self.lockstep_timeout:
+            if self.running and not self._stalled and not self.conflict and waited > self.lockstep_timeout:
                 self._stalled = True
                 self.counters["command_timeouts"] += 1
                 self.diagnostics.error = (f"no command for step {self.sim.steps} within lockstep_timeout "
@@ -294,9 +327,7 @@ class SimNode(Node):
         lat = sorted(self._latency)
         pct = {f"command_latency_{name}_us": round(1e6 * lat[min(len(lat) - 1, int(q * len(lat)))])
                for name, q in (("p50", 0.5), ("p90", 0.9), ("p99", 0.99))} if lat else {}
-        # rclpy gives no publisher identity with a message, so commands cannot be filtered by source: a second
-        # publisher on /joint_commands is reported (WARN) instead
-        extra = max(0, self.count_publishers("joint_commands") - 1)
+        extra = max(0, self.sub_cmd.get_publisher_count() - 1)  # (no command is applied while > 0)
         return dict(self.counters, **pct, extra_command_publishers=extra, sim_time_s=self.stamp_ns * 1e-9,
                     torque_saturations=self.sim.saturations,
                     environment=self.sim.kind.value, mode="lockstep" if self.lockstep else "realtime",

@@ -162,6 +162,67 @@ def test_a_signal_to_the_orchestrator_stops_every_node_cleanly(tmp_path, sig):
     check_bag_up_to(out, run)
 
 
+@pytest.mark.parametrize("sig", ["INT", "TERM"])
+def test_a_signal_to_a_background_run_of_a_script_stops_it(tmp_path, sig):
+    """``impedance_cell run ... &`` in a non-interactive shell (which starts the job with SIGINT ignored),
+    then ``kill -INT`` (or -TERM) from that script: the run stops as on Ctrl-C, exit code 130, every node
+    exits 0, run.json says interrupted."""
+    scenario = tmp_path / "faults.yaml"
+    scenario.write_text(SCENARIO)
+    out, log = tmp_path / "run", tmp_path / "run.log"
+    script = (f"{sys.executable} -m impedance_learning.cell.cli run --scenario {scenario} --out {out} > {log} 2>&1 &\n"
+              "pid=$!\n"
+              f"while ! grep -q 'phase contact' {log}; do kill -0 $pid || exit 99; sleep 0.2; done\n"
+              "sleep 1\n"
+              f"kill -{sig} $pid\n"
+              "wait $pid\n"
+              "echo rc=$?\n")
+    proc = subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=400, env=fresh_env())
+    assert proc.stdout.strip().splitlines()[-1:] == ["rc=130"], proc.stdout + log.read_text()[-3000:]
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "interrupted" and set(run["exit_codes"].values()) == {0}, run["exit_codes"]
+
+
+def test_a_killed_orchestrator_leaves_no_node_running(tmp_path):
+    """kill -9 of the orchestrator during contact learning: every node it started stops within 2 s, as on
+    SIGINT (each says it shut down cleanly), and the recorder finishes the bag (readable, one state per
+    step). No run.json: the orchestrator that would write it is gone."""
+    proc, out = start_run(tmp_path)
+    nodes = {}
+    try:
+        wait_for_line(proc, "phase contact")
+        time.sleep(1.0)
+        nodes = {exe: child_pid(proc.pid, exe) for exe in ("sim_node", "controller_node", "learner_node",
+                                                            "env_id_node", "recorder")}
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        t0 = time.monotonic()
+        while any(running(pid) for pid in nodes.values()) and time.monotonic() - t0 < 10.0:
+            time.sleep(0.02)
+        took = time.monotonic() - t0
+        left = [exe for exe, pid in nodes.items() if running(pid)]
+    finally:
+        for pid in nodes.values():
+            if running(pid):
+                os.kill(pid, signal.SIGKILL)
+    print(f"orchestrator killed: its nodes stopped within {took:.2f} s")
+    assert not left and took < 2.0, (left, took)
+    logs = out / "logs"
+    for name in ("sim", "controller", "learner", "env_id", "recorder"):
+        assert "shut down cleanly" in (logs / f"{name}.log").read_text(), name
+    assert (out / "metadata.yaml").exists() and not (out / "run.json").exists()
+    stamps, q, qdot = without_republished(*bag_joint_states(out))
+    assert len(stamps) > 1000 and np.allclose(np.diff(stamps), 1e-3, atol=1e-9) and np.all(np.isfinite(q))
+
+
+def running(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie."""
+    try:
+        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
 def test_a_recorder_behind_at_the_stop_still_gets_the_last_state(tmp_path):
     """The recorder paused for 0.3 s (its queues overflow: what was lost must be resent), resumed, and the
     orchestrator interrupted at once: the nodes wait for the recorder's acknowledgments before they exit
@@ -275,7 +336,7 @@ def test_a_killed_process_tree_leaves_a_bag_that_recover_finishes(tmp_path):
         time.sleep(1.0)
         children = [child_pid(proc.pid, exe) for exe in ("sim_node", "controller_node", "learner_node",
                                                           "env_id_node", "recorder")]
-        for pid in [proc.pid] + children:
+        for pid in children + [proc.pid]:  # (the orchestrator last: its death would stop the nodes cleanly)
             os.kill(pid, signal.SIGKILL)
         proc.wait(timeout=10)
     finally:

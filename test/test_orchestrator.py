@@ -504,30 +504,41 @@ def status_values(run: dict, prefix: str) -> dict:
     return next(d["values"] for name, d in run["diagnostics"].items() if name.startswith(prefix))
 
 
-def test_a_junk_flood_beside_the_graph_changes_nothing(graph_run, tmp_path):
-    """During contact learning, for 5 s: 10,000 junk commands per second from a second publisher, and
-    100 malformed messages per second on each input of the controller and the learners (states,
-    wrenches, weights, samples). The run completes, every node counts what it dropped, and every trial's
-    metrics equal the clean run's (to 1e-9): no junk reached the physics or a network."""
+def test_a_junk_flood_and_a_rogue_commander_beside_the_graph_change_nothing(graph_run, tmp_path):
+    """During contact learning, for 5 s: a second publisher on /joint_commands sending 10,000 junk commands
+    per second and, every millisecond, a well-formed command at the current stamp (torques that would throw
+    the arm), and 100 malformed messages per second on each input of the controller and the learners
+    (states, wrenches, weights, samples). The simulator applies no command while the rogue publishes (the
+    lockstep run stalls, and the orchestrator says so), goes on once it has left, and the run completes:
+    every node counts what it dropped, and every trial's metrics equal the clean run's (to 1e-9): nothing
+    of the rogue's reached the physics or a network."""
     import time
 
     from sensor_msgs.msg import JointState
 
-    from impedance_learning.ros.qos import STATE_PUB_QOS
+    import ros_reference
+    from impedance_learning.ros import conversions
+    from impedance_learning.ros.qos import STATE_PUB_QOS, STATE_QOS
 
     junk = junk_commands()
     others = junk_inputs()
     probe = Probe("junk_flood")
-    pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_PUB_QOS)
+    stamp = [0]
+    probe.node.create_subscription(JointState, "/joint_states",
+                                   lambda m: stamp.__setitem__(0, conversions.time_ns(m.header.stamp)), STATE_QOS)
     other_pubs = {t: (probe.node.create_publisher(typ, t, qos), data) for t, (typ, qos, data) in others.items()}
+    throw = np.array([5.0, -5.0, 5.0, -5.0])
     out = tmp_path / "flood"
     proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
                              "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    sent = other = 0
+    sent = other = rogue = 0
+    lines = []
     try:
         for line in proc.stdout:
+            lines.append(line)
             if "phase contact" in line:
                 break
+        pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_PUB_QOS)
         start = time.monotonic()
         # at least 5 s and the whole flood: in a slow phase of the VM this loop published only 47,798 of its
         # 50,000 junk commands in 5 s, so it goes on until they are out (for at most 60 s)
@@ -539,24 +550,35 @@ def test_a_junk_flood_beside_the_graph_changes_nothing(graph_run, tmp_path):
                 for p, data in other_pubs.values():
                     p.publish(data[other % len(data)])
                 other += 1
+            pub.publish(ros_reference.joint_command_msg(stamp[0], ["joint1", "joint2", "joint3", "joint4"], throw))  # the current state's answer
+            rogue += 1
             time.sleep(0.0005)
+        probe.node.destroy_publisher(pub)  # the rogue leaves: the run goes on
         rest, err = proc.communicate(timeout=900)
+        lines.append(rest)
     finally:
         probe.close()
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, err[-3000:]
-    assert sent >= 49_000 and other >= 490
+    assert sent >= 49_000 and other >= 490 and rogue >= 1000
     run = json.loads((out / "run.json").read_text())
     sim = status_values(run, "sim")
-    dropped = int(sim["rejected_commands"]) + int(sim["stale_commands"])
+    dropped = int(sim["rejected_commands"]) + int(sim["refused_commands"]) + int(sim["stale_commands"])
     ctl = status_values(run, "controller")
     learner, env_id = status_values(run, "learner"), status_values(run, "env_id")
-    print(f"junk flood: {sent} commands sent in 5 s, {dropped} counted by the simulator "
-          f"({sim['rejected_commands']} rejected, {sim['stale_commands']} stale); controller rejected "
-          f"{ctl['rejected_states']} states and {ctl['rejected_weights']} weights, learner "
-          f"{learner['rejected_samples']} and env_id {env_id['rejected_samples']} samples")
-    assert dropped >= 1000
+    print(f"junk flood: {sent} junk and {rogue} well-formed commands sent in {elapsed:.1f} s; the simulator "
+          f"rejected {sim['rejected_commands']}, refused {sim['refused_commands']} (two commanders) and found "
+          f"{sim['stale_commands']} stale; controller rejected {ctl['rejected_states']} states and "
+          f"{ctl['rejected_weights']} weights, learner {learner['rejected_samples']} and env_id "
+          f"{env_id['rejected_samples']} samples")
+    assert dropped >= 1000 and int(sim["refused_commands"]) >= 100
+    assert sim["command_conflicts"] == "1"
+    (conflict,) = run["command_conflicts"]
+    assert "2 publishers on /joint_commands" in conflict["message"] and conflict["ended_at_sim_time_s"] is not None
+    text = "".join(lines)
+    assert "sim stalled: 2 publishers on /joint_commands" in text, text[-3000:]
+    assert "one publisher on /joint_commands again" in text and "stalled at sim time" in err
     assert int(ctl["rejected_states"]) >= 400 and int(ctl["rejected_weights"]) >= 400
     assert int(learner["rejected_samples"]) >= 200 and int(env_id["rejected_samples"]) >= 200
     assert max_difference(run["trials"], graph_run["trials"]) <= 1e-9

@@ -104,6 +104,43 @@ def test_the_simulator_executable_stopped_during_its_imports_exits_cleanly(sig):
     assert "shut down cleanly" in err and "Traceback" not in err, err
 
 
+def test_the_simulator_executable_with_sigint_ignored_still_stops_on_it():
+    """`sim_node` started with SIGINT ignored (as a non-interactive shell starts ``cmd &``) and sent SIGINT
+    0.2 s later, during its imports: the signal is held, not discarded; exit code 0, the clean-shutdown line."""
+    import time
+
+    exe = os.path.join(sys.prefix, "lib", "impedance_learning", "sim_node")
+    proc = subprocess.Popen([exe], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert "shut down cleanly" in err, err
+
+
+ORPHAN = textwrap.dedent("""
+    import sys
+    import rclpy
+    from impedance_learning.ros.process import run_node
+
+    sys.exit(run_node(lambda: rclpy.create_node("orphan_probe"), "orphan_probe", args=[]))
+""")
+
+
+def test_a_node_whose_orchestrator_is_already_gone_stops_at_once():
+    """A node told its orchestrator's pid (IMPEDANCE_CELL_PARENT_PID) whose parent is another process (the
+    orchestrator died while it started: it was reparented) stops as on SIGTERM: exit code 0, clean line."""
+    from impedance_learning.ros.process import PARENT_VAR
+
+    env = dict(os.environ, **{PARENT_VAR: str(os.getpid() + 1_000_000)})  # no such process, not its parent
+    out = subprocess.run([sys.executable, "-c", ORPHAN], env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "shut down cleanly" in out.stderr, out.stderr
+
+
 # A node whose first timer reports how many objects the garbage collector has frozen, then stops the spin.
 FREEZE_CHILD = textwrap.dedent("""
     import gc, sys

@@ -131,26 +131,48 @@ def test_bad_commands_are_counted_and_dropped(sim):
     assert all(np.all(np.isfinite(s.position)) for s in states)
 
 
-def test_a_second_command_publisher_is_reported(sim):
-    """Two publishers on /joint_commands: /diagnostics WARNs with extra_command_publishers = 1."""
+def test_a_second_commander_is_refused_until_it_leaves(sim):
+    """Two publishers on /joint_commands: a well-formed command at the current stamp does not step the
+    lockstep simulator; /diagnostics says ERROR naming both nodes, command_conflicts = 1, the refused
+    command counted. Once the second publisher is gone, a command at the current stamp steps it again."""
     _, probe, states, diags, cmd_pub = sim
     second = probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS)
-
-    def reported():
-        st, kv = sim_status(diags)
-        return st is not None and kv.get("extra_command_publishers") == "1"
-
     try:
-        assert probe.wait_for(reported, timeout=10)
-        st, _ = sim_status(diags)
-        assert st.level == b"\x01" and "extra_command_publishers=1" in st.message
+        assert probe.wait_for(lambda: second.get_subscription_count() == 1, timeout=10)
+        now = conversions.time_ns(states[-1].header.stamp)
+        for pub in (cmd_pub, second):  # the rightful command and the rogue's, both well formed
+            pub.publish(ros_reference.joint_command_msg(now, NAMES, np.zeros(4)))
+
+        def refused():
+            st, kv = sim_status(diags)
+            return st is not None and kv.get("refused_commands") == "2"
+
+        assert probe.wait_for(refused, timeout=10)
+        st, kv = sim_status(diags)
+        assert st.level == b"\x02" and "2 publishers on /joint_commands" in st.message, st.message
+        assert "sim_probe" in st.message and "no command applied" in st.message
+        assert kv["command_conflicts"] == "1" and kv["extra_command_publishers"] == "1"
+        assert conversions.time_ns(states[-1].header.stamp) == now  # no step
     finally:
         probe.node.destroy_publisher(second)
+    assert probe.wait_for(lambda: cmd_pub.get_subscription_count() == 1, timeout=10)
+
+    def again():
+        st, kv = sim_status(diags)
+        return st is not None and kv.get("extra_command_publishers") == "0"
+
+    assert probe.wait_for(again, timeout=10)
+    cmd_pub.publish(ros_reference.joint_command_msg(now, NAMES, np.zeros(4)))
+    assert probe.wait_for(lambda: conversions.time_ns(states[-1].header.stamp) == now + 1_000_000, timeout=10)
+    assert probe.wait_for(lambda: sim_status(diags)[0].level != b"\x02", timeout=10)
+    assert sim_status(diags)[1]["command_conflicts"] == "1"
 
 
 def test_sigint_exits_cleanly(sim):
-    """SIGINT ends the node with exit code 0 and a clean shutdown line."""
-    proc, *_ = sim
+    """SIGINT ends the node with exit code 0 and a clean shutdown line. (The last test of this simulator:
+    its command publisher goes with it, else the later tests' simulators would see two commanders.)"""
+    proc, probe, *_, cmd_pub = sim
+    probe.node.destroy_publisher(cmd_pub)
     code, _, err = stop(proc)
     assert code == 0, err
     assert "shut down cleanly" in err
@@ -276,6 +298,55 @@ def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout()
     st, kv = sim_status(got["/diagnostics"])
     assert st.level == b"\x02" and "safe stop" in st.message
     assert int(kv["stale_commands"]) >= 2
+
+
+def test_realtime_makes_its_safe_stop_while_two_commanders_publish():
+    """Real time: with a second publisher on /joint_commands, the simulator applies neither: it makes its
+    safe stop (-d qdot) although fresh well-formed commands keep coming within command_timeout, and says
+    ERROR; once the second publisher is gone the commanded torque is applied again."""
+    proc, probe, got = watch(["mode:=realtime", "command_timeout:=1.0", "safe_stop_damping:=2.0",
+                              "diagnostics_period:=0.1"],
+                             {"/joint_states": (JointState, STATE_PUB_QOS), "/diagnostics": (DiagnosticArray, 10)})
+    tau = np.array([0.3, -0.2, 0.1, 0.05])
+    pubs = []
+    try:
+        pubs.append(probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS))
+        assert probe.wait_for(lambda: pubs[0].get_subscription_count() == 1 and got["/joint_states"], timeout=30)
+
+        def command_until(done, seconds: float = 20.0) -> bool:
+            """~1 kHz of tau from every publisher, answering the newest state, until ``done()``."""
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                if done():
+                    return True
+                now = conversions.time_ns(got["/joint_states"][-1].header.stamp)
+                for pub in pubs:
+                    pub.publish(ros_reference.joint_command_msg(now, NAMES, tau))
+                time.sleep(0.001)
+            return done()
+
+        def carries_tau():
+            return np.allclose(got["/joint_states"][-1].effort, tau)
+
+        def safe_stopped():
+            states = list(got["/joint_states"][-3:])
+            return all(np.allclose(b.effort, -2.0 * np.asarray(a.velocity), atol=1e-9) and consecutive([a, b], 1)
+                       for a, b in zip(states, states[1:])) and not carries_tau()
+
+        assert command_until(carries_tau)
+        pubs.append(probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS))
+        assert command_until(safe_stopped), "the simulator obeyed a command with two commanders"
+        assert command_until(lambda: "publishers on /joint_commands" in getattr(
+            sim_status(got["/diagnostics"])[0], "message", ""))
+        st, kv = sim_status(got["/diagnostics"])
+        assert st.level == b"\x02" and kv["command_conflicts"] == "1" and int(kv["refused_commands"]) > 0
+        probe.node.destroy_publisher(pubs.pop())
+        assert command_until(carries_tau), "the commanded torque was not applied again"
+    finally:
+        probe.close()
+        code, _, err = stop(proc)
+    assert code == 0, err
+    assert "2 publishers on /joint_commands" in err and "one publisher on /joint_commands again" in err
 
 
 @pytest.mark.parametrize("case", ["divergence", "workspace"])

@@ -159,6 +159,9 @@ def _terminate(signum, frame):
 def main(argv: list[str] | None = None) -> int:
     import signal
 
+    # Ctrl-C semantics however it was started: a non-interactive shell starts a background job (``cmd &``)
+    # with SIGINT ignored, and Python keeps an inherited SIG_IGN; SIGTERM does what SIGINT does
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _terminate)
     args = build_parser().parse_args(argv)
     if args.command == "run":

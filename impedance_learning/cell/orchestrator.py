@@ -183,6 +183,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     phases: list[str] = []  # /controller/phase as announced
     crank: dict = {}  # env_id's last crank estimate
     peak_rss: dict[str, float] = {}
+    conflicts: list[dict] = []  # the simulator's refusals of a second commander (_watch_commanders)
     stepping_cpu: dict[str, float] = {}  # CPU time of each node while sim time ran [s]
     planned = {ph.kind: ph.trials for ph in sc.phases}
     planned.update({"crank_estimation": ph.estimation_trials for ph in sc.phases if ph.kind == "crank"})
@@ -231,7 +232,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
                 diagnostics[st.name] = {"level": int.from_bytes(st.level, "little") if isinstance(st.level, bytes)
                                         else int(st.level), "message": st.message,
                                         "values": {kv.key: kv.value for kv in st.values}}
-                if st.name == "sim: physics":  # sim time for the status line, without /clock at 1 kHz
+                if st.name == SIM_STATUS:  # sim time for the status line, without /clock at 1 kHz
                     last["sim"] = float(diagnostics[st.name]["values"].get("sim_time_s", last["sim"]))
 
         probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
@@ -280,6 +281,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
                       or int(d["values"].get("safety_trips", 0) or 0) > 0]
             if failed:  # a diverged loop or a safe stop: stop instead of waiting for the timeout
                 raise GraphError("; ".join(f"{n}: {msg}" for n, msg in failed))
+            _watch_commanders(diagnostics.get(SIM_STATUS), conflicts, progress, mode)
             if time.monotonic() > end:
                 raise GraphError("timed out")
             finished.wait(0.2)
@@ -318,11 +320,35 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
             "schedule": sc.values["schedule"], "ros_domain_id": int(domain),
             "cpus": {n: (list(c) if c else None) for n, c in cpus.items()},
             "peak_rss_mib": peak_rss, "stepping_cpu_time_s": stepping_cpu, "trial_wall_time_s": trial_walls, "mode": "graph" if mode == "lockstep" else "graph-realtime",
-            "diagnostics": diagnostics, "phases": phases, "crank_estimate": crank or None, "trials": trials}
+            "command_conflicts": conflicts, "diagnostics": diagnostics, "phases": phases, "crank_estimate": crank or None, "trials": trials}
     if failure is not None:
         failure.summary = summary
         raise failure
     return summary
+
+
+SIM_STATUS = "sim: physics"  # the simulator's /diagnostics status name
+
+
+def _watch_commanders(status: dict | None, conflicts: list[dict], progress, mode: str) -> None:
+    """The simulator applies no command while ``/joint_commands`` has a second publisher (sim_node/node.py):
+    each such conflict it counts is said here (a progress line, an entry of run.json's ``command_conflicts``),
+    and so is its end. Lockstep waits and goes on after it unchanged; in real time the simulator made its
+    safe stop, so the run fails (GraphError)."""
+    if status is None:
+        return
+    values = status["values"]
+    count = int(values.get("command_conflicts", 0) or 0)
+    extra = int(values.get("extra_command_publishers", 0) or 0)
+    if count > len(conflicts):
+        conflicts.append({"sim_time_s": float(values.get("sim_time_s", 0.0) or 0.0), "message": status["message"],
+                          "ended_at_sim_time_s": None})
+        progress(f"sim stalled: {status['message']}")
+        if mode == "realtime":
+            raise GraphError(f"sim: {status['message']} (real time: safe stop)")
+    if conflicts and conflicts[-1]["ended_at_sim_time_s"] is None and extra == 0:
+        conflicts[-1]["ended_at_sim_time_s"] = float(values.get("sim_time_s", 0.0) or 0.0)
+        progress("sim: one publisher on /joint_commands again: the run goes on")
 
 
 def last_words(log: Path, lines: int = 2) -> str:

@@ -99,6 +99,8 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
     summary["scenario_values"] = sc.values
     path = out_dir / "run.json"
     path.write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    for c in summary.get("command_conflicts") or ():
+        print(f"impedance_cell run: stalled at sim time {c['sim_time_s']:.1f} s: {c['message']}", file=sys.stderr)
     stepping = summary.get("stepping_wall_time_s")
     detail = f", {stepping:.1f} s of it stepping" if stepping else ""
     print(f"wrote {path} (sim {summary['sim_time_s']:.1f} s in {summary['wall_time_s']:.1f} s wall{detail}, "

@@ -29,7 +29,11 @@ the node as its child and, on SIGINT, keeps waiting for that child (which got th
 to finish. Group members that outlive their leader are killed
 with SIGKILL at the end of :meth:`Supervisor.stop`, so a stopped Supervisor leaves nothing behind.
 
-Stdlib only; POSIX only (process groups, ``fcntl.flock``).
+No orphans: each process gets this one's pid in ``IMPEDANCE_CELL_PARENT_PID``; a node of the cell then
+asks the kernel for a SIGTERM when this process dies, SIGKILL included (ros/process.py
+``stop_with_parent``), and stops as on SIGINT.
+
+Stdlib only; POSIX only (process groups, ``fcntl.flock``); the parent watch is Linux's ``prctl``.
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from impedance_learning.ros.domains import pick_domain_id, release_domain, ros_env  # noqa: F401 (re-exported)
+from impedance_learning.ros.process import PARENT_VAR
 
 __all__ = ["ProcessSpec", "Supervisor", "describe_exit", "pick_domain_id", "release_domain", "ros_env"]
 
@@ -134,10 +139,12 @@ class Supervisor:
         if not spec.name or "/" in spec.name or spec.name in {".", ".."}:
             raise ValueError(f"process name {spec.name!r} cannot name a log file")
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        # the nodes stop when this process dies, however it dies (ros/process.py stop_with_parent)
+        env = {**(os.environ if spec.env is None else spec.env), PARENT_VAR: str(os.getpid())}
         with open(self.log_path(spec.name), "ab") as log:  # the child keeps its own copy of the fd
             proc = subprocess.Popen(
                 list(spec.argv), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                env=spec.env, cwd=spec.cwd, start_new_session=True)
+                env=env, cwd=spec.cwd, start_new_session=True)
         self._procs[spec.name] = proc
         if spec.cpus:
             set_affinity(proc.pid, spec.cpus)

@@ -19,9 +19,19 @@ from impedance_learning.executables import NODES
 HELD_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
 
 
+def take_ignored_signals() -> None:
+    """A stop signal the process inherited as ignored (a node started as ``cmd &`` by a non-interactive
+    shell has SIGINT ignored) would be discarded, not held for ``sigwait``: give it Python's handler
+    (held back by the mask, it stays pending until the spin takes it)."""
+    for sig in HELD_SIGNALS:
+        if signal.getsignal(sig) is signal.SIG_IGN:
+            signal.signal(sig, signal.default_int_handler)
+
+
 def run(module: str, function: str = "main") -> int:
     """Block the stop signals, then import ``module`` and return what its ``function`` returns."""
     signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
+    take_ignored_signals()
     import importlib
 
     return getattr(importlib.import_module(module), function)()

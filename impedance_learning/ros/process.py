@@ -28,8 +28,10 @@ import time
 from collections.abc import Callable, Iterable
 
 from impedance_learning.core.errors import ConfigError
-from impedance_learning.ros.entry import HELD_SIGNALS
+from impedance_learning.ros.entry import HELD_SIGNALS, take_ignored_signals
 
+PARENT_VAR = "IMPEDANCE_CELL_PARENT_PID"  # set by the orchestrator's Supervisor: the pid the node dies with
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
 ACK_TIMEOUT_S = 1.0  # on a stop, the longest a node waits for its readers' acknowledgments
 _ACK_SLICE_S = 0.05  # a second signal cuts the wait short within this long
 
@@ -70,6 +72,27 @@ class StopSignals:
     def _watch(self) -> None:
         while True:
             self.take(signal.sigwait(HELD_SIGNALS))
+
+
+def stop_with_parent(env=None) -> str:
+    """No orphans: a node the orchestrator started (its pid in ``PARENT_VAR``) asks the kernel for a SIGTERM
+    when that process dies, by any means, SIGKILL included (``prctl(PR_SET_PDEATHSIG)``); the SIGTERM is a
+    stop like any other (the bag is finished). If the orchestrator is already gone (it died while this
+    process started), the SIGTERM is sent now. A node started otherwise (``ros2 run``) is left as it is.
+    Returns what was done, for the log: "", "armed" or "parent gone"."""
+    import ctypes
+    import os
+
+    value = (os.environ if env is None else env).get(PARENT_VAR, "")
+    if not value.isdigit():
+        return ""
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG)")
+    if os.getppid() != int(value):  # reparented: the orchestrator died before the request
+        os.kill(os.getpid(), signal.SIGTERM)
+        return "parent gone"
+    return "armed"
 
 
 def wait_for_acknowledgments(publishers: Iterable, timeout_s: float = ACK_TIMEOUT_S,
@@ -168,6 +191,8 @@ def run_node(factory, name: str, args=None) -> int:
     # context down before the node's publishers are acknowledged; held back until the spin takes them
     # (entry.py did it already, ``python -m`` did not), so every thread started from here on inherits that
     signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
+    take_ignored_signals()
+    stop_with_parent()  # (a SIGTERM it sends is held back like the rest, and taken by the spin)
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # RCLError: a bad --ros-args (a missing or malformed --params-file, a bad -p)
