@@ -107,6 +107,17 @@ def build_parser() -> argparse.ArgumentParser:
     slow.add_argument("--fraction", type=float, required=True, help="share of each CPU to take, in (0, 1)")
     slow.add_argument("--burst-ms", type=float, default=0.1, help="mean burst length [ms] (default 0.1)")
     slow.add_argument("--seconds", type=float, default=3600.0, help="how long (default 3600)")
+    keys = sub.add_parser("keys", help="the cell's certificate authority and its participants' certificates "
+                          "and keys, for --secure (openssl)")
+    ksub = keys.add_subparsers(dest="keys_command", required=True)
+    kinit = ksub.add_parser("init", help="a new key directory: a CA, and a certificate and key for each node, "
+                            "the orchestrator and an operator")
+    kinit.add_argument("dir", help="the directory to make (refused if it exists)")
+    kinit.add_argument("--days", type=int, default=365, help="validity of the certificates [days] (default 365)")
+    kadd = ksub.add_parser("add", help="one more identity, signed by the directory's CA")
+    kadd.add_argument("name", help="its name (the certificate's CN; files NAME.pem and NAME.key)")
+    kadd.add_argument("--dir", required=True, help="the key directory (made by keys init)")
+    kadd.add_argument("--days", type=int, default=365, help="validity [days] (default 365)")
     return parser
 
 
@@ -231,6 +242,12 @@ def main(argv: list[str] | None = None) -> int:
         print(md.read_text())
         print(f"wrote {md}", file=sys.stderr)
         return 0
+    if args.command == "keys":
+        from .keys import main as keys_main
+
+        if args.keys_command == "init":
+            return keys_main("init", args.dir, days=args.days)
+        return keys_main("add", args.dir, args.name, days=args.days)
     if args.command == "latency":
         from impedance_learning.bench.latency import main as latency_main
 
