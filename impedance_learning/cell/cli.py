@@ -46,6 +46,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--params-dir", default=None,
                      help="graph: the nodes' parameter files (<executable>.yaml) from this directory "
                           "(default: the package's config/)")
+    run.add_argument("--secure", default=None, metavar="DIR",
+                     help="graph: every participant on TLS over TCP with the certificates of DIR (keys init), "
+                          "mutual authentication, no shared memory or UDP, discovery through a server this run starts")
+    run.add_argument("--discovery", default=None, metavar="ADDRESS:PORT",
+                     help="with --secure: where the discovery server listens and the nodes find it (default "
+                          "127.0.0.1 and 47300 + ROS_DOMAIN_ID); nodes on other hosts get it in IMPEDANCE_CELL_DISCOVERY")
     swp = sub.add_parser("sweep", help="run a scenario for many seeds in parallel; a table of median, min, max")
     swp.add_argument("--scenario", required=True, help="scenario name or YAML path")
     swp.add_argument("--seeds", default="1-10", help="seeds: 1-10, 1,3,5 or 4 (default 1-10)")
@@ -185,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
             return run_command(args.scenario, args.out, args.seed, quiet=args.quiet, graph=not args.in_process,
                                nodes=nodes, schedule=schedule, affinity=args.affinity,
                                realtime=args.realtime, record=not args.no_record, params_dir=args.params_dir,
-                               loop_priority=args.loop_priority)
+                               loop_priority=args.loop_priority, secure=args.secure, discovery=args.discovery)
         except (ConfigError, ModelError) as exc:
             print(f"impedance_cell run: bad scenario or configuration: {exc}", file=sys.stderr)
             return 2

@@ -151,9 +151,12 @@ def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep", bag: Pat
 
 def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = None, progress=print,
               timeout: float = 3600.0, affinity: str = "auto", mode: str = "lockstep",
-              params_dir: Path | None = None, loop_priority: int | None = None) -> dict:
+              params_dir: Path | None = None, loop_priority: int | None = None, secure: Path | None = None,
+              discovery: str | None = None) -> dict:
     """Run ``sc`` on the node graph; returns the run summary. Raises GraphError naming a failed node.
-    ``loop_priority``: see :func:`loop_priority_for`."""
+    ``loop_priority``: see :func:`loop_priority_for`. ``secure``: a key directory (``keys init``): every
+    participant on TLS (ros/secure.py), discovery through a server this run starts at ``discovery``
+    (ADDRESS:PORT; default 127.0.0.1 and the domain's port)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
@@ -164,7 +167,8 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     from std_msgs.msg import Float64
 
     from impedance_learning.experiment.table import format_header, format_row
-    from impedance_learning.ros.dds import prefer_cell_dds_settings
+    from impedance_learning.ros import secure as secure_mode
+    from impedance_learning.ros.dds import prefer_cell_dds_settings, prefer_secure_settings
     from impedance_learning.ros.qos import LATCHED_QOS
 
     nodes = list(NODES) + list(RECORDER) if nodes is None else nodes
@@ -177,6 +181,26 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     # this process's probe node joins the same domain, with the same Fast DDS settings as the nodes (dds.py)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE") if k in env})
     prefer_cell_dds_settings()
+    secured = None
+    if secure is not None:  # the nodes', the server's and this probe's variables (ros/secure.py)
+        env[secure_mode.KEYS_VAR] = str(Path(secure).resolve())
+        env.pop(secure_mode.IDENTITY_VAR, None)
+        if discovery:
+            env[secure_mode.DISCOVERY_VAR] = discovery
+        try:
+            address, port = secure_mode.discovery_address(env)
+        except ConfigError:
+            release_domain(lock)
+            raise
+        env[secure_mode.DISCOVERY_VAR] = f"{address}:{port}"
+        for key in (secure_mode.KEYS_VAR, secure_mode.DISCOVERY_VAR):
+            os.environ[key] = env[key]
+        os.environ.pop(secure_mode.IDENTITY_VAR, None)
+        try:
+            secured = prefer_secure_settings(secure_mode.ORCHESTRATOR, "SUPER_CLIENT")
+        except ConfigError:
+            release_domain(lock)
+            raise
     trials: list[dict] = []
     trial_walls: list[float] = []
     diagnostics: dict[str, dict] = {}  # the last status of each node
@@ -202,6 +226,10 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     last = {"wall": None, "sim": 0.0}
     failure: GraphError | None = None
     try:
+        if secured is not None:
+            sup.start(ProcessSpec(DISCOVERY, [sys.executable, "-m", "impedance_learning.cell.discovery_server"],
+                                  env=env))
+            _wait_for_server(sup, address, port)
         for name in nodes:
             exe = {**NODES, **RECORDER}[name]
             argv = executable(exe) + node_args(exe, sc, mode, bag=out_dir, params_dir=params_dir,
@@ -296,7 +324,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
         failure = RunInterrupted("interrupted by SIGINT or SIGTERM")
     finally:
         try:
-            codes = sup.stop(last=tuple(RECORDER))  # the recorder last: it writes what is still queued
+            codes = sup.stop(last=tuple(RECORDER) + (DISCOVERY,))  # the recorder last: it writes what is queued
         except KeyboardInterrupt:  # a second Ctrl-C: stop() still finished the escalation
             codes = sup.stop()
             failure = failure or RunInterrupted("interrupted by SIGINT or SIGTERM")
@@ -318,6 +346,8 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
             "stepping_wall_time_s": stepping_wall,
             "real_time_factor": sim_time / stepping_wall if stepping_wall else None,
             "schedule": sc.values["schedule"], "ros_domain_id": int(domain),
+            "secure": None if secured is None else {"keys": env[secure_mode.KEYS_VAR],
+                                                    "discovery": secured["discovery"], "transport": "TCPv4+TLS"},
             "cpus": {n: (list(c) if c else None) for n, c in cpus.items()},
             "peak_rss_mib": peak_rss, "stepping_cpu_time_s": stepping_cpu, "trial_wall_time_s": trial_walls, "mode": "graph" if mode == "lockstep" else "graph-realtime",
             "command_conflicts": conflicts, "diagnostics": diagnostics, "phases": phases, "crank_estimate": crank or None, "trials": trials}
@@ -349,6 +379,25 @@ def _watch_commanders(status: dict | None, conflicts: list[dict], progress, mode
     if conflicts and conflicts[-1]["ended_at_sim_time_s"] is None and extra == 0:
         conflicts[-1]["ended_at_sim_time_s"] = float(values.get("sim_time_s", 0.0) or 0.0)
         progress("sim: one publisher on /joint_commands again: the run goes on")
+
+
+DISCOVERY = "discovery"  # the secure run's discovery server, a process of the Supervisor
+
+
+def _wait_for_server(sup: Supervisor, address: str, port: int, timeout: float = 15.0) -> None:
+    """Until the discovery server accepts TCP connections at ``address:port`` (GraphError if it exits or
+    does not within ``timeout``)."""
+    import socket
+
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        _raise_if_one_died(sup)
+        try:
+            socket.create_connection((address, port), timeout=0.2).close()
+            return
+        except OSError:
+            time.sleep(0.05)
+    raise GraphError(f"the discovery server does not listen at {address}:{port} (see {sup.log_path(DISCOVERY)})")
 
 
 def last_words(log: Path, lines: int = 2) -> str:

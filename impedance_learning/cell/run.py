@@ -34,7 +34,7 @@ def default_out(name: str) -> Path:
 def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bool = False, graph: bool = False,
                 nodes: list[str] | None = None, schedule: dict | None = None, affinity: str = "auto",
                 realtime: bool = False, record: bool = True, params_dir: str | None = None,
-                loop_priority: int | None = None) -> int:
+                loop_priority: int | None = None, secure: str | None = None, discovery: str | None = None) -> int:
     """Run a scenario in-process or on the graph. ``schedule`` overrides entries of the schedule (batch, delay,
     env_batch, env_delay): in-process the scenario's, on the graph GRAPH_SCHEDULE (core/schedule.py)."""
     sc = scenarios.load(scenario_name, seed)  # raises ConfigError before anything runs
@@ -54,6 +54,16 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
         for n in nodes or []:
             if n not in NODES and n not in RECORDER:
                 raise ConfigError("--nodes", f"unknown node {n!r} (known: {', '.join([*NODES, *RECORDER])})")
+    if secure is not None or discovery is not None:  # checked before anything runs
+        from impedance_learning.ros.secure import DISCOVERY_VAR, ORCHESTRATOR, check_identity, discovery_address
+
+        if not graph:
+            raise ConfigError("--secure", "secures the node graph: not with --in-process")
+        if secure is None:
+            raise ConfigError("--discovery", "is the secure mode's discovery server: give --secure DIR too")
+        check_identity(secure, ORCHESTRATOR)
+        if discovery is not None:
+            discovery_address({DISCOVERY_VAR: discovery})
     if params_dir is not None and not Path(params_dir).is_dir():
         raise ConfigError("--params-dir", f"{params_dir} is not a directory")
     out_dir = Path(out) if out else default_out(sc.name)
@@ -72,7 +82,7 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
         try:
             summary = run_graph(sc, out_dir, nodes, printer, affinity=affinity,
                                 mode="realtime" if realtime else "lockstep", params_dir=params_dir,
-                                loop_priority=loop_priority)
+                                loop_priority=loop_priority, secure=secure, discovery=discovery)
         except GraphError as exc:
             if exc.summary is None:
                 raise

@@ -71,3 +71,13 @@ def prefer_cell_dds_settings(env: MutableMapping[str, str] | None = None) -> Non
     env = os.environ if env is None else env
     prefer_synchronous_publication(env)
     prefer_cell_profiles(env)
+
+
+def prefer_secure_settings(identity: str, role: str | None = None, env: MutableMapping[str, str] | None = None):
+    """Secure mode (ros/secure.py) when ``env`` (default: this process's) names a key directory: the profile
+    generated from the cell's, for ``identity`` as a discovery ``role``. Returns what was set up, None when
+    not in secure mode; ConfigError names a bad key file or variable. After :func:`prefer_cell_dds_settings`,
+    before rclpy.init."""
+    from impedance_learning.ros.secure import configure
+
+    return configure(os.environ if env is None else env, identity, role, base=cell_profiles_file())

@@ -28,10 +28,12 @@ import time
 from collections.abc import Callable, Iterable
 
 from impedance_learning.core.errors import ConfigError
+from impedance_learning.executables import NODES
 from impedance_learning.ros.entry import HELD_SIGNALS, take_ignored_signals
 
 PARENT_VAR = "IMPEDANCE_CELL_PARENT_PID"  # set by the orchestrator's Supervisor: the pid the node dies with
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
+_NODE_NAMES = {exe: node for exe, (_, node) in NODES.items()}  # a node executable's identity: its node's name
 ACK_TIMEOUT_S = 1.0  # on a stop, the longest a node waits for its readers' acknowledgments
 _ACK_SLICE_S = 0.05  # a second signal cuts the wait short within this long
 
@@ -183,10 +185,15 @@ def run_node(factory, name: str, args=None) -> int:
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from impedance_learning.ros.dds import prefer_cell_dds_settings
+    from impedance_learning.ros.dds import prefer_cell_dds_settings, prefer_secure_settings
     from impedance_learning.ros.profiling import PROFILE_VAR
 
     prefer_cell_dds_settings()  # before rclpy.init, which reads them (dds.py)
+    try:  # secure mode, if the environment names a key directory (ros/secure.py)
+        prefer_secure_settings(_NODE_NAMES.get(name, name))
+    except ConfigError as exc:
+        print(f"{name}: secure mode: {exc}", file=sys.stderr)
+        return 2
     # the stop signals are taken by a thread of this module, not by rclpy's handlers, which would shut the
     # context down before the node's publishers are acknowledged; held back until the spin takes them
     # (entry.py did it already, ``python -m`` did not), so every thread started from here on inherits that
