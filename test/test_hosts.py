@@ -96,3 +96,56 @@ def test_learners_on_a_second_host_give_the_in_process_metrics(two_hosts, tmp_pa
     assert rx_bytes(NS_A, "vA") > 10_000_000
     in_process = run_scenario(smoke, progress=lambda line: None, share=False)
     assert max_difference(in_process["trials"], graph["trials"]) <= 1e-9
+
+
+def test_a_secure_cell_across_two_hosts_gives_the_in_process_metrics(two_hosts, tmp_path):
+    """The same cell in secure mode (`run --secure DIR --discovery A:PORT` on host A, the learners under
+    ros2 run on host B with IMPEDANCE_CELL_KEYS and IMPEDANCE_CELL_DISCOVERY): every sample and weight
+    crosses the link over TLS, the metrics equal the in-process run's; meanwhile an outsider without a
+    certificate on host B, and one with another CA's on host A, see nothing of the cell and command nothing."""
+    from impedance_learning.cell import keys
+
+    from test_secure import CELL_ONLY_TOPICS, peer
+
+    keys.init(tmp_path / "keys")
+    keys.init(tmp_path / "other")
+    discovery = f"{ADDR_A}:{47300 + int(os.environ['ROS_DOMAIN_ID'])}"
+    env = dict(host_env(), IMPEDANCE_CELL_KEYS=str(tmp_path / "keys"), IMPEDANCE_CELL_DISCOVERY=discovery)
+    smoke = sc.load("smoke").replace("schedule", **dataclasses.asdict(GRAPH_SCHEDULE))
+    run = subprocess.Popen(["ip", "netns", "exec", NS_A, sys.executable, "-m", "impedance_learning.cell.cli", "run",
+                            "--scenario", "smoke", "--nodes", "sim,controller", "--no-record", "--secure",
+                            str(tmp_path / "keys"), "--discovery", discovery, "--out", str(tmp_path / "run")],
+                           env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    learners = []
+    outsiders = {}
+    try:
+        for exe in ("learner_node", "env_id_node"):
+            argv = executable(exe) + node_args(exe, smoke) + ["-p", f"checkpoint_dir:={tmp_path / 'checkpoints'}"]
+            learners.append(subprocess.Popen(["ip", "netns", "exec", NS_B, *argv], env=env,
+                                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                             start_new_session=True))
+        for line in run.stdout:
+            if "phase free_motion" in line:
+                break
+        outsiders["B, no certificate"] = peer("no_certificate", tmp_path / "keys", prefix=["ip", "netns", "exec", NS_B],
+                                              env=env)
+        outsiders["A, another CA"] = peer("other_ca", tmp_path / "other", prefix=["ip", "netns", "exec", NS_A], env=env)
+        _, err = run.communicate(timeout=900)
+    finally:
+        if run.poll() is None:
+            run.kill()
+        for proc in learners:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        outputs = [proc.communicate(timeout=20) for proc in learners]
+    assert run.returncode == 0, err[-3000:]
+    assert [p.returncode for p in learners] == [0, 0], [e[-2000:] for _, e in outputs]
+    for where, got in outsiders.items():
+        assert not CELL_ONLY_TOPICS & set(got["topics"]) and got["states"] == 0, (where, got)
+        assert got["command_subscribers"] == 0, (where, got)
+    graph = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert graph["secure"]["discovery"] == discovery
+    assert rx_bytes(NS_A, "vA") > 10_000_000
+    in_process = run_scenario(smoke, progress=lambda line: None, share=False)
+    assert max_difference(in_process["trials"], graph["trials"]) <= 1e-9
+    print(f"secure, two hosts: {graph['real_time_factor']:.2f}x real time")

@@ -1,0 +1,92 @@
+"""A participant beside a secure cell, run as a script: ``python secure_peer.py MODE KEYS_DIR SECONDS``.
+
+MODE ``operator``: the cell's operator identity, set up as ros/secure.py sets up any process (what the
+README's introspection commands need); the others are outsiders that build their own Fast DDS profile, as
+an attacker who knows the cell's address would, without the cell's checks: ``no_certificate`` (TLS with no
+certificate of its own), ``other_ca`` (KEYS_DIR is another CA's directory: its certificate and trust),
+``expired`` (KEYS_DIR holds ``expired.pem``/``expired.key`` signed by the cell's CA, no longer valid) and
+``plain`` (no profile: the cell's domain with Fast DDS's defaults, UDP and shared memory). Each looks at the
+graph, listens to /joint_states and publishes well-formed and junk /joint_commands at the current stamp for
+SECONDS, then prints one JSON line: topics and nodes seen, states received, its command publisher's matched
+subscriptions, and (operator) the simulator's ``mode`` parameter.
+"""
+
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def outsider_profile(mode: str, keys: Path) -> None:
+    from impedance_learning.ros import secure
+    from impedance_learning.ros.dds import cell_profiles_file
+
+    name = {"no_certificate": "operator", "other_ca": "operator", "expired": "expired"}[mode]
+    files = {"ca": keys / secure.CA_CERT, "cert": keys / secure.certificate(name), "key": keys / secure.private_key(name)}
+    address, port = secure.discovery_address(os.environ)
+    xml = secure.profile_xml(files, "SUPER_CLIENT", address, port, cell_profiles_file())
+    if mode == "no_certificate":
+        xml = "\n".join(line for line in xml.splitlines() if "private_key_file" not in line
+                        and "cert_chain_file" not in line)
+    path = Path(tempfile.mkdtemp()) / "profile.xml"
+    path.write_text(xml)
+    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(path)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
+
+
+def main(mode: str, keys: str, seconds: float) -> None:
+    for var in ("IMPEDANCE_CELL_KEYS", "IMPEDANCE_CELL_IDENTITY", "FASTRTPS_DEFAULT_PROFILES_FILE"):
+        os.environ.pop(var, None)
+    if mode == "operator":
+        from impedance_learning.ros.dds import prefer_cell_dds_settings, prefer_secure_settings
+
+        os.environ["IMPEDANCE_CELL_KEYS"] = keys
+        prefer_cell_dds_settings()
+        prefer_secure_settings("operator")
+    elif mode == "plain":
+        os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
+    else:
+        outsider_profile(mode, Path(keys))
+
+    import rclpy
+    from rcl_interfaces.srv import GetParameters
+    from sensor_msgs.msg import JointState
+
+    from impedance_learning.ros.qos import STATE_QOS
+
+    rclpy.init()
+    node = rclpy.create_node(f"peer_{mode}")
+    states = []
+    node.create_subscription(JointState, "/joint_states", states.append, STATE_QOS)
+    pub = node.create_publisher(JointState, "/joint_commands", 10) if mode != "operator" else None
+    topics, nodes = set(), set()
+    param = None
+    client = node.create_client(GetParameters, "/sim/get_parameters")
+    future = None
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        topics |= {t for t, _ in node.get_topic_names_and_types()}
+        nodes |= set(node.get_node_names())
+        if pub is not None:
+            stamp = states[-1].header.stamp if states else None
+            cmd = JointState(name=["joint1", "joint2", "joint3", "joint4"], effort=[5.0, -5.0, 5.0, -5.0])
+            if stamp is not None:
+                cmd.header.stamp = stamp
+            pub.publish(cmd)
+            pub.publish(JointState(name=["a"], effort=[float("nan")]))  # junk
+        if mode == "operator" and future is None and client.service_is_ready():
+            future = client.call_async(GetParameters.Request(names=["mode"]))
+        if future is not None and future.done() and param is None:
+            param = future.result().values[0].string_value
+        rclpy.spin_once(node, timeout_sec=0.01)
+    print(json.dumps({"mode": mode, "topics": sorted(topics), "nodes": sorted(nodes), "states": len(states),
+                      "command_subscribers": pub.get_subscription_count() if pub is not None else None,
+                      "sim_mode": param}), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2], float(sys.argv[3]))
