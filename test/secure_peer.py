@@ -1,7 +1,7 @@
 """A participant beside a secure cell, run as a script: ``python secure_peer.py MODE KEYS_DIR SECONDS``.
 
-MODE ``operator``: the cell's operator identity, set up as ros/secure.py sets up any process (what the
-README's introspection commands need); the others are outsiders that build their own Fast DDS profile, as
+MODE ``operator``: the cell's operator identity, its profile from ``impedance_cell keys env`` and plain rclpy
+after it, as a stock tool (the README's introspection commands) runs in the operator's shell; the others are outsiders that build their own Fast DDS profile, as
 an attacker who knows the cell's address would, without the cell's checks: ``no_certificate`` (TLS with no
 certificate of its own), ``other_ca`` (KEYS_DIR is another CA's directory: its certificate and trust),
 ``expired`` (KEYS_DIR holds ``expired.pem``/``expired.key`` signed by the cell's CA, no longer valid) and
@@ -39,12 +39,18 @@ def outsider_profile(mode: str, keys: Path) -> None:
 def main(mode: str, keys: str, seconds: float) -> None:
     for var in ("IMPEDANCE_CELL_KEYS", "IMPEDANCE_CELL_IDENTITY", "FASTRTPS_DEFAULT_PROFILES_FILE"):
         os.environ.pop(var, None)
-    if mode == "operator":
-        from impedance_learning.ros.dds import prefer_cell_dds_settings, prefer_secure_settings
+    if mode == "operator":  # as the README has an operator's shell do it: eval "$(impedance_cell keys env ...)"
+        import subprocess
 
-        os.environ["IMPEDANCE_CELL_KEYS"] = keys
-        prefer_cell_dds_settings()
-        prefer_secure_settings("operator")
+        lines = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "keys", "env", keys, "--out",
+                                tempfile.mkdtemp()], capture_output=True, text=True, check=True).stdout.splitlines()
+        for line in lines:
+            if line.startswith("export "):
+                key, _, value = line[len("export "):].partition("=")
+                os.environ[key] = value
+            elif line.startswith("unset "):
+                for key in line.split()[1:]:
+                    os.environ.pop(key, None)
     elif mode == "plain":
         os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
     else:

@@ -96,6 +96,7 @@ def test_learners_on_a_second_host_give_the_in_process_metrics(two_hosts, tmp_pa
     assert rx_bytes(NS_A, "vA") > 10_000_000
     in_process = run_scenario(smoke, progress=lambda line: None, share=False)
     assert max_difference(in_process["trials"], graph["trials"]) <= 1e-9
+    print(f"plain, two hosts: {graph['real_time_factor']:.2f}x real time")
 
 
 def test_a_secure_cell_across_two_hosts_gives_the_in_process_metrics(two_hosts, tmp_path):

@@ -19,11 +19,11 @@ def key_dir(tmp_path_factory):
 
 
 def test_init_makes_the_ca_and_every_identity_owner_only(key_dir):
-    """ca.pem, ca.key and NAME.pem, NAME.key for each node, the orchestrator and the operator; the directory
-    0700 and every file 0600."""
+    """ca.pem, ca.key and NAME.pem, NAME.key for each node, the orchestrator, its discovery server and the
+    operator; the directory 0700 and every file 0600."""
     names = {f.name for f in key_dir.iterdir()}
     assert names == {CA_CERT, CA_KEY} | {f(n) for n in IDENTITIES for f in (certificate, private_key)}
-    assert {"sim", "controller", "learner", "env_id", "recorder", "impedance_cell", "operator"} == set(IDENTITIES)
+    assert {"sim", "controller", "learner", "env_id", "recorder", "impedance_cell", "discovery", "operator"} == set(IDENTITIES)
     assert stat.S_IMODE(key_dir.stat().st_mode) == 0o700
     assert {stat.S_IMODE(f.stat().st_mode) for f in key_dir.iterdir()} == {0o600}
 
@@ -63,3 +63,16 @@ def test_the_command_exits_2_on_a_refusal(key_dir):
     out = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "keys", "init", str(key_dir)],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and str(key_dir) in out.stderr and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_env_writes_the_operators_profile_and_prints_what_selects_it(key_dir, tmp_path):
+    """keys env: the operator's profile (SUPER_CLIENT, TLS with operator.pem) and OpenSSL configuration in
+    --out, and the export lines of a shell; no key material in either file."""
+    lines = keys.shell_env(key_dir, tmp_path / "op", discovery="10.0.0.1:47301")
+    exports = dict(line[len("export "):].split("=", 1) for line in lines if line.startswith("export "))
+    profile = (tmp_path / "op" / "fastdds_profiles.xml").read_text()
+    assert exports["FASTRTPS_DEFAULT_PROFILES_FILE"] == str(tmp_path / "op" / "fastdds_profiles.xml")
+    assert "<discoveryProtocol>SUPER_CLIENT</discoveryProtocol>" in profile and "operator.pem" in profile
+    assert "<address>10.0.0.1</address>" in profile and "<physical_port>47301</physical_port>" in profile
+    assert "VerifyMode = Peer,Request,Require" in (tmp_path / "op" / "openssl.cnf").read_text()
+    assert "PRIVATE KEY" not in profile

@@ -28,6 +28,18 @@ def expired(directory, name):
                    capture_output=True)
 
 
+def test_the_interfaces_page_names_every_variable_of_a_node_process():
+    """docs/interfaces.md lists the variables ros/secure.py and ros/process.py read."""
+    from pathlib import Path
+
+    from impedance_learning.ros import process, secure
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "interfaces.md").read_text()
+    for var in (secure.KEYS_VAR, secure.IDENTITY_VAR, secure.DISCOVERY_VAR, process.PARENT_VAR):
+        assert f"| `{var}` |" in text, var
+    assert "47300 + `ROS_DOMAIN_ID`" in text and secure.DISCOVERY_PORT_BASE == 47300
+
+
 def test_a_good_identity_passes(dirs):
     files = check_identity(dirs[0], "sim")
     assert {k: p.name for k, p in files.items()} == {"ca": "ca.pem", "cert": "sim.pem", "key": "sim.key"}

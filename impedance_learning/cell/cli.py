@@ -124,6 +124,13 @@ def build_parser() -> argparse.ArgumentParser:
     kadd.add_argument("name", help="its name (the certificate's CN; files NAME.pem and NAME.key)")
     kadd.add_argument("--dir", required=True, help="the key directory (made by keys init)")
     kadd.add_argument("--days", type=int, default=365, help="validity [days] (default 365)")
+    kenv = ksub.add_parser("env", help="write an identity's Fast DDS profile for stock tools (ros2 CLI, Foxglove "
+                           "bridge) and print the shell variables that select it: eval \"$(impedance_cell keys env ...)\"")
+    kenv.add_argument("dir", help="the key directory")
+    kenv.add_argument("--out", required=True, help="where to write the profile and the OpenSSL configuration")
+    kenv.add_argument("--identity", default="operator", help="whose certificate (default operator)")
+    kenv.add_argument("--discovery", default=None, metavar="ADDRESS:PORT",
+                      help="the cell's discovery server (default 127.0.0.1 and 47300 + ROS_DOMAIN_ID)")
     return parser
 
 
@@ -253,6 +260,8 @@ def main(argv: list[str] | None = None) -> int:
 
         if args.keys_command == "init":
             return keys_main("init", args.dir, days=args.days)
+        if args.keys_command == "env":
+            return keys_main("env", args.dir, args.identity, out=args.out, discovery=args.discovery)
         return keys_main("add", args.dir, args.name, days=args.days)
     if args.command == "latency":
         from impedance_learning.bench.latency import main as latency_main

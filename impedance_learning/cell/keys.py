@@ -3,7 +3,8 @@ made with the ``openssl`` command (the layout of a key directory: ros/secure.py)
 
 ``keys init DIR`` makes a new directory holding the CA (``ca.pem``, ``ca.key``) and one certificate and key
 per identity of :data:`impedance_learning.ros.secure.IDENTITIES` (the cell's nodes, the orchestrator's probe
-and an operator's tools); ``keys add NAME --dir DIR`` adds one more, signed by the same CA. Keys are EC
+and an operator's tools); ``keys add NAME --dir DIR`` adds one more, signed by the same CA; ``keys env DIR
+--out PROFILE_DIR`` writes the operator's Fast DDS profile and prints the variables a stock tool needs. Keys are EC
 P-256; every file is written owner-only (0600, the directory 0700); nothing that exists is overwritten: an
 existing DIR, or an existing NAME, is refused (exit 2).
 """
@@ -18,7 +19,7 @@ import tempfile
 from pathlib import Path
 
 from impedance_learning.core.errors import ConfigError
-from impedance_learning.ros.secure import CA_CERT, CA_KEY, IDENTITIES, certificate, private_key
+from impedance_learning.ros.secure import CA_CERT, CA_KEY, IDENTITIES, OPERATOR, certificate, private_key
 
 DAYS = 365  # default validity of a certificate [days]
 _EC = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
@@ -112,11 +113,34 @@ def add(directory: Path, name: str, days: int = DAYS) -> list[str]:
     return [private_key(name), certificate(name)]
 
 
-def main(command: str, directory: str, name: str | None = None, days: int = DAYS) -> int:
+def shell_env(directory: Path, out: Path, name: str = OPERATOR, discovery: str | None = None,
+              domain: str | None = None) -> list[str]:
+    """``keys env``: the profile and OpenSSL configuration of identity ``name`` (an operator's tools: a
+    SUPER_CLIENT, which sees the whole cell) written into ``out``, and the shell lines that point a stock
+    tool (``ros2 topic list``, Foxglove's bridge) at them."""
+    from impedance_learning.ros.dds import cell_profiles_file
+    from impedance_learning.ros.secure import DISCOVERY_VAR, KEYS_VAR, configure
+
+    env = {KEYS_VAR: str(Path(directory).resolve())}
+    if discovery:
+        env[DISCOVERY_VAR] = discovery
+    if domain is not None:
+        env["ROS_DOMAIN_ID"] = domain
+    configure(env, name, base=cell_profiles_file(), into=Path(out).resolve())
+    names = ("FASTRTPS_DEFAULT_PROFILES_FILE", "OPENSSL_CONF", "ROS_AUTOMATIC_DISCOVERY_RANGE")
+    return [f"export {k}={env[k]}" for k in names] + ["unset ROS_DISCOVERY_SERVER FASTDDS_BUILTIN_TRANSPORTS"]
+
+
+def main(command: str, directory: str, name: str | None = None, days: int = DAYS, out: str | None = None,
+         discovery: str | None = None) -> int:
     """The ``keys`` command: one line on stderr; exit 2 on a refusal."""
     import sys
 
     try:
+        if command == "env":
+            lines = shell_env(Path(directory), Path(out), name or OPERATOR, discovery, os.environ.get("ROS_DOMAIN_ID"))
+            print("\n".join(lines))
+            return 0
         files = init(Path(directory), days) if command == "init" else add(Path(directory), name or "", days)
     except ConfigError as exc:
         print(f"impedance_cell keys {command}: {exc}", file=sys.stderr)

@@ -223,11 +223,11 @@ def profile_xml(files: dict[str, Path], role: str, address: str, port: int, base
 
 
 def configure(env: MutableMapping[str, str], identity: str, role: str | None = None,
-              base: Path | None = None) -> dict | None:
+              base: Path | None = None, into: Path | None = None) -> dict | None:
     """Secure mode for this process if ``env`` names a key directory (``IMPEDANCE_CELL_KEYS``): the identity
     (``IMPEDANCE_CELL_IDENTITY`` or ``identity``) checked, its profile (``role``: default SUPER_CLIENT for the
     :data:`OBSERVERS`, CLIENT for the rest) and OpenSSL configuration written to
-    a private directory removed at exit, and ``env`` pointed at them (the profile replaces any other; the
+    a private directory removed at exit (or ``into``, kept), and ``env`` pointed at them (the profile replaces any other; the
     automatic discovery range and any other discovery server are left to the profile). Before rclpy.init.
     Returns what was set up (paths and address; nothing secret), None when not in secure mode. Raises
     ConfigError naming a bad file or variable."""
@@ -238,8 +238,12 @@ def configure(env: MutableMapping[str, str], identity: str, role: str | None = N
     role = role or ("SUPER_CLIENT" if name in OBSERVERS else "CLIENT")
     files = check_identity(directory, name)
     address, port = discovery_address(env)
-    private = Path(tempfile.mkdtemp(prefix=f"impedance_cell-secure-{name}-"))  # 0700
-    atexit.register(shutil.rmtree, private, True)
+    if into is None:  # the process's own: removed at its exit
+        private = Path(tempfile.mkdtemp(prefix=f"impedance_cell-secure-{name}-"))  # 0700
+        atexit.register(shutil.rmtree, private, True)
+    else:  # kept, for processes started later (keys env: an operator's shell)
+        private = Path(into)
+        private.mkdir(mode=0o700, parents=True, exist_ok=True)
     profile = private / "fastdds_profiles.xml"
     profile.write_text(profile_xml(files, role, address, port, base))
     conf = private / "openssl.cnf"
