@@ -1,8 +1,8 @@
 """A participant beside a secure cell, run as a script: ``python secure_peer.py MODE KEYS_DIR SECONDS``.
 
-MODE ``operator``: the cell's operator identity, its profile from ``impedance_cell keys env`` and plain rclpy
-after it, as a stock tool (the README's introspection commands) runs in the operator's shell; the others are outsiders that build their own Fast DDS profile, as
-an attacker who knows the cell's address would, without the cell's checks: ``no_certificate`` (TLS with no
+MODE ``operator``: the cell's operator identity, its profile from ``impedance_cell keys env`` and plain
+rclpy after it, as a stock tool (the README's introspection commands) runs in the operator's shell; the
+others are outsiders that build their own Fast DDS profile, as an attacker who knows the cell's address would, without the cell's checks: ``no_certificate`` (TLS with no
 certificate of its own), ``other_ca`` (KEYS_DIR is another CA's directory: its certificate and trust),
 ``expired`` (KEYS_DIR holds ``expired.pem``/``expired.key`` signed by the cell's CA, no longer valid) and
 ``plain`` (no profile: the cell's domain with Fast DDS's defaults, UDP and shared memory). Each looks at the
@@ -24,7 +24,8 @@ def outsider_profile(mode: str, keys: Path) -> None:
     from impedance_learning.ros.dds import cell_profiles_file
 
     name = {"no_certificate": "operator", "other_ca": "operator", "expired": "expired"}[mode]
-    files = {"ca": keys / secure.CA_CERT, "cert": keys / secure.certificate(name), "key": keys / secure.private_key(name)}
+    files = {"ca": keys / secure.CA_CERT, "cert": keys / secure.certificate(name),
+             "key": keys / secure.private_key(name)}
     address, port = secure.discovery_address(os.environ)
     xml = secure.profile_xml(files, "SUPER_CLIENT", address, port, cell_profiles_file())
     if mode == "no_certificate":

@@ -102,13 +102,15 @@ def test_learners_on_a_second_host_give_the_in_process_metrics(two_hosts, tmp_pa
 def test_a_secure_cell_across_two_hosts_gives_the_in_process_metrics(two_hosts, tmp_path):
     """The same cell in secure mode (`run --secure DIR --discovery A:PORT` on host A, the learners under
     ros2 run on host B with IMPEDANCE_CELL_KEYS and IMPEDANCE_CELL_DISCOVERY): every sample and weight
-    crosses the link over TLS, the metrics equal the in-process run's; meanwhile an outsider without a
-    certificate on host B, and one with another CA's on host A, see nothing of the cell and command nothing."""
+    crosses the link over TLS, the metrics equal the in-process run's; meanwhile outsiders without a
+    certificate or with an expired one on host B, and one with another CA's on host A, see nothing of the
+    cell and command nothing."""
     from impedance_learning.cell import keys
 
-    from test_secure import CELL_ONLY_TOPICS, peer
+    from test_secure import CELL_ONLY_TOPICS, expired, peer
 
     keys.init(tmp_path / "keys")
+    expired(tmp_path / "keys", "expired")
     keys.init(tmp_path / "other")
     discovery = f"{ADDR_A}:{47300 + int(os.environ['ROS_DOMAIN_ID'])}"
     env = dict(host_env(), IMPEDANCE_CELL_KEYS=str(tmp_path / "keys"), IMPEDANCE_CELL_DISCOVERY=discovery)
@@ -131,6 +133,7 @@ def test_a_secure_cell_across_two_hosts_gives_the_in_process_metrics(two_hosts, 
         outsiders["B, no certificate"] = peer("no_certificate", tmp_path / "keys", prefix=["ip", "netns", "exec", NS_B],
                                               env=env)
         outsiders["A, another CA"] = peer("other_ca", tmp_path / "other", prefix=["ip", "netns", "exec", NS_A], env=env)
+        outsiders["B, expired"] = peer("expired", tmp_path / "keys", prefix=["ip", "netns", "exec", NS_B], env=env)
         _, err = run.communicate(timeout=900)
     finally:
         if run.poll() is None:

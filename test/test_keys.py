@@ -23,7 +23,8 @@ def test_init_makes_the_ca_and_every_identity_owner_only(key_dir):
     operator; the directory 0700 and every file 0600."""
     names = {f.name for f in key_dir.iterdir()}
     assert names == {CA_CERT, CA_KEY} | {f(n) for n in IDENTITIES for f in (certificate, private_key)}
-    assert {"sim", "controller", "learner", "env_id", "recorder", "impedance_cell", "discovery", "operator"} == set(IDENTITIES)
+    assert set(IDENTITIES) == {"sim", "controller", "learner", "env_id", "recorder", "impedance_cell", "discovery",
+                               "operator"}
     assert stat.S_IMODE(key_dir.stat().st_mode) == 0o700
     assert {stat.S_IMODE(f.stat().st_mode) for f in key_dir.iterdir()} == {0o600}
 

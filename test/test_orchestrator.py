@@ -550,7 +550,8 @@ def test_a_junk_flood_and_a_rogue_commander_beside_the_graph_change_nothing(grap
                 for p, data in other_pubs.values():
                     p.publish(data[other % len(data)])
                 other += 1
-            pub.publish(ros_reference.joint_command_msg(stamp[0], ["joint1", "joint2", "joint3", "joint4"], throw))  # the current state's answer
+            # the current state's answer
+            pub.publish(ros_reference.joint_command_msg(stamp[0], ["joint1", "joint2", "joint3", "joint4"], throw))
             rogue += 1
             time.sleep(0.0005)
         probe.node.destroy_publisher(pub)  # the rogue leaves: the run goes on

@@ -143,9 +143,9 @@ def secure_run(dirs, tmp_path_factory):
             if "phase free_motion" in line:
                 break
         sockets = {cmd: udp_and_shm(pid) for pid, cmd in children(proc.pid).items()}
-        for mode, keys in (("operator", cell), ("no_certificate", cell), ("other_ca", other),
-                           ("expired", cell), ("plain", cell)):
-            peers[mode] = peer(mode, keys)
+        for mode, directory in (("operator", cell), ("no_certificate", cell), ("other_ca", other),
+                                ("expired", cell), ("plain", cell)):
+            peers[mode] = peer(mode, directory)
         rest, err = proc.communicate(timeout=900)
     finally:
         if proc.poll() is None:

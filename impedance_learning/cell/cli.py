@@ -51,7 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "mutual authentication, no shared memory or UDP, discovery through a server this run starts")
     run.add_argument("--discovery", default=None, metavar="ADDRESS:PORT",
                      help="with --secure: where the discovery server listens and the nodes find it (default "
-                          "127.0.0.1 and 47300 + ROS_DOMAIN_ID); nodes on other hosts get it in IMPEDANCE_CELL_DISCOVERY")
+                          "127.0.0.1 and 47300 + ROS_DOMAIN_ID); nodes on other hosts get it in "
+                          "IMPEDANCE_CELL_DISCOVERY")
     swp = sub.add_parser("sweep", help="run a scenario for many seeds in parallel; a table of median, min, max")
     swp.add_argument("--scenario", required=True, help="scenario name or YAML path")
     swp.add_argument("--seeds", default="1-10", help="seeds: 1-10, 1,3,5 or 4 (default 1-10)")
@@ -125,7 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     kadd.add_argument("--dir", required=True, help="the key directory (made by keys init)")
     kadd.add_argument("--days", type=int, default=365, help="validity [days] (default 365)")
     kenv = ksub.add_parser("env", help="write an identity's Fast DDS profile for stock tools (ros2 CLI, Foxglove "
-                           "bridge) and print the shell variables that select it: eval \"$(impedance_cell keys env ...)\"")
+                           "bridge) and print the shell variables that select it: "
+                           "eval \"$(impedance_cell keys env ...)\"")
     kenv.add_argument("dir", help="the key directory")
     kenv.add_argument("--out", required=True, help="where to write the profile and the OpenSSL configuration")
     kenv.add_argument("--identity", default="operator", help="whose certificate (default operator)")

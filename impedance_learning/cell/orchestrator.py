@@ -350,7 +350,8 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
                                                     "discovery": secured["discovery"], "transport": "TCPv4+TLS"},
             "cpus": {n: (list(c) if c else None) for n, c in cpus.items()},
             "peak_rss_mib": peak_rss, "stepping_cpu_time_s": stepping_cpu, "trial_wall_time_s": trial_walls, "mode": "graph" if mode == "lockstep" else "graph-realtime",
-            "command_conflicts": conflicts, "diagnostics": diagnostics, "phases": phases, "crank_estimate": crank or None, "trials": trials}
+            "command_conflicts": conflicts,
+            "diagnostics": diagnostics, "phases": phases, "crank_estimate": crank or None, "trials": trials}
     if failure is not None:
         failure.summary = summary
         raise failure

@@ -227,10 +227,11 @@ def configure(env: MutableMapping[str, str], identity: str, role: str | None = N
     """Secure mode for this process if ``env`` names a key directory (``IMPEDANCE_CELL_KEYS``): the identity
     (``IMPEDANCE_CELL_IDENTITY`` or ``identity``) checked, its profile (``role``: default SUPER_CLIENT for the
     :data:`OBSERVERS`, CLIENT for the rest) and OpenSSL configuration written to
-    a private directory removed at exit (or ``into``, kept), and ``env`` pointed at them (the profile replaces any other; the
-    automatic discovery range and any other discovery server are left to the profile). Before rclpy.init.
-    Returns what was set up (paths and address; nothing secret), None when not in secure mode. Raises
-    ConfigError naming a bad file or variable."""
+    a private directory removed at exit (or ``into``, kept), and ``env`` pointed at them (the profile
+    replaces any other; the automatic discovery range and any other discovery server are left to the profile).
+    Before rclpy.init. Returns what was set up (paths and address; nothing secret), None when not in secure mode.
+    Raises ConfigError naming a bad file or variable.
+    """
     directory = env.get(KEYS_VAR, "")
     if not directory:
         return None
