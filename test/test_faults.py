@@ -223,6 +223,42 @@ def running(pid: int) -> bool:
         return False
 
 
+def test_a_second_commander_fails_a_realtime_run_naming_it(tmp_path):
+    """Real time: a second publisher on /joint_commands during the run makes the simulator's safe stop
+    (sim_node/node.py); the orchestrator fails the run at once naming the conflict (exit code 1), run.json
+    says failed and lists the conflict, every node exits 0."""
+    from graph_probe import Probe
+    from sensor_msgs.msg import JointState
+
+    scenario = tmp_path / "faults.yaml"
+    scenario.write_text(SCENARIO)
+    out = tmp_path / "run"
+    env = fresh_env()
+    proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", str(scenario),
+                             "--out", str(out), "--realtime", "--no-record"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+    old = os.environ["ROS_DOMAIN_ID"]
+    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]  # the probe joins the run's domain
+    try:
+        probe = Probe("rogue")
+    finally:
+        os.environ["ROS_DOMAIN_ID"] = old
+    try:
+        wait_for_line(proc, "phase free_motion")
+        probe.node.create_publisher(JointState, "/joint_commands", 10)
+        code, text, err = finish(proc)
+    finally:
+        probe.close()
+        if proc.poll() is None:
+            kill_tree(proc)
+    assert code == 1, err[-3000:]
+    assert "2 publishers on /joint_commands" in err and "real time: safe stop" in err, err[-3000:]
+    assert "sim stalled: 2 publishers on /joint_commands (" in text
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "failed" and len(run["command_conflicts"]) == 1
+    assert set(run["exit_codes"].values()) == {0}, run["exit_codes"]
+
+
 def test_a_recorder_behind_at_the_stop_still_gets_the_last_state(tmp_path):
     """The recorder paused for 0.3 s (its queues overflow: what was lost must be resent), resumed, and the
     orchestrator interrupted at once: the nodes wait for the recorder's acknowledgments before they exit

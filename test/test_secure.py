@@ -229,3 +229,15 @@ def test_a_node_given_a_bad_key_exits_2_naming_the_file(dirs, tmp_path, case):
     assert out.returncode == 2, out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"sim_node: secure mode: {d / 'sim.key'}: "), out.stderr
+
+
+@pytest.mark.parametrize("args, words", [(["--in-process"], "not with --in-process"),
+                                         (["--realtime"], "lockstep only"),
+                                         (["--discovery", "localhost"], "IPv4ADDRESS:PORT")])
+def test_a_secure_run_that_cannot_hold_is_refused_before_it_starts(dirs, args, words):
+    """run --secure with --in-process, with --realtime (docs/performance.md: it did not hold), or with a
+    malformed --discovery: exit code 2, one line saying why, nothing started."""
+    out = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
+                          "--secure", str(dirs[0]), "--out", "/nonexistent/never", *args],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and words in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr

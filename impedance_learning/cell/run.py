@@ -61,9 +61,15 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
             raise ConfigError("--secure", "secures the node graph: not with --in-process")
         if secure is None:
             raise ConfigError("--discovery", "is the secure mode's discovery server: give --secure DIR too")
+        if realtime:  # measured: docs/performance.md "Secure mode's cost"
+            raise ConfigError("--secure", "runs in lockstep only: in real time over TLS the controller's commands "
+                                          "came late for 99 % of the steps, and under SCHED_FIFO the simulator stalled")
         check_identity(secure, ORCHESTRATOR)
         if discovery is not None:
-            discovery_address({DISCOVERY_VAR: discovery})
+            try:
+                discovery_address({DISCOVERY_VAR: discovery})
+            except ConfigError as exc:
+                raise ConfigError("--discovery", str(exc).split(": ", 1)[-1]) from None
     if params_dir is not None and not Path(params_dir).is_dir():
         raise ConfigError("--params-dir", f"{params_dir} is not a directory")
     out_dir = Path(out) if out else default_out(sc.name)
