@@ -112,6 +112,8 @@ def check_identity(directory: str | os.PathLike, name: str) -> dict[str, Path]:
         _handshake(client, server)
     except ssl.SSLCertVerificationError as exc:
         raise ConfigError(str(files["cert"]), f"refused by {files['ca'].name}: {exc.verify_message}") from None
+    except ssl.SSLError as exc:
+        raise ConfigError(str(files["cert"]), f"a TLS handshake with it fails ({exc.reason or exc})") from None
     return files
 
 
