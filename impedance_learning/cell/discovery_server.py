@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from impedance_learning.core.errors import ConfigError
+from impedance_learning.ros.entry import HELD_SIGNALS
 from impedance_learning.ros.process import stop_with_parent
 from impedance_learning.ros.secure import DISCOVERY_SERVER, configure
 
@@ -33,7 +34,7 @@ def server_command(env: dict) -> tuple[list[str], dict]:
 
 
 def main() -> int:
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
     stop_with_parent()
     env = dict(os.environ)
     try:
@@ -46,7 +47,7 @@ def main() -> int:
         return 2
     print(f"discovery_server: serving {done['discovery']} as {done['identity']}", file=sys.stderr, flush=True)
     proc = subprocess.Popen(argv, env=env)
-    signal.sigwait({signal.SIGINT, signal.SIGTERM})
+    signal.sigwait(HELD_SIGNALS)
     proc.terminate()
     try:
         proc.wait(timeout=5)

@@ -34,7 +34,8 @@ def _openssl(*args: str, cwd: Path) -> None:
         raise ConfigError("keys", "the openssl command is needed and was not found on PATH")
     out = subprocess.run([exe, *args], cwd=cwd, capture_output=True, text=True)
     if out.returncode != 0:
-        raise ConfigError("keys", f"openssl {args[0]} failed: {out.stderr.strip().splitlines()[-1:]}")
+        last = (out.stderr.strip().splitlines() or ["no message"])[-1]
+        raise ConfigError("keys", f"openssl {args[0]} failed: {last}")
 
 
 def _check_name(name: str) -> None:

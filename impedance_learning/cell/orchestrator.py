@@ -189,16 +189,12 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
             env[secure_mode.DISCOVERY_VAR] = discovery
         try:
             address, port = secure_mode.discovery_address(env)
-        except ConfigError:
-            release_domain(lock)
-            raise
-        env[secure_mode.DISCOVERY_VAR] = f"{address}:{port}"
-        for key in (secure_mode.KEYS_VAR, secure_mode.DISCOVERY_VAR):
-            os.environ[key] = env[key]
-        os.environ.pop(secure_mode.IDENTITY_VAR, None)
-        try:
+            env[secure_mode.DISCOVERY_VAR] = f"{address}:{port}"
+            for key in (secure_mode.KEYS_VAR, secure_mode.DISCOVERY_VAR):
+                os.environ[key] = env[key]
+            os.environ.pop(secure_mode.IDENTITY_VAR, None)
             secured = prefer_secure_settings(secure_mode.ORCHESTRATOR, "SUPER_CLIENT")
-        except ConfigError:
+        except ConfigError:  # (run.py checked both before: a file changed since)
             release_domain(lock)
             raise
     trials: list[dict] = []
