@@ -59,6 +59,8 @@ class Probe:
     def close(self):
         # the spin thread must have left rclpy before the node goes: a node destroyed under its wait is
         # finalised by that thread, holding the GIL, which deadlocked with a Fast DDS listener once
+        if self._closing:  # closed already
+            return
         self._closing = True
         self.executor.shutdown(timeout_sec=5.0)
         self._thread.join(timeout=10.0)

@@ -528,6 +528,7 @@ def test_a_junk_flood_and_a_rogue_commander_beside_the_graph_change_nothing(grap
                                    lambda m: stamp.__setitem__(0, conversions.time_ns(m.header.stamp)), STATE_QOS)
     other_pubs = {t: (probe.node.create_publisher(typ, t, qos), data) for t, (typ, qos, data) in others.items()}
     throw = np.array([5.0, -5.0, 5.0, -5.0])
+    rogue_probe = Probe("rogue")  # a participant of its own: it leaves by closing (nothing destroyed under a spin)
     out = tmp_path / "flood"
     proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
                              "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -538,7 +539,7 @@ def test_a_junk_flood_and_a_rogue_commander_beside_the_graph_change_nothing(grap
             lines.append(line)
             if "phase contact" in line:
                 break
-        pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_PUB_QOS)
+        pub = rogue_probe.node.create_publisher(JointState, "/joint_commands", STATE_PUB_QOS)
         start = time.monotonic()
         # at least 5 s and the whole flood: in a slow phase of the VM this loop published only 47,798 of its
         # 50,000 junk commands in 5 s, so it goes on until they are out (for at most 60 s)
@@ -554,10 +555,11 @@ def test_a_junk_flood_and_a_rogue_commander_beside_the_graph_change_nothing(grap
             pub.publish(ros_reference.joint_command_msg(stamp[0], ["joint1", "joint2", "joint3", "joint4"], throw))
             rogue += 1
             time.sleep(0.0005)
-        probe.node.destroy_publisher(pub)  # the rogue leaves: the run goes on
+        rogue_probe.close()  # the rogue leaves: the run goes on
         rest, err = proc.communicate(timeout=900)
         lines.append(rest)
     finally:
+        rogue_probe.close()
         probe.close()
         if proc.poll() is None:
             proc.kill()
