@@ -20,6 +20,7 @@ ROOMS = [
     ("impedance_learning.core", "base", 0),  # the method
     ("impedance_learning.share", "base", 0),  # where the package's data files are
     ("impedance_learning.executables", "base", 0),  # the executables, listed once
+    ("impedance_learning.portable", "base", 0),  # the numeric kernels, the same on every CPU
     ("sim_node", "physics", 1),  # sim_node's __init__
     ("sim_node.physics", "physics", 1),
     ("sim_node.environments", "physics", 1),

@@ -64,11 +64,18 @@ def _last(table, variant, key):
     return table[variant][f"{key}_last"]["median"]
 
 
+def _first(table, variant, key):
+    return table[variant][f"{key}_first"]["median"]
+
+
 def test_ablation_runs_every_variant_and_prints_the_table(ablation):
-    """ablate runs the five variants (each completed) and prints one row each."""
+    """ablate runs the five variants and prints one row each: completed, or marked with what became of it
+    (a marginally stable variant may diverge on another CPU; its row stays)."""
     table, stdout, _ = ablation
-    assert set(table) == set(sweep.ABLATIONS) and all(row["runs"] == 1 for row in table.values())
-    assert all(f"| {label} |" in stdout for label in sweep.ABLATIONS)
+    assert set(table) == set(sweep.ABLATIONS)
+    for label, row in table.items():
+        assert row["runs"] + len(row["not_completed"]) == 1, (label, row)
+        assert f"| {sweep._row_label(label, row)} |" in stdout, label
 
 
 def test_ablate_writes_its_tables_into_the_documents_it_is_given(ablation):
@@ -97,10 +104,12 @@ def test_learning_the_ein_lowers_the_identification_error(ablation):
 
 
 def test_learning_pcn_and_vcn_lowers_the_tracking_error(ablation):
-    """With PCN and VCN at their initial weights the arm tracks far worse (5x) than with them learned."""
+    """With PCN and VCN at their initial weights the arm tracks far worse (5x) than with them learned, in the
+    first contact trial (223 mm against 4.5 mm here). (Its later trials are chaotic: with another CPU's BLAS
+    kernels they differ by tens of percent, and on an AVX-512 Xeon the run diverged in trial 3.)"""
     table, _, _ = ablation
-    assert _last(table, "PCN/VCN at their initial weights", "rms_tracking_error") > \
-        5 * _last(table, "everything learning", "rms_tracking_error")
+    assert _first(table, "PCN/VCN at their initial weights", "rms_tracking_error") > \
+        5 * _first(table, "everything learning", "rms_tracking_error")
 
 
 @pytest.fixture(scope="module")
@@ -158,6 +167,65 @@ def test_the_results_table_is_written_from_run_directories(small_sweep, tmp_path
     claim = next(c for c in results.CLAIMS if c.key == "contact_force_last")
     row = next(line for line in text.splitlines() if line.startswith(f"| {claim.label} |"))
     assert row.split("|")[2].strip() == results._fmt(claim, value) and "seeds 1-2" in text
+
+
+# a surface a million times stiffer than the paper's: the explicit integration blows up at the first contact,
+# on any CPU
+DIVERGES = """name: diverges
+seed: 1
+circle: {period: 2.0}
+surface: {K_lin: 1000000000000.0, B_lin: 1000000000.0}
+phases:
+  - {kind: free_motion, trials: 1, min_trials: 1}
+  - {kind: contact, trials: 2}
+"""
+
+
+@pytest.fixture(scope="module")
+def diverged(tmp_path_factory):
+    """A run, an ablation and a sweep of a scenario that diverges in its first contact trial."""
+    out = tmp_path_factory.mktemp("diverged")
+    scenario = out / "diverges.yaml"
+    scenario.write_text(DIVERGES)
+    run = cli("run", "--in-process", "--scenario", scenario, "--no-record", "--quiet", "--out", out / "run")
+    ablate = cli("ablate", "--scenario", scenario, "--seeds", "1", "--variants", "ablations", "--out", out / "ablate")
+    swept = cli("sweep", "--scenario", scenario, "--seeds", "1-2", "--out", out / "sweep")
+    return out, run, ablate, swept
+
+
+def test_a_diverged_run_writes_where_it_stopped_and_exits_1(diverged):
+    """run.json says diverged, at which step, in which phase, with the trials done up to there."""
+    out, run, _, _ = diverged
+    assert run.returncode == 1 and "diverged: step " in run.stderr, run.stderr[-2000:]
+    data = json.loads((out / "run" / "run.json").read_text())
+    assert data["status"] == "diverged" and data["where"]["phase"] == "contact"
+    assert [t["phase"] for t in data["trials"]] == ["before_learning", "free_motion"]
+    assert data["where"]["trials_done"] == 1 and 2000 < data["where"]["step"] == round(data["where"]["sim_time_s"] * 1000)
+    assert f"step {data['where']['step']}:" in data["error"]
+
+
+def test_a_diverged_variant_is_a_row_that_says_so(diverged):
+    """Every variant diverges: each still has its row, "diverged at step N", and no figure of a trial it
+    did not complete; the ablation exits 0."""
+    out, _, ablate, _ = diverged
+    assert ablate.returncode == 0, ablate.stderr[-2000:]
+    table = json.loads((out / "ablate" / "ablation.json").read_text())["tables"]["contact"]
+    assert set(table) == set(sweep.ABLATIONS)
+    for label, row in table.items():
+        (what,) = row["not_completed"].values()
+        assert row["runs"] == 0 and what.startswith("diverged at step ")
+        assert f"| {label}, seed 1 {what} | - |" in ablate.stdout
+        assert row["rms_force_error_first"] is None and row["rms_tracking_error_last"] is None
+
+
+def test_a_sweep_counts_a_diverged_seed_up_to_where_it_stopped(diverged):
+    """sweep.json names each diverged seed; the trials they completed are in the statistics."""
+    out, _, _, swept = diverged
+    assert swept.returncode == 0, swept.stderr[-2000:]
+    data = json.loads((out / "sweep" / "sweep.json").read_text())
+    assert data["completed"] == [] and sorted(data["not_completed"]) == ["1", "2"]
+    assert [(r["phase"], r["runs"]) for r in data["trials"]] == [("before_learning", 2), ("free_motion", 2)]
+    assert "Seed 2: diverged at step " in (out / "sweep" / "sweep.md").read_text()
 
 
 def test_results_refuses_a_directory_without_run_json(tmp_path):

@@ -154,13 +154,17 @@ def load_run(directory: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def load_sweep(directory: Path) -> tuple[list[dict], str]:
-    """The run.json of every run of a sweep directory (cell/sweep.py), and its seeds as text."""
+def load_sweep(directory: Path) -> tuple[list[dict], str, str]:
+    """The run.json of every completed run of a sweep directory (cell/sweep.py), its seeds as text, and a
+    line per seed that did not complete (diverged at step N, failed): those are not counted."""
+    from .sweep import completed, outcome
+
     info = json.loads((Path(directory) / "sweep.json").read_text())
     runs = [json.loads(p.read_text()) for p in sorted(Path(directory).glob("*/run.json"))]
     seeds = info["seeds"]
     text = f"{seeds[0]}-{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
-    return runs, text
+    notes = "".join(f"\nSeed {r.get('seed')}: {outcome(r)}, not counted.\n" for r in runs if not completed(r))
+    return [r for r in runs if completed(r)], text, notes
 
 
 def results_markdown(runs: list[Path], sweeps: list[Path | None]) -> str:
@@ -168,10 +172,10 @@ def results_markdown(runs: list[Path], sweeps: list[Path | None]) -> str:
     parts = []
     for run_dir, sweep_dir in zip(runs, sweeps + [None] * (len(runs) - len(sweeps))):
         run = load_run(run_dir)
-        sweep_runs, seeds = load_sweep(sweep_dir) if sweep_dir else (None, "")
+        sweep_runs, seeds, notes = load_sweep(sweep_dir) if sweep_dir else (None, "", "")
         parts.append(f"`{run['scenario']}` ({run.get('mode', 'in-process')}, schedule "
                      f"{'/'.join(str(run['schedule'][k]) for k in ('batch', 'delay', 'env_batch', 'env_delay'))}):"
-                     f"\n\n" + table(run, sweep_runs, seeds))
+                     f"\n\n" + table(run, sweep_runs, seeds) + notes)
     return "\n".join(parts)
 
 

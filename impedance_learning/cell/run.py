@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 import impedance_learning
-from impedance_learning.core.errors import ConfigError
+from impedance_learning.core.errors import ConfigError, RunDiverged
 from impedance_learning.core.schedule import GRAPH_SCHEDULE
 from impedance_learning.experiment import scenario as scenarios
 from impedance_learning.experiment.program import baseline_program
@@ -20,10 +20,13 @@ from impedance_learning.experiment.runner import InProcessCell, run_scenario
 
 
 def versions() -> dict:
+    """The versions of what computed the run, and the BLAS kernels it ran (impedance_learning/portable.py)."""
     import pinocchio
 
+    from impedance_learning.portable import blas_core
+
     return {"impedance_learning": impedance_learning.__version__, "python": platform.python_version(),
-            "numpy": np.__version__, "pinocchio": pinocchio.__version__}
+            "numpy": np.__version__, "pinocchio": pinocchio.__version__, "blas_core": blas_core()}
 
 
 def default_out(name: str) -> Path:
@@ -107,7 +110,17 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
     else:
         from impedance_learning.bag.inprocess import recorder_for
 
-        summary = run_scenario(sc, progress=printer, recorder=recorder_for(out_dir, sc) if record else None)
+        try:
+            summary = run_scenario(sc, progress=printer, recorder=recorder_for(out_dir, sc) if record else None)
+        except RunDiverged as exc:  # run.json says where; the bag was finished
+            summary = dict(exc.summary, mode="in-process", versions=versions(), scenario_values=sc.values)
+            summary.pop("_records", None)
+            path = out_dir / "run.json"
+            path.write_text(json.dumps(summary, indent=2, default=float) + "\n")
+            w = summary["where"]
+            print(f"impedance_cell run: diverged: {exc} (phase {w['phase']}, {w['trials_done']} trials done, "
+                  f"sim time {w['sim_time_s']:.3f} s); wrote {path}", file=sys.stderr)
+            return 1
         summary.pop("_records", None)
         summary["mode"] = "in-process"
         summary.update(status="completed", error=None, where=None)

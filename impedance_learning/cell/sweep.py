@@ -55,7 +55,7 @@ SUMMARY = (("rms_force_error", "force error, all contact [N]", 1.0, ".2f", ("fir
            ("mean_E_e", "mean E_e [N^2]", 1.0, ".3g", ("last",)),
            ("mean_E_e_initial", "E_e, initial EIN [N^2]", 1.0, ".3g", ("last",)),
            ("mean_E_e_tangential", "E_e, tangential part [N^2]", 1.0, ".3g", ("last",)),
-           ("rms_tracking_error", "tracking error [mm]", 1e3, ".2f", ("last",)),
+           ("rms_tracking_error", "tracking error [mm]", 1e3, ".2f", ("first", "last")),
            ("contact_time", "contact [s]", 1.0, ".2f", ("last",)))
 
 
@@ -82,7 +82,8 @@ def write_scenario(sc: scenarios.Scenario, path: Path) -> Path:
 def run_many(jobs: list[tuple[str, Path, int]], out: Path, graph: bool = False, processes: int | None = None,
              progress=print) -> dict[tuple[str, int], dict]:
     """Run each (label, scenario file, seed) with ``impedance_cell run``, ``processes`` at a time (default:
-    the CPUs); {(label, seed): run.json} of those that wrote one."""
+    the CPUs); {(label, seed): run.json} of every job. A run that diverged has its run.json (status
+    ``diverged``, where, the trials up to there); one that wrote none is {"status": "failed", "error": ...}."""
     processes = processes or len(os.sched_getaffinity(0))
     env = dict(os.environ)
     if graph:
@@ -95,13 +96,26 @@ def run_many(jobs: list[tuple[str, Path, int]], out: Path, graph: bool = False, 
                 "--seed", str(seed), "--out", str(run_dir), "--quiet", "--no-record"]
         proc = subprocess.run(argv + ([] if graph else ["--in-process"]), capture_output=True, text=True, env=env)
         path = run_dir / "run.json"
-        result = json.loads(path.read_text()) if path.is_file() else None
-        progress(f"{label}, seed {seed}: " + ("done" if proc.returncode == 0 else
-                                             f"exit {proc.returncode} {proc.stderr.strip()[-300:]}"))
+        error = proc.stderr.strip()[-300:]
+        result = json.loads(path.read_text()) if path.is_file() else {"status": "failed", "seed": seed,
+                                                                       "error": f"exit {proc.returncode} {error}"}
+        progress(f"{label}, seed {seed}: " + ("done" if proc.returncode == 0 else f"exit {proc.returncode} {error}"))
         return (label, seed), result
 
     with ThreadPoolExecutor(max_workers=processes) as pool:
-        return {key: r for key, r in pool.map(one, jobs) if r is not None}
+        return dict(pool.map(one, jobs))
+
+
+def completed(run: dict) -> bool:
+    """Whether a run of :func:`run_many` ran its whole scenario."""
+    return run.get("status", "completed") == "completed"
+
+
+def outcome(run: dict) -> str:
+    """What became of a run that did not complete: "diverged at step N" or "failed"."""
+    if run.get("status") == "diverged":
+        return f"diverged at step {run['where']['step']}"
+    return "failed"
 
 
 def _slug(label: str) -> str:
@@ -160,19 +174,24 @@ def _seed_text(seeds: list[int]) -> str:
 
 def sweep(scenario_name: str, seeds: list[int], out: Path, graph: bool = False, processes: int | None = None,
           progress=print) -> Path:
-    """Run the scenario for every seed; write sweep.json and sweep.md into ``out``; returns sweep.md."""
+    """Run the scenario for every seed; write sweep.json and sweep.md into ``out``; returns sweep.md. A seed
+    that diverged counts with the trials it completed, and is named (``not_completed``)."""
     sc = scenarios.load(scenario_name)
     out.mkdir(parents=True, exist_ok=True)
     path = write_scenario(sc, out / "scenario.yaml")
     results = run_many([(sc.name, path, s) for s in seeds], out, graph, processes, progress)
-    runs = [results[(sc.name, s)] for s in seeds if (sc.name, s) in results]
-    if not runs:
+    runs = [results[(sc.name, s)] for s in seeds]
+    with_trials = [r for r in runs if r.get("trials")]
+    if not with_trials:
         raise ConfigError("sweep", "no run completed")
-    rows = trial_statistics(runs)
+    rows = trial_statistics(with_trials)
+    others = {s: outcome(r) for s, r in zip(seeds, runs) if not completed(r)}
     (out / "sweep.json").write_text(json.dumps({"scenario": sc.name, "seeds": seeds, "graph": graph,
-                                                "completed": [r["seed"] for r in runs], "trials": rows}, indent=1))
+                                                "completed": [s for s, r in zip(seeds, runs) if completed(r)],
+                                                "not_completed": others, "trials": rows}, indent=1))
     md = out / "sweep.md"
-    md.write_text(f"# Sweep of `{sc.name}`\n\n" + sweep_markdown(rows, [r["seed"] for r in runs]))
+    notes = "".join(f"\nSeed {s}: {what}; its trials up to there are counted.\n" for s, what in others.items())
+    md.write_text(f"# Sweep of `{sc.name}`\n\n" + sweep_markdown(rows, seeds) + notes)
     return md
 
 
@@ -205,12 +224,14 @@ def ablate(scenario_name: str, seeds: list[int], out: Path, processes: int | Non
     for task in tasks:
         table = tables[task] = {}
         for label in chosen:
-            runs = [results[(label, s)] for s in seeds if (label, s) in results]
-            trials = [[t for t in r["trials"] if t["phase"] == task] for r in runs]
-            row = {"runs": len(runs)}
+            runs = [results[(label, s)] for s in seeds]
+            trials = [[t for t in r.get("trials", []) if t["phase"] == task] for r in runs]
+            # the first trial counts where the run completed it; the last only where it completed the task
+            whole = [ts for r, ts in zip(runs, trials) if completed(r)]
+            row = {"runs": len(whole), "not_completed": {s: outcome(r) for s, r in zip(seeds, runs) if not completed(r)}}
             for key, *_ in SUMMARY:
-                for which, pick in (("first", 0), ("last", -1)):
-                    vals = [ts[pick].get(key) for ts in trials if ts and ts[pick].get(key) is not None]
+                for which, pick, pool in (("first", 0, trials), ("last", -1, whole)):
+                    vals = [ts[pick].get(key) for ts in pool if ts and ts[pick].get(key) is not None]
                     row[f"{key}_{which}"] = dict(zip(("median", "min", "max"), _stats(vals))) if vals else None
             table[label] = row
     data = {"scenario": sc.name, "variants": variants, "seeds": seeds, "changes": chosen, "tables": tables}
@@ -218,6 +239,12 @@ def ablate(scenario_name: str, seeds: list[int], out: Path, processes: int | Non
     md = out / "ablation.md"
     md.write_text(f"# {variants.capitalize()} of `{sc.name}`\n\n" + ablation_markdown(data))
     return md
+
+
+def _row_label(label: str, row: dict) -> str:
+    """The variant's label, and what became of each seed that did not complete (its last trial: "-")."""
+    others = row.get("not_completed") or {}
+    return label + "".join(f", seed {s} {what}" for s, what in others.items())
 
 
 def ablation_tables(directory: Path) -> tuple[str, str]:
@@ -245,5 +272,5 @@ def ablation_markdown(data: dict) -> str:
         lines += ["", f"**{task}**", "", "| variant | " + " | ".join(heads) + " |", "|---|" + "---|" * len(heads)]
         for label, row in table.items():
             cells = [_cell(row[f"{key}_{w}"], scale, spec) for key, _, scale, spec, shown in SUMMARY for w in shown]
-            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+            lines.append(f"| {_row_label(label, row)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

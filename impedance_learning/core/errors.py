@@ -38,6 +38,15 @@ class SimulationError(ImpedanceError):
     """A simulation step would leave the state non-finite (a diverged loop); the state is left unchanged."""
 
 
+class RunDiverged(SimulationError):
+    """A run stopped by a diverged loop. ``summary`` is the run's summary up to there (status ``diverged``,
+    ``where`` it stopped: phase, step, sim time, trials done), what run.json then holds."""
+
+    def __init__(self, message: str, summary: dict):
+        super().__init__(message)
+        self.summary = summary
+
+
 def all_finite(*arrays) -> bool:
     """False if an element of the (small) arrays is NaN or infinite, or their sum overflows: the per-step
     guard of the controller and the simulator. Summed as Python floats (a sixth of the time of three

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 from impedance_learning.core.controller import Mode
 from impedance_learning.core.crank import GraspModel
+from impedance_learning.core.errors import RunDiverged, SimulationError
 from impedance_learning.core.metrics import TrialLog
 from impedance_learning.core.schedule import WeightSync
 from sim_node.physics import EnvironmentKind
@@ -62,12 +63,13 @@ class InProcessCell:
         self.controller = self.side.controller
 
     # -- the in-process runner ----------------------------------------------------------------------------
-    def drive(self, program, on_trial=None, recorder=None):
+    def drive(self, program, on_trial=None, recorder=None, on_phase=None):
         """Run a controller-side program against the simulator, learning on the schedule.
 
         Per step: apply the weights due at step k, the program computes tau_k from the state at k, the
         simulator advances to k + 1, the learners learn from sample k. A ``recorder``
-        (bag/inprocess.py) is given each state, command, trial and phase as the nodes publish them.
+        (bag/inprocess.py) is given each state, command, trial and phase as the nodes publish them;
+        ``on_phase`` each phase's kind as it starts.
         """
         sim, learner, env_learner, sync, env_sync = self.sim, self.learner, self.env_learner, self.sync, self.env_sync
         event = next(program)
@@ -90,8 +92,11 @@ class InProcessCell:
                             on_trial(event)
                         if recorder is not None:
                             recorder.trial(event.metrics)
-                    elif isinstance(event, PhaseStarted) and recorder is not None:
-                        recorder.text("/controller/phase", event.kind)
+                    elif isinstance(event, PhaseStarted):
+                        if on_phase is not None:
+                            on_phase(event.kind)
+                        if recorder is not None:
+                            recorder.text("/controller/phase", event.kind)
                     event = program.send(Measured(state.q, state.qdot, state.F_c))
                 k = sim.steps
                 if recorder is not None:
@@ -130,10 +135,14 @@ class InProcessCell:
 def run_scenario(scenario: Scenario, progress=print, share: bool | None = None, recorder=None) -> dict:
     """Run every phase of the scenario; returns the run summary (the content of run.json). ``recorder``,
     a function of the :class:`InProcessCell` (bag/inprocess.py), makes the recorder that is handed the
-    messages the node graph would publish; it is closed at the end, also of an interrupted run."""
+    messages the node graph would publish; it is closed at the end, also of an interrupted run.
+
+    A loop that diverges (the simulator's SimulationError) raises :class:`RunDiverged`, whose ``summary``
+    has the trials done up to there, status ``diverged`` and where: phase, step, sim time."""
     wall0 = time.perf_counter()
     trials: list[dict] = []
     records: list[TrialRecord] = []
+    phase = ["before_learning"]
 
     def on_trial(done: TrialDone):
         trials.append(done.metrics)
@@ -142,16 +151,29 @@ def run_scenario(scenario: Scenario, progress=print, share: bool | None = None, 
 
     progress(format_header())
     base = InProcessCell(scenario, share)  # before learning: the same start on a separate copy of the cell
-    base.drive(baseline_program(base.side), on_trial)
-    cell = InProcessCell(scenario, share)
-    rec = None if recorder is None else recorder(cell)
+    cell = base
+    rec = None
     done = False
     try:
-        cell.drive(scenario_program(cell.side, scenario.phases), on_trial, rec)
+        base.drive(baseline_program(base.side), on_trial)
+        cell = InProcessCell(scenario, share)
+        rec = None if recorder is None else recorder(cell)
+        cell.drive(scenario_program(cell.side, scenario.phases), on_trial, rec, on_phase=phase.append)
         done = True
+    except SimulationError as exc:
+        summary = _summary(scenario, cell, wall0, trials, records)
+        summary.update(status="diverged", error=str(exc),
+                       where={"phase": phase[-1], "step": cell.sim.steps, "sim_time_s": cell.sim.t,
+                              "trials_done": sum(t["phase"] != "before_learning" for t in trials)})
+        raise RunDiverged(str(exc), summary) from exc
     finally:  # an interrupted run's bag is finished too, without the "done" phase
         if rec is not None:
             rec.close(done)
+    return _summary(scenario, cell, wall0, trials, records)
+
+
+def _summary(scenario: Scenario, cell: InProcessCell, wall0: float, trials: list[dict],
+             records: list[TrialRecord]) -> dict:
     wall = time.perf_counter() - wall0
     sim_time = cell.sim.t
     return {
