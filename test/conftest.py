@@ -1,7 +1,163 @@
-"""Test-wide isolation: every run gets its own ROS domain, discovery limited to this machine."""
+"""The suite's isolation and honesty (its helpers are support.py).
+
+- **ROS domains**: every test module, and every test, runs in a ROS domain of its own, reserved through
+  ros/domains.py (flock: no other test, worker or run on this machine holds it) and set as ROS_DOMAIN_ID
+  while it runs; discovery stays on this machine. A fixture or test that starts a cell reserves one of its
+  own besides (support.reserved_domain). Nothing one test leaves behind can reach another.
+- **No process left**: every process the tests start carries RUN_TOKEN_VAR in its environment; at the end
+  of each module, and of the run, one still alive (10 s after the module's last fixture went) fails the
+  module's last test, is named and killed.
+- **A failed fixture is an error**, never an expected failure: pytest would count a strict xfail's failed
+  set-up as xfailed.
+- **Markers**: ``alone`` (timing-sensitive: scripts/test.sh runs these after the others, one at a time),
+  ``cell`` (starts a cell or a whole scenario run: such modules are scheduled first, the longest first).
+"""
+
+from __future__ import annotations
 
 import os
-import random
+import signal
+import time
+import uuid
 
-os.environ.setdefault("ROS_DOMAIN_ID", str(random.randint(1, 100)))
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+# first: the package pins the numeric kernels before numpy loads (impedance_learning/portable.py)
+import impedance_learning  # noqa: F401
+import pytest
+
+import support
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+# modules that start cells, longest first (measured with `scripts/test.sh`'s slowest list): xdist hands each
+# worker whole modules in collection order, so the long ones start first and the short ones fill in
+SCHEDULE = ("test_orchestrator", "test_faults", "test_hosts", "test_reproduction", "test_secure", "test_sweep")
+LEAK_GRACE_S = 10.0
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "alone: timing-sensitive; run after the others, with nothing beside it")
+    config.addinivalue_line("markers", "cell: starts a cell or a whole scenario run (minutes of CPU)")
+    # this process's token (an xdist worker replaces the one it inherited): its tests' processes carry it
+    os.environ[support.RUN_TOKEN_VAR] = f"{os.getpid()}-{uuid.uuid4().hex[:12]}"
+
+
+def pytest_collection_modifyitems(config, items):
+    """The modules of SCHEDULE first, in its order; the others after, in their own order."""
+    def rank(item):
+        module = item.module.__name__ if item.module is not None else ""
+        return SCHEDULE.index(module) if module in SCHEDULE else len(SCHEDULE)
+
+    items.sort(key=rank)  # (stable: each module keeps its tests' order)
+
+
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item, call):
+    """A set-up that raised is an error even under xfail (pytest's skipping plugin would report a strict
+    xfail whose fixture failed as xfailed: a paper run that failed would pass as the expected misses)."""
+    report = yield
+    if call.when == "setup" and call.excinfo is not None and hasattr(report, "wasxfail"):
+        report.outcome = "failed"
+        del report.wasxfail
+    return report
+
+
+def leftovers() -> dict[int, str]:
+    """The processes this session's tests started that still run after LEAK_GRACE_S; killed."""
+    token = os.environ[support.RUN_TOKEN_VAR]
+    end = time.monotonic() + LEAK_GRACE_S
+    while (left := support.started_by(token)) and time.monotonic() < end:
+        time.sleep(0.1)
+    for pid in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    return left
+
+
+def _fail_on(left: dict[int, str], where: str) -> None:
+    if left:
+        pytest.fail(f"{where} left {len(left)} process(es) running (killed now): "
+                    + "; ".join(f"{pid} {cmd[:200]}" for pid, cmd in left.items()), pytrace=False)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def session_isolation():
+    """Nothing the run started outlives it."""
+    yield
+    _fail_on(leftovers(), "the test run")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def module_isolation(request):
+    """The module's own ROS domain (its module-scoped fixtures run in it); nothing it started outlives it."""
+    with support.reserved_domain() as domain, support.default_domain(domain):
+        yield domain
+        left = leftovers()
+    _fail_on(left, f"{request.module.__name__}")
+
+
+@pytest.fixture(autouse=True)
+def test_domain():
+    """The test's own ROS domain: what its probes and the processes it starts join, unless told otherwise."""
+    with support.reserved_domain() as domain, support.default_domain(domain):
+        yield domain
+
+
+# -- runs that several tests (and both xdist workers) share: each is made once per test run ----------------
+
+@pytest.fixture(scope="session")
+def smoke_in_process(tmp_path_factory):
+    """The smoke scenario in-process on its own (the paper's, every-step) schedule: its summary."""
+    from impedance_learning.experiment import scenario as sc
+
+    return support.shared(tmp_path_factory, "smoke_in_process", lambda d: support.in_process_trials(sc.load("smoke")))
+
+
+@pytest.fixture(scope="session")
+def smoke_on_the_graph_schedule(tmp_path_factory):
+    """The smoke scenario in-process on the graph's schedule, with its bag: the summary and ``out_dir``."""
+    from impedance_learning.experiment import scenario as sc
+
+    def compute(directory):
+        s = support.on_the_graph_schedule(sc.load("smoke"))
+        return dict(support.in_process_trials(s, share=False, recorder_dir=directory / "bag"),
+                    out_dir=str(directory / "bag"))
+
+    return support.shared(tmp_path_factory, "smoke_graph_schedule", compute)
+
+
+@pytest.fixture(scope="session")
+def tiny_on_the_graph_schedule(tmp_path_factory):
+    """support.TINY in-process on the graph's schedule: its summary and the scenario file."""
+    from impedance_learning.experiment import scenario as sc
+
+    def compute(directory):
+        path = support.scenario_file(directory, support.TINY)
+        s = support.on_the_graph_schedule(sc.load(str(path)))
+        return dict(support.in_process_trials(s, share=False), scenario_path=str(path))
+
+    return support.shared(tmp_path_factory, "tiny_graph_schedule", compute)
+
+
+@pytest.fixture(scope="session")
+def paper_and_varied_start(tmp_path_factory):
+    """``impedance_cell run --in-process`` of `paper` and of `varied_start` (seed 1), started together (a
+    process each: two CPUs): {scenario: run.json with its out_dir}."""
+    import json
+
+    def compute(directory):
+        outs = {name: directory / name for name in ("paper", "varied_start")}
+        procs = {name: support.start_cli("run", "--in-process", "--scenario", name, "--no-record", "--out", out)
+                 for name, out in outs.items()}
+        try:
+            done = {name: support.finish(proc) for name, proc in procs.items()}
+        finally:
+            for proc in procs.values():
+                if proc.poll() is None:
+                    proc.kill()
+        for name, (code, _, err) in done.items():
+            assert code == 0, f"{name}: {err[-2000:]}"
+        return {name: dict(json.loads((out / "run.json").read_text()), out_dir=str(out)) for name, out in outs.items()}
+
+    return support.shared(tmp_path_factory, "paper_and_varied_start", compute)

@@ -17,9 +17,10 @@ class CallbackError(AssertionError):
 
 
 class Probe:
-    def __init__(self, name: str = "probe"):
+    def __init__(self, name: str = "probe", domain: int | None = None):
+        """A node ``name`` in a context of its own, in ROS domain ``domain`` (default: ROS_DOMAIN_ID)."""
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        rclpy.init(context=self.context, domain_id=domain)
         self.node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -67,27 +68,3 @@ class Probe:
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
         self.raise_errors()
-
-
-def max_difference(a, b) -> float:
-    """The largest difference between two run summaries' numbers (nested dicts and lists of the same
-    shape; strings, booleans and None must be equal)."""
-    if isinstance(a, dict):
-        assert set(a) == set(b)
-        return max([max_difference(a[k], b[k]) for k in a] or [0.0])
-    if isinstance(a, list):
-        assert len(a) == len(b)
-        return max([max_difference(x, y) for x, y in zip(a, b)] or [0.0])
-    if isinstance(a, bool) or a is None or isinstance(a, str):
-        assert a == b
-        return 0.0
-    return abs(float(a) - float(b))
-
-
-def fifo_permitted() -> bool:
-    """Whether this machine lets a process put a thread under SCHED_FIFO (root, CAP_SYS_NICE, ulimit -r)."""
-    import subprocess
-    import sys
-
-    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))"
-    return subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0

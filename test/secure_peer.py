@@ -8,7 +8,10 @@ certificate of its own), ``other_ca`` (KEYS_DIR is another CA's directory: its c
 ``plain`` (no profile: the cell's domain with Fast DDS's defaults, UDP and shared memory). Each looks at the
 graph, listens to /joint_states and publishes well-formed and junk /joint_commands at the current stamp for
 SECONDS, then prints one JSON line: topics and nodes seen, states received, its command publisher's matched
-subscriptions, and (operator) the simulator's ``mode`` parameter.
+subscriptions, (operator) the simulator's ``mode`` parameter, the wall-clock window it looked in (``window``:
+time.time() at its first and last look) and the states it received in it (``state_times``: [wall clock,
+stamp ns] of every tenth, the first and the last): with the operator beside an outsider, what shows the
+cell was stepping while the outsider looked.
 """
 
 import json
@@ -43,8 +46,10 @@ def main(mode: str, keys: str, seconds: float) -> None:
     if mode == "operator":  # as the README has an operator's shell do it: eval "$(impedance_cell keys env ...)"
         import subprocess
 
+        discovery = os.environ.get("IMPEDANCE_CELL_DISCOVERY")  # (a cell on another host)
         lines = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "keys", "env", keys, "--out",
-                                tempfile.mkdtemp()], capture_output=True, text=True, check=True).stdout.splitlines()
+                                tempfile.mkdtemp(), *(["--discovery", discovery] if discovery else [])],
+                               capture_output=True, text=True, check=True).stdout.splitlines()
         for line in lines:
             if line.startswith("export "):
                 key, _, value = line[len("export "):].partition("=")
@@ -66,13 +71,21 @@ def main(mode: str, keys: str, seconds: float) -> None:
     rclpy.init()
     node = rclpy.create_node(f"peer_{mode}")
     states = []
-    node.create_subscription(JointState, "/joint_states", states.append, STATE_QOS)
+    times = []  # [wall clock, stamp ns] per received state
+
+    def on_state(msg):
+        states.append(msg)
+        times.append([time.time(), msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec])
+
+    node.create_subscription(JointState, "/joint_states", on_state, STATE_QOS)
     pub = node.create_publisher(JointState, "/joint_commands", 10) if mode != "operator" else None
     topics, nodes = set(), set()
     param = None
     client = node.create_client(GetParameters, "/sim/get_parameters")
     future = None
     end = time.monotonic() + seconds
+    first_look = time.time()
+    print("looking", flush=True)  # (the test starts what it holds against this peer's window now)
     while time.monotonic() < end:
         topics |= {t for t, _ in node.get_topic_names_and_types()}
         nodes |= set(node.get_node_names())
@@ -88,9 +101,11 @@ def main(mode: str, keys: str, seconds: float) -> None:
         if future is not None and future.done() and param is None:
             param = future.result().values[0].string_value
         rclpy.spin_once(node, timeout_sec=0.01)
+    window = [first_look, time.time()]
+    kept = [t for i, t in enumerate(times) if i % 10 == 0 or i == len(times) - 1]
     print(json.dumps({"mode": mode, "topics": sorted(topics), "nodes": sorted(nodes), "states": len(states),
                       "command_subscribers": pub.get_subscription_count() if pub is not None else None,
-                      "sim_mode": param}), flush=True)
+                      "sim_mode": param, "window": window, "state_times": kept}), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
 

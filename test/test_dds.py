@@ -9,6 +9,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 from graph_probe import Probe
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
@@ -71,6 +73,7 @@ def _event_thread_wakes(env: dict[str, str]) -> dict:
     return result
 
 
+@pytest.mark.alone
 def test_cell_profile_cuts_the_event_thread_wakeups_per_sample():
     """With Fast DDS's defaults the writer's event thread wakes at least once per sample sent to a reliable
     reader in another process; with config/fastdds_profiles.xml, less than 0.4 times per sample."""

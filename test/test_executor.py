@@ -10,7 +10,7 @@ import time
 import pytest
 import rclpy
 
-from graph_probe import fifo_permitted
+import support
 from rcl_interfaces.srv import GetParameters
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -101,9 +101,10 @@ def test_step_executor_serves_parameter_services(context):
 def test_step_executor_sees_entities_created_while_spinning(context):
     """A subscription created after spin started is waited on (the wait set is rebuilt)."""
     node = rclpy.create_node("exec_late", context=context)
-    got = []
+    got, ticks = [], []
+    node.create_timer(0.01, lambda: ticks.append(1))
     with spinning(context, node):
-        time.sleep(0.1)
+        assert wait_until(lambda: len(ticks) >= 2)  # it spins, on a wait set built without the subscription
         node.create_subscription(JointState, "exec_late/in", got.append, STATE_QOS)
         pub = node.create_publisher(JointState, "exec_late/in", STATE_QOS)
         assert wait_until(lambda: pub.get_subscription_count() == 1)
@@ -170,9 +171,11 @@ def test_a_passive_subscription_is_taken_first_when_another_wakes_the_loop(conte
     loop.create_subscription(JointState, "fast_passive/main", lambda m: order.append("main"), STATE_QOS)
     side = node.create_publisher(JointState, "fast_passive/side", STATE_QOS)
     main = node.create_publisher(JointState, "fast_passive/main", STATE_QOS)
+    wakes = []
+    loop.on_idle = lambda now_ns: wakes.append(now_ns) or 1_000_000
     with spinning(context, node, loop=loop):
         assert wait_until(lambda: side.get_subscription_count() == 1 and main.get_subscription_count() == 1)
-        time.sleep(0.1)  # the loop's first wake-ups (start, wait-set build) are over
+        assert wait_until(lambda: len(wakes) >= 2)  # the loop's first wake-ups (start, wait-set build) are over
         side.publish(JointState())
         main.publish(JointState())
         assert wait_until(lambda: "main" in order), order
@@ -184,7 +187,8 @@ def test_a_passive_message_waits_for_a_wake_up(context):
     until something else wakes the loop."""
     node = rclpy.create_node("fast_passive_idle", context=context)
     loop = FastPath(node)
-    loop.on_idle = lambda now_ns: 5_000_000_000  # wait up to 5 s between wake-ups
+    wakes = []
+    loop.on_idle = lambda now_ns: wakes.append(now_ns) or 5_000_000_000  # wait up to 5 s between wake-ups
     got = []
     loop.create_subscription(JointState, "fast_passive_idle/side", got.append, STATE_QOS, passive=True)
     loop.create_subscription(JointState, "fast_passive_idle/main", got.append, STATE_QOS)
@@ -194,11 +198,13 @@ def test_a_passive_message_waits_for_a_wake_up(context):
         assert wait_until(lambda: side.get_subscription_count() == 1 and main.get_subscription_count() == 1)
         main.publish(JointState())  # a wake-up, after which the loop waits 5 s
         assert wait_until(lambda: len(got) == 1)
+        woken = len(wakes)
         side.publish(JointState())
-        time.sleep(0.5)
-        assert len(got) == 1, "a passive message woke the loop"
+        time.sleep(0.5)  # (the window in which a wake-up by the passive message would show: none must)
+        assert len(got) == 1 and len(wakes) == woken, "a passive message woke the loop"
         main.publish(JointState())
         assert wait_until(lambda: len(got) == 3)
+        assert len(wakes) == woken + 1  # both taken at the one wake-up the waited-on topic caused
 
 
 def test_a_raw_publisher_sends_the_cdr_bytes(context):
@@ -237,7 +243,8 @@ def test_a_polled_subscription_is_dispatched_by_no_thread_and_gives_its_newest_m
     node = rclpy.create_node("fast_polled", context=context)
     loop = FastPath(node)
     sub = loop.create_polled_subscription(JointState, "fast_polled/in", STREAM_QOS, raw=True)
-    woke = []
+    woke, wakes = [], []
+    loop.on_idle = lambda now_ns: wakes.append(now_ns) or 1_000_000  # a wake-up every millisecond
     loop.create_subscription(JointState, "fast_polled/other", woke.append, STATE_QOS)  # wakes the loop
     pub = node.create_publisher(JointState, "fast_polled/in", STREAM_QOS)
     other = node.create_publisher(JointState, "fast_polled/other", STATE_QOS)
@@ -248,7 +255,8 @@ def test_a_polled_subscription_is_dispatched_by_no_thread_and_gives_its_newest_m
             pub.publish(js_wire.encode(k, (), (), [1.0]))
         other.publish(JointState())
         assert wait_until(lambda: woke)
-        time.sleep(0.2)
+        n = len(wakes)
+        assert wait_until(lambda: len(wakes) >= n + 20)  # twenty loop turns with the messages queued
         assert loop.errors == 0
         newest = take_newest(sub)
         assert newest is not None and wire.joint_command_from_wire(js_wire, newest)[0] == 2
@@ -375,8 +383,7 @@ def test_without_batch_dds_the_fast_dds_threads_keep_the_default_policy():
 def test_loop_priority_puts_the_loop_thread_and_every_fast_dds_thread_and_no_other_under_sched_fifo():
     import os
 
-    if not fifo_permitted():
-        pytest.skip("this machine does not permit SCHED_FIFO (needs root, CAP_SYS_NICE or ulimit -r)")
+    support.require("fifo")
     got = _thread_policies(batch=True, priority=37)
     fifo = {name: prio for name, p, prio in got["threads"] if p == os.SCHED_FIFO}
     dds = [name for name, _, _ in got["threads"] if name.startswith("dds.")]

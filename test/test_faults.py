@@ -1,78 +1,41 @@
 """Faults of the node graph: the orchestrator interrupted, a node or the recorder killed with SIGKILL.
 
-Each test runs a short contact scenario on the graph with ``impedance_cell run``, acts one second into
-the contact phase, and checks the exit code, run.json, the nodes' exit codes and the bag."""
+Each test runs a short contact scenario on the graph with ``impedance_cell run`` (in the test's own ROS
+domain, conftest.py: after a SIGKILL, Fast DDS's shared-memory ports of the dead process can stall a new
+participant of the same domain for minutes, seen here: a next run stopped at step 29 for 3 minutes), acts
+one second into the contact phase, and checks the exit code, run.json, the nodes' exit codes and the bag."""
 
 import json
 import os
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import support
+from support import bag_joint_states, child_pid, finish, running, wait_for_line
+
+pytestmark = pytest.mark.cell
+
+# a 2 s circle: contact learning starts 2 s of sim time after the start
 SCENARIO = """name: faults
 seed: 1
-circle: {period: 4.0}
+circle: {period: 2.0}
 phases:
   - {kind: free_motion, trials: 1, min_trials: 1}
   - {kind: contact, trials: 4}
 """
 
 
-_BASE = int(os.environ.get("ROS_DOMAIN_ID", "1"))
-_DOMAINS = iter([(_BASE + i) % 100 + 1 for i in range(1, 40)])
-
-
-def fresh_env() -> dict:
-    """The environment of one faulted run: its own domain. After a SIGKILL, Fast DDS's shared-memory
-    ports of the dead process can stall a new participant of the same domain for minutes (seen here:
-    the next run stopped at step 29 for 3 minutes), so no two runs of this module share a domain, nor
-    with the other tests."""
-    return dict(os.environ, ROS_DOMAIN_ID=str(next(_DOMAINS)))
-
-
-def start_run(tmp_path):
+def start_run(tmp_path, *extra):
     scenario = tmp_path / "faults.yaml"
     scenario.write_text(SCENARIO)
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", str(scenario),
-                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=fresh_env())
-    return proc, out
-
-
-def wait_for_line(proc, text, timeout=180.0):
-    """Read the orchestrator's stdout until a line holds ``text``."""
-    end = time.monotonic() + timeout
-    seen = []
-    while time.monotonic() < end:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        seen.append(line)
-        if text in line:
-            return
-    raise AssertionError(f"no line with {text!r}: {''.join(seen)[-2000:]}")
-
-
-def child_pid(parent: int, exe: str) -> int:
-    """The pid of the orchestrator's child running ``exe``."""
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            cmd = (entry / "cmdline").read_bytes().split(b"\0")
-        except (OSError, IndexError, ValueError):
-            continue
-        if ppid == parent and any(Path(c.decode(errors="replace")).name == exe for c in cmd):
-            return int(entry.name)
-    raise AssertionError(f"no child {exe} of {parent}")
+    return support.start_cli("run", "--scenario", scenario, "--out", out, *extra), out
 
 
 def kill_tree(proc) -> None:
@@ -83,26 +46,6 @@ def kill_tree(proc) -> None:
         except (AssertionError, ProcessLookupError):
             pass
     proc.kill()
-
-
-def finish(proc, timeout=60.0):
-    out, err = proc.communicate(timeout=timeout)
-    return proc.returncode, out, err
-
-
-def bag_joint_states(directory: Path):
-    """(stamps [s], positions, velocities) of every /joint_states in the bag, read by rosbags."""
-    from rosbags.highlevel import AnyReader
-
-    stamps, q, qdot = [], [], []
-    with AnyReader([directory]) as reader:
-        for conn, _, raw in reader.messages():
-            msg = reader.deserialize(raw, conn.msgtype)  # every message of every topic decodes
-            if conn.topic == "/joint_states":
-                stamps.append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
-                q.append(msg.position)
-                qdot.append(msg.velocity)
-    return np.array(stamps), np.array(q), np.array(qdot)
 
 
 def without_republished(stamps, q, qdot, most: int = 12):
@@ -138,51 +81,31 @@ def check_bag_up_to(out: Path, run: dict, whole: bool = True):
         assert sim_final_time(out) - stamps[-1] < 1.5e-3, (sim_final_time(out), stamps[-1])
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_a_signal_to_the_orchestrator_stops_every_node_cleanly(tmp_path, sig):
-    """SIGINT or SIGTERM during contact learning: exit code 130, every node exits 0 (within the 5 s before
-    the supervisor would escalate), run.json says interrupted and where, the bag is finished."""
-    proc, out = start_run(tmp_path)
-    try:
-        wait_for_line(proc, "phase contact")
-        time.sleep(1.0)
-        t0 = time.monotonic()
-        proc.send_signal(sig)
-        code, _, err = finish(proc)
-        took = time.monotonic() - t0
-    finally:
-        if proc.poll() is None:
-            kill_tree(proc)
-    assert code == 130, err[-3000:]
-    run = json.loads((out / "run.json").read_text())
-    assert run["status"] == "interrupted" and run["where"]["phase"] == "contact", run["where"]
-    assert set(run["exit_codes"].values()) == {0}, run["exit_codes"]
-    print(f"{sig.name}: the orchestrator exited {took:.2f} s after the signal")
-    assert took < 15.0
-    check_bag_up_to(out, run)
-
-
 @pytest.mark.parametrize("sig", ["INT", "TERM"])
 def test_a_signal_to_a_background_run_of_a_script_stops_it(tmp_path, sig):
     """``impedance_cell run ... &`` in a non-interactive shell (which starts the job with SIGINT ignored),
-    then ``kill -INT`` (or -TERM) from that script: the run stops as on Ctrl-C, exit code 130, every node
-    exits 0, run.json says interrupted."""
+    then ``kill -INT`` (or -TERM) from that script during contact learning: the run stops as on Ctrl-C,
+    exit code 130, every node exits 0 (none needed the supervisor's escalation), run.json says interrupted
+    and where, the bag is finished and holds every step up to the stop."""
     scenario = tmp_path / "faults.yaml"
     scenario.write_text(SCENARIO)
     out, log = tmp_path / "run", tmp_path / "run.log"
-    script = (f"{sys.executable} -m impedance_learning.cell.cli run --scenario {scenario} --out {out} > {log} 2>&1 &\n"
+    script = (f"{' '.join(support.CLI)} run --scenario {scenario} --out {out} > {log} 2>&1 &\n"
               "pid=$!\n"
               f"while ! grep -q 'phase contact' {log}; do kill -0 $pid || exit 99; sleep 0.2; done\n"
               "sleep 1\n"
               f"kill -{sig} $pid\n"
               "wait $pid\n"
               "echo rc=$?\n")
-    proc = subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=400, env=fresh_env())
+    proc = subprocess.run(["bash", "-c", script], capture_output=True, text=True, timeout=support.CLI_TIMEOUT_S)
     assert proc.stdout.strip().splitlines()[-1:] == ["rc=130"], proc.stdout + log.read_text()[-3000:]
     run = json.loads((out / "run.json").read_text())
-    assert run["status"] == "interrupted" and set(run["exit_codes"].values()) == {0}, run["exit_codes"]
+    assert run["status"] == "interrupted" and run["where"]["phase"] == "contact", run["where"]
+    assert set(run["exit_codes"].values()) == {0}, run["exit_codes"]
+    check_bag_up_to(out, run)
 
 
+@pytest.mark.alone
 def test_a_killed_orchestrator_leaves_no_node_running(tmp_path):
     """kill -9 of the orchestrator during contact learning: every node it started stops within 2 s, as on
     SIGINT (each says it shut down cleanly), and the recorder finishes the bag (readable, one state per
@@ -215,14 +138,7 @@ def test_a_killed_orchestrator_leaves_no_node_running(tmp_path):
     assert len(stamps) > 1000 and np.allclose(np.diff(stamps), 1e-3, atol=1e-9) and np.all(np.isfinite(q))
 
 
-def running(pid: int) -> bool:
-    """Whether process ``pid`` exists and is not a zombie."""
-    try:
-        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except (OSError, IndexError):
-        return False
-
-
+@pytest.mark.alone
 def test_a_second_commander_fails_a_realtime_run_naming_it(tmp_path):
     """Real time: a second publisher on /joint_commands during the run makes the simulator's safe stop
     (sim_node/node.py); the orchestrator fails the run at once naming the conflict (exit code 1), run.json
@@ -230,19 +146,8 @@ def test_a_second_commander_fails_a_realtime_run_naming_it(tmp_path):
     from graph_probe import Probe
     from sensor_msgs.msg import JointState
 
-    scenario = tmp_path / "faults.yaml"
-    scenario.write_text(SCENARIO)
-    out = tmp_path / "run"
-    env = fresh_env()
-    proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", str(scenario),
-                             "--out", str(out), "--realtime", "--no-record"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
-    old = os.environ["ROS_DOMAIN_ID"]
-    os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]  # the probe joins the run's domain
-    try:
-        probe = Probe("rogue")
-    finally:
-        os.environ["ROS_DOMAIN_ID"] = old
+    proc, out = start_run(tmp_path, "--realtime", "--no-record")
+    probe = Probe("rogue")  # in the test's domain, the run's
     try:
         wait_for_line(proc, "phase free_motion")
         probe.node.create_publisher(JointState, "/joint_commands", 10)
@@ -261,9 +166,10 @@ def test_a_second_commander_fails_a_realtime_run_naming_it(tmp_path):
 
 def test_a_recorder_behind_at_the_stop_still_gets_the_last_state(tmp_path):
     """The recorder paused for 0.3 s (its queues overflow: what was lost must be resent), resumed, and the
-    orchestrator interrupted at once: the nodes wait for the recorder's acknowledgments before they exit
-    (ros/process.py), so the bag ends with the simulator's last state. Without that wait this test saw the
-    last 155 and 164 ms lost (241 ms in a hand-run reproduction), and CI a bag lose 59 ms without the pause."""
+    orchestrator interrupted (SIGINT) at once: exit code 130, every node exits 0, run.json says interrupted
+    and where; the nodes wait for the recorder's acknowledgments before they exit (ros/process.py), so
+    the bag ends with the simulator's last state. Without that wait this test saw the last 155 and 164 ms
+    lost (241 ms in a hand-run reproduction), and CI a bag lose 59 ms without the pause."""
     proc, out = start_run(tmp_path)
     try:
         wait_for_line(proc, "phase contact")
@@ -281,6 +187,7 @@ def test_a_recorder_behind_at_the_stop_still_gets_the_last_state(tmp_path):
             kill_tree(proc)
     assert code == 130, err[-3000:]
     run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "interrupted" and run["where"]["phase"] == "contact", run["where"]
     assert set(run["exit_codes"].values()) == {0}, run["exit_codes"]
     check_bag_up_to(out, run)
 
@@ -324,8 +231,7 @@ def test_a_killed_recorder_loses_at_most_a_second_and_recover_finishes_the_bag(t
     assert code == 1 and "recorder" in err.splitlines()[-1], err[-3000:]
     run = json.loads((out / "run.json").read_text())
     assert not (out / "metadata.yaml").exists()
-    rec = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "recover", str(out)],
-                         capture_output=True, text=True, timeout=300)
+    rec = support.cli("recover", out)
     assert rec.returncode == 0, rec.stderr
     check_bag_up_to(out, run, whole=False)
     stamps, _, _ = bag_joint_states(out)
@@ -349,9 +255,7 @@ def test_a_node_failing_at_start_up_stops_the_cell_with_its_own_message(tmp_path
     else:
         (params / "learner_node.yaml").write_text("learner:\n  ros__parameters: [unclosed\n")
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
-                           "--out", str(out), "--params-dir", str(params)],
-                          capture_output=True, text=True, timeout=120, env=fresh_env())
+    proc = support.cli("run", "--scenario", "smoke", "--out", out, "--params-dir", params)
     last = proc.stderr.strip().splitlines()[-1]
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert "learner exited with code 2 during start-up: learner_node: cannot start" in last
@@ -379,8 +283,7 @@ def test_a_killed_process_tree_leaves_a_bag_that_recover_finishes(tmp_path):
         if proc.poll() is None:
             kill_tree(proc)
     assert not (out / "metadata.yaml").exists() and not (out / "run.json").exists()
-    rec = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "recover", str(out)],
-                         capture_output=True, text=True, timeout=300)
+    rec = support.cli("recover", out)
     assert rec.returncode == 0, rec.stderr
     stamps, q, _ = bag_joint_states(out)
     assert len(stamps) > 1000 and np.allclose(np.diff(stamps), 1e-3, atol=1e-9) and np.all(np.isfinite(q))
@@ -395,9 +298,7 @@ def test_without_its_learner_the_controller_goes_on_with_the_last_weights(tmp_pa
     scenario.write_text("name: short\nseed: 1\ncircle: {period: 2.0}\n"
                         "phases:\n  - {kind: free_motion, trials: 1, min_trials: 1}\n")
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", str(scenario),
-                           "--out", str(out), "--nodes", "sim,controller,env_id,recorder"],
-                          capture_output=True, text=True, timeout=300, env=fresh_env())
+    proc = support.cli("run", "--scenario", scenario, "--out", out, "--nodes", "sim,controller,env_id,recorder")
     assert proc.returncode == 0, proc.stderr[-3000:]
     run = json.loads((out / "run.json").read_text())
     ctl = next(d for name, d in run["diagnostics"].items() if name.startswith("controller"))

@@ -2,49 +2,37 @@
 stand for two machines on one network. Host A runs the orchestrator with the simulator and the
 controller; host B runs learner_node and env_id_node as `ros2 run` would, with the orchestrator's
 parameters. Fast DDS is limited to UDPv4 and discovery to the subnet, so every sample and weight crosses
-the veth link; the per-trial metrics must equal the in-process run's."""
+the veth link; the per-trial metrics must equal the in-process run's (support.TINY, on the graph's
+schedule)."""
 
-import dataclasses
 import json
 import os
-import shutil
 import signal
 import subprocess
-import sys
 
 import pytest
 
-from impedance_learning.core.schedule import GRAPH_SCHEDULE
+import support
 from impedance_learning.experiment import scenario as sc
-from impedance_learning.experiment.runner import run_scenario
 from impedance_learning.cell.orchestrator import executable, node_args
+from support import CELL_ONLY_TOPICS, expired_certificate, max_difference
 
-from graph_probe import max_difference
+pytestmark = pytest.mark.cell
 
 NS_A, NS_B = f"ilA{os.getpid()}", f"ilB{os.getpid()}"
 ADDR_A, ADDR_B = "10.77.0.1", "10.77.0.2"
+# what crosses the link into host A is the learners' weights: tens of megabytes (measured: the plain run
+# 28.2 MB, the secure one 28.7 MB); discovery alone is a few kilobytes
+LINK_BYTES = 10_000_000
 
 
 def _ip(*args):
     subprocess.run(["ip", *args], check=True, capture_output=True, text=True)
 
 
-def _can_make_namespaces() -> str:
-    if shutil.which("ip") is None:
-        return "no ip command (iproute2)"
-    probe = f"ilP{os.getpid()}"
-    made = subprocess.run(["ip", "netns", "add", probe], capture_output=True, text=True)
-    if made.returncode:
-        return f"cannot create network namespaces: {made.stderr.strip()}"
-    subprocess.run(["ip", "netns", "del", probe], capture_output=True)
-    return ""
-
-
 @pytest.fixture(scope="module")
 def two_hosts():
-    why = _can_make_namespaces()
-    if why:
-        pytest.skip(why)
+    support.require("netns")
     _ip("netns", "add", NS_A)
     _ip("netns", "add", NS_B)
     try:
@@ -60,8 +48,8 @@ def two_hosts():
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)
 
 
-def host_env() -> dict:
-    return dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET", FASTDDS_BUILTIN_TRANSPORTS="UDPv4")
+def host_env(**extra) -> dict:
+    return dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET", FASTDDS_BUILTIN_TRANSPORTS="UDPv4", **extra)
 
 
 def rx_bytes(ns: str, dev: str) -> int:
@@ -70,86 +58,90 @@ def rx_bytes(ns: str, dev: str) -> int:
     return int(out.stdout)
 
 
-def test_learners_on_a_second_host_give_the_in_process_metrics(two_hosts, tmp_path):
-    smoke = sc.load("smoke").replace("schedule", **dataclasses.asdict(GRAPH_SCHEDULE))  # the graph's
-    learners = []
+def start_learners(tiny, checkpoints, env, logs):
+    """learner_node and env_id_node on host B, as ros2 run starts them, their output in files (``logs``)."""
+    s = sc.load(tiny["scenario_path"])
+    procs = []
     for exe in ("learner_node", "env_id_node"):
-        argv = executable(exe) + node_args(exe, smoke) + ["-p", f"checkpoint_dir:={tmp_path / 'checkpoints'}"]
-        learners.append(subprocess.Popen(["ip", "netns", "exec", NS_B, *argv], env=host_env(),
-                                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                         start_new_session=True))
+        argv = executable(exe) + node_args(exe, support.on_the_graph_schedule(s)) + ["-p", f"checkpoint_dir:={checkpoints}"]
+        with open(logs / f"{exe}.out", "w") as out, open(logs / f"{exe}.err", "w") as err:
+            procs.append(subprocess.Popen(["ip", "netns", "exec", NS_B, *argv], env=env, stdout=out, stderr=err,
+                                          start_new_session=True))
+    return procs
+
+
+def stop_learners(procs, logs) -> list[str]:
+    """SIGINT to the learners still running; their exit codes must be 0 (else their stderr is the message)."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    for proc in procs:
+        proc.wait(timeout=support.CLI_TIMEOUT_S)
+    return [(logs / f"{exe}.err").read_text()[-2000:] for exe in ("learner_node", "env_id_node")]
+
+
+def test_learners_on_a_second_host_give_the_in_process_metrics(two_hosts, tmp_path, tiny_on_the_graph_schedule):
+    tiny = tiny_on_the_graph_schedule
+    before = rx_bytes(NS_A, "vA")
+    learners = start_learners(tiny, tmp_path / "checkpoints", host_env(), tmp_path)
     try:
-        run = subprocess.run(["ip", "netns", "exec", NS_A, sys.executable, "-m", "impedance_learning.cell.cli", "run",
-                              "--scenario", "smoke", "--nodes", "sim,controller", "--no-record",
-                              "--out", str(tmp_path / "run")],
-                             env=host_env(), capture_output=True, text=True, timeout=600)
+        run = subprocess.run(["ip", "netns", "exec", NS_A, *support.CLI, "run", "--scenario", tiny["scenario_path"],
+                              "--nodes", "sim,controller", "--no-record", "--out", str(tmp_path / "run")],
+                             env=host_env(), capture_output=True, text=True, timeout=support.CLI_TIMEOUT_S)
     finally:
-        for proc in learners:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        outputs = [proc.communicate(timeout=20) for proc in learners]
+        errors = stop_learners(learners, tmp_path)
     assert run.returncode == 0, run.stderr[-3000:]
-    assert [p.returncode for p in learners] == [0, 0], [err[-2000:] for _, err in outputs]
+    assert [p.returncode for p in learners] == [0, 0], errors
     graph = json.loads((tmp_path / "run" / "run.json").read_text())
     assert graph["nodes"] == ["sim", "controller"]
-    # the weights came over the link: far more than discovery's few kilobytes reached host A
-    assert rx_bytes(NS_A, "vA") > 10_000_000
-    in_process = run_scenario(smoke, progress=lambda line: None, share=False)
-    assert max_difference(in_process["trials"], graph["trials"]) <= 1e-9
-    print(f"plain, two hosts: {graph['real_time_factor']:.2f}x real time")
+    crossed = rx_bytes(NS_A, "vA") - before  # the weights came over the link
+    print(f"plain, two hosts: {graph['real_time_factor']:.2f}x real time, {crossed / 1e6:.1f} MB into host A")
+    assert crossed > LINK_BYTES
+    assert max_difference(tiny["trials"], graph["trials"]) <= 1e-9
 
 
-def test_a_secure_cell_across_two_hosts_gives_the_in_process_metrics(two_hosts, tmp_path):
+def test_a_secure_cell_across_two_hosts_gives_the_in_process_metrics(two_hosts, tmp_path, tiny_on_the_graph_schedule):
     """The same cell in secure mode (`run --secure DIR --discovery A:PORT` on host A, the learners under
     ros2 run on host B with IMPEDANCE_CELL_KEYS and IMPEDANCE_CELL_DISCOVERY): every sample and weight
     crosses the link over TLS, the metrics equal the in-process run's; meanwhile outsiders without a
     certificate or with an expired one on host B, and one with another CA's on host A, see nothing of the
-    cell and command nothing."""
+    cell and command nothing, while the operator on host B (the control) sees it stepping."""
     from impedance_learning.cell import keys
 
-    from test_secure import CELL_ONLY_TOPICS, expired, peer
-
+    tiny = tiny_on_the_graph_schedule
     keys.init(tmp_path / "keys")
-    expired(tmp_path / "keys", "expired")
+    expired_certificate(tmp_path / "keys", "expired")
     keys.init(tmp_path / "other")
     discovery = f"{ADDR_A}:{47300 + int(os.environ['ROS_DOMAIN_ID'])}"
-    env = dict(host_env(), IMPEDANCE_CELL_KEYS=str(tmp_path / "keys"), IMPEDANCE_CELL_DISCOVERY=discovery)
-    smoke = sc.load("smoke").replace("schedule", **dataclasses.asdict(GRAPH_SCHEDULE))
-    run = subprocess.Popen(["ip", "netns", "exec", NS_A, sys.executable, "-m", "impedance_learning.cell.cli", "run",
-                            "--scenario", "smoke", "--nodes", "sim,controller", "--no-record", "--secure",
-                            str(tmp_path / "keys"), "--discovery", discovery, "--out", str(tmp_path / "run")],
+    env = host_env(IMPEDANCE_CELL_KEYS=str(tmp_path / "keys"), IMPEDANCE_CELL_DISCOVERY=discovery)
+    before = rx_bytes(NS_A, "vA")
+    run = subprocess.Popen(["ip", "netns", "exec", NS_A, *support.CLI, "run", "--scenario", tiny["scenario_path"],
+                            "--nodes", "sim,controller", "--no-record", "--secure", str(tmp_path / "keys"),
+                            "--discovery", discovery, "--out", str(tmp_path / "run")],
                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     learners = []
-    outsiders = {}
     try:
-        for exe in ("learner_node", "env_id_node"):
-            argv = executable(exe) + node_args(exe, smoke) + ["-p", f"checkpoint_dir:={tmp_path / 'checkpoints'}"]
-            learners.append(subprocess.Popen(["ip", "netns", "exec", NS_B, *argv], env=env,
-                                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                             start_new_session=True))
-        for line in run.stdout:
-            if "phase free_motion" in line:
-                break
-        outsiders["B, no certificate"] = peer("no_certificate", tmp_path / "keys", prefix=["ip", "netns", "exec", NS_B],
-                                              env=env)
-        outsiders["A, another CA"] = peer("other_ca", tmp_path / "other", prefix=["ip", "netns", "exec", NS_A], env=env)
-        outsiders["B, expired"] = peer("expired", tmp_path / "keys", prefix=["ip", "netns", "exec", NS_B], env=env)
-        _, err = run.communicate(timeout=900)
+        learners = start_learners(tiny, tmp_path / "checkpoints", env, tmp_path)
+        support.wait_for_line(run, "phase free_motion")
+        on_a, on_b = ["ip", "netns", "exec", NS_A], ["ip", "netns", "exec", NS_B]
+        operator, outsiders = support.peers_beside_an_operator(
+            {"B, no certificate": ("no_certificate", tmp_path / "keys", on_b),
+             "A, another CA": ("other_ca", tmp_path / "other", on_a),
+             "B, expired": ("expired", tmp_path / "keys", on_b)}, tmp_path / "keys", env=env, prefix=on_b)
+        code, _, err = support.finish(run)
     finally:
         if run.poll() is None:
             run.kill()
-        for proc in learners:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        outputs = [proc.communicate(timeout=20) for proc in learners]
-    assert run.returncode == 0, err[-3000:]
-    assert [p.returncode for p in learners] == [0, 0], [e[-2000:] for _, e in outputs]
+        errors = stop_learners(learners, tmp_path)
+    assert code == 0, err[-3000:]
+    assert [p.returncode for p in learners] == [0, 0], errors
     for where, got in outsiders.items():
+        assert support.stepping_during(operator, got["window"]), (where, got["window"], operator["state_times"][:3])
         assert not CELL_ONLY_TOPICS & set(got["topics"]) and got["states"] == 0, (where, got)
         assert got["command_subscribers"] == 0, (where, got)
     graph = json.loads((tmp_path / "run" / "run.json").read_text())
     assert graph["secure"]["discovery"] == discovery
-    assert rx_bytes(NS_A, "vA") > 10_000_000
-    in_process = run_scenario(smoke, progress=lambda line: None, share=False)
-    assert max_difference(in_process["trials"], graph["trials"]) <= 1e-9
-    print(f"secure, two hosts: {graph['real_time_factor']:.2f}x real time")
+    crossed = rx_bytes(NS_A, "vA") - before
+    print(f"secure, two hosts: {graph['real_time_factor']:.2f}x real time, {crossed / 1e6:.1f} MB into host A")
+    assert crossed > LINK_BYTES
+    assert max_difference(tiny["trials"], graph["trials"]) <= 1e-9

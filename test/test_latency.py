@@ -49,19 +49,24 @@ def test_probe_measures_lateness_against_absolute_deadlines():
     assert 95 <= s["periods"] <= 100  # 100 ms of 1 ms periods, less the stall's
 
 
+@pytest.mark.alone
 def test_a_real_probe_on_each_cpu_reports_its_periods_and_policy():
+    """A probe of 0.5 s pinned to a CPU under SCHED_FIFO 99: about 500 periods (300-510: a probe
+    preempted by the hypervisor wakes fewer times), its policy, its lateness."""
     import os
-
-    cpu = sorted(os.sched_getaffinity(0))[0]
-    probe = latency.LatencyProbe(cpus=[cpu], seconds=0.5).start()
     import time
 
-    time.sleep(1.5)  # it ends by itself after 0.5 s of probing
+    import support
+
+    support.require("fifo")
+    cpu = sorted(os.sched_getaffinity(0))[0]
+    probe = latency.LatencyProbe(cpus=[cpu], seconds=0.5).start()
+    deadline = time.monotonic() + support.CLI_TIMEOUT_S
+    while probe.running() and time.monotonic() < deadline:  # it ends by itself after 0.5 s of probing
+        time.sleep(0.05)
     (r,) = probe.stop()
     assert "error" not in r, r
     assert r["cpu"] == cpu and 300 <= r["periods"] <= 510
-    from graph_probe import fifo_permitted
-
-    assert r["policy"] == "SCHED_FIFO 99" if fifo_permitted() else r["policy"].startswith("default policy"), r
+    assert r["policy"] == "SCHED_FIFO 99", r
     assert 0.0 <= r["median_us"] <= r["max_us"]
     assert "more than 1 ms late" in latency.describe(r)

@@ -45,6 +45,32 @@ def test_tracking_gradient_grows_diagonal_gains():
     assert -g_p[0] > 0 and -g_p[3] > 0 and -g_v[0] > 0 and -g_v[3] > 0
 
 
+@pytest.mark.parametrize("coupled", [False, True])
+def test_force_sensitivity_is_the_given_models_response_to_the_force_control_input(coupled):
+    """S = -dF_c-hat/dF_f (eq. 30): F_f moves X by dt^2 dF_f, X-dot by dt dF_f and X-ddot by dF_f (the
+    paper's approximations), and F_c-hat = F_cm of eq. 22 (linear_model_force about X_o^e) responds; S
+    against central finite differences of that response (1e-9 relative), for the paper's diagonal
+    K_c, B_c, M_c and for full matrices (the model in contact: no clamping active)."""
+    from impedance_learning.core.environment_model import LinearEnvironment, linear_model_force
+
+    if coupled:
+        K = np.array([[300.0, 50.0], [-40.0, 1e4]])
+        B, M = np.array([[2.0, 0.5], [0.3, 20.0]]), np.array([[0.05, 0.01], [0.0, 0.1]])
+    else:
+        K, B, M = np.diag([0.0, 1e4]), np.diag([0.0, 20.0]), np.diag([0.0, 0.1])
+    env = LinearEnvironment(K, B, M)
+    X_e, X = np.array([0.0, -0.09]), np.array([-0.002, -0.0905])  # into the model along both axes
+    Xdot, Xddot = np.array([0.1, -0.02]), np.array([0.3, 0.1])
+
+    def F_hat(dF_f):  # the model's estimate after the control input changed by dF_f
+        return linear_model_force(env, X_e - (X + DT * DT * dF_f), -(Xdot + DT * dF_f), -(Xddot + dF_f))
+
+    eps = 1e-3
+    numeric = np.column_stack([(F_hat(eps * e) - F_hat(-eps * e)) / (2 * eps) for e in np.eye(2)])
+    S = force_sensitivity(K, B, M, DT)
+    assert np.allclose(S, -numeric, rtol=1e-9, atol=1e-12), (S, -numeric)
+
+
 @pytest.mark.parametrize("alpha", [0.0, 1.1])
 def test_force_gradient_matches_linearised_environment(alpha):
     """dE_f/dO_f equals d/dO_f of E_f with F_c-hat moved by -R S R^T dF_f (eq. 30; 1e-6 rel), any rotation."""

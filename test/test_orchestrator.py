@@ -3,8 +3,6 @@
 import dataclasses
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,13 +10,16 @@ import pytest
 from rcl_interfaces.srv import GetParameters, ListParameters
 from std_srvs.srv import Trigger
 
-from graph_probe import Probe, max_difference
+import support
+from graph_probe import Probe
 from impedance_learning.experiment import scenario as sc
-from impedance_learning.bag.inprocess import recorder_for
 from impedance_learning.core.schedule import GRAPH_SCHEDULE
 from impedance_learning.experiment.runner import run_scenario
 from impedance_learning.cell.orchestrator import CELL_TOPICS, NODES, RECORDER, executable, node_args
 from impedance_learning.cell.supervisor import ProcessSpec, Supervisor
+from support import max_difference, on_the_graph_schedule
+
+pytestmark = pytest.mark.cell
 
 TOPICS = {
     "/clock": "rosgraph_msgs/msg/Clock",
@@ -45,25 +46,31 @@ TOPICS = {
 }
 
 
-def on_the_graph_schedule(s):
-    """The scenario with the schedule the graph runs by default (impedance_cell run without --in-process)."""
-    return s.replace("schedule", **dataclasses.asdict(GRAPH_SCHEDULE))
+def own_domain_env() -> dict:
+    """The environment of a run that picks a ROS domain of its own (the orchestrator's default)."""
+    env = dict(os.environ)
+    env.pop("ROS_DOMAIN_ID")
+    return env
 
 
 @pytest.fixture(scope="module")
 def idle_graph(tmp_path_factory):
-    """The four nodes started as the orchestrator starts them, with the simulator not yet started."""
+    """The four nodes started as the orchestrator starts them, with the simulator not yet started, in a
+    domain of their own with the probe."""
     s = on_the_graph_schedule(sc.load("smoke"))
-    sup = Supervisor(tmp_path_factory.mktemp("graph_logs"))
-    checkpoints = tmp_path_factory.mktemp("checkpoints")
-    for name, exe in NODES.items():
-        extra = ["-p", f"checkpoint_dir:={checkpoints}"] if name in ("learner", "env_id") else []
-        sup.start(ProcessSpec(name, executable(exe) + node_args(exe, s) + extra, env=dict(os.environ)))
-    probe = Probe("graph_probe")
-    probe.checkpoints = checkpoints
-    yield sup, probe
-    probe.close()
-    sup.stop()
+    with support.reserved_domain() as domain:
+        sup = Supervisor(tmp_path_factory.mktemp("graph_logs"))
+        checkpoints = tmp_path_factory.mktemp("checkpoints")
+        for name, exe in NODES.items():
+            extra = ["-p", f"checkpoint_dir:={checkpoints}"] if name in ("learner", "env_id") else []
+            sup.start(ProcessSpec(name, executable(exe) + node_args(exe, s) + extra, env=support.domain_env(domain)))
+        probe = Probe("graph_probe", domain=domain)
+        probe.checkpoints = checkpoints
+        try:
+            yield sup, probe
+        finally:
+            probe.close()
+            sup.stop()
 
 
 def test_every_node_is_discovered(idle_graph):
@@ -169,20 +176,9 @@ def test_sigint_stops_every_node_cleanly(idle_graph):
         assert "shut down cleanly" in sup.log_path(name).read_text()
 
 
-def bag_messages(directory: Path) -> dict[str, list]:
-    """Every message of the bag, decoded by rosbags (the outside reader): {topic: [(log time, msg)]}."""
-    from rosbags.highlevel import AnyReader
-
-    out: dict[str, list] = {}
-    with AnyReader([directory]) as reader:
-        for conn, t, raw in reader.messages():
-            out.setdefault(conn.topic, []).append((t, reader.deserialize(raw, conn.msgtype)))
-    return out
-
-
 @pytest.fixture(scope="module")
 def graph_bag(graph_run):
-    return bag_messages(Path(graph_run["out_dir"]))
+    return support.bag_messages(Path(graph_run["out_dir"]))
 
 
 def test_the_recorder_records_every_cell_topic(graph_bag):
@@ -244,26 +240,21 @@ def test_mcap_ros2_decodes_every_message_of_the_graph_bag(graph_bag, graph_run):
 
 def test_render_draws_the_markers_of_a_graph_bag(graph_run, in_process_run, tmp_path):
     """impedance_cell render writes a PNG from a graph bag; a path without a bag: exit code 2, no file."""
-    cli = [sys.executable, "-m", "impedance_learning.cell.cli", "render"]
-    proc = subprocess.run(cli + [graph_run["out_dir"], str(tmp_path / "m.png")], capture_output=True, text=True,
-                          timeout=300)
+    proc = support.cli("render", graph_run["out_dir"], tmp_path / "m.png")
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "m.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    proc = subprocess.run(cli + [str(tmp_path / "nothing"), str(tmp_path / "n.png")], capture_output=True,
-                          text=True, timeout=300)
+    proc = support.cli("render", tmp_path / "nothing", tmp_path / "n.png")
     assert proc.returncode == 2 and "metadata.yaml" in proc.stderr and not (tmp_path / "n.png").exists()
 
 
 def test_report_of_a_graph_bag_matches_its_run_json(graph_run, tmp_path):
     """impedance_cell report reads the graph's bag as it reads an in-process one: the recomputed metrics
     match the graph's run.json, and every figure is written."""
-    from test_report import FIGURES, assert_metrics_match, report_cli, run_trials
-
-    proc = report_cli(graph_run["out_dir"], "--out", tmp_path)
+    proc = support.cli("report", graph_run["out_dir"], "--out", tmp_path)
     assert proc.returncode == 0, proc.stderr
     metrics = json.loads((tmp_path / "metrics.json").read_text())
-    assert assert_metrics_match(metrics, run_trials(Path(graph_run["out_dir"]))) >= 30
-    assert FIGURES <= {p.name for p in tmp_path.iterdir()}
+    assert support.assert_report_matches(metrics, support.run_trials(Path(graph_run["out_dir"]))) >= 30
+    assert support.REPORT_FIGURES <= {p.name for p in tmp_path.iterdir()}
 
 
 def test_in_process_markers_draw_the_same_arm(graph_bag, in_process_bag):
@@ -278,17 +269,13 @@ def test_in_process_markers_draw_the_same_arm(graph_bag, in_process_bag):
     assert [geometry(a) for _, a in ip] == [geometry(a) for _, a in graph]
 
 
-def run_graph_cli(out: Path, *extra):
-    env = dict(os.environ)
-    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
-                           "--out", str(out), *extra], capture_output=True, text=True, timeout=900, env=env)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    return dict(json.loads((out / "run.json").read_text()), out_dir=str(out))
-
-
 @pytest.fixture(scope="module")
 def graph_run(tmp_path_factory):
-    return run_graph_cli(tmp_path_factory.mktemp("graph_run"))
+    """impedance_cell run --scenario smoke on the graph, in the domain it picks for itself."""
+    out = tmp_path_factory.mktemp("graph_run")
+    proc = support.cli("run", "--scenario", "smoke", "--out", out, env=own_domain_env())
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return dict(json.loads((out / "run.json").read_text()), out_dir=str(out))
 
 
 def test_graph_run_exits_cleanly_and_learns(graph_run):
@@ -303,12 +290,9 @@ def test_graph_run_exits_cleanly_and_learns(graph_run):
 
 
 @pytest.fixture(scope="module")
-def in_process_run(tmp_path_factory):
-    """The smoke scenario in-process on the graph's schedule, with its bag."""
-    out = tmp_path_factory.mktemp("in_process") / "smoke_ip"
-    s = on_the_graph_schedule(sc.load("smoke"))
-    return dict(run_scenario(s, progress=lambda line: None, share=False, recorder=recorder_for(out, s)),
-                out_dir=str(out))
+def in_process_run(smoke_on_the_graph_schedule):
+    """The smoke scenario in-process on the graph's schedule, with its bag (made once for the test run)."""
+    return smoke_on_the_graph_schedule
 
 
 def test_graph_metrics_equal_in_process_on_the_same_schedule(graph_run, in_process_run):
@@ -320,15 +304,11 @@ def test_graph_metrics_equal_in_process_on_the_same_schedule(graph_run, in_proce
 
 @pytest.fixture(scope="module")
 def in_process_bag(in_process_run):
-    return bag_messages(Path(in_process_run["out_dir"]))
+    return support.bag_messages(Path(in_process_run["out_dir"]))
 
 
-def raw_messages(directory: str, topic: str) -> list[bytes]:
-    from mcap.reader import make_reader
-
-    path = Path(directory) / f"{Path(directory).name}_0.mcap"
-    with open(path, "rb") as f:
-        return [m.data for _, _, m in make_reader(f).iter_messages(topics=[topic])]
+raw_messages = support.raw_messages
+plain = support.plain
 
 
 @pytest.mark.parametrize("topic", ["/joint_commands", "/ft_sensor/wrench"])
@@ -336,17 +316,6 @@ def test_in_process_bag_has_the_graphs_bytes(graph_run, in_process_run, topic):
     """The per-step topics (CDR written by ros/wire.py) are byte for byte the graph's."""
     graph, ip = raw_messages(graph_run["out_dir"], topic), raw_messages(in_process_run["out_dir"], topic)
     assert len(ip) > 0 and ip == graph
-
-
-def plain(value):
-    """A rosbags message as nested Python values (numpy arrays as lists), for comparisons."""
-    if hasattr(value, "__dataclass_fields__"):
-        return {k: plain(getattr(value, k)) for k in value.__dataclass_fields__}
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    if isinstance(value, (list, tuple)):
-        return [plain(v) for v in value]
-    return value
 
 
 @pytest.mark.parametrize("topic", ["/robot_description", "/ee_pose", "/controller/reference", "/controller/virtual_reference",
@@ -383,8 +352,7 @@ def test_the_simulator_node_runs_the_scenarios_environment(tmp_path):
     path = tmp_path / "other_environment.yaml"
     path.write_text(OTHER_ENVIRONMENT)
     out = tmp_path / "graph"
-    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", str(path),
-                           "--out", str(out), "--no-record", "--quiet"], capture_output=True, text=True, timeout=900)
+    proc = support.cli("run", "--scenario", path, "--out", out, "--no-record", "--quiet", env=own_domain_env())
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     graph = json.loads((out / "run.json").read_text())["trials"]
     other = on_the_graph_schedule(sc.load(str(path)))
@@ -395,7 +363,7 @@ def test_the_simulator_node_runs_the_scenarios_environment(tmp_path):
     assert max_difference(in_process, run_scenario(default, progress=lambda line: None)["trials"]) > 1e-3
 
 
-def test_the_shipped_parameter_files_start_a_consistent_cell_with_ros2_run_alone(tmp_path):
+def test_the_shipped_parameter_files_start_a_consistent_cell_with_ros2_run_alone(tmp_path, smoke_in_process):
     """The four nodes started as a user would with ros2 run and nothing but the shipped parameter files
     (config/<executable>.yaml, no orchestrator, no -p): the cell runs, its first trial's metrics equal the
     in-process run's of the scenario the files name, and every node exits 0 on SIGINT."""
@@ -418,14 +386,15 @@ def test_the_shipped_parameter_files_start_a_consistent_cell_with_ros2_run_alone
             exe = NODES[name]
             sup.start(ProcessSpec(name, executable(exe) + ["--ros-args", "--params-file", str(files[exe])],
                                   env=dict(os.environ), cwd=str(tmp_path)))
-        assert probe.wait_for(lambda: trials or sup.poll(), timeout=300), "no trial within 300 s"
-        assert not sup.poll(), sup.poll()
+        exited = []  # (poll() reports an exit once: keep what the wait saw)
+        assert probe.wait_for(lambda: trials or exited.extend(sup.poll()) or exited, timeout=300), "no trial in 300 s"
+        assert not exited and trials, exited
     finally:
         codes = sup.stop()
         probe.close()
     assert set(codes.values()) == {0}, codes
-    s = sc.load(default("sim", "scenario"))
-    first = next(t for t in run_scenario(s, progress=lambda line: None)["trials"] if t["phase"] != "before_learning")
+    assert default("sim", "scenario") == smoke_in_process["scenario"] == "smoke"
+    first = next(t for t in smoke_in_process["trials"] if t["phase"] != "before_learning")
     assert trials[0]["phase"] == first["phase"] and trials[0]["trial"] == 1
     assert max_difference(first, trials[0]) <= 1e-9
 
@@ -436,12 +405,6 @@ def yaml_scenario(path: Path) -> str:
 
     (section,) = yaml.safe_load(path.read_text()).values()
     return section["ros__parameters"]["scenario"]
-
-
-def test_two_lockstep_graph_runs_are_identical(graph_run, tmp_path):
-    """A second lockstep run of the same scenario and seed gives exactly the same per-trial results."""
-    again = run_graph_cli(tmp_path / "again")
-    assert max_difference(again["trials"], graph_run["trials"]) == 0.0
 
 
 def junk_commands() -> list[bytes]:
@@ -500,18 +463,14 @@ def junk_inputs() -> dict:
             "/controller/env_samples": (Float64MultiArray, STREAM_QOS, samples)}
 
 
-def status_values(run: dict, prefix: str) -> dict:
-    return next(d["values"] for name, d in run["diagnostics"].items() if name.startswith(prefix))
+status_values = support.status_values
 
 
-def test_a_junk_flood_and_a_rogue_commander_beside_the_graph_change_nothing(graph_run, tmp_path):
-    """During contact learning, for 5 s: a second publisher on /joint_commands sending 10,000 junk commands
-    per second and, every millisecond, a well-formed command at the current stamp (torques that would throw
-    the arm), and 100 malformed messages per second on each input of the controller and the learners
-    (states, wrenches, weights, samples). The simulator applies no command while the rogue publishes (the
-    lockstep run stalls, and the orchestrator says so), goes on once it has left, and the run completes:
-    every node counts what it dropped, and every trial's metrics equal the clean run's (to 1e-9): nothing
-    of the rogue's reached the physics or a network."""
+@pytest.fixture(scope="module")
+def flood(tmp_path_factory):
+    """The smoke scenario on the graph, in a domain of its own, with a junk flood and a rogue commander
+    beside it during contact learning (the test below says what they send): (run.json, what was sent,
+    the orchestrator's stdout and stderr)."""
     import time
 
     from sensor_msgs.msg import JointState
@@ -522,69 +481,86 @@ def test_a_junk_flood_and_a_rogue_commander_beside_the_graph_change_nothing(grap
 
     junk = junk_commands()
     others = junk_inputs()
-    probe = Probe("junk_flood")
-    stamp = [0]
-    probe.node.create_subscription(JointState, "/joint_states",
-                                   lambda m: stamp.__setitem__(0, conversions.time_ns(m.header.stamp)), STATE_QOS)
-    other_pubs = {t: (probe.node.create_publisher(typ, t, qos), data) for t, (typ, qos, data) in others.items()}
-    throw = np.array([5.0, -5.0, 5.0, -5.0])
-    rogue_probe = Probe("rogue")  # a participant of its own: it leaves by closing (nothing destroyed under a spin)
-    out = tmp_path / "flood"
-    proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
-                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    sent = other = rogue = 0
-    lines = []
-    try:
-        for line in proc.stdout:
-            lines.append(line)
-            if "phase contact" in line:
-                break
-        pub = rogue_probe.node.create_publisher(JointState, "/joint_commands", STATE_PUB_QOS)
-        start = time.monotonic()
-        # at least 5 s and the whole flood: in a slow phase of the VM this loop published only 47,798 of its
-        # 50,000 junk commands in 5 s, so it goes on until they are out (for at most 60 s)
-        while ((elapsed := time.monotonic() - start) < 5.0 or sent < 50_000 or other < 500) and elapsed < 60.0:
-            while sent < 10_000 * elapsed and sent < 50_000:  # 10 kHz on average, in bursts of the loop's period
-                pub.publish(junk[sent % len(junk)])
-                sent += 1
-            while other < 100 * elapsed and other < 500:
-                for p, data in other_pubs.values():
-                    p.publish(data[other % len(data)])
-                other += 1
-            # the current state's answer
-            pub.publish(ros_reference.joint_command_msg(stamp[0], ["joint1", "joint2", "joint3", "joint4"], throw))
-            rogue += 1
-            time.sleep(0.0005)
-        rogue_probe.close()  # the rogue leaves: the run goes on
-        rest, err = proc.communicate(timeout=900)
-        lines.append(rest)
-    finally:
-        rogue_probe.close()
-        probe.close()
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 0, err[-3000:]
-    assert sent >= 49_000 and other >= 490 and rogue >= 1000
+    out = tmp_path_factory.mktemp("flood") / "run"
+    with support.reserved_domain() as domain:
+        probe = Probe("junk_flood", domain=domain)
+        stamp = [0]
+        probe.node.create_subscription(JointState, "/joint_states",
+                                       lambda m: stamp.__setitem__(0, conversions.time_ns(m.header.stamp)), STATE_QOS)
+        other_pubs = {t: (probe.node.create_publisher(typ, t, qos), data) for t, (typ, qos, data) in others.items()}
+        throw = np.array([5.0, -5.0, 5.0, -5.0])
+        rogue_probe = Probe("rogue", domain=domain)  # a participant of its own: it leaves by closing
+        proc = support.start_cli("run", "--scenario", "smoke", "--out", out, env=support.domain_env(domain))
+        sent = other = rogue = 0
+        lines = []
+        try:
+            support.wait_for_line(proc, "phase contact", lines)
+            pub = rogue_probe.node.create_publisher(JointState, "/joint_commands", STATE_PUB_QOS)
+            start = time.monotonic()
+            # until the whole flood is out, and for 5 s at least: 10 kHz of junk, 100 Hz of each other input,
+            # a well-formed command at the current stamp every 0.5 ms or so (5,000 of them at least). In a
+            # slow phase of the VM the loop runs slower, so it counts, not times (for at most 120 s)
+            while ((elapsed := time.monotonic() - start) < 5.0 or sent < 50_000 or other < 500 or rogue < 5_000) \
+                    and elapsed < 120.0:
+                while sent < 10_000 * elapsed and sent < 50_000:  # 10 kHz on average, in bursts of the loop's period
+                    pub.publish(junk[sent % len(junk)])
+                    sent += 1
+                while other < 100 * elapsed and other < 500:
+                    for p, data in other_pubs.values():
+                        p.publish(data[other % len(data)])
+                    other += 1
+                # the current state's answer
+                pub.publish(ros_reference.joint_command_msg(stamp[0], ["joint1", "joint2", "joint3", "joint4"], throw))
+                rogue += 1
+                time.sleep(0.0005)
+            rogue_probe.close()  # the rogue leaves: the run goes on
+            code, rest, err = support.finish(proc)
+            lines.append(rest)
+        finally:
+            rogue_probe.close()
+            probe.close()
+            if proc.poll() is None:
+                proc.kill()
+    assert code == 0, err[-3000:]
     run = json.loads((out / "run.json").read_text())
+    return run, {"junk": sent, "others": other, "rogue": rogue, "seconds": elapsed}, "".join(lines), err
+
+
+def test_a_junk_flood_and_a_rogue_commander_beside_the_graph_change_nothing(flood, graph_run):
+    """During contact learning, for 5 s at least: a second publisher on /joint_commands sending 50,000 junk
+    commands (10,000 a second) and, every half millisecond or so, a well-formed command at the current stamp
+    (torques that would throw the arm), and 100 malformed messages per second on each input of the
+    controller and the learners (states, wrenches, weights, samples). The simulator applies no command
+    while the rogue publishes (the lockstep run stalls, and the orchestrator says so), goes on once it has
+    left, and the run completes: every node counts what it dropped, and every trial's metrics equal the
+    clean run's: nothing of the rogue's reached the physics or a network."""
+    run, sent, text, err = flood
+    assert sent["junk"] == 50_000 and sent["others"] == 500 and sent["rogue"] >= 5_000, sent
     sim = status_values(run, "sim")
     dropped = int(sim["rejected_commands"]) + int(sim["refused_commands"]) + int(sim["stale_commands"])
     ctl = status_values(run, "controller")
     learner, env_id = status_values(run, "learner"), status_values(run, "env_id")
-    print(f"junk flood: {sent} junk and {rogue} well-formed commands sent in {elapsed:.1f} s; the simulator "
-          f"rejected {sim['rejected_commands']}, refused {sim['refused_commands']} (two commanders) and found "
-          f"{sim['stale_commands']} stale; controller rejected {ctl['rejected_states']} states and "
+    print(f"junk flood: {sent['junk']} junk and {sent['rogue']} well-formed commands sent in {sent['seconds']:.1f} s; "
+          f"the simulator rejected {sim['rejected_commands']}, refused {sim['refused_commands']} (two commanders) "
+          f"and found {sim['stale_commands']} stale; controller rejected {ctl['rejected_states']} states and "
           f"{ctl['rejected_weights']} weights, learner {learner['rejected_samples']} and env_id "
           f"{env_id['rejected_samples']} samples")
     assert dropped >= 1000 and int(sim["refused_commands"]) >= 100
     assert sim["command_conflicts"] == "1"
     (conflict,) = run["command_conflicts"]
     assert "2 publishers on /joint_commands" in conflict["message"] and conflict["ended_at_sim_time_s"] is not None
-    text = "".join(lines)
     assert "sim stalled: 2 publishers on /joint_commands" in text, text[-3000:]
     assert "one publisher on /joint_commands again" in text and "stalled at sim time" in err
     assert int(ctl["rejected_states"]) >= 400 and int(ctl["rejected_weights"]) >= 400
     assert int(learner["rejected_samples"]) >= 200 and int(env_id["rejected_samples"]) >= 200
     assert max_difference(run["trials"], graph_run["trials"]) <= 1e-9
+
+
+def test_two_lockstep_graph_runs_are_identical(flood, graph_run):
+    """A second lockstep run of the same scenario and seed (the flood's, another domain, another time)
+    gives exactly the same per-trial results as the first."""
+    assert flood[0]["ros_domain_id"] != graph_run["ros_domain_id"]
+    assert max_difference(flood[0]["trials"], graph_run["trials"]) == 0.0
 
 
 def test_graph_run_announces_each_phase(graph_run):
@@ -605,8 +581,10 @@ def test_graph_run_reports_speed_and_memory(graph_run):
     """run.json of a graph run has the real-time factor, per-trial wall times and each node's peak RSS."""
     assert graph_run["real_time_factor"] > 0 and graph_run["stepping_wall_time_s"] > 0
     assert len(graph_run["trial_wall_time_s"]) == len(graph_run["trials"]) - 1  # before_learning: in-process
-    assert set(graph_run["peak_rss_mib"]) == set(NODES) | set(RECORDER)
-    assert all(50.0 < v < 1500.0 for v in graph_run["peak_rss_mib"].values()), graph_run["peak_rss_mib"]
+    rss = graph_run["peak_rss_mib"]
+    assert set(rss) == set(NODES) | set(RECORDER)
+    # the controller maps numba and its compiler (~110 MiB), the simulator neither; the cell within 1 GiB
+    assert rss["controller"] > rss["sim"] + 50 and sum(rss.values()) < 1024, rss
 
 
 def test_graph_run_collects_every_nodes_diagnostics(graph_run):
@@ -643,37 +621,32 @@ def test_real_time_runs_the_step_loops_under_fifo_the_simulator_above_and_lockst
         assert _priority_args(exe, "realtime") == []
 
 
+@pytest.mark.alone
 def test_a_real_time_run_puts_the_simulator_one_fifo_priority_above_the_controller(tmp_path):
     """impedance_cell run --realtime of a 2 s free-motion trial: every node exits 0, and the simulator's
     /diagnostics (in run.json) say its loop ran under SCHED_FIFO 51, the controller's under 50 (the
-    orchestrator, the parameter and the loop together). Where SCHED_FIFO is not permitted both say
-    SCHED_OTHER (each node warned and kept the default policy)."""
-    from graph_probe import fifo_permitted
-
+    orchestrator, the parameter and the loop together). (Without SCHED_FIFO a node keeps the default
+    policy: test_sim_node.py.)"""
+    support.require("fifo")
     scenario = tmp_path / "short.yaml"
     scenario.write_text("name: short\nseed: 1\ncircle: {period: 2.0}\n"
                         "phases:\n  - {kind: free_motion, trials: 1, min_trials: 1}\n")
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", str(scenario),
-                           "--realtime", "--no-record", "--quiet", "--out", str(out)],
-                          capture_output=True, text=True, timeout=300)
+    proc = support.cli("run", "--scenario", scenario, "--realtime", "--no-record", "--quiet", "--out", out,
+                       env=own_domain_env())
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     run = json.loads((out / "run.json").read_text())
     assert set(run["exit_codes"].values()) == {0}, run["exit_codes"]
     policy = {name: run["diagnostics"][name]["values"]["loop_policy"]
               for name in ("sim: physics", "controller: impedance law")}
-    if fifo_permitted():
-        assert policy == {"sim: physics": "SCHED_FIFO 51", "controller: impedance law": "SCHED_FIFO 50"}
-    else:
-        assert policy == {"sim: physics": "SCHED_OTHER", "controller: impedance law": "SCHED_OTHER"}
+    assert policy == {"sim: physics": "SCHED_FIFO 51", "controller: impedance law": "SCHED_FIFO 50"}
 
 
 def test_a_loop_priority_out_of_range_is_refused_before_anything_starts(tmp_path):
     """impedance_cell run --loop-priority 99 (the simulator's would be 100): exit code 2 naming the
     option; no output directory made."""
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", "smoke",
-                           "--loop-priority", "99", "--out", str(out)], capture_output=True, text=True, timeout=120)
+    proc = support.cli("run", "--scenario", "smoke", "--loop-priority", "99", "--out", out)
     assert proc.returncode == 2, proc.stderr
     assert "--loop-priority" in proc.stderr and "[0, 98]" in proc.stderr
     assert not out.exists()

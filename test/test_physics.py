@@ -77,14 +77,17 @@ def test_surface_never_pulls():
     assert f[1] == 0.0
 
 
-def test_crank_free_decay_follows_eq_46():
-    """With no grasp force, phi-dot decays as exp(-B/I t) (1e-3 relative after 0.5 s)."""
+@pytest.mark.parametrize("dt, rel", [(1e-3, 4e-3), (1e-4, 4e-4)])
+def test_crank_free_decay_follows_eq_46(dt, rel):
+    """With no grasp force, phi-dot decays as exp(-B/I t): after 0.5 s within 4e-3 relative at the cell's
+    step of 1 ms (3.5e-3 measured), within 4e-4 at 0.1 ms: the integration's error falls with the step,
+    first order."""
     crank = Crank(CrankConfig())
     crank.phidot = 2.0
-    for _ in range(500):
-        crank.step(np.zeros(2), 1e-4 * 10)
+    for _ in range(round(0.5 / dt)):
+        crank.step(np.zeros(2), dt)
     expected = 2.0 * np.exp(-0.5 / 0.133 * 0.5)
-    assert crank.phidot == pytest.approx(expected, rel=1e-2)
+    assert crank.phidot == pytest.approx(expected, rel=rel)
 
 
 def test_crank_handle_stays_on_circle_and_arm_is_held():

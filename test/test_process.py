@@ -9,6 +9,8 @@ import textwrap
 
 import pytest
 
+import support
+
 from impedance_learning.ros import dds
 
 # A factory that reports the process settings and stops as Ctrl-C would, inside run_node.
@@ -89,16 +91,31 @@ def test_a_stop_while_the_node_starts_ends_it_cleanly(sig):
     assert "shut down cleanly" in out.stderr and "Traceback" not in out.stderr, out.stderr
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_the_simulator_executable_stopped_during_its_imports_exits_cleanly(sig):
-    """`sim_node` as ros2 run starts it, stopped 0.2 s after the start (still importing numpy, rclpy and
-    Pinocchio here): exit code 0 and the clean-shutdown line, no traceback."""
+def signalled_during_its_imports(proc, sig) -> None:
+    """Send ``sig`` to a starting node once it holds the stop signals back (entry.py's first line, seen in
+    /proc/PID/status) and before rclpy's library is loaded: during its imports, provably."""
     import time
 
-    exe = os.path.join(sys.prefix, "lib", "impedance_learning", "sim_node")
-    proc = subprocess.Popen([exe], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(0.2)
+    end = time.monotonic() + support.CLI_TIMEOUT_S
+    while not {signal.SIGINT, signal.SIGTERM} <= support.blocked_signals(proc.pid):
+        assert proc.poll() is None and time.monotonic() < end, "the node never held the stop signals"
+        time.sleep(0.001)
+    assert "_rclpy_pybind11" not in support.maps(proc.pid), "rclpy was loaded before the signal could be sent"
     proc.send_signal(sig)
+
+
+def sim_node_executable() -> list[str]:
+    """sim_node as ros2 run starts it: <prefix>/lib/impedance_learning/sim_node (a launcher that execs the
+    console script: the process keeps its pid)."""
+    return [os.path.join(sys.prefix, "lib", "impedance_learning", "sim_node")]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_the_simulator_executable_stopped_during_its_imports_exits_cleanly(sig):
+    """`sim_node` as ros2 run starts it, stopped while it imports numpy, rclpy and Pinocchio: exit code 0
+    and the clean-shutdown line, no traceback."""
+    proc = subprocess.Popen(sim_node_executable(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    signalled_during_its_imports(proc, sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
     assert "shut down cleanly" in err and "Traceback" not in err, err
@@ -106,14 +123,10 @@ def test_the_simulator_executable_stopped_during_its_imports_exits_cleanly(sig):
 
 def test_the_simulator_executable_with_sigint_ignored_still_stops_on_it():
     """`sim_node` started with SIGINT ignored (as a non-interactive shell starts ``cmd &``) and sent SIGINT
-    0.2 s later, during its imports: the signal is held, not discarded; exit code 0, the clean-shutdown line."""
-    import time
-
-    exe = os.path.join(sys.prefix, "lib", "impedance_learning", "sim_node")
-    proc = subprocess.Popen([exe], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    during its imports: the signal is held, not discarded; exit code 0, the clean-shutdown line."""
+    proc = subprocess.Popen(sim_node_executable(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
-    time.sleep(0.2)
-    proc.send_signal(signal.SIGINT)
+    signalled_during_its_imports(proc, signal.SIGINT)
     try:
         _, err = proc.communicate(timeout=60)
     finally:

@@ -1,14 +1,14 @@
 """Integration tests of the recorder executable: a real process records a publisher of another process."""
 
-import os
 import signal
-import subprocess
-import sys
+import time
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
+import support
 from graph_probe import Probe
 
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
@@ -18,9 +18,15 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Relia
 
 
 def start_recorder(output):
-    return subprocess.Popen([sys.executable, "-m", "impedance_learning.nodes.recorder", "--ros-args", "-p",
-                             f"output:={output}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, env=dict(os.environ))
+    return support.start_node("impedance_learning.nodes.recorder", f"output:={output}", "diagnostics_period:=0.05")
+
+
+def acknowledged(*publishers, timeout: float = 30.0) -> bool:
+    """Whether every matched reader of the (reliable) publishers acknowledged all they sent: in the
+    recorder's queue, which it takes whole before it finishes the bag."""
+    from rclpy.duration import Duration
+
+    return all(p.wait_for_all_acked(Duration(seconds=timeout)) for p in publishers)
 
 
 def read(bag):
@@ -28,6 +34,14 @@ def read(bag):
 
     with AnyReader([bag]) as reader:
         return [(c.topic, reader.deserialize(raw, c.msgtype)) for c, _, raw in reader.messages()]
+
+
+def recorder_status(probe):
+    """A list the recorder's newest /diagnostics key-values are kept in (last element)."""
+    got = []
+    probe.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: got.extend(
+        {v.key: v.value for v in st.values} for st in m.status if st.name == "recorder: bag"), 10)
+    return got
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
@@ -45,11 +59,12 @@ def test_the_bag_is_finished_on_sigint_and_sigterm(tmp_path, sig):
                               timeout=30), proc.stderr.read() if proc.poll() is not None else "not subscribed"
         for k in range(200):
             pub.publish(String(data=f"m{k}"))
-        probe.wait_for(lambda: False, timeout=1.0)  # let the last messages arrive
+        assert acknowledged(pub, latched)  # every message is in the recorder's queues
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=20)
     finally:
         probe.close()
+        support.stop(proc)
     assert proc.returncode == 0, err
     got = read(bag)
     assert [m.data for t, m in got if t == "/chatter"] == [f"m{k}" for k in range(200)]
@@ -78,6 +93,7 @@ def test_messages_taken_together_are_written_in_the_order_they_arrived(tmp_path)
 
     bag = tmp_path / "rec"
     probe = Probe("recorder_order_probe")
+    status = recorder_status(probe)
     try:
         clock = probe.node.create_publisher(Clock, "/clock", CLOCK_QOS)
         pub = probe.node.create_publisher(String, "/chatter", QOS)
@@ -86,23 +102,31 @@ def test_messages_taken_together_are_written_in_the_order_they_arrived(tmp_path)
                               timeout=30), proc.stderr.read() if proc.poll() is not None else "not subscribed"
         # the counts above are the writers' side; each reader matches its writer on its own, and a /clock
         # that reaches the recorder before its /clock reader has matched is lost (CI saw chatter 1 and 2
-        # logged at 0): let discovery finish on the recorder's side too (it does not report its matches)
-        probe.wait_for(lambda: False, timeout=1.0)
-        import time
-
+        # logged at 0). The recorder does not report its matches, so warm up: a /clock at j us and a chatter
+        # "w" every 10 ms until its status shows a /clock recorded (its sim time moved: the /clock reader
+        # has matched) and the chatter reader acknowledged what was sent (it has matched too)
+        j = 0
+        while not (status and float(status[-1]["sim_time_s"]) > 0 and acknowledged(pub, timeout=0.01)):
+            j += 1
+            assert j < 3000, status[-1:]
+            clock.publish(conversions.clock_msg(j * 1_000))
+            pub.publish(String(data="w"))
+            time.sleep(0.01)
         for k in range(1, 301):
             clock.publish(conversions.clock_msg(k * 1_000_000))
             pub.publish(String(data=str(k)))
-            time.sleep(0.0005)  # about ten pairs per 5 ms take
-        probe.wait_for(lambda: False, timeout=1.0)
+            time.sleep(0.0005)  # (paced: about ten pairs per 5 ms take)
+        assert acknowledged(pub)  # every chatter is in the recorder's queue (each /clock came before its pair)
+        assert probe.wait_for(lambda: round(float(status[-1]["sim_time_s"]) * 1e3) == 300, timeout=30), status[-1:]
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=20)
     finally:
         probe.close()
+        support.stop(proc)
     assert proc.returncode == 0, err
     with AnyReader([bag]) as reader:
         got = [(c.topic, t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages()]
-    chatter = [(t, int(m.data)) for topic, t, m in got if topic == "/chatter"]
+    chatter = [(t, int(m.data)) for topic, t, m in got if topic == "/chatter" and m.data != "w"]
     assert [k for _, k in chatter] == list(range(1, 301))
     assert all(t == k * 1_000_000 for t, k in chatter), [(t, k) for t, k in chatter if t != k * 1_000_000][:5]
 

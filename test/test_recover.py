@@ -38,10 +38,15 @@ def read_all(directory):
 
 
 def test_an_unfinished_bag_is_unreadable_then_recovered_whole(tmp_path):
-    """rosbags refuses the unfinished bag; after recover it reads every flushed message, in order."""
+    """rosbags refuses the unfinished bag (the directory: no metadata.yaml; its .mcap file: no end magic);
+    after recover it reads every flushed message, in order."""
+    from rosbags.highlevel import AnyReaderError
+
     bag = killed_bag(tmp_path)
-    with pytest.raises(Exception):
+    with pytest.raises(FileNotFoundError, match="metadata"):
         read_all(bag)
+    with pytest.raises(AnyReaderError, match="end magic"):
+        read_all(bag / "bag_0.mcap")
     result = recover(bag)
     got = read_all(bag)
     assert got == [f"m{k}" for k in range(FLUSHED)] and result["messages"] == FLUSHED

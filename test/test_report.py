@@ -1,31 +1,24 @@
 """Tests of impedance_cell report on the committed reference bag (test/data/reference/)."""
 
 import json
-import subprocess
-import sys
+import math
 from pathlib import Path
 
 import pytest
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 
+import support
 from impedance_learning.bag.writer import BagWriter, qos_dict
-from impedance_learning.bag.report import RECOMPUTED, report
+from impedance_learning.bag.report import report
+from support import REPORT_FIGURES as FIGURES
+from support import assert_report_matches, run_trials
 
 REFERENCE = Path(__file__).parent / "data" / "reference"
-FIGURES = {"fig07_free_motion_trajectories.png", "fig08_impedance_free_motion.png",
-           "fig09_identification_error_contact.png", "fig10_force_contact.png", "fig11_inertia_contact.png",
-           "fig12_virtual_trajectories.png", "fig15_crank_estimation.png", "fig16_identification_error_crank.png",
-           "fig17_force_crank.png", "fig18_inertia_crank.png"}
-# relative tolerances of the recomputed metrics against run.json (the controller's per-step logs): the
-# tracking errors are sampled every 10th step from the bag, the rest use every step
-REL_TOL = {"rms_tracking_error": 0.02, "max_tracking_error": 0.02, "peak_force": 1e-9, "contact_time": 1e-9,
-           "rms_force_error": 1e-9, "rms_force_error_masked": 0.01}
 
 
 def report_cli(*args):
-    return subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "report", *map(str, args)],
-                          capture_output=True, text=True, timeout=300)
+    return support.cli("report", *args)
 
 
 @pytest.fixture(scope="module")
@@ -34,11 +27,6 @@ def reference_report(tmp_path_factory):
     proc = report_cli(REFERENCE, "--out", out)
     assert proc.returncode == 0, proc.stderr
     return out, json.loads((out / "metrics.json").read_text())
-
-
-def run_trials(directory: Path) -> dict:
-    run = json.loads((directory / "run.json").read_text())
-    return {(t["phase"], t["trial"]): t for t in run["trials"]}
 
 
 def test_the_reference_bag_is_small_and_readable_by_rosbags():
@@ -58,28 +46,10 @@ def test_the_reference_bag_is_small_and_readable_by_rosbags():
     assert counts[0] == counts[1] > 20_000 * 4
 
 
-def assert_metrics_match(metrics: dict, expected: dict) -> int:
-    """Every recomputed metric of metrics.json against run.json's trials; returns how many were compared."""
-    assert {(t["phase"], t["trial"]) for t in metrics["trials"]} == set(expected) - {("before_learning", 0)}
-    checked = 0
-    for t in metrics["trials"]:
-        want = expected[(t["phase"], t["trial"])]
-        for key in RECOMPUTED:
-            if t["phase"] == "crank_estimation" and key.endswith("tracking_error"):
-                assert t[key] is None  # a push has no reference
-                continue
-            if want[key] is None:
-                assert t[key] is None, (t["phase"], t["trial"], key)
-                continue
-            assert t[key] == pytest.approx(want[key], rel=REL_TOL[key], abs=1e-12), (t["phase"], t["trial"], key)
-            checked += 1
-    return checked
-
-
 def test_recomputed_metrics_match_run_json(reference_report):
     """Each trial's tracking errors, peak force, contact time and force error, recomputed from the bag's
     signals, match run.json within REL_TOL."""
-    assert assert_metrics_match(reference_report[1], run_trials(REFERENCE)) >= 25
+    assert assert_report_matches(reference_report[1], run_trials(REFERENCE)) >= 25
 
 
 def test_controller_only_values_are_copied_from_the_trials_topic(reference_report):
@@ -106,10 +76,15 @@ def test_report_writes_every_figure_and_the_table(reference_report):
 
 
 def test_force_errors_are_reported_for_every_contact_trial(reference_report):
-    """Every contact and crank trial with force-loop steps has a finite, positive RMS force error."""
+    """Exactly the contact and crank trials that run.json gives a force error (those with steps in
+    contact) have one in the report, each finite and positive."""
     _, metrics = reference_report
-    contact = [t for t in metrics["trials"] if t["phase"] in ("contact", "crank") and t["rms_force_error"]]
-    assert contact and all(0.0 < t["rms_force_error"] < 50.0 for t in contact)
+    expected = {k for k, t in run_trials(REFERENCE).items() if k[0] in ("contact", "crank")
+                and t.get("rms_force_error") is not None}
+    got = {(t["phase"], t["trial"]): t["rms_force_error"] for t in metrics["trials"]
+           if t["phase"] in ("contact", "crank") and t["rms_force_error"] is not None}
+    assert expected and set(got) == expected
+    assert all(math.isfinite(v) and v > 0 for v in got.values()), got
 
 
 def clock_only_bag(directory: Path) -> Path:

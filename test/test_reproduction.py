@@ -4,25 +4,23 @@ the measured reason, so they turn into failures the day they pass)."""
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
+import support
 from impedance_learning.experiment import scenario as sc
-from impedance_learning.experiment.runner import run_scenario
+
+pytestmark = pytest.mark.cell
 
 
 def start_cli(name, out):
-    return subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--in-process",
-                             "--scenario", name, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    return support.start_cli("run", "--in-process", "--scenario", name, "--out", out)
 
 
 def finish_cli(proc, out):
-    stdout, stderr = proc.communicate(timeout=1200)
-    assert proc.returncode == 0, stderr[-2000:]
+    code, stdout, stderr = support.finish(proc)
+    assert code == 0, stderr[-2000:]
     return json.loads((out / "run.json").read_text()), stdout
 
 
@@ -76,12 +74,10 @@ def test_smoke_crank_estimate_converges(smoke):
     assert all(math.isfinite(t["rms_force_error"]) for t in trials(run, "crank"))
 
 
-def test_in_process_run_is_deterministic():
-    """Two runs of one scenario and seed give identical per-trial metrics."""
-    s = sc.load("smoke")
-    a = run_scenario(s, progress=lambda line: None)["trials"]
-    b = run_scenario(s, progress=lambda line: None)["trials"]
-    assert a == b
+def test_in_process_run_is_deterministic(smoke, smoke_in_process):
+    """Two runs of one scenario and seed, in two processes at two times (impedance_cell run and the shared
+    in-process run), give identical per-trial metrics."""
+    assert smoke[0]["trials"] == json.loads(json.dumps(smoke_in_process["trials"], default=float))
 
 
 def test_other_seed_changes_the_networks():
@@ -94,33 +90,20 @@ def test_other_seed_changes_the_networks():
 
 # ---- the paper's claims: the paper and varied_start scenarios, seed 1 ------------------------------------
 # Each claim of cell/results.py is a test; the targets the method misses are strict xfails (they turn into
-# failures the day they are met). The figures are the README's results table, which test_the_readme_...
-# holds against these very runs.
+# failures the day they are met), each with a companion that bounds it where it stands. The figures are
+# the README's results table; test_results_tables.py holds that table against these very runs.
 
 NOT_MET = "not met on seed 1: the figures are in the README's results table (impedance_cell results)"
 
 
 @pytest.fixture(scope="module")
-def paper_and_varied(tmp_path_factory):
-    """The `paper` and `varied_start` runs, started together (one process each: two CPUs)."""
-    outs = {name: tmp_path_factory.mktemp(name) for name in ("paper", "varied_start")}
-    procs = {name: start_cli(name, out) for name, out in outs.items()}
-    try:
-        return {name: dict(finish_cli(proc, outs[name])[0], out_dir=str(outs[name])) for name, proc in procs.items()}
-    finally:
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.kill()
+def paper(paper_and_varied_start):
+    return paper_and_varied_start["paper"]
 
 
 @pytest.fixture(scope="module")
-def paper(paper_and_varied):
-    return paper_and_varied["paper"]
-
-
-@pytest.fixture(scope="module")
-def varied(paper_and_varied):
-    return paper_and_varied["varied_start"]
+def varied(paper_and_varied_start):
+    return paper_and_varied_start["varied_start"]
 
 
 def claim(run, key):
@@ -128,6 +111,22 @@ def claim(run, key):
 
     value, met = measure(run)[key]
     return value, met
+
+
+# The strict xfails' companions: each missed figure no worse than it stands (seed 1, the README's table)
+# with a 10 % margin, so that a regression fails while an improvement shows (the xfail then passes: strict).
+TODAY = {("paper", "pcn_off_diagonal"): 0.19, ("paper", "contact_force_last"): 1.87,
+         ("paper", "crank_force_last"): 1.06, ("paper", "crank_E_e_ratio"): 0.45,
+         ("varied_start", "contact_force_last"): 1.61}
+MARGIN = 0.10
+
+
+@pytest.mark.parametrize("scenario, key", sorted(TODAY))
+def test_a_missed_target_is_no_worse_than_today(paper, varied, scenario, key):
+    """The figure of a target the method misses (seed 1) stays within 10 % of where it stands."""
+    run = {"paper": paper, "varied_start": varied}[scenario]
+    value, met = claim(run, key)
+    assert value <= TODAY[(scenario, key)] * (1 + MARGIN), (scenario, key, value)
 
 
 def test_paper_free_motion_trial_2_error(paper):
@@ -222,24 +221,3 @@ def test_varied_start_contact_learning_still_converges(varied):
 def test_varied_start_contact_force_error_trial_10(varied):
     """varied_start: the force error over every step in contact in trial 10 <= 0.5 N."""
     assert claim(varied, "contact_force_last")[1]
-
-
-def test_the_readme_results_are_these_runs(paper, varied):
-    """Every seed-1 figure of the README's results table is what `impedance_cell results` gives for these
-    fresh runs (the table is written by that command, so README and runs cannot disagree)."""
-    from pathlib import Path
-
-    from impedance_learning.cell.results import CLAIMS, _fmt, measure
-
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    block = text.split("<!-- BEGIN results -->", 1)[1].split("<!-- END results -->", 1)[0]
-    import re
-
-    sections = {part.split("`")[1]: part for part in re.split(r"\n(?=`)", block) if "`" in part}
-    for run in (paper, varied):
-        section = next(v for k, v in sections.items() if k == run["scenario"])
-        got = measure(run)
-        for c in CLAIMS:
-            if c.key in got:
-                row = next(line for line in section.splitlines() if line.startswith(f"| {c.label} |"))
-                assert row.split("|")[2].strip() == _fmt(c, got[c.key][0]), (run["scenario"], c.label)

@@ -56,11 +56,12 @@ def test_bad_schedule_is_a_config_error():
         LearningSchedule(batch=1, delay=0)
 
 
-def test_copies_on_an_immediate_schedule_equal_shared_networks():
-    """With N = D = 1, controller copies synced every step give exactly the shared-network metrics: the
-    learners recompute everything at their own weights."""
+def test_copies_on_an_immediate_schedule_equal_shared_networks(smoke_in_process):
+    """With N = D = 1, controller copies synced every step give exactly the shared-network metrics (the
+    shared run: the smoke scenario's own, immediate schedule shares them): the learners recompute
+    everything at their own weights."""
     s = sc.load("smoke")
-    s = s.replace("schedule", batch=1, delay=1, env_batch=1, env_delay=1)
-    shared = run_scenario(s, progress=lambda line: None, share=True)["trials"]
+    assert s.schedule.learner.immediate and s.schedule.env.immediate and smoke_in_process["schedule"] == \
+        {"batch": 1, "delay": 1, "env_batch": 1, "env_delay": 1}
     copies = run_scenario(s, progress=lambda line: None, share=False)["trials"]
-    assert shared == copies
+    assert smoke_in_process["trials"] == copies

@@ -9,8 +9,9 @@ import time
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 
+import support
 from graph_probe import Probe
-from test_sim_node import sim_status, start_sim, stop
+from support import sim_status, start_sim, stop
 
 OUTSIDER = r"""
 import json, sys, time
@@ -51,8 +52,13 @@ def test_an_outsider_neither_sees_nor_commands_the_simulator(case):
     sees the topics and its command steps the simulator once."""
     domain = int(os.environ["ROS_DOMAIN_ID"])
     assert domain != 0 and os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-    changes = {"other_domain": {"ROS_DOMAIN_ID": str(domain % 100 + 1)}, "insider": {},
-               "default_settings": {"ROS_DOMAIN_ID": None, "ROS_AUTOMATIC_DISCOVERY_RANGE": None}}[case]
+    with support.reserved_domain() as other:  # (held: no other test's cell is in it)
+        changes = {"other_domain": {"ROS_DOMAIN_ID": str(other)}, "insider": {},
+                   "default_settings": {"ROS_DOMAIN_ID": None, "ROS_AUTOMATIC_DISCOVERY_RANGE": None}}[case]
+        run_beside_an_outsider(case, changes)
+
+
+def run_beside_an_outsider(case: str, changes: dict) -> None:
     proc = start_sim("diagnostics_period:=0.2")
     probe = Probe("security_probe")
     diags = []

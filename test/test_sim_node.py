@@ -1,7 +1,7 @@
 """Integration tests of the sim_node executable: a real process, probed from a separate rclpy context."""
 
 import os
-import signal
+import shutil
 import subprocess
 import sys
 import threading
@@ -13,36 +13,21 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.srv import GetParameters
 from sensor_msgs.msg import JointState
 
+import ros_reference
+import support
 from graph_probe import Probe
 from impedance_learning.ros import conversions
-import ros_reference
 from impedance_learning.ros.qos import STATE_PUB_QOS, STATE_QOS
+from support import sim_status, start_sim, stop
 
 NAMES = ["joint1", "joint2", "joint3", "joint4"]
 
 
-def start_sim(*params):
-    args = [sys.executable, "-m", "sim_node.node", "--ros-args"]
-    for p in params:
-        args += ["-p", p]
-    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, env=dict(os.environ))
-
-
-def stop(proc, timeout=10):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        out, err = proc.communicate()
-    return proc.returncode, out, err
-
-
 @pytest.fixture(scope="module")
 def sim():
-    proc = start_sim()
+    """A lockstep sim_node and a probe commanding it, in the module's domain (the tests that use it one
+    after the other)."""
+    proc = start_sim("diagnostics_period:=0.1")
     probe = Probe("sim_probe")
     states, diags = [], []
     lock = threading.Lock()
@@ -56,6 +41,7 @@ def sim():
     cmd_pub = probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS)
     assert probe.wait_for(lambda: cmd_pub.get_subscription_count() == 1 and states, timeout=20), \
         "sim_node did not come up"
+    probe.domain = int(os.environ["ROS_DOMAIN_ID"])
     yield proc, probe, states, diags, cmd_pub
     probe.close()
     if proc.poll() is None:
@@ -97,16 +83,18 @@ def test_parameters_answer_through_parameter_services(sim):
 
 
 def test_lockstep_advances_only_on_the_matching_command(sim):
-    """A command stamped with the current state advances sim time by one step; a stale one does not."""
-    _, probe, states, _, cmd_pub = sim
+    """A command stamped with the current state advances sim time by one step; a stale one does not (the
+    simulator counts it stale, and the state stays)."""
+    _, probe, states, diags, cmd_pub = sim
     last = conversions.time_ns(states[-1].header.stamp)
     n = len(states)
     cmd_pub.publish(ros_reference.joint_command_msg(last, NAMES, np.zeros(4)))
     assert probe.wait_for(lambda: len(states) > n and conversions.time_ns(states[-1].header.stamp) == last + 1_000_000)
-    n = len(states)
+    stale = int(sim_status(diags)[1].get("stale_commands", 0))
     cmd_pub.publish(ros_reference.joint_command_msg(last, NAMES, np.zeros(4)))  # answers an old state
-    time.sleep(0.3)
+    assert probe.wait_for(lambda: int(sim_status(diags)[1].get("stale_commands", 0)) == stale + 1, timeout=10)
     assert conversions.time_ns(states[-1].header.stamp) == last + 1_000_000
+    assert int(sim_status(diags)[1]["steps"]) == last // 1_000_000 + 1
 
 
 def test_bad_commands_are_counted_and_dropped(sim):
@@ -136,8 +124,8 @@ def test_a_second_commander_is_refused_until_it_leaves(sim):
     lockstep simulator; /diagnostics says ERROR naming both nodes, command_conflicts = 1, the refused
     command counted. Once the second publisher is gone, a command at the current stamp steps it again."""
     _, probe, states, diags, cmd_pub = sim
-    rogue = Probe("rogue")  # a process of its own, as a rogue is: it leaves by closing (no publisher is
-    second = rogue.node.create_publisher(JointState, "/joint_commands", STATE_QOS)  # destroyed under a spin)
+    rogue = Probe("rogue", domain=probe.domain)  # a participant of its own, as a rogue is: it leaves by closing
+    second = rogue.node.create_publisher(JointState, "/joint_commands", STATE_QOS)  # (nothing destroyed in a spin)
     try:
         assert probe.wait_for(lambda: second.get_subscription_count() == 1, timeout=10)
         now = conversions.time_ns(states[-1].header.stamp)
@@ -151,7 +139,7 @@ def test_a_second_commander_is_refused_until_it_leaves(sim):
         assert probe.wait_for(refused, timeout=10)
         st, kv = sim_status(diags)
         assert st.level == b"\x02" and "2 publishers on /joint_commands" in st.message, st.message
-        assert "rogue" in st.message or "sim_probe" in st.message
+        assert "(rogue, sim_probe)" in st.message or "(sim_probe, rogue)" in st.message, st.message
         assert "no command applied" in st.message
         assert kv["command_conflicts"] == "1" and kv["extra_command_publishers"] == "1"
         assert conversions.time_ns(states[-1].header.stamp) == now  # no step
@@ -220,14 +208,6 @@ def first_safe_stop(states, tau):
     return last, stopped
 
 
-def sim_status(diags):
-    for d in reversed(diags):
-        for st in d.status:
-            if st.name == "sim: physics":
-                return st, {v.key: v.value for v in st.values}
-    return None, {}
-
-
 def test_lockstep_reports_a_missing_command_after_lockstep_timeout():
     """No controller: sim time stays at 0, and after lockstep_timeout /diagnostics carries an ERROR naming
     the missing command, command_timeouts = 1 (once per stall); the node still exits 0 on SIGINT."""
@@ -239,7 +219,8 @@ def test_lockstep_reports_a_missing_command_after_lockstep_timeout():
             return st is not None and kv.get("command_timeouts") == "1"
 
         assert probe.wait_for(timed_out, timeout=30)
-        time.sleep(0.5)
+        n = len(got["/diagnostics"])  # five more statuses (0.5 s, past another lockstep_timeout): still one
+        assert probe.wait_for(lambda: len(got["/diagnostics"]) >= n + 5, timeout=30)
         st, kv = sim_status(got["/diagnostics"])
         assert st.level == b"\x02" and "lockstep_timeout" in st.message, st.message
         assert kv["command_timeouts"] == "1" and float(kv["sim_time_s"]) == 0.0 and kv["steps"] == "0"
@@ -249,6 +230,7 @@ def test_lockstep_reports_a_missing_command_after_lockstep_timeout():
     assert code == 0, err
 
 
+@pytest.mark.alone
 def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout():
     """Real time: commands stop; the simulator applies zero torque plus joint damping (-d qdot) from a step
     at most command_timeout + 10 ms of sim time after the last command it applied, and reports it."""
@@ -302,6 +284,7 @@ def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout()
     assert int(kv["stale_commands"]) >= 2
 
 
+@pytest.mark.alone
 def test_realtime_makes_its_safe_stop_while_two_commanders_publish():
     """Real time: with a second publisher on /joint_commands, the simulator applies neither: it makes its
     safe stop (-d qdot) although fresh well-formed commands keep coming within command_timeout, and says
@@ -380,7 +363,7 @@ def test_the_workspace_and_divergence_check_trips_a_latched_safe_stop(case):
                 pub.publish(ros_reference.joint_command_msg(ns, NAMES, tau))
             time.sleep(0.0002)
         assert probe.wait_for(lambda: sim_status(got["/diagnostics"])[1].get("safety_trips") == "1", timeout=10)
-        time.sleep(0.3)
+        assert probe.wait_for(lambda: int(sim_status(got["/diagnostics"])[1]["safe_stop_steps"]) >= 100, timeout=30)
         st, kv = sim_status(got["/diagnostics"])
         client = probe.node.create_client(Trigger, "/sim/reset")
         assert client.wait_for_service(timeout_sec=10)
@@ -404,15 +387,11 @@ def test_the_workspace_and_divergence_check_trips_a_latched_safe_stop(case):
     assert cleared
 
 
+@pytest.mark.alone
 def test_loop_priority_runs_the_real_time_step_loop_under_sched_fifo_and_says_so_in_diagnostics():
     """mode realtime with loop_priority 40: /diagnostics says the loop runs under SCHED_FIFO 40, and the
     process's threads show it (the loop thread by its OS name, and the Fast DDS threads)."""
-    import os
-
-    from graph_probe import fifo_permitted
-
-    if not fifo_permitted():
-        pytest.skip("this machine does not permit SCHED_FIFO (needs root, CAP_SYS_NICE or ulimit -r)")
+    support.require("fifo")
     proc, probe, got = watch(["mode:=realtime", "loop_priority:=40", "diagnostics_period:=0.1"],
                              {"/diagnostics": (DiagnosticArray, 10)})
     try:
@@ -448,11 +427,38 @@ def test_diagnostics_report_how_many_peers_each_step_loop_endpoint_has_matched()
         def matched():
             return parse_matched(sim_status(got["/diagnostics"])[1].get("matched_endpoints", ""))
 
-        # (at least: an endpoint of an earlier test's process stays matched until its lease runs out)
+        # (exactly: the test's domain is its own, no earlier test's endpoint lingers in it)
         assert probe.wait_for(lambda: matched().get(("p", "/joint_states"), 0) >= 1
                               and matched().get(("s", "/joint_commands"), 0) >= 1, timeout=30), matched()
-        assert set(matched()) == {("p", "/joint_states"), ("p", "/ft_sensor/wrench"), ("s", "/joint_commands")}
+        assert matched() == {("p", "/joint_states"): 1, ("p", "/ft_sensor/wrench"): 0, ("s", "/joint_commands"): 1}
     finally:
         probe.close()
         code, _, err = stop(proc)
     assert code == 0, err
+
+
+def test_without_the_right_to_sched_fifo_the_loop_keeps_the_default_policy_and_says_so():
+    """mode realtime with loop_priority 40 in a process that may not use SCHED_FIFO (root without
+    CAP_SYS_NICE, by setpriv): the node warns, its loop runs under the default policy and /diagnostics says
+    SCHED_OTHER; it steps and exits 0."""
+    if shutil.which("setpriv") is None or subprocess.run(
+            ["setpriv", "--inh-caps=-sys_nice", "--bounding-set=-sys_nice", "true"], capture_output=True).returncode:
+        pytest.skip("setpriv cannot drop CAP_SYS_NICE here")
+    no_fifo = ["setpriv", "--inh-caps=-sys_nice", "--bounding-set=-sys_nice"]
+    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))"
+    assert subprocess.run([*no_fifo, sys.executable, "-c", code], capture_output=True).returncode
+    proc = subprocess.Popen([*no_fifo, sys.executable, "-m", "sim_node.node", "--ros-args", "-p",
+                             "mode:=realtime", "-p", "loop_priority:=40", "-p", "diagnostics_period:=0.1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    probe = Probe("no_fifo_probe")
+    diags = []
+    probe.node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+    try:
+        assert probe.wait_for(lambda: float(sim_status(diags)[1].get("sim_time_s", 0)) > 0.1, timeout=30)
+        values = sim_status(diags)[1]
+    finally:
+        probe.close()
+        code, _, err = stop(proc)
+    assert code == 0, err
+    assert values["loop_policy"] == "SCHED_OTHER", values
+    assert "SCHED_FIFO" in err and "default" in err, err[-2000:]

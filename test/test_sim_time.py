@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -62,7 +63,9 @@ def test_a_learner_takes_sim_time_from_clock_or_from_its_samples(from_samples):
         clock = probe.node.create_publisher(Clock, "/clock", CLOCK_QOS)
         assert probe.wait_for(lambda: samples.get_subscription_count() == 1 and stamps, timeout=30), \
             proc.stderr.read() if proc.poll() is not None else "learner not up"
-        probe.wait_for(lambda: False, timeout=0.5)  # discovery of every endpoint settles
+        # (the learner made and dropped rclpy's /clock subscription before it made its samples one; a
+        # participant announces its subscriptions in order, so once the samples reader has matched, the
+        # graph holds the /clock one's fate)
         want_readers = [] if from_samples else ["learner"]
         assert probe.wait_for(lambda: clock_readers(probe) == want_readers, timeout=10), clock_readers(probe)
         clock.publish(conversions.clock_msg(5_000_000_000))
@@ -84,11 +87,12 @@ def test_the_recorder_follows_the_clock_it_records_with_one_subscription(tmp_pat
         clock = probe.node.create_publisher(Clock, "/clock", CLOCK_QOS)
         assert probe.wait_for(lambda: clock.get_subscription_count() >= 1 and stamps, timeout=30), \
             proc.stderr.read() if proc.poll() is not None else "recorder not up"
-        probe.wait_for(lambda: False, timeout=0.5)
+        # (its rclpy /clock subscription was dropped before it made the recording one, which has matched:
+        # announced in order, the graph holds both)
         assert probe.wait_for(lambda: clock_readers(probe) == ["recorder"], timeout=10), clock_readers(probe)
         for k in range(1, 40):
             clock.publish(conversions.clock_msg(7_000_000_000 + k * DT_NS))
-            probe.wait_for(lambda: False, timeout=0.002)
+            time.sleep(0.002)  # (paced as a cell's /clock comes, 500 Hz: not a wait for anything)
         # the node clock moves in steps of 10 ms of sim time: the last one set is within 10 ms of the last /clock
         assert probe.wait_for(lambda: stamps and 7_029_000_000 <= stamps[-1] <= 7_039_000_000, timeout=10), stamps[-5:]
     finally:

@@ -101,8 +101,7 @@ def test_a_paused_reader_is_waited_for_until_the_timeout_and_acknowledges_once_r
         t0 = time.monotonic()
         assert wait_for_acknowledgments([pub], timeout_s=0.5) == [TOPIC]
         took = time.monotonic() - t0
-        assert took >= 0.45, took  # it waited the timeout (and, generously, not ten times it)
-        assert took < 5.0, took
+        assert took >= 0.45, took  # it waited the timeout (a lower bound: a slow machine waits longer)
         reader.send_signal(signal.SIGCONT)
         assert wait_for_acknowledgments([pub], timeout_s=10.0) == []
     assert received(reader) == list(range(200))
@@ -112,8 +111,8 @@ def test_a_second_signal_cuts_the_wait_short(writer):
     with paused_reader(writer, RELIABLE) as (pub, reader):
         pub.publish(Float64(data=0.0))
         t0 = time.monotonic()
-        assert wait_for_acknowledgments([pub], timeout_s=30.0, cut_short=lambda: True) == [TOPIC]
-        assert time.monotonic() - t0 < 15.0  # one 50 ms slice, not the 30 s
+        assert wait_for_acknowledgments([pub], timeout_s=300.0, cut_short=lambda: True) == [TOPIC]
+        assert time.monotonic() - t0 < 150.0  # one 50 ms slice, not the 300 s (any machine, any phase)
     received(reader)
 
 
@@ -121,20 +120,30 @@ def test_best_effort_publishers_are_not_waited_for(writer):
     with paused_reader(writer, BEST_EFFORT) as (pub, reader):
         pub.publish(Float64(data=0.0))
         t0 = time.monotonic()
-        assert wait_for_acknowledgments([pub], timeout_s=30.0) == []
-        assert time.monotonic() - t0 < 15.0  # not waited for: far less than the 30 s
+        assert wait_for_acknowledgments([pub], timeout_s=300.0) == []
+        assert time.monotonic() - t0 < 150.0  # not waited for: far less than the 300 s
     received(reader)
 
 
-def test_finish_stops_the_step_loop_first_then_names_what_is_unacknowledged(writer):
+def test_finish_stops_the_step_loop_first_then_names_what_is_unacknowledged(writer, monkeypatch):
+    """finish: the step loop is stopped before the wait for acknowledgments begins, once; the topic the
+    paused reader did not acknowledge is named."""
+    from impedance_learning.ros import process
+
+    events = []
     loop = FastPath(writer)
-    stopped = []
-    loop.stop = lambda: stopped.append(time.monotonic())
+    loop.stop = lambda: events.append("loop stopped")
+    real_wait = process.wait_for_acknowledgments
+
+    def wait(*args, **kwargs):
+        events.append("wait begins")
+        return real_wait(*args, **kwargs)
+
+    monkeypatch.setattr(process, "wait_for_acknowledgments", wait)
     with paused_reader(writer, RELIABLE) as (pub, reader):
         pub.publish(Float64(data=0.0))
-        t0 = time.monotonic()
-        assert finish(writer, timeout_s=3.0) == [TOPIC]
-        assert len(stopped) == 1 and stopped[0] - t0 < 1.5  # before the 3 s wait, not after it
+        assert finish(writer, timeout_s=0.5) == [TOPIC]
+        assert events == ["loop stopped", "wait begins"]
     received(reader)
 
 

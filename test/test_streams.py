@@ -11,7 +11,8 @@ from impedance_learning.core.errors import InputError
 from impedance_learning.ros import streams
 
 
-def _smoke_samples():
+@pytest.fixture(scope="module")
+def smoke_samples():
     """Every sample of the smoke scenario, as the in-process runner's env learner sees them."""
     from impedance_learning.experiment import scenario as sc
     from impedance_learning.experiment.program import scenario_program
@@ -25,13 +26,13 @@ def _smoke_samples():
     return cell, samples
 
 
-def test_samples_roundtrip_feeds_learners_identically():
+def test_samples_roundtrip_feeds_learners_identically(smoke_samples):
     """Samples packed into a message and unpacked drive the learners to exactly the same weights, and
     carry X and X-dot exactly."""
     from impedance_learning.core.learner import EnvironmentLearner, Learner
     from impedance_learning.experiment.networks import copy_network
 
-    cell, samples = _smoke_samples()
+    cell, samples = smoke_samples
     assert any(s.force_active and s.mode.value == "contact" for s in samples)
     assert any(s.force_active and s.mode.value == "crank" for s in samples)
     nets = [{k: copy_network(cell.nets[k]) for k in ("pcn", "vcn", "fcn", "ein", "ein_crank")} for _ in range(2)]
@@ -53,11 +54,11 @@ def test_samples_roundtrip_feeds_learners_identically():
     assert np.array_equal(learners[0][1].grasp.params, learners[1][1].grasp.params)
 
 
-def test_samples_bytes_are_the_float64multiarray_rclpy_reads():
+def test_samples_bytes_are_the_float64multiarray_rclpy_reads(smoke_samples):
     """sample_rows_wire's bytes deserialize (rclpy) to the Float64MultiArray of the same rows, layout
     "steps@<first>" x "field" included, on the samples of the smoke scenario (free motion, contact,
     crank), flagged learning or not; an empty batch too."""
-    _, samples = _smoke_samples()
+    _, samples = smoke_samples
     assert {s.mode.value for s in samples} >= {"track", "contact", "crank"}
     flags = [k % 3 != 0 for k in range(len(samples))]
     for first in range(0, len(samples), 997):  # batches across the whole run

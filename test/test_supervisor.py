@@ -132,18 +132,33 @@ def test_sigkill_ends_a_child_ignoring_sigint_and_sigterm(sup):
     assert describe_exit(codes["stubborn"]) == "killed by SIGKILL"
 
 
+# a child that notes when each stop signal arrives (CLOCK_MONOTONIC is the machine's) and stays
+NOTE_SIGNALS = """
+def note(signum, frame):
+    print(signal.Signals(signum).name, time.clock_gettime_ns(time.CLOCK_MONOTONIC), flush=True)
+signal.signal(signal.SIGINT, note)
+signal.signal(signal.SIGTERM, note)
+"""
+
+
 def test_grace_periods_run_concurrently(sup):
-    """Stopping three stubborn children takes about one grace_int + grace_term, not three."""
+    """Three children that outlast SIGINT and SIGTERM: each gets its SIGINT before any gets its SIGTERM,
+    and its SIGTERM before any is killed: the grace periods run side by side, not one after the other."""
     names = [f"stubborn{i}" for i in range(3)]
     for name in names:
-        sup.start(child(name, IGNORE_INT + IGNORE_TERM + READY + WAIT_FOREVER))
+        sup.start(child(name, NOTE_SIGNALS, READY, WAIT_FOREVER))
     for name in names:
         wait_for_log(sup, name, "ready")
-    start = time.monotonic()
-    codes = sup.stop(grace_int=2.0, grace_term=2.0)
-    elapsed = time.monotonic() - start
+    codes = sup.stop(grace_int=0.5, grace_term=0.5)
     assert codes == {name: -9 for name in names}
-    assert 4.0 <= elapsed < 8.0  # one after the other would take at least 12 s
+    arrived = {}
+    for name in names:
+        for line in sup.log_path(name).read_text().splitlines():
+            if line.startswith("SIG"):
+                sig, ns = line.split()
+                arrived[(name, sig)] = int(ns)
+    assert len(arrived) == 6, arrived
+    assert max(arrived[(n, "SIGINT")] for n in names) < min(arrived[(n, "SIGTERM")] for n in names), arrived
 
 
 def test_stop_signals_the_whole_process_group(sup):
@@ -172,7 +187,7 @@ def test_stop_kills_group_members_that_outlive_their_leader(sup):
     log = wait_for_log(sup, "leader", "\nready")
     pid = int(log.split("helper-pid", 1)[1].split()[0])
     codes = sup.stop(grace_int=2, grace_term=2)
-    assert codes["leader"] != -9  # the leader itself died of SIGINT, without escalation
+    assert codes["leader"] == -2  # the leader itself died of SIGINT (Python's default), without escalation
     assert gone(pid)
 
 
@@ -182,9 +197,9 @@ def test_stop_twice_is_harmless(sup):
     wait_for_log(sup, "once", "ready")
     first = sup.stop(grace_int=2, grace_term=2)
     start = time.monotonic()
-    assert sup.stop(grace_int=2, grace_term=2) == first
-    assert time.monotonic() - start < 2.0  # no grace period ran again
-    assert first["once"] not in (None, 0)
+    assert sup.stop(grace_int=60, grace_term=60) == first
+    assert time.monotonic() - start < 60.0  # no grace period ran again
+    assert first["once"] == -2  # (SIGINT, Python's default: the first stop's)
 
 
 def test_context_manager_stops_processes_on_exception(tmp_path):

@@ -8,9 +8,12 @@ from impedance_learning.bench import workloads
 
 
 def test_the_workloads_are_fixed_computations():
-    """Each workload computes the same checksum every run (a fixed amount of work, nothing random)."""
-    assert workloads.python_workload() == workloads.python_workload()
-    assert workloads.numpy_workload() == workloads.numpy_workload()
+    """Each workload computes the same finite checksum every run (a fixed amount of work, nothing random),
+    and another one for another amount of work."""
+    for workload in (workloads.python_workload, workloads.numpy_workload):
+        checksum = workload()
+        assert isinstance(checksum, float) and math.isfinite(checksum), checksum
+        assert workload() == checksum and workload(7) != checksum
 
 
 def test_measure_times_both_workloads_in_microseconds():

@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 TOP_PRIORITY = 99
+READY = "ready"  # a worker's first line once a stop signal would reach its handler
 
 
 def pin_and_raise(cpu: int, priority: int = TOP_PRIORITY) -> str:
@@ -34,13 +35,16 @@ def stop_on_signals() -> list:
 def worker_main(cpu: int, work) -> int:
     """The body of a PerCpuProcesses worker: pin to ``cpu`` under SCHED_FIFO 99 (or say why not), run
     ``work(stop)`` (``stop`` becomes non-empty on SIGINT or SIGTERM) and print the figures it returns as a
-    JSON line, with ``cpu`` and ``policy``; or an ``error`` line, exit code 1, if it cannot be pinned."""
+    JSON line, with ``cpu`` and ``policy``; or an ``error`` line, exit code 1, if it cannot be pinned. Once
+    its stop signals are handled it prints ``ready`` (what PerCpuProcesses.start waits for)."""
+    stop = stop_on_signals()
     try:
         policy = pin_and_raise(cpu)
     except OSError as exc:
         print(json.dumps({"cpu": cpu, "error": f"cannot pin to CPU {cpu}: {exc}"}))
         return 1
-    figures = work(stop_on_signals())
+    print(READY, flush=True)
+    figures = work(stop)
     print(json.dumps(dict(figures, cpu=cpu, policy=policy)))
     return 0
 
@@ -57,12 +61,16 @@ class PerCpuProcesses:
         self.seconds = seconds
         self.args = tuple(args)
         self._procs: list[subprocess.Popen] = []
+        self._first: list[str] = []
 
     def start(self):
+        """Start the workers, and return once each handles its stop signals (a stop right after the start
+        would otherwise end a worker still importing, with no figures) or has ended."""
         for cpu in self.cpus:
             self._procs.append(subprocess.Popen(
                 [sys.executable, "-m", self.module, "--cpu", str(cpu), "--seconds", str(self.seconds),
                  *self.args], stdout=subprocess.PIPE, text=True))
+        self._first = [proc.stdout.readline() for proc in self._procs]  # READY, or its error line
         return self
 
     def running(self) -> bool:
@@ -74,12 +82,12 @@ class PerCpuProcesses:
         for proc in self._procs:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
-        for cpu, proc in zip(self.cpus, self._procs):
+        for cpu, proc, first in zip(self.cpus, self._procs, self._first):
             try:
                 text, _ = proc.communicate(timeout=10)
-                out.append(json.loads(text.strip().splitlines()[-1]))
+                out.append(json.loads((first + text).strip().splitlines()[-1]))
             except (subprocess.TimeoutExpired, ValueError, IndexError) as exc:
                 proc.kill()
                 out.append({"cpu": cpu, "error": f"{self.module} gave no figures: {exc}"})
-        self._procs = []
+        self._procs, self._first = [], []
         return out

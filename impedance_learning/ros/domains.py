@@ -18,11 +18,14 @@ def pick_domain_id(lock_dir: str | os.PathLike = DEFAULT_LOCK_DIR, low: int = 1,
                    high: int = 101) -> tuple[int, IO[bytes]]:
     """Reserve a ROS_DOMAIN_ID in ``[low, high)`` that no other run on this machine holds.
 
-    Tries the ids in random order, taking an exclusive non-blocking ``flock`` on
-    ``<lock_dir>/<id>.lock``. Returns ``(id, handle)``: the reservation lasts as long as the
-    handle stays open (pass it to :func:`release_domain`; a crashed run releases it by dying).
-    flock locks belong to open file descriptions, so two calls in one process exclude each other
-    too; the handle is not inherited by child processes. Raises ``RuntimeError`` if all are taken.
+    Tries the ids least recently reserved first (ids never reserved first of all, in random order;
+    each reservation touches its lock file), taking an exclusive non-blocking ``flock`` on
+    ``<lock_dir>/<id>.lock``: a domain whose processes were just killed, whose Fast DDS shared-memory
+    ports may linger (test/test_faults.py), is taken again as late as possible. Returns ``(id,
+    handle)``: the reservation lasts as long as the handle stays open (pass it to
+    :func:`release_domain`; a crashed run releases it by dying). flock locks belong to open file
+    descriptions, so two calls in one process exclude each other too; the handle is not inherited by
+    child processes. Raises ``RuntimeError`` if all are taken.
     """
     lock_dir = Path(lock_dir)
     if not lock_dir.is_dir():
@@ -35,6 +38,7 @@ def pick_domain_id(lock_dir: str | os.PathLike = DEFAULT_LOCK_DIR, low: int = 1,
             pass
     ids = list(range(low, high))
     random.shuffle(ids)
+    ids.sort(key=lambda d: _last_reserved(lock_dir / f"{d}.lock"))  # (stable: ties stay shuffled)
     for domain in ids:
         try:
             fd = os.open(lock_dir / f"{domain}.lock", os.O_RDONLY | os.O_CREAT | os.O_CLOEXEC, 0o666)
@@ -46,8 +50,20 @@ def pick_domain_id(lock_dir: str | os.PathLike = DEFAULT_LOCK_DIR, low: int = 1,
         except OSError:
             handle.close()
             continue
+        try:
+            os.utime(handle.fileno())
+        except OSError:  # (another user's lock file: the order only is lost)
+            pass
         return domain, handle
     raise RuntimeError(f"no free ROS domain id in [{low}, {high}): all locked in {lock_dir}")
+
+
+def _last_reserved(path: Path) -> float:
+    """When the lock file was last touched by a reservation (-1 if it does not exist)."""
+    try:
+        return path.stat().st_mtime
+    except OSError:
+        return -1.0
 
 
 def release_domain(handle: IO[bytes] | None) -> None:
