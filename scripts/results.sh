@@ -14,7 +14,7 @@ export AMENT_PREFIX_PATH="$repo/.venv"
 cell=.venv/bin/impedance_cell
 data=docs/data
 
-rm -rf "$data"
+find "$data" -mindepth 1 -not -name README.md -delete 2>/dev/null || true
 mkdir -p "$data"
 for scenario in paper varied_start; do
   "$cell" sweep --scenario "$scenario" --seeds 1-10 --out "$data/sweep-$scenario"

@@ -35,6 +35,12 @@ def main(argv: list[str]) -> int:
     print(f"\n{min(n, len(tests))} slowest tests (set-up, call and tear-down):")
     for seconds, name in tests[:n]:
         print(f"{seconds:8.1f} s  {name}")
+    modules: dict[str, float] = {}
+    for seconds, name in tests:
+        modules[name.split("::")[0]] = modules.get(name.split("::")[0], 0.0) + seconds
+    print("\nthe modules' tests, summed:")
+    for name, seconds in sorted(modules.items(), key=lambda kv: -kv[1])[:10]:
+        print(f"{seconds:8.1f} s  {name}")
     for name, wall, ts in passes:
         print(f"{name} pass: {len(ts)} tests in {wall:.1f} s of pytest time")
     print(f"both passes: {sum(w for _, w, _ in passes):.1f} s of pytest time")

@@ -5,7 +5,8 @@
 # Two passes: the tests not marked `alone` on two pytest-xdist workers (whole modules to a worker, the
 # modules that start cells first: test/conftest.py), then the timing-sensitive ones (`alone`) one at a
 # time with nothing beside them. Each module and each test runs in a ROS domain of its own (conftest.py),
-# discovery on this machine only. At the end: the 25 slowest tests of both passes and each pass's time.
+# discovery on this machine only. At the end: the 25 slowest tests of both passes and each pass's time,
+# beside the machine's speed before and after (the rclpy round trip, a fixed Python workload).
 set -euo pipefail
 
 repo=$(cd -- "$(dirname -- "${BASH_SOURCE[0]}")/.." && pwd -P)
@@ -17,8 +18,15 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export AMENT_PREFIX_PATH="$repo/.venv"
 echo "test.sh: AMENT_PREFIX_PATH=$AMENT_PREFIX_PATH${IMPEDANCE_TEST_REQUIRE:+ IMPEDANCE_TEST_REQUIRE=$IMPEDANCE_TEST_REQUIRE}" >&2
 
-reports=$(mktemp -d)
-trap 'rm -rf "$reports"' EXIT
+# the passes' JUnit XML reports: kept in $TEST_REPORTS if set, else in a directory removed at the end
+if [[ -n ${TEST_REPORTS:-} ]]; then
+  reports=$TEST_REPORTS
+  mkdir -p "$reports"
+else
+  reports=$(mktemp -d)
+  trap 'rm -rf "$reports"' EXIT
+fi
+.venv/bin/python scripts/machine_reference.py "before the suite" || true
 workers=${TEST_WORKERS:-2}
 declare -A rc
 # No path given: pytest runs testpaths (setup.cfg: test), so `test.sh test/x.py` runs x.py only.
@@ -29,6 +37,7 @@ rc[alone]=0
 .venv/bin/python -m pytest -q -p no:xdist -m alone --junitxml="$reports/alone.xml" "$@" || rc[alone]=$?
 
 .venv/bin/python scripts/slowest_tests.py 25 "$reports/parallel.xml" "$reports/alone.xml" || true
+.venv/bin/python scripts/machine_reference.py "after the suite" || true
 
 # pytest's exit code 5 (nothing collected) fails the run where both passes collected nothing; a pass
 # with nothing of its kind in a selection (`test.sh test/test_crank.py` has no `alone` test) is fine

@@ -37,6 +37,8 @@ from .deadlines import next_deadline
 from .physics import EnvironmentKind
 from .safety import SafetyLimits, safe_stop_torque, violation
 
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # what rmw names a publisher whose node it has not heard of yet
+
 
 class SimNode(Node):
     def __init__(self):
@@ -59,6 +61,7 @@ class SimNode(Node):
                          "held_commands": 0, "failed_steps": 0, "command_timeouts": 0, "safety_trips": 0,
                          "command_conflicts": 0, "refused_commands": 0}
         self.conflict = ""  # while /joint_commands has more than one publisher: what the ERROR said
+        self._names_unknown = False  # (a publisher's node name not on the graph yet)
         ws = [float(v) for v in p["workspace"]]
         if len(ws) != 4 or not (ws[0] < ws[1] and ws[2] < ws[3]):
             raise ConfigError("workspace", f"must be [x_min, x_max, y_min, y_max] with min < max, got {ws}")
@@ -189,7 +192,9 @@ class SimNode(Node):
     def one_commander(self) -> bool:
         """Whether ``/joint_commands`` has at most one publisher matched (rmw's count, about 2 us): commands
         are applied only then. A second one starts a conflict, said once at ERROR with the publishers' node
-        names (as the graph shows them by then) and counted; it ends when one publisher is left."""
+        names (as the graph shows them by then) and counted; /diagnostics names them as they become known
+        (a participant's node names reach the graph apart from its endpoints: looked up again at each status
+        while one is unknown, :meth:`diagnostic_values`); it ends when one publisher is left."""
         n = self.sub_cmd.get_publisher_count()
         if n <= 1:
             if self.conflict:
@@ -199,13 +204,18 @@ class SimNode(Node):
                 self.conflict = ""
             return True
         if not self.conflict:
-            names = sorted(i.node_name for i in self.get_publishers_info_by_topic("/joint_commands"))
-            self.conflict = (f"{n} publishers on /joint_commands ({', '.join(names) or 'not on the graph yet'}): "
-                             f"no command applied until one is left")
+            self.conflict = self._conflict_message(n)
             self.counters["command_conflicts"] += 1
             self.diagnostics.error = self.conflict
             self.get_logger().error(self.conflict)
         return False
+
+    def _conflict_message(self, n: int) -> str:
+        """What a conflict of ``n`` publishers says: their node names as the graph shows them now."""
+        names = sorted(i.node_name for i in self.get_publishers_info_by_topic("/joint_commands"))
+        self._names_unknown = len(names) < n or UNKNOWN_NODE in names
+        return (f"{n} publishers on /joint_commands ({', '.join(names) or 'not on the graph yet'}): "
+                f"no command applied until one is left")
 
     def advance(self, tau: np.ndarray, safe_stop: bool = False) -> None:
         """One step with tau, or with the safe-stop torque (``safe_stop``, or the latched trip of the
@@ -324,10 +334,16 @@ class SimNode(Node):
         return SetParametersResult(successful=True)
 
     def diagnostic_values(self) -> dict:
+        n = self.sub_cmd.get_publisher_count()
+        if self.conflict and self._names_unknown and n > 1:  # the conflict's publishers, named as they come
+            message = self._conflict_message(n)
+            if self.diagnostics.error == self.conflict:
+                self.diagnostics.error = message
+            self.conflict = message
         lat = sorted(self._latency)
         pct = {f"command_latency_{name}_us": round(1e6 * lat[min(len(lat) - 1, int(q * len(lat)))])
                for name, q in (("p50", 0.5), ("p90", 0.9), ("p99", 0.99))} if lat else {}
-        extra = max(0, self.sub_cmd.get_publisher_count() - 1)  # (no command is applied while > 0)
+        extra = max(0, n - 1)  # (no command is applied while > 0)
         return dict(self.counters, **pct, extra_command_publishers=extra, sim_time_s=self.stamp_ns * 1e-9,
                     torque_saturations=self.sim.saturations,
                     environment=self.sim.kind.value, mode="lockstep" if self.lockstep else "realtime",

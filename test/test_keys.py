@@ -1,10 +1,10 @@
 """cell/keys.py, ``impedance_cell keys``: a CA and an identity per participant, owner-only, never overwritten."""
 
 import stat
-import subprocess
-import sys
 
 import pytest
+
+import support
 
 from impedance_learning.cell import keys
 from impedance_learning.core.errors import ConfigError
@@ -61,8 +61,7 @@ def test_add_signs_one_more_and_refuses_an_existing_name(key_dir):
 
 def test_the_command_exits_2_on_a_refusal(key_dir):
     """impedance_cell keys init DIR on an existing DIR: exit code 2, one line naming it."""
-    out = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "keys", "init", str(key_dir)],
-                         capture_output=True, text=True, timeout=60)
+    out = support.cli("keys", "init", key_dir)
     assert out.returncode == 2 and str(key_dir) in out.stderr and len(out.stderr.strip().splitlines()) == 1
 
 

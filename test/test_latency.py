@@ -2,6 +2,7 @@
 
 import pytest
 
+import support
 from impedance_learning.bench import latency
 
 MS = 1_000_000
@@ -56,7 +57,6 @@ def test_a_real_probe_on_each_cpu_reports_its_periods_and_policy():
     import os
     import time
 
-    import support
 
     support.require("fifo")
     cpu = sorted(os.sched_getaffinity(0))[0]

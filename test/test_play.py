@@ -1,13 +1,13 @@
 """Tests of impedance_cell play: a bag republished to a subscriber in another process."""
 
-import subprocess
 from pathlib import Path
-import sys
 
+import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import String
 
+import support
 from graph_probe import Probe
 from impedance_learning.bag.writer import BagWriter, qos_dict
 from impedance_learning.bag.reader import BagReadError, qos_from_offered, read_bag
@@ -26,8 +26,7 @@ def chatter_bag(directory):
 
 
 def play_cli(*args):
-    return subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "play", *map(str, args)],
-                          capture_output=True, text=True, timeout=120)
+    return support.cli("play", *args)
 
 
 def test_a_subscriber_in_another_process_receives_every_message_in_order(tmp_path):
@@ -98,6 +97,7 @@ def test_clock_publishes_the_playback_time_instead_of_the_recorded_clock(tmp_pat
     assert stamps == sorted(stamps) and max(stamps) <= 0.5e9 and all(s < 1000 * 10**9 for s in stamps)
 
 
+@pytest.mark.alone  # (best effort at 2x: a probe whose Python falls behind on a busy machine loses messages)
 def test_the_reference_bag_is_played_whole_and_in_order():
     """The committed reference bag: a subscriber in another process receives every /controller/trials
     message and every /ft_sensor/wrench message (one per step) in stamp order, at 2x."""

@@ -1,9 +1,9 @@
 """Tests of impedance_cell recover: an unfinished bag (writer killed) becomes a finished one."""
 
-import subprocess
-import sys
 
 import pytest
+
+import support
 from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
@@ -63,8 +63,7 @@ def test_a_cut_off_chunk_is_dropped_and_no_complete_one_is_lost(tmp_path, cut):
 
 
 def recover_cli(path):
-    return subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "recover", str(path)],
-                          capture_output=True, text=True, timeout=120)
+    return support.cli("recover", path)
 
 
 def test_the_cli_recovers_and_refuses_what_it_cannot(tmp_path):

@@ -1,9 +1,9 @@
 """Tests of impedance_learning.experiment.scenario and the CLI's refusal of bad scenarios."""
 
-import subprocess
-import sys
 
 import pytest
+
+import support
 
 from impedance_learning.experiment import scenario as sc
 from impedance_learning.core.errors import ConfigError
@@ -50,8 +50,7 @@ def test_cli_refuses_bad_scenario_with_exit_2(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text("phases: [{kind: free_motion, trials: 1}]\nrates: {eta_v: [1, 2]}\n")
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--in-process",
-                           "--scenario", str(path), "--out", str(out)], capture_output=True, text=True)
+    proc = support.cli("run", "--in-process", "--scenario", path, "--out", out)
     assert proc.returncode == 2
     assert "rates.eta_v" in proc.stderr
     assert not out.exists()
@@ -67,8 +66,7 @@ def run_cli_refused(tmp_path, text):
     path = tmp_path / "bad.yaml"
     path.write_text(text)
     out = tmp_path / "out"
-    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "run", "--in-process",
-                           "--scenario", str(path), "--out", str(out)], capture_output=True, text=True)
+    proc = support.cli("run", "--in-process", "--scenario", path, "--out", out)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert not out.exists()

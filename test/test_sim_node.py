@@ -137,9 +137,11 @@ def test_a_second_commander_is_refused_until_it_leaves(sim):
             return st is not None and kv.get("refused_commands") == "2"
 
         assert probe.wait_for(refused, timeout=10)
+        # (both names, once the simulator's graph knows the rogue's node: it names them as they come)
+        assert probe.wait_for(lambda: "(rogue, sim_probe)" in sim_status(diags)[0].message, timeout=10), \
+            sim_status(diags)[0].message
         st, kv = sim_status(diags)
         assert st.level == b"\x02" and "2 publishers on /joint_commands" in st.message, st.message
-        assert "(rogue, sim_probe)" in st.message or "(sim_probe, rogue)" in st.message, st.message
         assert "no command applied" in st.message
         assert kv["command_conflicts"] == "1" and kv["extra_command_publishers"] == "1"
         assert conversions.time_ns(states[-1].header.stamp) == now  # no step
@@ -439,8 +441,8 @@ def test_diagnostics_report_how_many_peers_each_step_loop_endpoint_has_matched()
 
 def test_without_the_right_to_sched_fifo_the_loop_keeps_the_default_policy_and_says_so():
     """mode realtime with loop_priority 40 in a process that may not use SCHED_FIFO (root without
-    CAP_SYS_NICE, by setpriv): the node warns, its loop runs under the default policy and /diagnostics says
-    SCHED_OTHER; it steps and exits 0."""
+    CAP_SYS_NICE, by setpriv): the node warns naming the parameter, its loop runs under the default policy
+    and /diagnostics says SCHED_OTHER; it steps and exits 0."""
     if shutil.which("setpriv") is None or subprocess.run(
             ["setpriv", "--inh-caps=-sys_nice", "--bounding-set=-sys_nice", "true"], capture_output=True).returncode:
         pytest.skip("setpriv cannot drop CAP_SYS_NICE here")
@@ -461,4 +463,4 @@ def test_without_the_right_to_sched_fifo_the_loop_keeps_the_default_policy_and_s
         code, _, err = stop(proc)
     assert code == 0, err
     assert values["loop_policy"] == "SCHED_OTHER", values
-    assert "SCHED_FIFO" in err and "default" in err, err[-2000:]
+    assert "loop_priority: cannot put the Fast DDS threads under SCHED_FIFO 40" in err, err[-2000:]

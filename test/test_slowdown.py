@@ -4,10 +4,11 @@ are refused."""
 import os
 import random
 import subprocess
-import sys
 import time
 
 import pytest
+
+import support
 
 from impedance_learning.bench import slowdown
 
@@ -44,7 +45,6 @@ def test_bursts_refuse_a_fraction_outside_zero_to_one():
 def test_a_real_worker_takes_about_the_fraction_of_its_cpu_and_says_so():
     """A worker taking 30 % of a CPU for 1 s under SCHED_FIFO 99: it took 20-31 % (sleeps overshoot), and
     says so."""
-    import support
 
     support.require("fifo")
     cpu = sorted(os.sched_getaffinity(0))[0]
@@ -60,8 +60,7 @@ def test_a_real_worker_takes_about_the_fraction_of_its_cpu_and_says_so():
 
 
 def test_the_command_refuses_a_bad_fraction_with_exit_code_2():
-    proc = subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", "slowdown", "--fraction", "1.5",
-                           "--seconds", "1"], capture_output=True, text=True, timeout=60)
+    proc = support.cli("slowdown", "--fraction", "1.5", "--seconds", "1")
     assert proc.returncode == 2, proc.stderr
     assert "--fraction" in proc.stderr
 
@@ -72,8 +71,8 @@ def test_the_command_started_in_the_background_stops_its_workers_on_sigterm():
     workers and prints what each took, exit code 0."""
     import signal
 
-    proc = subprocess.Popen([sys.executable, "-m", "impedance_learning.cell.cli", "slowdown", "--fraction", "0.2",
-                             "--seconds", "600"], stdout=subprocess.PIPE, text=True,
+    proc = subprocess.Popen([*support.CLI, "slowdown", "--fraction", "0.2", "--seconds", "600"], stdout=subprocess.PIPE,
+                            text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     first = proc.stdout.readline()  # once its workers run
     assert first.startswith("taking 20 % of CPUs"), first

@@ -2,10 +2,10 @@
 scenarios small enough for CI; each asserts the direction of an effect, with fixed seeds."""
 
 import json
-import subprocess
-import sys
 
 import pytest
+
+import support
 
 from impedance_learning.cell import results, sweep
 from impedance_learning.core.errors import ConfigError
@@ -22,9 +22,7 @@ SMALL_VARIED = SMALL_CONTACT.replace("name: small_contact", "name: small_varied"
     "surface: {y_surface: -0.075}\nvaried_start: {start_angle: 0.3, posture: 0.3, surface_height: 0.02}\n"
 
 
-def cli(*args, timeout=900):
-    return subprocess.run([sys.executable, "-m", "impedance_learning.cell.cli", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout)
+cli = support.cli
 
 
 @pytest.mark.parametrize("text, seeds", [("1-4", [1, 2, 3, 4]), ("1,3,5", [1, 3, 5]), ("7", [7]),
