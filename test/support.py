@@ -5,8 +5,8 @@
   phase of the VM does not);
 - processes, read from /proc: :func:`children`, :func:`child_pid`, :func:`running`, :func:`gone`,
   :func:`started_by`, :func:`udp_and_shm`, :func:`blocked_signals`;
-- bags, read by rosbags and mcap (the outside readers): :func:`bag_messages`, :func:`bag_joint_states`,
-  :func:`raw_messages`, :func:`plain`;
+- bags, read by rosbags and mcap (the outside readers): :func:`bag_log`, :func:`bag_messages`,
+  :func:`bag_joint_states`, :func:`raw_messages`, :func:`plain`;
 - the graph's learning schedule in-process: :func:`on_the_graph_schedule`; small scenarios;
 - runs shared by every test (and every xdist worker) that needs the same one: :func:`shared`;
 - ROS domains reserved through ros/domains.py: :func:`reserved_domain`, :func:`domain_env`;
@@ -197,14 +197,20 @@ def maps(pid: int) -> str:
 
 # -- bags ---------------------------------------------------------------------------------------------------
 
-def bag_messages(directory: Path) -> dict[str, list]:
-    """Every message of the bag, decoded by rosbags: {topic: [(log time, msg)]}."""
+def bag_log(path) -> list[tuple[str, int, object]]:
+    """Every message of a bag (its directory, or an .mcap file alone), decoded by rosbags, in the reader's
+    order (log time): [(topic, log time ns, message)]."""
     from rosbags.highlevel import AnyReader
 
+    with AnyReader([Path(path)]) as reader:
+        return [(conn.topic, t, reader.deserialize(raw, conn.msgtype)) for conn, t, raw in reader.messages()]
+
+
+def bag_messages(directory: Path) -> dict[str, list]:
+    """Every message of the bag, decoded by rosbags: {topic: [(log time, msg)]}."""
     out: dict[str, list] = {}
-    with AnyReader([Path(directory)]) as reader:
-        for conn, t, raw in reader.messages():
-            out.setdefault(conn.topic, []).append((t, reader.deserialize(raw, conn.msgtype)))
+    for topic, t, msg in bag_log(directory):
+        out.setdefault(topic, []).append((t, msg))
     return out
 
 

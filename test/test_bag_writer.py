@@ -6,6 +6,7 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
+import support
 from impedance_learning.bag import writer as bag
 from impedance_learning.bag.writer import BagError, BagWriter, qos_dict
 
@@ -44,12 +45,9 @@ def test_type_hash_is_the_rihs01_string():
 
 def test_rosbags_reads_the_directory_and_the_bare_file(tmp_path):
     """rosbags' AnyReader decodes every message, from the bag directory and from the .mcap alone."""
-    from rosbags.highlevel import AnyReader
-
     d = write_small_bag(tmp_path / "small")
     for path in (d, d / "small_0.mcap"):
-        with AnyReader([path]) as reader:
-            got = [(c.topic, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages()]
+        got = [(topic, m) for topic, _, m in support.bag_log(path)]
         assert len(got) == 100
         js = [m for topic, m in got if topic == "/joint_states"]
         assert [round(m.position[0], 9) for m in js] == [round(0.1 * k, 9) for k in range(50)]

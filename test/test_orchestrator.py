@@ -332,25 +332,16 @@ def test_in_process_bag_has_one_joint_state_per_step_as_the_graph(graph_run, in_
     assert raw_messages(in_process_run["out_dir"], "/joint_states") == graph
 
 
-OTHER_ENVIRONMENT = """name: other_environment
-seed: 1
-circle: {period: 4.0}
-program: {crank_period: 4.0}
-surface: {y_surface: -0.087, K_nl: 800000.0}
-crank: {center: [0.205, 0.005], damping: 0.45}
-phases:
-  - {kind: free_motion, trials: 2, min_trials: 2}
-  - {kind: contact, trials: 1}
-  - {kind: crank, trials: 1, estimation_trials: 2}
-"""
+# support.TINY with another surface (height, stiffness) and another crank (centre, friction)
+OTHER_ENVIRONMENT = support.TINY.replace("name: tiny", "name: other_environment") + \
+    "surface: {y_surface: -0.087, K_nl: 800000.0}\ncrank: {center: [0.205, 0.005], damping: 0.45}\n"
 
 
-def test_the_simulator_node_runs_the_scenarios_environment(tmp_path):
-    """A scenario with another surface (height, stiffness) and another crank (centre, friction): the graph's
-    per-trial metrics equal the in-process run's (to 1e-9), and differ from those of the default surface and
-    crank, so a simulator node that ran its own default environment would fail this."""
-    path = tmp_path / "other_environment.yaml"
-    path.write_text(OTHER_ENVIRONMENT)
+def test_the_simulator_node_runs_the_scenarios_environment(tmp_path, tiny_on_the_graph_schedule):
+    """A scenario with another surface and another crank: the graph's per-trial metrics equal the
+    in-process run's (to 1e-9), and differ from those of the default surface and crank (the same scenario
+    otherwise, support.TINY), so a simulator node that ran its own default environment would fail this."""
+    path = support.scenario_file(tmp_path, OTHER_ENVIRONMENT)
     out = tmp_path / "graph"
     proc = support.cli("run", "--scenario", path, "--out", out, "--no-record", "--quiet", env=own_domain_env())
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -358,9 +349,11 @@ def test_the_simulator_node_runs_the_scenarios_environment(tmp_path):
     other = on_the_graph_schedule(sc.load(str(path)))
     in_process = run_scenario(other, progress=lambda line: None)["trials"]
     assert max_difference(in_process, graph) <= 1e-9
-    default = other.replace("surface", y_surface=-0.09, K_nl=1e6).replace("crank", center=(0.2, 0.0), damping=0.5)
     assert all(t.get("rms_force_error") is not None for t in in_process if t["phase"] in ("contact", "crank"))
-    assert max_difference(in_process, run_scenario(default, progress=lambda line: None)["trials"]) > 1e-3
+    default = tiny_on_the_graph_schedule  # (the same scenario but for the surface and the crank)
+    mine, theirs = sc.load(str(path)).values, sc.load(default["scenario_path"]).values
+    assert {k for k in mine if mine[k] != theirs[k]} == {"name", "surface", "crank"}
+    assert max_difference(in_process, default["trials"]) > 1e-3
 
 
 def test_the_shipped_parameter_files_start_a_consistent_cell_with_ros2_run_alone(tmp_path, smoke_in_process):

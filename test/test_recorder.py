@@ -30,10 +30,7 @@ def acknowledged(*publishers, timeout: float = 30.0) -> bool:
 
 
 def read(bag):
-    from rosbags.highlevel import AnyReader
-
-    with AnyReader([bag]) as reader:
-        return [(c.topic, reader.deserialize(raw, c.msgtype)) for c, _, raw in reader.messages()]
+    return [(topic, m) for topic, _, m in support.bag_log(bag)]
 
 
 def recorder_status(probe):
@@ -85,7 +82,6 @@ def test_messages_taken_together_are_written_in_the_order_they_arrived(tmp_path)
     """The recorder takes its queues every take_period and writes what it took by reception time, across
     topics: with /clock k ms published before message k on another topic, several pairs to a take, every
     message k has log time k ms (the last /clock before it), and each topic keeps its order."""
-    from rosbags.highlevel import AnyReader
     from rosgraph_msgs.msg import Clock
 
     from impedance_learning.ros import conversions
@@ -124,8 +120,7 @@ def test_messages_taken_together_are_written_in_the_order_they_arrived(tmp_path)
         probe.close()
         support.stop(proc)
     assert proc.returncode == 0, err
-    with AnyReader([bag]) as reader:
-        got = [(c.topic, t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages()]
+    got = support.bag_log(bag)
     chatter = [(t, int(m.data)) for topic, t, m in got if topic == "/chatter" and m.data != "w"]
     assert [k for _, k in chatter] == list(range(1, 301))
     assert all(t == k * 1_000_000 for t, k in chatter), [(t, k) for t, k in chatter if t != k * 1_000_000][:5]

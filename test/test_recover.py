@@ -31,10 +31,7 @@ def killed_bag(tmp_path, cut: int = 0):
 
 
 def read_all(directory):
-    from rosbags.highlevel import AnyReader
-
-    with AnyReader([directory]) as reader:
-        return [reader.deserialize(raw, c.msgtype).data for c, _, raw in reader.messages()]
+    return [m.data for _, _, m in support.bag_log(directory)]
 
 
 def test_an_unfinished_bag_is_unreadable_then_recovered_whole(tmp_path):

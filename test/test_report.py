@@ -32,17 +32,8 @@ def reference_report(tmp_path_factory):
 def test_the_reference_bag_is_small_and_readable_by_rosbags():
     """Under 5 MB, and rosbags opens the directory and the bare .mcap and decodes every message of every
     topic, the same number each way."""
-    from rosbags.highlevel import AnyReader
-
     assert sum(f.stat().st_size for f in REFERENCE.iterdir()) < 5_000_000
-    counts = []
-    for path in (REFERENCE, REFERENCE / "reference_0.mcap"):
-        n = 0
-        with AnyReader([path]) as reader:
-            for conn, _, raw in reader.messages():
-                reader.deserialize(raw, conn.msgtype)
-                n += 1
-        counts.append(n)
+    counts = [len(support.bag_log(path)) for path in (REFERENCE, REFERENCE / "reference_0.mcap")]
     assert counts[0] == counts[1] > 20_000 * 4
 
 
