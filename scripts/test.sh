@@ -2,9 +2,9 @@
 # Run the test suite with the venv's Python from the repo root, after setting up .venv. Arguments go to
 # pytest (e.g. a test file, -k EXPR, -x).
 #
-# Two passes: the tests not marked `alone` on two pytest-xdist workers (the long modules first; the tests
-# that share a module fixture together on one worker, the others one by one: test/conftest.py), then the
-# timing-sensitive ones (`alone`) one at a time with nothing beside them. Each module and each test runs in a ROS domain of its own (conftest.py),
+# Two passes: the tests not marked `alone` on two pytest-xdist workers (whole modules to a worker, the
+# long ones first: test/conftest.py), then the timing-sensitive ones (`alone`) one at a time with nothing
+# beside them. Each module and each test runs in a ROS domain of its own (conftest.py),
 # discovery on this machine only. At the end: the 25 slowest tests of both passes and each pass's time,
 # beside the machine's speed before and after (the rclpy round trip, a fixed Python workload).
 set -euo pipefail
@@ -31,7 +31,7 @@ workers=${TEST_WORKERS:-2}
 declare -A rc
 # No path given: pytest runs testpaths (setup.cfg: test), so `test.sh test/x.py` runs x.py only.
 rc[parallel]=0
-.venv/bin/python -m pytest -q -n "$workers" --dist loadgroup --no-loadscope-reorder -m "not alone" \
+.venv/bin/python -m pytest -q -n "$workers" --dist loadfile --no-loadscope-reorder -m "not alone" \
   --junitxml="$reports/parallel.xml" "$@" || rc[parallel]=$?
 rc[alone]=0
 .venv/bin/python -m pytest -q -p no:xdist -m alone --junitxml="$reports/alone.xml" "$@" || rc[alone]=$?

@@ -10,9 +10,9 @@
 - **A failed fixture is an error**, never an expected failure: pytest would count a strict xfail's failed
   set-up as xfailed.
 - **Markers**: ``alone`` (timing-sensitive: scripts/test.sh runs these after the others, one at a time),
-  ``cell`` (starts a cell or a whole scenario run). The long modules (SCHEDULE) are collected first; the
-  tests that share a module fixture form an xdist group (one worker, in order), the others are handed
-  out one by one (scripts/test.sh: ``--dist loadgroup``).
+  ``cell`` (starts a cell or a whole scenario run). scripts/test.sh hands each xdist worker whole modules
+  (``--dist loadfile``: a module fixture is made once), the long ones (SCHEDULE) first. (xdist 3.8's
+  ``xdist_group`` is inert under pytest 9.2: it renames ``item._nodeid``, which pytest 9 no longer reads.)
 """
 
 from __future__ import annotations
@@ -39,49 +39,17 @@ LEAK_GRACE_S = 10.0
 def pytest_configure(config):
     config.addinivalue_line("markers", "alone: timing-sensitive; run after the others, with nothing beside it")
     config.addinivalue_line("markers", "cell: starts a cell or a whole scenario run (minutes of CPU)")
-    # (xdist's own; registered here too, for a run without xdist: the alone pass)
-    config.addinivalue_line("markers", "xdist_group(name): tests an xdist worker runs together, in order")
     # this process's token (an xdist worker replaces the one it inherited): its tests' processes carry it
     os.environ[support.RUN_TOKEN_VAR] = f"{os.getpid()}-{uuid.uuid4().hex[:12]}"
 
 
 def pytest_collection_modifyitems(config, items):
-    """The modules of SCHEDULE first, in its order; the others after, in their own order. Then the xdist
-    groups: the tests of a module that share a module-scoped fixture (directly or through one another) go
-    to one worker, in order, so that the fixture is made once; every other test may go to either."""
+    """The modules of SCHEDULE first, in its order; the others after, in their own order."""
     def rank(item):
         module = item.module.__name__ if item.module is not None else ""
         return SCHEDULE.index(module) if module in SCHEDULE else len(SCHEDULE)
 
     items.sort(key=rank)  # (stable: each module keeps its tests' order)
-    for group, members in fixture_groups(items).items():
-        if len(members) > 1:
-            for item in members:
-                item.add_marker(pytest.mark.xdist_group(name=group))
-
-
-def fixture_groups(items) -> dict[str, list]:
-    """{group name: tests} where a group is the tests of one module linked by the module-scoped fixtures
-    they use (conftest's own autouse ones left out: every module has them)."""
-    parent: dict = {}
-
-    def find(x):
-        while parent.setdefault(x, x) != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
-    for item in items:
-        module = item.module.__name__ if item.module is not None else ""
-        info = getattr(item, "_fixtureinfo", None)
-        for name, defs in (info.name2fixturedefs.items() if info is not None else ()):
-            if defs and defs[-1].scope == "module" and name != "module_isolation":
-                parent[find(item.nodeid)] = find(f"{module}::{name}")
-        find(item.nodeid)
-    groups: dict[str, list] = {}
-    for item in items:
-        groups.setdefault(find(item.nodeid), []).append(item)
-    return groups
 
 
 @pytest.hookimpl(wrapper=True, tryfirst=True)

@@ -1,4 +1,5 @@
-"""A participant beside a secure cell, run as a script: ``python secure_peer.py MODE KEYS_DIR SECONDS``.
+"""A participant beside a secure cell, run as a script: ``python secure_peer.py MODE KEYS_DIR SECONDS
+[STOP_FILE]`` (it stops looking after SECONDS, or as soon as STOP_FILE exists).
 
 MODE ``operator``: the cell's operator identity, its profile from ``impedance_cell keys env`` and plain
 rclpy after it, as a stock tool (the README's introspection commands) runs in the operator's shell; the
@@ -40,7 +41,7 @@ def outsider_profile(mode: str, keys: Path) -> None:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
 
 
-def main(mode: str, keys: str, seconds: float) -> None:
+def main(mode: str, keys: str, seconds: float, stop_file: str | None = None) -> None:
     for var in ("IMPEDANCE_CELL_KEYS", "IMPEDANCE_CELL_IDENTITY", "FASTRTPS_DEFAULT_PROFILES_FILE"):
         os.environ.pop(var, None)
     if mode == "operator":  # as the README has an operator's shell do it: eval "$(impedance_cell keys env ...)"
@@ -86,7 +87,7 @@ def main(mode: str, keys: str, seconds: float) -> None:
     end = time.monotonic() + seconds
     first_look = time.time()
     print("looking", flush=True)  # (the test starts what it holds against this peer's window now)
-    while time.monotonic() < end:
+    while time.monotonic() < end and not (stop_file and os.path.exists(stop_file)):
         topics |= {t for t, _ in node.get_topic_names_and_types()}
         nodes |= set(node.get_node_names())
         if pub is not None:
@@ -111,4 +112,4 @@ def main(mode: str, keys: str, seconds: float) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2], float(sys.argv[3]))
+    main(sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4] if len(sys.argv) > 4 else None)

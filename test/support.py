@@ -463,18 +463,18 @@ def expired_certificate(directory: Path, name: str) -> None:
                    capture_output=True)
 
 
-def start_peer(mode: str, keys, seconds: float = 4.0, prefix=(), env=None) -> subprocess.Popen:
-    """test/secure_peer.py MODE KEYS SECONDS started (``prefix``: e.g. ip netns exec NS)."""
-    return subprocess.Popen([*prefix, sys.executable, SECURE_PEER, mode, str(keys), str(seconds)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env or dict(os.environ))
+def start_peer(mode: str, keys, seconds: float = 4.0, prefix=(), env=None, stop_file=None) -> subprocess.Popen:
+    """test/secure_peer.py MODE KEYS SECONDS [STOP_FILE] started (``prefix``: e.g. ip netns exec NS)."""
+    return subprocess.Popen([*prefix, sys.executable, SECURE_PEER, mode, str(keys), str(seconds),
+                             *([str(stop_file)] if stop_file else [])],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env or dict(os.environ))
 
 
 def peer_result(proc: subprocess.Popen) -> dict:
     """What a started peer printed (its one JSON line), once it has exited 0."""
     import json
 
-    out, err = proc.communicate(timeout=120)
+    out, err = proc.communicate(timeout=CLI_TIMEOUT_S)
     assert proc.returncode == 0, err[-3000:]
     return json.loads(out.strip().splitlines()[-1])
 
@@ -482,11 +482,18 @@ def peer_result(proc: subprocess.Popen) -> dict:
 def peers_beside_an_operator(outsiders: dict, keys, env=None, prefix=()) -> tuple[dict, dict]:
     """The outsiders {name: (mode, keys directory, prefix)} looking at the cell for 4 s together, while the
     cell's operator (the liveness control: its identity sees the cell) looks from before they start until
-    after they end (12 s from its first look); (operator's result, {name: outsider's result})."""
-    operator = start_peer("operator", keys, 12.0, prefix=prefix, env=env)
-    assert operator.stdout.readline().strip() == "looking", operator.stderr.read()[-3000:] if operator.poll() else ""
-    started = {name: start_peer(mode, d, 4.0, prefix=p, env=env) for name, (mode, d, p) in outsiders.items()}
-    got = {name: peer_result(proc) for name, proc in started.items()}
+    a second after the last has ended; (operator's result, {name: outsider's result})."""
+    import tempfile
+
+    stop_file = Path(tempfile.mkdtemp()) / "stop"
+    operator = start_peer("operator", keys, CLI_TIMEOUT_S, prefix=prefix, env=env, stop_file=stop_file)
+    try:
+        assert operator.stdout.readline().strip() == "looking", operator.stderr.read()[-3000:] if operator.poll() else ""
+        started = {name: start_peer(mode, d, 4.0, prefix=p, env=env) for name, (mode, d, p) in outsiders.items()}
+        got = {name: peer_result(proc) for name, proc in started.items()}
+        time.sleep(1.0)  # (the operator goes on a second past the last window: its "after")
+    finally:
+        stop_file.write_text("")
     return peer_result(operator), got
 
 

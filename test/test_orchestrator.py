@@ -226,16 +226,48 @@ def test_the_bag_holds_every_trial_and_matches_its_metadata(graph_bag, graph_run
     assert {t: len(v) for t, v in graph_bag.items()} == {t: c for t, c in counts.items() if c}
 
 
-def test_mcap_ros2_decodes_every_message_of_the_graph_bag(graph_bag, graph_run):
+def test_mcap_ros2_reads_every_message_of_the_graph_bag_and_decodes_every_topic(graph_bag, graph_run):
+    """The mcap library reads as many messages per topic as rosbags decoded (every one), and mcap_ros2
+    decodes the first 200 of every topic to the message rosbags gave (its decoder is per schema: decoding
+    all 200,000 in pure Python took 20-28 s here)."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
     path = Path(graph_run["out_dir"]) / f"{Path(graph_run['out_dir']).name}_0.mcap"
     counts: dict[str, int] = {}
+    decoded: dict[str, list] = {}
+    factory = DecoderFactory()
     with open(path, "rb") as f:
-        for _, channel, _, _ in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        reader = make_reader(f)
+        schemas = reader.get_summary().schemas
+        for _, channel, message in reader.iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            got = decoded.setdefault(channel.topic, [])
+            if len(got) < 200:
+                got.append(factory.decoder_for(channel.message_encoding, schemas[channel.schema_id])(message.data))
     assert counts == {t: len(v) for t, v in graph_bag.items()}
+    assert set(decoded) == set(graph_bag)
+    for topic, msgs in decoded.items():
+        for mine, theirs in zip(msgs, (m for _, m in graph_bag[topic][:200])):
+            assert _key(mine) == _key(theirs), topic
+
+
+def _key(msg):
+    """What identifies a message whichever reader decoded it: its (header's) stamp, else its data."""
+    header = getattr(msg, "header", None)
+    stamp = header.stamp if header is not None else getattr(msg, "stamp", None)  # (Log, ParameterEvent)
+    if stamp is not None:
+        return stamp.sec, stamp.nanosec
+    data = getattr(msg, "data", None)
+    if isinstance(data, (str, float, int)):
+        return data
+    clock = getattr(msg, "clock", None)
+    if clock is not None:
+        return clock.sec, clock.nanosec
+    markers = getattr(msg, "markers", None)
+    if markers is not None:
+        return [(m.id, m.header.stamp.sec, m.header.stamp.nanosec) for m in markers]
+    return [float(x) for x in data]
 
 
 def test_render_draws_the_markers_of_a_graph_bag(graph_run, in_process_run, tmp_path):

@@ -134,7 +134,9 @@ def test_an_outsider_neither_sees_nor_commands_the_secure_cell(secure_run, mode)
     subscriber; the simulator counted none of them and saw no second commander. The control: the
     operator received states of an advancing sim time before, during and after the outsider's look."""
     got = secure_run["peers"][mode]
-    assert support.stepping_during(secure_run["operator"], got["window"]), (got["window"], secure_run["operator"])
+    seen = secure_run["operator"]["state_times"]
+    assert support.stepping_during(secure_run["operator"], got["window"]), \
+        (got["window"], "operator's states from", seen[:1], "to", seen[-1:], "of", len(seen))
     assert not CELL_ONLY_TOPICS & set(got["topics"]) and got["nodes"] == [f"peer_{mode}"], got
     assert got["states"] == 0 and got["command_subscribers"] == 0, got
     sim = next(d["values"] for n, d in secure_run["run"]["diagnostics"].items() if n.startswith("sim"))
