@@ -39,7 +39,8 @@ def test_a_newcomer_sees_what_a_node_publishes_and_names_what_it_does_not():
         assert proc.stdout.readline().strip() == "up"
         seen, missing = discovery.join(timeout=20.0, expected={"probe_target": {"/probe_a", "/probe_b"}})
         assert seen is not None and missing == {}
-        seen, missing = discovery.join(timeout=1.0, expected={"probe_target": {"/probe_a", "/probe_c"}})
+        # long enough for a newcomer to see /probe_a under the suite's load (1 s was not, once in CI)
+        seen, missing = discovery.join(timeout=10.0, expected={"probe_target": {"/probe_a", "/probe_c"}})
         assert seen is None and missing == {"probe_target": {"/probe_c"}}
     finally:
         proc.kill()

@@ -91,6 +91,38 @@ def test_a_stop_while_the_node_starts_ends_it_cleanly(sig):
     assert "shut down cleanly" in out.stderr and "Traceback" not in out.stderr, out.stderr
 
 
+# ``python -m impedance_learning.nodes.<node>``: the node module's imports ran before run_node blocked the
+# signals, and numpy's OpenBLAS started its threads with them unblocked; a stop sent to such a thread while
+# the node is built
+STOPPED_IN_AN_EARLY_THREAD = textwrap.dedent("""
+    import os, signal, sys, threading
+    early = threading.Event()
+    threading.Thread(target=early.wait, daemon=True).start()  # started with the signals unblocked
+    thread = [t for t in threading.enumerate() if t is not threading.main_thread()][0]
+    from rclpy.node import Node
+    from impedance_learning.ros.process import run_node
+
+    def factory():
+        node = Node("stop_probe")
+        signal.pthread_kill(thread.ident, getattr(signal, sys.argv[1]))  # delivered to the early thread
+        print("built", flush=True)
+        return node
+
+    sys.exit(run_node(factory, "stop_probe", args=[]))
+""")
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_stop_to_a_thread_older_than_run_node_while_the_node_starts_ends_it_cleanly(sig):
+    """The same stop, taken by a thread that did not hold the signals back: still exit code 0 and the
+    clean-shutdown line (once, a SIGTERM killed such a recorder, -15, and a SIGINT left it without a bag)."""
+    out = subprocess.run([sys.executable, "-c", STOPPED_IN_AN_EARLY_THREAD, sig], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "built"
+    assert "shut down cleanly" in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
 def signalled_during_its_imports(proc, sig) -> None:
     """Send ``sig`` to a starting node once it holds the stop signals back (entry.py's first line, seen in
     /proc/PID/status) and before rclpy's library is loaded: during its imports, provably."""

@@ -80,8 +80,9 @@ def test_an_existing_bag_is_refused_at_start_up(tmp_path):
 
 def test_messages_taken_together_are_written_in_the_order_they_arrived(tmp_path):
     """The recorder takes its queues every take_period and writes what it took by reception time, across
-    topics: with /clock k ms published before message k on another topic, several pairs to a take, every
-    message k has log time k ms (the last /clock before it), and each topic keeps its order."""
+    topics: with /clock k ms published before message k on another topic, several pairs to a take, message k
+    has log time k ms (the last /clock before it; all but the few that DDS delivered after a later /clock),
+    and each topic keeps its order."""
     from rosgraph_msgs.msg import Clock
 
     from impedance_learning.ros import conversions
@@ -123,7 +124,12 @@ def test_messages_taken_together_are_written_in_the_order_they_arrived(tmp_path)
     got = support.bag_log(bag)
     chatter = [(t, int(m.data)) for topic, t, m in got if topic == "/chatter" and m.data != "w"]
     assert [k for _, k in chatter] == list(range(1, 301))
-    assert all(t == k * 1_000_000 for t, k in chatter), [(t, k) for t, k in chatter if t != k * 1_000_000][:5]
+    # DDS orders the samples of one writer, not those of two: a chatter the writer had to resend (a lost
+    # datagram, repaired after the next heartbeat) arrives after later /clock samples and is logged at a
+    # later clock (once 37 at 38 ms). A recorder that logged by take, not by arrival, would log about nine
+    # in ten of them at another time; so: at most 2 % off, and none by more than a take's 5 ms
+    off = [(t, k) for t, k in chatter if t != k * 1_000_000]
+    assert len(off) <= 6 and all(abs(t - k * 1_000_000) <= 5_000_000 for t, k in off), off[:10]
 
 
 def test_a_failed_write_loses_that_message_only(tmp_path):

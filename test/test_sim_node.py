@@ -290,36 +290,43 @@ def test_realtime_safe_stop_within_10_ms_of_sim_time_after_the_command_timeout()
 def test_realtime_makes_its_safe_stop_while_two_commanders_publish():
     """Real time: with a second publisher on /joint_commands, the simulator applies neither: it makes its
     safe stop (-d qdot) although fresh well-formed commands keep coming within command_timeout, and says
-    ERROR; once the second publisher is gone the commanded torque is applied again."""
+    ERROR; once the second publisher is gone the commanded torque is applied again. The commands hold the
+    arm near its start (a PD law, so that however long discovery takes the arm never leaves the workspace
+    and trips the latched safe stop, as a constant torque once did)."""
     proc, probe, got = watch(["mode:=realtime", "command_timeout:=1.0", "safe_stop_damping:=2.0",
                               "diagnostics_period:=0.1"],
                              {"/joint_states": (JointState, STATE_PUB_QOS), "/diagnostics": (DiagnosticArray, 10)})
-    tau = np.array([0.3, -0.2, 0.1, 0.05])
+    bias = np.array([0.3, -0.2, 0.1, 0.05])  # [N m]: at rest the command is about this, the safe stop 0
+    sent = set()  # every torque sent, exactly as sent
     pubs = []
-    rogue = Probe("rogue")  # the second commander: a process of its own, it leaves by closing
+    rogue = Probe("rogue")  # the second commander: a participant of its own, it leaves by closing
     try:
         pubs.append(probe.node.create_publisher(JointState, "/joint_commands", STATE_QOS))
         assert probe.wait_for(lambda: pubs[0].get_subscription_count() == 1 and got["/joint_states"], timeout=30)
+        q0 = np.asarray(got["/joint_states"][-1].position)
 
         def command_until(done, seconds: float = 20.0) -> bool:
-            """~1 kHz of tau from every publisher, answering the newest state, until ``done()``."""
+            """~1 kHz of tau = bias + 5 (q0 - q) - qdot from every publisher, answering the newest state,
+            until ``done()``."""
             end = time.monotonic() + seconds
             while time.monotonic() < end:
                 if done():
                     return True
-                now = conversions.time_ns(got["/joint_states"][-1].header.stamp)
+                state = got["/joint_states"][-1]
+                tau = bias + 5.0 * (q0 - np.asarray(state.position)) - np.asarray(state.velocity)
+                sent.add(tuple(tau.tolist()))
                 for pub in pubs:
-                    pub.publish(ros_reference.joint_command_msg(now, NAMES, tau))
+                    pub.publish(ros_reference.joint_command_msg(conversions.time_ns(state.header.stamp), NAMES, tau))
                 time.sleep(0.001)
             return done()
 
         def carries_tau():
-            return np.allclose(got["/joint_states"][-1].effort, tau)
+            return tuple(got["/joint_states"][-1].effort) in sent
 
         def safe_stopped():
             states = list(got["/joint_states"][-3:])
             return all(np.allclose(b.effort, -2.0 * np.asarray(a.velocity), atol=1e-9) and consecutive([a, b], 1)
-                       for a, b in zip(states, states[1:])) and not carries_tau()
+                       and tuple(b.effort) not in sent for a, b in zip(states, states[1:]))
 
         assert command_until(carries_tau)
         pubs.append(rogue.node.create_publisher(JointState, "/joint_commands", STATE_QOS))
@@ -330,7 +337,9 @@ def test_realtime_makes_its_safe_stop_while_two_commanders_publish():
         assert st.level == b"\x02" and kv["command_conflicts"] == "1" and int(kv["refused_commands"]) > 0
         pubs.pop()
         rogue.close()
-        assert command_until(carries_tau), "the commanded torque was not applied again"
+        assert command_until(carries_tau), ("the commanded torque was not applied again; the simulator's last "
+                                            f"status: {sim_status(got['/diagnostics'])[1]}")
+        assert sim_status(got["/diagnostics"])[1]["safety_trips"] == "0"
     finally:
         try:
             rogue.close()

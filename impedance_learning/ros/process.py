@@ -29,7 +29,7 @@ from collections.abc import Callable, Iterable
 
 from impedance_learning.core.errors import ConfigError
 from impedance_learning.executables import NODES
-from impedance_learning.ros.entry import HELD_SIGNALS, take_ignored_signals
+from impedance_learning.ros.entry import HELD_SIGNALS
 
 PARENT_VAR = "IMPEDANCE_CELL_PARENT_PID"  # set by the orchestrator's Supervisor: the pid the node dies with
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -55,12 +55,19 @@ class StopSignals:
     def hurried(self) -> bool:
         return len(self.received) > 1
 
-    def start(self) -> None:
-        """Block the signals in the calling thread (threads started later inherit that), install the
-        Python-level fallback handlers, and start the thread that waits for them."""
+    def hold(self) -> None:
+        """Block the signals in the calling thread (threads started later inherit that) and install the
+        Python-level fallback handlers: a signal delivered to a thread that started before the block
+        (``python -m`` imports the node module, and numpy starts its OpenBLAS threads, before run_node
+        runs) is taken, not left to its default action (SIGTERM's kills the process, -15) or to Python's
+        KeyboardInterrupt (which could end the start-up before there is a node to finish)."""
         signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
         for sig in HELD_SIGNALS:
             signal.signal(sig, lambda signum, _frame: self.take(signum))
+
+    def start(self) -> None:
+        """:meth:`hold`, then start the thread that waits for the held signals."""
+        self.hold()
         threading.Thread(target=self._watch, name="stop-signals", daemon=True).start()
 
     def take(self, signum: int) -> None:
@@ -197,8 +204,8 @@ def run_node(factory, name: str, args=None) -> int:
     # the stop signals are taken by a thread of this module, not by rclpy's handlers, which would shut the
     # context down before the node's publishers are acknowledged; held back until the spin takes them
     # (entry.py did it already, ``python -m`` did not), so every thread started from here on inherits that
-    signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
-    take_ignored_signals()
+    stop = StopSignals()
+    stop.hold()  # also what an older thread receives (python -m) is a stop request from here on
     stop_with_parent()  # (a SIGTERM it sends is held back like the rest, and taken by the spin)
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -215,7 +222,6 @@ def run_node(factory, name: str, args=None) -> int:
 
         profiler = SamplingProfiler()
         profiler.start()
-    stop = StopSignals()
     try:
         node = factory()
         spin(node, stop)
