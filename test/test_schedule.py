@@ -6,7 +6,7 @@ import pytest
 from impedance_learning.experiment import scenario as sc
 from impedance_learning.experiment.runner import run_scenario
 from impedance_learning.core.errors import ConfigError
-from impedance_learning.core.schedule import LearningSchedule, WeightSync
+from impedance_learning.core.schedule import LearningSchedule, StreamedWeights, WeightSync
 
 
 class Box:
@@ -54,6 +54,65 @@ def test_bad_schedule_is_a_config_error():
     """delay 0 names schedule.delay."""
     with pytest.raises(ConfigError, match="schedule.delay"):
         LearningSchedule(batch=1, delay=0)
+
+
+def streamed(learner=LearningSchedule(batch=2, delay=2), env=LearningSchedule(batch=1, delay=2)):
+    """The node graph's two streams: the learner's pcn (every batch), env_id's ein and grasp (sparse)."""
+    targets = {"pcn": Box(0), "ein": Box(0)}
+    return StreamedWeights({"learner": learner, "env_id": env}, {"learner": ("pcn",), "env_id": ("ein", "grasp")},
+                           targets, sparse=("env_id",)), targets
+
+
+def one(v):
+    return np.array([float(v)])
+
+
+def test_streamed_weights_are_applied_at_the_step_the_schedule_says():
+    """N = 2, D = 2: version 1 (batch 0, steps 0-1) is used from step 3, version 2 from step 5; in lockstep
+    a due version that has not arrived holds the step (None), and nothing is applied meanwhile."""
+    w, t = streamed()
+    assert w.apply(2, wait=True) is False and t["pcn"].params[0] == 0
+    assert w.apply(3, wait=True) is None
+    assert w.receive("learner", 1, {"pcn": one(1)}) == "" and w.receive("learner", 2, {"pcn": one(2)}) == ""
+    assert w.apply(3, wait=True) is False and t["pcn"].params[0] == 1  # version 2 is not due before step 5
+    assert w.apply(5, wait=True) is False and t["pcn"].params[0] == 2
+
+
+def test_in_real_time_the_newest_arrived_version_is_used_and_the_step_counted_late():
+    w, t = streamed()
+    w.receive("learner", 1, {"pcn": one(1)})
+    assert w.apply(5, wait=False) is True and t["pcn"].params[0] == 1  # version 2 was due
+
+
+def test_a_sparse_source_is_waited_for_only_on_the_batches_noted():
+    """env_id sends a version only for a batch with a sample it trains on: batch 0 is noted, batch 1 not;
+    at step 3 (batches 0 and 1 due) only version 1 (batch 0) is waited for."""
+    w, t = streamed(learner=LearningSchedule(batch=100, delay=1))
+    w.expect("env_id", 0)
+    w.expect("env_id", 0)  # (once per batch)
+    assert w.expects("env_id", 0) and not w.expects("env_id", 1)
+    assert w.apply(3, wait=True) is None
+    assert w.receive("env_id", 1, {"ein": one(7)}) == ""
+    assert w.apply(3, wait=True) is False and t["ein"].params[0] == 7
+
+
+def test_a_bundle_that_is_old_foreign_or_of_the_wrong_size_is_dropped_and_changes_nothing():
+    w, t = streamed()
+    assert w.receive("learner", 2, {"pcn": one(2)}) == ""
+    assert w.problem("learner", 2, {"pcn": one(3)}) == "old version 2 (have 2)"
+    assert w.receive("learner", 1, {"pcn": one(1)}) == "old version 1 (have 2)"
+    assert w.receive("learner", 3, {"ein": one(1)}) == "unknown network 'ein'"
+    assert w.receive("learner", 3, {"pcn": np.zeros(2)}) == "pcn: 2 parameters, expected 1"
+    assert w.versions["learner"] == 2 and list(w.received["pcn"]) == [2]
+
+
+def test_a_target_added_later_takes_the_versions_kept_for_it():
+    """The grasp model exists once the crank phase creates it; what arrived for it before is applied then."""
+    w, t = streamed()
+    w.expect("env_id", 0)
+    w.receive("env_id", 1, {"grasp": one(5)})
+    t["grasp"] = Box(0)
+    assert w.apply(2, wait=True) is False and t["grasp"].params[0] == 5
 
 
 def test_copies_on_an_immediate_schedule_equal_shared_networks(smoke_in_process):

@@ -26,7 +26,7 @@ _MODULES = {
                  "tracking_output_gradients", "trajectory_modification"),
     "metrics": ("TrialLog", "trial_metrics"),
     "networks": ("MLP", "NetworkConfig", "initial_parameters"),
-    "schedule": ("LearningSchedule", "WeightSync"),
+    "schedule": ("LearningSchedule", "StreamedWeights", "WeightSync"),
     "settings": ("Setting", "setting", "settings_of"),
     "trajectory": ("CircleTrajectory", "LineTrajectory", "Reference", "quintic"),
 }

@@ -9,6 +9,7 @@ The graph uses the same rule, so the in-process runner and the node graph comput
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass
 
 from .errors import ConfigError
@@ -73,6 +74,102 @@ class WeightSync:
             _, snapshot = self._pending.pop(0)
             for (_, used), params in zip(self.pairs, snapshot):
                 used.set_params(params)
+
+
+class StreamedWeights:
+    """The controller's side of the weight streams of the node graph (ROS-free; the in-process runner hands
+    weights over with :class:`WeightSync`): each source (the learner, env_id) sends bundles {network:
+    parameters} numbered by version, version v holding what it learned from its first v batches; the
+    controller checks each bundle, keeps it, and applies at step k the newest version its schedule says is
+    used then (:meth:`LearningSchedule.batches_used_at`), so that a lockstep run computes what the in-process
+    one does.
+
+    A ``sparse`` source sends the version of a batch only if that batch had a sample it trains on (env_id:
+    :meth:`EnvironmentLearner.trains_on`); the controller notes those batches as it makes them
+    (:meth:`expect`) and waits for exactly them. ``targets`` maps a network's name to the object whose
+    ``set_params`` takes its parameters (one may be added later: the grasp model, once created)."""
+
+    def __init__(self, schedules: dict[str, LearningSchedule], networks: dict[str, tuple[str, ...]],
+                 targets: dict[str, object], sparse: tuple[str, ...] = ()):
+        self.schedules = schedules
+        self.source_of = {name: source for source, names in networks.items() for name in names}
+        self.targets = targets
+        self.received: dict[str, dict[int, object]] = {name: {} for name in self.source_of}
+        self.versions = {source: 0 for source in schedules}  # the newest version received from each
+        self._expected = {source: collections.deque() for source in sparse}  # batches it will send
+        self._arrived = {source: set() for source in sparse}  # versions received and not used yet
+
+    def problem(self, source: str, version: int, nets: dict) -> str:
+        """Why a bundle must be dropped (empty if it is fine): an old version (at most the newest received
+        from that source: it would overwrite newer weights), a network this source does not train, or a
+        parameter vector of the wrong size."""
+        if version <= self.versions[source]:
+            return f"old version {version} (have {self.versions[source]})"
+        for name, params in nets.items():
+            if self.source_of.get(name) != source:
+                return f"unknown network {name!r}"
+            target = self.targets.get(name)
+            if params is not None and target is not None and params.size != target.params.size:
+                return f"{name}: {params.size} parameters, expected {target.params.size}"
+        return ""
+
+    def receive(self, source: str, version: int, nets: dict) -> str:
+        """Keep a bundle; returns why it was dropped instead (:meth:`problem`), or empty."""
+        problem = self.problem(source, version, nets)
+        if problem:
+            return problem
+        for name, params in nets.items():
+            self.received[name][version] = params
+        self.versions[source] = max(self.versions[source], version)
+        if source in self._arrived:
+            self._arrived[source].add(version)
+        return ""
+
+    def expect(self, source: str, batch: int) -> None:
+        """A sparse source will send the version of ``batch`` (a sample of it is one it trains on)."""
+        expected = self._expected[source]
+        if not expected or expected[-1] != batch:
+            expected.append(batch)
+
+    def expects(self, source: str, batch: int) -> bool:
+        """Whether ``batch`` is the last one noted for the sparse source."""
+        expected = self._expected[source]
+        return bool(expected) and expected[-1] == batch
+
+    def apply(self, k: int, wait: bool) -> bool | None:
+        """Use the weights of the versions due at step k. Returns None, applying nothing, if some have not
+        arrived and ``wait`` (lockstep); else whether the step is late: without ``wait`` (real time) the
+        newest arrived version up to the due one is used."""
+        need = {source: sched.batches_used_at(k) for source, sched in self.schedules.items()}
+        late = False
+        for source in self.schedules:
+            if source not in self._expected:
+                late = late or self.versions[source] < need[source]
+                continue
+            expected, arrived = self._expected[source], self._arrived[source]
+            while expected and expected[0] < need[source]:
+                if expected[0] + 1 not in arrived:
+                    late = True
+                    break
+                arrived.discard(expected.popleft() + 1)
+        if late and wait:
+            return None
+        for name, versions in self.received.items():
+            if not versions:  # (most steps: nothing arrived for this network)
+                continue
+            latest = None
+            limit = need[self.source_of[name]]
+            for v in sorted(versions):
+                if v > limit:
+                    break
+                if versions[v] is not None:
+                    latest = versions[v]
+                del versions[v]
+            if latest is not None:
+                target = self.targets.get(name)
+                if target is not None:
+                    target.set_params(latest)
+        return late
 
 
 @dataclass(frozen=True)

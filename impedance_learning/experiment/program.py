@@ -101,6 +101,39 @@ class Measured(NamedTuple):
     F_c: np.ndarray
 
 
+class ProgramEvents:
+    """What a driver of the program does with the events that are not a step's answer (the in-process
+    runner and the controller node subclass it; by default nothing)."""
+
+    def grasp_created(self, grasp: GraspModel) -> None:
+        pass
+
+    def trial_done(self, done: TrialDone) -> None:
+        pass
+
+    def phase_started(self, started: PhaseStarted) -> None:
+        pass
+
+
+def next_answer(program: Generator, measured: Measured, events: ProgramEvents) -> Command | SetEnvironment:
+    """Send the program the state of a step and hand ``events`` what it yields until it answers: a
+    :class:`Command` (the step's torque) or a :class:`SetEnvironment` request, which the driver carries out
+    before it sends a state again. The one dispatcher of the program's events; StopIteration when the
+    program ends."""
+    event = program.send(measured)
+    while not isinstance(event, (Command, SetEnvironment)):
+        if isinstance(event, GraspCreated):
+            events.grasp_created(event.grasp)
+        elif isinstance(event, TrialDone):
+            events.trial_done(event)
+        elif isinstance(event, PhaseStarted):
+            events.phase_started(event)
+        else:
+            raise TypeError(f"the program yielded {event!r}")
+        event = program.send(measured)
+    return event
+
+
 @dataclass
 class ControllerSide:
     """The objects the program runs with (roles.build_controller_side: the in-process runner's and the

@@ -20,8 +20,8 @@ from impedance_learning.core.schedule import WeightSync
 from sim_node.physics import EnvironmentKind
 
 from .networks import ENV_NETWORKS, copy_network, initial_networks
-from .program import (Command, GraspCreated, Measured, PhaseStarted, SetEnvironment, TrialDone, baseline_program,
-                      motion, scenario_program)
+from .program import (Measured, PhaseStarted, ProgramEvents, SetEnvironment, TrialDone, baseline_program, motion,
+                      next_answer, scenario_program)
 from .roles import build_controller_side, build_env_learner, build_learner, build_simulator
 from .scenario import Scenario
 from .table import format_header, format_row
@@ -72,7 +72,8 @@ class InProcessCell:
         ``on_phase`` each phase's kind as it starts.
         """
         sim, learner, env_learner, sync, env_sync = self.sim, self.learner, self.env_learner, self.sync, self.env_sync
-        event = next(program)
+        events = _DriveEvents(self, on_trial, recorder, on_phase)
+        next(program)
         state = sim.state()
         try:
             while True:
@@ -80,24 +81,11 @@ class InProcessCell:
                     recorder.state(sim.steps, sim, state)
                 sync.before_step(sim.steps)
                 env_sync.before_step(sim.steps)
-                event = program.send(Measured(state.q, state.qdot, state.F_c))
-                while not isinstance(event, Command):
-                    if isinstance(event, SetEnvironment):
-                        sim.set_environment(EnvironmentKind(event.kind), event.surface_offset)
-                        state = sim.state()
-                    elif isinstance(event, GraspCreated):
-                        self._add_grasp(event.grasp)
-                    elif isinstance(event, TrialDone):
-                        if on_trial is not None:
-                            on_trial(event)
-                        if recorder is not None:
-                            recorder.trial(event.metrics)
-                    elif isinstance(event, PhaseStarted):
-                        if on_phase is not None:
-                            on_phase(event.kind)
-                        if recorder is not None:
-                            recorder.text("/controller/phase", event.kind)
-                    event = program.send(Measured(state.q, state.qdot, state.F_c))
+                event = next_answer(program, Measured(state.q, state.qdot, state.F_c), events)
+                while isinstance(event, SetEnvironment):  # selected before the step, then measured again
+                    sim.set_environment(EnvironmentKind(event.kind), event.surface_offset)
+                    state = sim.state()
+                    event = next_answer(program, Measured(state.q, state.qdot, state.F_c), events)
                 k = sim.steps
                 if recorder is not None:
                     recorder.command(k, event.tau, event.sample)
@@ -130,6 +118,29 @@ class InProcessCell:
 
         self.drive(one(), recorder=recorder)
         return out[0]
+
+
+class _DriveEvents(ProgramEvents):
+    """The in-process runner's answer to the program's events: env_id's grasp model, the callbacks and the
+    recorder."""
+
+    def __init__(self, cell: InProcessCell, on_trial, recorder, on_phase):
+        self.cell, self.on_trial, self.recorder, self.on_phase = cell, on_trial, recorder, on_phase
+
+    def grasp_created(self, grasp: GraspModel) -> None:
+        self.cell._add_grasp(grasp)
+
+    def trial_done(self, done: TrialDone) -> None:
+        if self.on_trial is not None:
+            self.on_trial(done)
+        if self.recorder is not None:
+            self.recorder.trial(done.metrics)
+
+    def phase_started(self, started: PhaseStarted) -> None:
+        if self.on_phase is not None:
+            self.on_phase(started.kind)
+        if self.recorder is not None:
+            self.recorder.text("/controller/phase", started.kind)
 
 
 def run_scenario(scenario: Scenario, progress=print, share: bool | None = None, recorder=None) -> dict:

@@ -12,7 +12,6 @@ local); ``~/next_phase`` (std_srvs/Trigger) ends the current phase after the tri
 
 from __future__ import annotations
 
-import collections
 import json
 import sys
 import time
@@ -28,9 +27,10 @@ from std_msgs.msg import String
 from impedance_learning.core.errors import ImpedanceError, InputError
 from impedance_learning.core.learner import EnvironmentLearner
 from impedance_learning.core.loading import load_now
+from impedance_learning.core.schedule import StreamedWeights
 from impedance_learning.experiment.networks import ENV_NETWORKS, LEARNER_NETWORKS
-from impedance_learning.experiment.program import (Command, GraspCreated, Measured, PhaseStarted, SetEnvironment,
-                                                   TrialDone, scenario_program)
+from impedance_learning.experiment.program import (Measured, PhaseStarted, ProgramEvents, SetEnvironment, TrialDone,
+                                                   next_answer, scenario_program)
 from impedance_learning.experiment.roles import build_controller_side
 from impedance_learning.ros import interfaces, streams, wire
 from impedance_learning.ros.diagnostics import Diagnostics
@@ -48,7 +48,7 @@ CLOCK_POLL_S = 0.01
 ENV_NETS = ENV_NETWORKS + ("grasp",)
 
 
-class ControllerNode(Node):
+class ControllerNode(Node, ProgramEvents):
     def __init__(self):
         super().__init__("controller")
         p = declare_all(self, PARAMETERS["controller"])
@@ -59,10 +59,6 @@ class ControllerNode(Node):
         load_now("impedance_learning.core.step_kernel")  # the compiled step (numba) now, not at the first one
         self.rates = sc.rates
         self.schedule, self.env_schedule = sc.schedule.learner, sc.schedule.env
-        # env_id publishes weights only for batches with a sample it trains on (EnvironmentLearner.trains_on);
-        # the controller knows which ones those are, and waits for exactly them
-        self._env_expected: collections.deque[int] = collections.deque()
-        self._env_arrived: set[int] = set()
         # samples not sent yet, per learner, as message rows (streams.sample_row, built once per step for
         # both): {"learner": (first step, rows), "env_id": ...}; the last batch encoded, (first, n, bytes),
         # is sent as it is when the other learner's batch is the same
@@ -73,10 +69,12 @@ class ControllerNode(Node):
         self.program = scenario_program(self.side, sc.phases)
         next(self.program)
         self.publish_period = p["publish_period"]
-        self.used = self.side.networks()
-        self.grasp = None
-        self.received: dict[str, dict[int, np.ndarray]] = {n: {} for n in LEARNER_NETS + ENV_NETS}
-        self.versions = {"learner": 0, "env_id": 0}
+        # the weights the learners stream, applied at the steps the schedules say (core/schedule.py); env_id
+        # publishes weights only for batches with a sample it trains on (EnvironmentLearner.trains_on): the
+        # controller notes which ones those are, and waits for exactly them
+        self.weights = StreamedWeights({"learner": self.schedule, "env_id": self.env_schedule},
+                                       {"learner": LEARNER_NETS, "env_id": ENV_NETS}, dict(self.side.networks()),
+                                       sparse=("env_id",))
         self._js: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # stamp -> (q, q-dot)
         self._wrench: dict[int, np.ndarray] = {}
         self._wrench_poll_until_ns = 0  # wrench_due looks for a missing wrench until then
@@ -90,6 +88,7 @@ class ControllerNode(Node):
         self.gave_up_waiting = False  # set once a wait for weights timed out
         self._wait_start = 0.0
         self._answer_ns = 0
+        self._k = 0  # the step the program is answering
         self.done = False
 
         self.pub_cmd = interfaces.publisher(self, "/joint_commands")
@@ -150,7 +149,8 @@ class ControllerNode(Node):
         r = self.rates
         checks = self.side.controller.impedance_checks
         return dict(self.counters, weight_wait_s=round(self.counters["weight_wait_s"], 3),
-                    learner_version=self.versions["learner"], env_id_version=self.versions["env_id"],
+                    learner_version=self.weights.versions["learner"],
+                    env_id_version=self.weights.versions["env_id"],
                     eta_d_max=r.eta_d_max, eta_d_max_crank=r.eta_d_max_crank, p=r.p,
                     impedance_shifted=checks["shifted"], impedance_fallbacks=checks["fallback"], done=self.done,
                     dds_threads_batched=self.loop.dds_threads_batched,
@@ -196,35 +196,15 @@ class ControllerNode(Node):
         except InputError as exc:
             self.reject("rejected_weights", f"/{source}/weights", exc)
             return
-        problem = self.bad_bundle(source, version, nets)
+        problem = self.weights.receive(source, version, nets)
         if problem:
             self.reject("rejected_weights", f"/{source}/weights", InputError(problem))
             return
-        for name, params in nets.items():
-            self.received[name][version] = params
-        self.versions[source] = max(self.versions[source], version)
-        if source == "env_id":
-            self._env_arrived.add(version)
         if self._waiting is not None and self._waiting[2] == "weights":
             k, m, _ = self._waiting
             self._waiting = None
             self.counters["weight_wait_s"] += time.monotonic() - self._wait_start
             self.step(k, m)
-
-    def bad_bundle(self, source: str, version: int, nets: dict) -> str:
-        """Why a weights bundle must be dropped (empty if it is fine): an old version (at most the newest
-        received from that source: it would overwrite newer weights), a network this source does not
-        train, or a parameter vector of the wrong size."""
-        if version <= self.versions[source]:
-            return f"old version {version} (have {self.versions[source]})"
-        own = LEARNER_NETS if source == "learner" else ENV_NETS
-        for name, params in nets.items():
-            if name not in own:
-                return f"unknown network {name!r}"
-            target = self.grasp if name == "grasp" else self.used.get(name)
-            if params is not None and target is not None and params.size != target.params.size:
-                return f"{name}: {params.size} parameters, expected {target.params.size}"
-        return ""
 
     def answer_newest(self, now_ns: int) -> int:
         """Real time (FastPath.on_idle, after the queued messages were taken): answer the newest state
@@ -263,61 +243,26 @@ class ControllerNode(Node):
         self._answer_ns = ns
         self.step(self.counters["steps"], Measured(q, qdot, F))
 
-    def apply_weights(self, k: int) -> bool:
-        """Use the weights of the version due at step k; False if they have not arrived yet. Without
-        ``wait_for_weights`` (real time) use the newest arrived version up to the due one, and count the
-        step as late if that is not the due one."""
-        need = {"learner": self.schedule.batches_used_at(k), "env_id": self.env_schedule.batches_used_at(k)}
-        late = self.versions["learner"] < need["learner"]
-        while self._env_expected and self._env_expected[0] < need["env_id"]:
-            if self._env_expected[0] + 1 not in self._env_arrived:
-                late = True
-                break
-            self._env_arrived.discard(self._env_expected.popleft() + 1)
-        if late and self.wait_for_weights and not self.gave_up_waiting:
-            return False
-        self.counters["late_weight_steps"] += int(late)
-        for name, versions in self.received.items():
-            if not versions:  # (most steps: nothing arrived for this network)
-                continue
-            latest = None
-            limit = need["learner" if name in LEARNER_NETS else "env_id"]
-            for v in sorted(versions):
-                if v > limit:
-                    break
-                if versions[v] is not None:
-                    latest = versions[v]
-                del versions[v]
-            if latest is not None:
-                target = self.grasp if name == "grasp" else self.used.get(name)
-                if target is not None:
-                    target.set_params(latest)
-        return True
-
     def step(self, k: int, m: Measured) -> None:
-        if not self.apply_weights(k):
+        """Step k with the weights due then; in lockstep, once they have arrived."""
+        late = self.weights.apply(k, wait=self.wait_for_weights and not self.gave_up_waiting)
+        if late is None:
             self._waiting = (k, m, "weights")
             self.counters["weight_waits"] += 1
             self._wait_start = time.monotonic()
             return
+        self.counters["late_weight_steps"] += int(late)
         self.advance(k, m)
 
     def advance(self, k: int, m: Measured) -> None:
         """Run the program on the state of step k until it answers with a command (or makes a request)."""
+        self._k = k
         try:
-            event = self.program.send(m)
-            while not isinstance(event, Command):
-                if isinstance(event, SetEnvironment):
-                    self._waiting = (k, m, "environment")
-                    self.request_environment(event, k, m)
-                    return
-                if isinstance(event, GraspCreated):
-                    self.grasp = event.grasp
-                elif isinstance(event, TrialDone):
-                    self.publish_trial(event.metrics)
-                elif isinstance(event, PhaseStarted):
-                    self.announce_phase(event.kind, k)
-                event = self.program.send(m)
+            event = next_answer(self.program, m, self)
+            if isinstance(event, SetEnvironment):
+                self._waiting = (k, m, "environment")
+                self.request_environment(event, k, m)
+                return
         except StopIteration:
             self.finish()
             return
@@ -335,14 +280,13 @@ class ControllerNode(Node):
         for _, rows in self._unsent.values():
             rows.append(row)
         env_batch = k // self.env_schedule.batch
-        if event.learn and EnvironmentLearner.trains_on(s) and (not self._env_expected
-                                                                 or self._env_expected[-1] != env_batch):
-            self._env_expected.append(env_batch)
+        if event.learn and EnvironmentLearner.trains_on(s):
+            self.weights.expect("env_id", env_batch)
         # send what the learners need now: at the end of a learner batch, and of an env batch env_id trains on
         if self.schedule.ends_batch(k):
             self.send_samples("learner", k)
-        if self.schedule.ends_batch(k) or (self.env_schedule.ends_batch(k) and self._env_expected
-                                           and self._env_expected[-1] == env_batch):
+        if self.schedule.ends_batch(k) or (self.env_schedule.ends_batch(k)
+                                           and self.weights.expects("env_id", env_batch)):
             self.send_samples("env_id", k)
         if k % self.publish_period == 0:
             self.pub_ref.publish(wire.pose_wire(ns, s.Xd))
@@ -389,10 +333,17 @@ class ControllerNode(Node):
 
         future.add_done_callback(resume)
 
-    def announce_phase(self, kind: str, k: int) -> None:
-        self.phase = kind
-        self.pub_phase.publish(String(data=kind))
-        self.get_logger().info(f"phase {kind} starts at step {k}")
+    # -- the program's events (ProgramEvents) ----------------------------------------------------------
+    def grasp_created(self, grasp) -> None:
+        self.weights.targets["grasp"] = grasp  # env_id streams its weights
+
+    def trial_done(self, done: TrialDone) -> None:
+        self.publish_trial(done.metrics)
+
+    def phase_started(self, started: PhaseStarted) -> None:
+        self.phase = started.kind
+        self.pub_phase.publish(String(data=started.kind))
+        self.get_logger().info(f"phase {started.kind} starts at step {self._k}")
 
     def on_next_phase(self, request, response):
         """End the current phase after the trial in progress (a crank phase after its estimation)."""
