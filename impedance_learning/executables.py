@@ -10,7 +10,7 @@ PACKAGE = "impedance_learning"
 
 # executable -> (module whose main() runs it, the node's default name)
 NODES = {
-    "sim_node": ("sim_node.node", "sim"),
+    "sim_node": ("impedance_learning.nodes.sim", "sim"),
     "controller_node": ("impedance_learning.nodes.controller", "controller"),
     "learner_node": ("impedance_learning.nodes.learner", "learner"),
     "env_id_node": ("impedance_learning.nodes.env_id", "env_id"),

@@ -1,3 +1,4 @@
-"""The simulator: its physics, environments and safety (ROS-free), and its node (sim_node.node)."""
+"""The simulator, ROS-free: its physics, environments, safety and deadlines (its node is
+``impedance_learning.nodes.sim``, the executable ``sim_node``)."""
 
 import impedance_learning  # noqa: F401  (first: it pins the numeric kernels before numpy loads, portable.py)

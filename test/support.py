@@ -84,7 +84,7 @@ def start_node(module: str, *params: str, env: dict | None = None, **popen) -> s
 
 def start_sim(*params: str, env: dict | None = None, **popen) -> subprocess.Popen:
     """sim_node with the given parameters (``name:=value``)."""
-    return start_node("sim_node.node", *params, env=env, **popen)
+    return start_node("impedance_learning.nodes.sim", *params, env=env, **popen)
 
 
 def stop(proc: subprocess.Popen, timeout: float = 20.0) -> tuple[int, str, str]:

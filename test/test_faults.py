@@ -141,7 +141,7 @@ def test_a_killed_orchestrator_leaves_no_node_running(tmp_path):
 @pytest.mark.alone
 def test_a_second_commander_fails_a_realtime_run_naming_it(tmp_path):
     """Real time: a second publisher on /joint_commands during the run makes the simulator's safe stop
-    (sim_node/node.py); the orchestrator fails the run at once naming the conflict (exit code 1), run.json
+    (nodes/sim.py); the orchestrator fails the run at once naming the conflict (exit code 1), run.json
     says failed and lists the conflict, every node exits 0."""
     from graph_probe import Probe
     from sensor_msgs.msg import JointState

@@ -21,16 +21,11 @@ ROOMS = [
     ("impedance_learning.share", "base", 0),  # where the package's data files are
     ("impedance_learning.executables", "base", 0),  # the executables, listed once
     ("impedance_learning.portable", "base", 0),  # the numeric kernels, the same on every CPU
-    ("sim_node", "physics", 1),  # sim_node's __init__
-    ("sim_node.physics", "physics", 1),
-    ("sim_node.environments", "physics", 1),
-    ("sim_node.safety", "physics", 1),
-    ("sim_node.deadlines", "physics", 1),
+    ("sim_node", "physics", 1),  # the simulator: physics, environments, safety, deadlines
     ("impedance_learning.experiment", "experiment", 2),
     ("impedance_learning.ros", "ros", 3),
     ("impedance_learning.bag", "bag", 4),
     ("impedance_learning.nodes", "nodes", 5),
-    ("sim_node.node", "sim node", 5),
     ("impedance_learning.bench", "bench", 6),
     ("impedance_learning.cell", "cell", 7),
 ]
@@ -96,10 +91,22 @@ def sources() -> list[Path]:
 
 def test_every_module_has_a_room():
     """Every module of the package lies in a room of the layout (a new folder must be placed)."""
-    prefixes = {p[0] for p in ROOMS} - {"impedance_learning", "sim_node"}
-    unplaced = [m for m in map(module_name, sources()) if m not in ("impedance_learning", "sim_node")
+    prefixes = {p[0] for p in ROOMS} - {"impedance_learning"}
+    unplaced = [m for m in map(module_name, sources()) if m != "impedance_learning"
                 and not any(m == p or m.startswith(p + ".") for p in prefixes)]
     assert not unplaced, unplaced
+
+
+def test_each_folder_is_one_layer():
+    """Every module is in its folder's layer (the package's root, impedance_learning/, holds the base's
+    files beside the folders of the other layers): "where does X go?" has one answer, the folder."""
+    found = []
+    for path in sources():
+        module = module_name(path)
+        folder = module if path.name == "__init__.py" else module.rpartition(".")[0]
+        if folder and folder != "impedance_learning" and room_of(module) != room_of(folder):
+            found.append(f"{module}: {room_of(module)}, its folder {folder}: {room_of(folder)}")
+    assert not found, "\n".join(found)
 
 
 def test_imports_run_down_the_layers():
@@ -116,7 +123,7 @@ def test_imports_run_down_the_layers():
     ("impedance_learning.core.controller", "def f():\n    import impedance_learning.cell.cli", True),
     ("impedance_learning.ros.wire", "from ..nodes import controller", True),
     ("impedance_learning.bench.bench", "from impedance_learning.cell import orchestrator", True),
-    ("sim_node.node", "from impedance_learning.nodes import learner", True),
+    ("sim_node.physics", "from impedance_learning.nodes import learner", True),
     ("impedance_learning.experiment.roles", "import rclpy", True),
     ("sim_node.physics", "from std_msgs.msg import String", True),
     ("impedance_learning.nodes.learner", "from .learning import LearningNode", False),

@@ -458,7 +458,7 @@ def test_without_the_right_to_sched_fifo_the_loop_keeps_the_default_policy_and_s
     no_fifo = ["setpriv", "--inh-caps=-sys_nice", "--bounding-set=-sys_nice"]
     code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))"
     assert subprocess.run([*no_fifo, sys.executable, "-c", code], capture_output=True).returncode
-    proc = subprocess.Popen([*no_fifo, sys.executable, "-m", "sim_node.node", "--ros-args", "-p",
+    proc = subprocess.Popen([*no_fifo, sys.executable, "-m", "impedance_learning.nodes.sim", "--ros-args", "-p",
                              "mode:=realtime", "-p", "loop_priority:=40", "-p", "diagnostics_period:=0.1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     probe = Probe("no_fifo_probe")

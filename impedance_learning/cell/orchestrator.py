@@ -358,7 +358,7 @@ SIM_STATUS = "sim: physics"  # the simulator's /diagnostics status name
 
 
 def _watch_commanders(status: dict | None, conflicts: list[dict], progress, mode: str) -> None:
-    """The simulator applies no command while ``/joint_commands`` has a second publisher (sim_node/node.py):
+    """The simulator applies no command while ``/joint_commands`` has a second publisher (nodes/sim.py):
     each such conflict it counts is said here (a progress line, an entry of run.json's ``command_conflicts``),
     and so is its end. Lockstep waits and goes on after it unchanged; in real time the simulator made its
     safe stop, so the run fails (GraphError)."""

@@ -1,3 +1,3 @@
-"""The cell's nodes, one module each (the simulator's is sim_node/node.py): thin adapters that declare
+"""The cell's nodes, one module each (the simulator's is sim.py, its physics in sim_node/): thin adapters that declare
 their parameters (ros/parameters.py), build what their role uses (experiment/roles.py) and wire their
 topics (ros/interfaces.py)."""

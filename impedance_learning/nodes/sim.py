@@ -33,9 +33,9 @@ from impedance_learning.ros.fastpath import FastPath, take_newest
 from impedance_learning.ros.parameters import PARAMETERS, declare_all, load_scenario
 from impedance_learning.ros.process import run_node
 
-from .deadlines import next_deadline
-from .physics import EnvironmentKind
-from .safety import SafetyLimits, safe_stop_torque, violation
+from sim_node.deadlines import next_deadline
+from sim_node.physics import EnvironmentKind
+from sim_node.safety import SafetyLimits, safe_stop_torque, violation
 
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # what rmw names a publisher whose node it has not heard of yet
 
