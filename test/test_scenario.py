@@ -91,3 +91,17 @@ def test_a_urdf_that_is_not_the_planar_4_joint_arm_is_refused(tmp_path, edit, te
     (tmp_path / "arm.urdf").write_text(changed)
     err = run_cli_refused(tmp_path, f"urdf: {tmp_path / 'arm.urdf'}\nphases: [{{kind: free_motion, trials: 1}}]\n")
     assert "urdf:" in err and text in err and "joint1" in err
+
+
+def test_every_section_is_a_property_of_its_class():
+    """Scenario has one property per section of SECTIONS, no more, annotated with the section's class and
+    returning that section."""
+    import inspect
+
+    scenario = sc.load("smoke")
+    props = {n: p for n, p in vars(sc.Scenario).items() if isinstance(p, property)}
+    sections = {n for n in props if n not in ("name", "seed", "dt", "urdf", "values")}
+    assert sections == set(sc.SECTIONS)
+    for name, cls in sc.SECTIONS.items():
+        assert inspect.signature(props[name].fget).return_annotation in (cls, cls.__name__), name
+        assert getattr(scenario, name) is scenario.sections[name] and isinstance(getattr(scenario, name), cls)

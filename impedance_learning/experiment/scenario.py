@@ -107,11 +107,63 @@ class Scenario:
         path = Path(self.cell.urdf)
         return path if path.is_absolute() else config_dir() / path
 
-    def __getattr__(self, name: str):
-        sections = self.__dict__.get("sections", {})
-        if name in sections:
-            return sections[name]
-        raise AttributeError(name)
+    # one property per section of SECTIONS (test_scenario.py holds the two together), spelled out so that an
+    # editor goes to each section's class
+    @property
+    def model_error(self) -> ModelErrorConfig:
+        return self.sections["model_error"]
+
+    @property
+    def circle(self) -> CircleTrajectory:
+        return self.sections["circle"]
+
+    @property
+    def surface(self) -> SurfaceConfig:
+        return self.sections["surface"]
+
+    @property
+    def surface_model(self) -> LinearModelConfig:
+        return self.sections["surface_model"]
+
+    @property
+    def crank(self) -> CrankConfig:
+        return self.sections["crank"]
+
+    @property
+    def crank_model(self) -> CrankModelConfig:
+        return self.sections["crank_model"]
+
+    @property
+    def estimation(self) -> EstimatorConfig:
+        return self.sections["estimation"]
+
+    @property
+    def controller(self) -> ControllerConfig:
+        return self.sections["controller"]
+
+    @property
+    def rates(self) -> LearningRates:
+        return self.sections["rates"]
+
+    @property
+    def learner(self) -> LearnerConfig:
+        return self.sections["learner"]
+
+    @property
+    def networks(self) -> NetworkGains:
+        return self.sections["networks"]
+
+    @property
+    def schedule(self) -> ScheduleConfig:
+        return self.sections["schedule"]
+
+    @property
+    def program(self) -> ProgramConfig:
+        return self.sections["program"]
+
+    @property
+    def varied_start(self) -> VariedStartConfig:
+        return self.sections["varied_start"]
 
     def replace(self, section: str | None = None, **changes) -> "Scenario":
         """A copy with ``changes`` to one section (``section``) or to the top level."""
