@@ -535,3 +535,41 @@ def sim_status(diags: list):
             if st.name == "sim: physics":
                 return st, {v.key: v.value for v in st.values}
     return None, {}
+
+
+# -- the layers (test_layers.py, test_docs.py) ---------------------------------------------------------
+OURS = ("impedance_learning", "sim_node")
+
+# (module prefix, room, layer): a module belongs to the room of its longest matching prefix; a module may
+# import its own room's and lower layers' modules
+ROOMS = [
+    ("impedance_learning", "base", 0),  # the package's __init__ (its version)
+    ("impedance_learning.core", "base", 0),  # the method
+    ("impedance_learning.share", "base", 0),  # where the package's data files are
+    ("impedance_learning.executables", "base", 0),  # the executables, listed once
+    ("impedance_learning.portable", "base", 0),  # the numeric kernels, the same on every CPU
+    ("sim_node", "physics", 1),  # the simulator: physics, environments, safety, deadlines
+    ("impedance_learning.experiment", "experiment", 2),
+    ("impedance_learning.ros", "ros", 3),
+    ("impedance_learning.bag", "bag", 4),
+    ("impedance_learning.nodes", "nodes", 5),
+    ("impedance_learning.bench", "bench", 6),
+    ("impedance_learning.cell", "cell", 7),
+]
+
+
+def room_of(module: str) -> tuple[str, int]:
+    """(room, layer) of a module of the package."""
+    best = max((p for p in ROOMS if module == p[0] or module.startswith(p[0] + ".")), key=lambda p: len(p[0]))
+    return best[1], best[2]
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(REPO).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def sources() -> list[Path]:
+    return sorted(p for top in OURS for p in (REPO / top).rglob("*.py") if "__pycache__" not in p.parts)

@@ -1,6 +1,6 @@
 """The documents name what exists: every function, class, method and test that docs/method.md's equation
 table names is defined in the package or in test/, every folder of the README's layout exists, and the
-README lists the rooms in the layers' order (test_layers.py's ROOMS). Read from the sources (ast), nothing
+README lists the rooms in the layers' order (support.ROOMS, test_layers.py's rule). Read from the sources (ast), nothing
 imported."""
 
 from __future__ import annotations
@@ -9,13 +9,12 @@ import ast
 import fnmatch
 import re
 from functools import cache
-from pathlib import Path
 
 import pytest
 
-from test_layers import ROOMS, room_of
+from support import REPO as ROOT
+from support import ROOMS, room_of
 
-ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("impedance_learning", "sim_node")
 TICKED = re.compile(r"`([^`]+)`")
 

@@ -11,40 +11,11 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from support import OURS, ROOMS, module_name, room_of, sources
+from support import REPO as ROOT
 
-# (module prefix, room, layer): a module belongs to the room of its longest matching prefix; a module may
-# import its own room's and lower layers' modules
-ROOMS = [
-    ("impedance_learning", "base", 0),  # the package's __init__ (its version)
-    ("impedance_learning.core", "base", 0),  # the method
-    ("impedance_learning.share", "base", 0),  # where the package's data files are
-    ("impedance_learning.executables", "base", 0),  # the executables, listed once
-    ("impedance_learning.portable", "base", 0),  # the numeric kernels, the same on every CPU
-    ("sim_node", "physics", 1),  # the simulator: physics, environments, safety, deadlines
-    ("impedance_learning.experiment", "experiment", 2),
-    ("impedance_learning.ros", "ros", 3),
-    ("impedance_learning.bag", "bag", 4),
-    ("impedance_learning.nodes", "nodes", 5),
-    ("impedance_learning.bench", "bench", 6),
-    ("impedance_learning.cell", "cell", 7),
-]
 ROS_FREE_BELOW = 3  # layers 0-2: the method, the physics, the experiment
 ROS_PACKAGES = ("rclpy", "rcl_interfaces", "builtin_interfaces", "rosidl_runtime_py", "rosgraph_msgs")
-OURS = ("impedance_learning", "sim_node")
-
-
-def room_of(module: str) -> tuple[str, int]:
-    """(room, layer) of a module of the package."""
-    best = max((p for p in ROOMS if module == p[0] or module.startswith(p[0] + ".")), key=lambda p: len(p[0]))
-    return best[1], best[2]
-
-
-def module_name(path: Path) -> str:
-    parts = list(path.relative_to(ROOT).with_suffix("").parts)
-    if parts[-1] == "__init__":
-        parts = parts[:-1]
-    return ".".join(parts)
 
 
 def imports(source: str, module: str, is_package: bool) -> list[tuple[int, str]]:
@@ -83,10 +54,6 @@ def violations(source: str, module: str, is_package: bool = False) -> list[str]:
         elif layer < ROS_FREE_BELOW and (top in ROS_PACKAGES or top.endswith("_msgs") or top.endswith("_srvs")):
             out.append(f"{module}:{line} imports {target}: layer {layer} ({here}) is ROS-free")
     return out
-
-
-def sources() -> list[Path]:
-    return sorted(p for top in OURS for p in (ROOT / top).rglob("*.py") if "__pycache__" not in p.parts)
 
 
 def test_every_module_has_a_room():
@@ -167,3 +134,14 @@ def test_every_name_of_the_core_resolves_and_the_simulator_loads_no_numba():
     proc = run("import sys, sim_node.physics; loaded = [m for m in sys.modules if m.split('.')[0] == 'numba' "
                "or m == 'impedance_learning.core.networks']; print(loaded); sys.exit(1 if loaded else 0)")
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_no_test_module_imports_another():
+    """The tests' shared helpers live in support.py (and graph_probe.py, ros_reference.py); a test module
+    never imports another test module."""
+    found = []
+    for path in sorted((ROOT / "test").glob("test_*.py")):
+        for line, name in imports(path.read_text(), path.stem, False):
+            if name.split(".")[0].startswith("test_"):
+                found.append(f"{path.name}:{line}: {name}")
+    assert not found, found
