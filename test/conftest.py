@@ -17,6 +17,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import time
@@ -77,6 +78,32 @@ def leftovers() -> dict[int, str]:
     return left
 
 
+@contextlib.contextmanager
+def signals_kept(who: str):
+    """What the tests' processes inherit from this one stays as it was: the signals its main thread blocks
+    and those it ignores (a child started with SIGINT blocked or ignored never stops on it). ``who``
+    changed them: it fails, and they are put back."""
+    pid = os.getpid()
+    blocked, ignored = support.blocked_signals(pid), support.ignored_signals(pid)
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:  # (put back also when the test or fixture failed otherwise)
+        now_blocked, now_ignored = support.blocked_signals(pid), support.ignored_signals(pid)
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        for s in now_ignored - ignored:
+            signal.signal(s, handlers.get(s, signal.SIG_DFL))
+    if (now_blocked, now_ignored) == (blocked, ignored):
+        return
+
+    def names(sigs):
+        return sorted(signal.Signals(s).name for s in sigs)
+
+    pytest.fail(f"{who} left this process's signals changed (its children inherit them): blocked "
+                f"{names(blocked)} -> {names(now_blocked)}, ignored {names(ignored)} -> {names(now_ignored)}; "
+                "put back", pytrace=False)
+
+
 def _fail_on(left: dict[int, str], where: str) -> None:
     if left:
         pytest.fail(f"{where} left {len(left)} process(es) running (killed now): "
@@ -85,18 +112,20 @@ def _fail_on(left: dict[int, str], where: str) -> None:
 
 @pytest.fixture(scope="session", autouse=True)
 def session_isolation():
-    """Nothing the run started outlives it."""
-    yield
+    """Nothing the run started outlives it; the shared runs leave the signals as they were."""
+    with signals_kept("a session fixture"):
+        yield
     _fail_on(leftovers(), "the test run")
 
 
 @pytest.fixture(scope="module", autouse=True)
 def module_isolation(request):
     """The module's own ROS domain (its module-scoped fixtures run in it); nothing it started outlives it."""
-    with support.reserved_domain() as domain, support.default_domain(domain):
-        yield domain
-        left = leftovers()
-    _fail_on(left, f"{request.module.__name__}")
+    with signals_kept(f"{request.module.__name__}'s fixtures"):
+        with support.reserved_domain() as domain, support.default_domain(domain):
+            yield domain
+            left = leftovers()
+        _fail_on(left, f"{request.module.__name__}")
 
 
 @pytest.fixture(autouse=True)
@@ -104,6 +133,13 @@ def test_domain():
     """The test's own ROS domain: what its probes and the processes it starts join, unless told otherwise."""
     with support.reserved_domain() as domain, support.default_domain(domain):
         yield domain
+
+
+@pytest.fixture(autouse=True)
+def signal_state():
+    """The test leaves this process's signals as it found them (:func:`signals_kept`)."""
+    with signals_kept("the test"):
+        yield
 
 
 # -- runs that several tests (and both xdist workers) share: each is made once per test run ----------------

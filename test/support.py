@@ -190,6 +190,15 @@ def blocked_signals(pid: int) -> set[int]:
     return set()
 
 
+def ignored_signals(pid: int) -> set[int]:
+    """The signals process ``pid`` ignores (/proc/PID/status, SigIgn): what its children inherit as ignored."""
+    for line in (Path("/proc") / str(pid) / "status").read_text().splitlines():
+        if line.startswith("SigIgn:"):
+            mask = int(line.split()[1], 16)
+            return {n for n in range(1, 65) if mask >> (n - 1) & 1}
+    return set()
+
+
 def maps(pid: int) -> str:
     """What process ``pid`` has mapped (/proc/PID/maps)."""
     return (Path("/proc") / str(pid) / "maps").read_text()

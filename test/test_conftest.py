@@ -52,6 +52,27 @@ def test_a_process_a_module_leaves_running_fails_the_run_and_is_killed(inner, tm
     assert not support.running(int(pidfile.read_text()))
 
 
+def test_a_test_that_leaves_sigint_blocked_fails_and_the_next_ones_child_stops_on_sigint(inner):
+    """A test that blocks SIGINT in the (worker) process and returns: it errors naming the change, and the
+    next test's child, which would inherit the blocked SIGINT, ends on SIGINT (-2)."""
+    inner.makepyfile(test_signals="""
+        import signal, subprocess, sys, time
+
+        def test_blocks_sigint():
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+
+        def test_after_it():
+            child = subprocess.Popen([sys.executable, "-c", "import time; print('up', flush=True); time.sleep(60)"],
+                                     stdout=subprocess.PIPE, text=True)
+            assert child.stdout.readline() == "up\\n"
+            child.send_signal(signal.SIGINT)
+            assert child.wait(timeout=30) == -signal.SIGINT
+        """)
+    result = run_inner(inner)
+    result.assert_outcomes(passed=2, errors=1)
+    result.stdout.re_match_lines([r".*the test left this process's signals changed.*: blocked \[\] -> \['SIGINT'\],.*"])
+
+
 def test_a_run_that_leaves_nothing_passes(inner):
     """The control: a test whose process ends before the module does passes without an error."""
     inner.makepyfile(test_clean="""

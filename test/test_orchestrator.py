@@ -15,6 +15,7 @@ from graph_probe import Probe
 from impedance_learning.experiment import scenario as sc
 from impedance_learning.core.schedule import GRAPH_SCHEDULE
 from impedance_learning.experiment.runner import run_scenario
+from impedance_learning.ros import interfaces
 from impedance_learning.cell.orchestrator import CELL_TOPICS, NODES, RECORDER, executable, node_args
 from impedance_learning.cell.supervisor import ProcessSpec, Supervisor
 from support import max_difference, on_the_graph_schedule
@@ -84,12 +85,16 @@ def test_topics_have_their_types_and_ends(idle_graph):
     """ros2 topic list -t and topic info: every topic with its type; the step loop matched."""
     _, probe = idle_graph
     n = probe.node
-    assert probe.wait_for(lambda: TOPICS.items() <= {k: v[0] for k, v in n.get_topic_names_and_types()}.items()
-                          and n.count_subscribers("/joint_commands") == 1 and n.count_subscribers("/joint_states") >= 1,
+    assert probe.wait_for(lambda: TOPICS.items() <= {k: v[0] for k, v in n.get_topic_names_and_types()}.items(),
                           timeout=30), sorted(n.get_topic_names_and_types())
-    assert n.count_publishers("/joint_states") == 1 and n.count_publishers("/joint_commands") == 1
-    assert n.count_subscribers("/controller/samples") == 1 and n.count_subscribers("/controller/env_samples") == 1
-    assert n.count_subscribers("/learner/weights") == 1 and n.count_subscribers("/env_id/weights") == 1
+    # each end is discovered on its own: wait until all of them are (CI once saw /env_id/weights without
+    # its reader just after the topics were all listed)
+    want = {t.name: (1, len(t.subscribers)) for t in interfaces.TOPICS if t.step_loop}  # (publishers, readers)
+
+    def ends():
+        return {t: (n.count_publishers(t), n.count_subscribers(t)) for t in want}
+
+    assert probe.wait_for(lambda: ends() == want, timeout=30), ends()
     # /clock (every step) has one reader: the learners take sim time from their samples (sim_time.py)
     def clock_readers():
         return [i.node_name for i in n.get_subscriptions_info_by_topic("/clock")]

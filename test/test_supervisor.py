@@ -186,7 +186,8 @@ def test_stop_kills_group_members_that_outlive_their_leader(sup):
     wait_for_log(sup, "leader", "helper ready")
     log = wait_for_log(sup, "leader", "\nready")
     pid = int(log.split("helper-pid", 1)[1].split()[0])
-    codes = sup.stop(grace_int=2, grace_term=2)
+    # (a generous SIGINT grace: the leader ends in milliseconds, but CI once saw 2 s pass under load)
+    codes = sup.stop(grace_int=20, grace_term=2)
     assert codes["leader"] == -2  # the leader itself died of SIGINT (Python's default), without escalation
     assert gone(pid)
 
@@ -195,7 +196,7 @@ def test_stop_twice_is_harmless(sup):
     """A second stop() (and the one from __exit__) returns the same codes without error."""
     sup.start(child("once", READY, WAIT_FOREVER))
     wait_for_log(sup, "once", "ready")
-    first = sup.stop(grace_int=2, grace_term=2)
+    first = sup.stop(grace_int=20, grace_term=2)  # (generous, as above)
     start = time.monotonic()
     assert sup.stop(grace_int=60, grace_term=60) == first
     assert time.monotonic() - start < 60.0  # no grace period ran again
