@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import sys
 import time
 import uuid
 
@@ -42,6 +43,10 @@ def pytest_configure(config):
     config.addinivalue_line("markers", "cell: starts a cell or a whole scenario run (minutes of CPU)")
     # this process's token (an xdist worker replaces the one it inherited): its tests' processes carry it
     os.environ[support.RUN_TOKEN_VAR] = f"{os.getpid()}-{uuid.uuid4().hex[:12]}"
+    inherited = support.ignored_signals(os.getpid()) & {signal.SIGINT, signal.SIGTERM}
+    if inherited:  # (what every child of this process would inherit; signals_kept cannot see it)
+        print(f"conftest: this pytest process ({os.getpid()}) started with "
+              f"{sorted(signal.Signals(s).name for s in inherited)} ignored", file=sys.stderr, flush=True)
 
 
 def pytest_collection_modifyitems(config, items):

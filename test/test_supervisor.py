@@ -20,7 +20,11 @@ from impedance_learning.share import config_dir
 from impedance_learning.cell.supervisor import (
     ProcessSpec, Supervisor, describe_exit, pick_domain_id, release_domain, ros_env)
 
-PRELUDE = "import os, signal, subprocess, sys, time\n"
+# Each child takes Python's SIGINT handler first: a child inherits an ignored SIGINT, and Python keeps it.
+# Twice the xdist worker running this module had SIGINT ignored (every child here then died of the SIGTERM,
+# -15; the cause was not found: conftest.py fails a test or fixture that leaves it so, and names a worker
+# that starts so), which is not what these tests are about.
+PRELUDE = "import os, signal, subprocess, sys, time\nsignal.signal(signal.SIGINT, signal.default_int_handler)\n"
 WAIT_FOREVER = "\nwhile True:\n    time.sleep(0.05)\n"
 IGNORE_INT = "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
 IGNORE_TERM = "signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
