@@ -181,22 +181,23 @@ def udp_and_shm(pid: int) -> list[str]:
     return held
 
 
-def blocked_signals(pid: int) -> set[int]:
-    """The signals process ``pid`` (its main thread) holds blocked (/proc/PID/status, SigBlk)."""
+def _signal_set(pid: int, field: str) -> set[int]:
+    """The signal numbers of mask ``field`` (SigBlk, SigIgn) of /proc/PID/status."""
     for line in (Path("/proc") / str(pid) / "status").read_text().splitlines():
-        if line.startswith("SigBlk:"):
+        if line.startswith(f"{field}:"):
             mask = int(line.split()[1], 16)
             return {n for n in range(1, 65) if mask >> (n - 1) & 1}
     return set()
+
+
+def blocked_signals(pid: int) -> set[int]:
+    """The signals process ``pid`` (its main thread) holds blocked (/proc/PID/status, SigBlk)."""
+    return _signal_set(pid, "SigBlk")
 
 
 def ignored_signals(pid: int) -> set[int]:
     """The signals process ``pid`` ignores (/proc/PID/status, SigIgn): what its children inherit as ignored."""
-    for line in (Path("/proc") / str(pid) / "status").read_text().splitlines():
-        if line.startswith("SigIgn:"):
-            mask = int(line.split()[1], 16)
-            return {n for n in range(1, 65) if mask >> (n - 1) & 1}
-    return set()
+    return _signal_set(pid, "SigIgn")
 
 
 def maps(pid: int) -> str:
