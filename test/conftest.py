@@ -43,10 +43,16 @@ def pytest_configure(config):
     config.addinivalue_line("markers", "cell: starts a cell or a whole scenario run (minutes of CPU)")
     # this process's token (an xdist worker replaces the one it inherited): its tests' processes carry it
     os.environ[support.RUN_TOKEN_VAR] = f"{os.getpid()}-{uuid.uuid4().hex[:12]}"
-    inherited = support.ignored_signals(os.getpid()) & {signal.SIGINT, signal.SIGTERM}
-    if inherited:  # (what every child of this process would inherit; signals_kept cannot see it)
+    # A shell without job control starts a background command (`scripts/test.sh &`, nohup) with SIGINT and
+    # SIGQUIT ignored, and an ignored signal stays ignored across exec: every node a test starts would then
+    # ignore the SIGINT that stops it. The suite tests stopping, so it puts the defaults back first.
+    inherited = support.ignored_signals(os.getpid()) & {signal.SIGINT, signal.SIGTERM, signal.SIGQUIT}
+    if inherited:
+        for s in inherited:
+            signal.signal(s, signal.default_int_handler if s == signal.SIGINT else signal.SIG_DFL)
         print(f"conftest: this pytest process ({os.getpid()}) started with "
-              f"{sorted(signal.Signals(s).name for s in inherited)} ignored", file=sys.stderr, flush=True)
+              f"{sorted(signal.Signals(s).name for s in inherited)} ignored; put back to the defaults",
+              file=sys.stderr, flush=True)
 
 
 def pytest_collection_modifyitems(config, items):

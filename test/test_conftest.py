@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -71,6 +72,28 @@ def test_a_test_that_leaves_sigint_blocked_fails_and_the_next_ones_child_stops_o
     result = run_inner(inner)
     result.assert_outcomes(passed=2, errors=1)
     result.stdout.re_match_lines([r".*the test left this process's signals changed.*: blocked \[\] -> \['SIGINT'\],.*"])
+
+
+def test_a_suite_started_with_sigint_ignored_still_stops_its_children_on_sigint(inner):
+    """pytest started as a background command of a shell without job control (SIGINT and SIGQUIT ignored,
+    as `scripts/test.sh &` does): conftest puts the defaults back and says so, so a test's child stops on
+    SIGINT (-2) and no test sees its signals changed."""
+    inner.makepyfile(test_child="""
+        import signal, subprocess, sys
+
+        def test_a_child_stops_on_sigint():
+            child = subprocess.Popen([sys.executable, "-c", "import time; print('up', flush=True); time.sleep(60)"],
+                                     stdout=subprocess.PIPE, text=True)
+            assert child.stdout.readline() == "up\\n"
+            child.send_signal(signal.SIGINT)
+            assert child.wait(timeout=30) == -signal.SIGINT
+        """)
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", str(inner.path)],
+                          cwd=inner.path, capture_output=True, text=True, timeout=120,
+                          preexec_fn=lambda: [signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGQUIT)])
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "1 passed" in proc.stdout
+    assert "started with ['SIGINT', 'SIGQUIT'] ignored; put back to the defaults" in proc.stderr
 
 
 def test_a_run_that_leaves_nothing_passes(inner):
