@@ -11,6 +11,8 @@ from impedance_learning.core.trajectory import LineTrajectory
 from impedance_learning.experiment import roles
 from impedance_learning.experiment import scenario as sc
 
+import oracles
+
 
 @pytest.fixture()
 def cell():
@@ -91,20 +93,21 @@ def test_non_finite_network_weights_never_reach_the_torque(cell):
     assert np.array_equal(s.O_p, s0.O_p)
 
 
-class _Gains:
-    """A stand-in for a trained PCN or VCN: the same diagonal gains whatever the input."""
-
-    def __init__(self, k: float):
-        self.out = np.array([k, 0.0, 0.0, k])
-
-    def forward(self, x):
-        return self.out
+def _gains(net, k: float):
+    """``net`` (the PCN or the VCN) made to output the same diagonal gains k whatever the input, as a trained
+    one might: zero weights, and output biases with a_L tanh(b) = (k, 0, 0, k)."""
+    params = np.zeros(net.n_params)
+    c = net.cfg.sizes[-2]
+    biases = net.n_params - 4 * (c + 1) + c + (c + 1) * np.arange(4)  # the last block [W | b], row-major
+    params[biases] = np.arctanh(np.array([k, 0.0, 0.0, k]) / net.cfg.output_gain)
+    net.set_params(params)
+    return net
 
 
 def _pressing(cell, depth_rate=0.005):
     """A contact motion whose planned X_d descends (the given model then predicts contact below the onset
     point), learned-looking PCN/VCN gains, and the state at the start posture."""
-    cell.controller.pcn, cell.controller.vcn = _Gains(10.0), _Gains(15.0)
+    _gains(cell.controller.pcn, 10.0), _gains(cell.controller.vcn, 15.0)
     X0 = cell.X0
     cell.controller.start_motion(Mode.CONTACT, LineTrajectory(tuple(X0), tuple(X0 - [0.0, depth_rate]), 1.0), 1.0,
                                  key="contact")
@@ -194,7 +197,7 @@ def test_on_the_crank_the_modification_of_x_d_stays_radial_as_the_handle_turns(c
     from impedance_learning.core.trajectory import CircleTrajectory
 
     ctrl = cell.controller
-    ctrl.pcn, ctrl.vcn = _Gains(10.0), _Gains(15.0)
+    _gains(ctrl.pcn, 10.0), _gains(ctrl.vcn, 15.0)
     center, radius = np.array([0.2, 0.0]), 0.2
     cm = CrankEnvironmentModel(center, radius, 0.066, 0.0, CrankModelConfig().grasp(), ctrl.surface_model.ein,
                                ctrl.dt)
@@ -221,9 +224,10 @@ SAMPLE_SCALARS = ("in_contact", "force_active", "E_e", "E_e_initial")
 
 @pytest.mark.parametrize("change", [{}, {"force_loop_gate": False}, {"sensitivity_with_ein": False},
                                     {"modify_stiff_axes_only": False}, {"carry_virtual_trajectory": True}])
-def test_the_compiled_step_equals_the_python_step(change):
+def test_the_compiled_step_equals_the_oracle_step(change):
     """step_kernel.impedance_step (TRACK, then CONTACT with onsets, the onset hold, the force loop, then CRANK
-    in its task frame) against the Python path of command on the same states, both learning from their own
+    in its task frame) against the oracles' step (test/oracles.py: the equations again in numpy) on the same
+    states, both learning from their own
     samples each step (so the networks' cached activations are used as the learners find them): torque,
     every sample array (the crank's cache too), the safety check's counts, the virtual trajectory, the
     contact state and the grasp equal to 1e-10 of each one's scale at every step, the flags exactly."""
@@ -233,11 +237,12 @@ def test_the_compiled_step_equals_the_python_step(change):
 
     s = sc.load("smoke")
     cells = []
-    for compiled in (True, False):
+    for oracle in (False, True):
         side = roles.build_controller_side(s)
         ctrl = side.controller
+        if oracle:
+            ctrl.__class__ = oracles.PythonController
         ctrl.cfg = replace(ctrl.cfg, **change)
-        ctrl.compiled = compiled
         nets = side.networks()
         env_learner = roles.build_env_learner(s, nets)
         X_rest = ctrl.model.position(ctrl.q_rest)
@@ -245,7 +250,7 @@ def test_the_compiled_step_equals_the_python_step(change):
         ctrl.crank_model = CrankEnvironmentModel(X_rest + [0.02, 0.2], 0.2, 0.066, 0.01, env_learner.grasp,
                                                  side.ein_crank, ctrl.dt)
         cells.append((ctrl, roles.build_learner(s, nets), env_learner))
-    assert cells[0][0].compiled and not cells[1][0].compiled
+    assert type(cells[1][0]) is oracles.PythonController and type(cells[0][0]) is not oracles.PythonController
     q0 = cells[0][0].q_rest.copy()
     X0 = cells[0][0].model.position(q0)
     rng = np.random.default_rng(7)
@@ -285,7 +290,9 @@ def test_the_compiled_step_equals_the_python_step(change):
             ctrl.end_motion()
     a, b = cells[0][0], cells[1][0]
     assert a.impedance_checks == b.impedance_checks
-    assert np.allclose(a.surface_model.contact_state, b.surface_model.contact_state, rtol=0, atol=1e-12)
+    for field in ("in_contact", "has_X_e", "onsets", "steps"):
+        assert a.surface_model.contact_state[field] == b.surface_model.contact_state[field], field
+    assert np.allclose(a.surface_model.contact_state["X_e"], b.surface_model.contact_state["X_e"], rtol=0, atol=1e-12)
     assert np.allclose(a.crank_model.grasp.params, b.crank_model.grasp.params, rtol=1e-10, atol=0)
     assert a.surface_model.onsets == 2 and a.impedance_checks["shifted"] > 0
     print(f"largest relative difference {worst:.1e}")
@@ -294,6 +301,5 @@ def test_the_compiled_step_equals_the_python_step(change):
 def test_a_state_of_the_wrong_size_is_refused_before_the_compiled_step(cell):
     """Three joint positions for a four-joint arm: InputError (the kernel reads without bounds checks)."""
     cell.controller.start_motion(Mode.TRACK, cell.circle, 4.0)
-    assert cell.controller.compiled
     with pytest.raises(InputError, match="expected 4 joint positions"):
         cell.controller.command(cell.q[:3], np.zeros(3), np.zeros(2), 0)

@@ -7,6 +7,8 @@ from impedance_learning.core.crank import (CrankCenterEstimator, EstimatorConfig
                                            task_rotation_angle)
 from impedance_learning.core.impedance_law import rotation
 
+import oracles
+
 
 def circle_samples(center, r, phi0, omega, n, dt=1e-3):
     for k in range(n):
@@ -79,3 +81,41 @@ def test_a_grasp_copy_adapts_the_same_entries(adapt_all):
         g.adapt(np.array([-1.0, -1.0]), np.array([1e-3, 1e-3]), np.array([1e-2, 1e-2]), 100.0, 50.0)
     np.testing.assert_array_equal(a.params, b.params)
     assert (b.K_diag[0] > 0.0) == adapt_all and b.K_diag[1] > 1e4
+
+
+def test_the_compiled_pieces_equal_the_oracles():
+    """task_rotation, predict_handle (eq. 46), grasp_force (eq. 48) and grasp_derivatives (compiled) against
+    test/oracles.py's numpy readings, on 100 random handle states, full (not only diagonal) K_c, B_c and EIN
+    derivatives, with and without the EIN's part (1e-12 of the scale)."""
+    from impedance_learning.core import crank
+
+    rng = np.random.default_rng(13)
+    for k in range(100):
+        center, X, Xdot, F_c = rng.normal(size=2) * 0.2, rng.normal(size=2) * 0.2, rng.normal(size=2), rng.normal(size=2)
+        assert crank.task_rotation_angle(center, X) == pytest.approx(oracles.task_rotation_angle(center, X), abs=1e-12)
+        R = np.empty((2, 2))
+        crank.task_rotation(center, X, R)
+        assert np.allclose(R, rotation(oracles.task_rotation_angle(center, X)), rtol=0, atol=1e-12)
+        got = crank.predict_handle(center, 0.2, 0.066, 0.01, 1e-3, F_c, X, Xdot)
+        want = np.concatenate(oracles.predict_handle(center, 0.2, 0.066, 0.01, 1e-3, F_c, X, Xdot))
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-12)
+        K, B, J = rng.normal(size=(2, 2)) * 1e4, rng.normal(size=(2, 2)) * 20, rng.normal(size=(2, 8))
+        X_cm, X_cm_dot, X_cn = want[:2], want[2:], rng.normal(size=2) * 1e-3
+        got = crank.grasp_force(K, B, X_cm, X_cm_dot, X_cn, X, Xdot, R)
+        want = oracles.grasp_force(K, B, X_cm, X_cm_dot, X_cn, X, Xdot, R)
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+        with_ein = bool(k % 2)
+        out = [np.empty((2, 2)) for _ in range(3)]
+        crank.grasp_derivatives(K, B, J, R, with_ein, *out)
+        for g, w in zip(out, oracles.grasp_derivatives(K, B, J, R, with_ein)):
+            assert np.allclose(g, w, rtol=1e-12, atol=1e-11 * np.abs(K).max())
+
+
+def test_the_streamed_grasp_is_k_t_k_r_b_t_b_r_of_the_matrices():
+    """GraspModel.params, the vector streamed to the controller, is (K_t, K_r, B_t, B_r), the diagonals of the
+    matrices the compiled step reads, and set_params writes them there (off-diagonals stay 0)."""
+    g = GraspModel(np.diag([0.0, 1e4]), np.diag([0.0, 20.0]))
+    assert np.array_equal(g.params, [0.0, 1e4, 0.0, 20.0])
+    g.set_params([1.0, 2.0, 3.0, 4.0])
+    assert np.array_equal(g.K_c, np.diag([1.0, 2.0])) and np.array_equal(g.B_c, np.diag([3.0, 4.0]))
+    assert np.array_equal(g.matrices[0]["K_c"], np.diag([1.0, 2.0])) and np.array_equal(g.params, [1, 2, 3, 4])

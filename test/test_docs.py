@@ -49,7 +49,7 @@ def definitions() -> dict[str, dict[str, set[str]]]:
 
 
 @cache
-def tests() -> dict[str, set[str]]:
+def functions_of_tests() -> dict[str, set[str]]:
     """{test file name: its test function names}."""
     return {p.name: {n.name for n in ast.parse(p.read_text()).body if isinstance(n, ast.FunctionDef)}
             for p in sorted((ROOT / "test").glob("test_*.py"))}
@@ -130,9 +130,9 @@ def test_every_test_the_equation_table_names_exists(eq, column):
     named = named_tests(column)
     missing = []
     for file, pattern in named:
-        files = [file] if file else list(tests())
-        assert all(f in tests() for f in files), f"eq. {eq}: no test file {file}"
-        if not any(fnmatch.filter(tests()[f], pattern) for f in files):
+        files = [file] if file else list(functions_of_tests())
+        assert all(f in functions_of_tests() for f in files), f"eq. {eq}: no test file {file}"
+        if not any(fnmatch.filter(functions_of_tests()[f], pattern) for f in files):
             missing.append(f"{file or 'test/'}::{pattern}")
     assert not missing, f"eq. {eq}: docs/method.md names tests that do not exist: {missing}"
 

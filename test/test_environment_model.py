@@ -10,6 +10,8 @@ from impedance_learning.core.environment_model import (LinearEnvironment, Surfac
 from impedance_learning.core.impedance_law import rotation
 from impedance_learning.core.networks import MLP, NetworkConfig
 
+import oracles
+
 ENV = LinearEnvironment(np.diag([0.0, 1e4]), np.diag([0.0, 20.0]), np.diag([0.0, 0.1]))
 
 
@@ -22,6 +24,26 @@ def test_linear_model_is_eq_22():
     """F_cm = K dX_o + B dX_o-dot + M dX_o-ddot in y, 0 in x (1e-12)."""
     f = linear_model_force(ENV, np.array([0.3, 1e-3]), np.array([0.1, 0.01]), np.array([2.0, -1.0]))
     assert f == pytest.approx([0.0, 1e4 * 1e-3 + 20 * 0.01 + 0.1 * -1.0], abs=1e-12)
+
+
+def test_the_given_models_force_and_derivatives_equal_the_oracles():
+    """given_model_force (eq. 22, clamped where stiff) and surface_derivatives (compiled) against
+    test/oracles.py on 100 random full models, deflections and EIN derivatives (1e-12 of the scale)."""
+    from impedance_learning.core import environment_model as em
+
+    rng = np.random.default_rng(14)
+    for k in range(100):
+        K, B, M = (rng.normal(size=(2, 2)) * s for s in (1e4, 20.0, 0.1))
+        stiff = rng.uniform(size=2) < 0.5
+        dXo, v, a = rng.normal(size=2) * 1e-3, rng.normal(size=2) * 0.1, rng.normal(size=2)
+        got = em.given_model_force(K, B, M, stiff, dXo, v, a)
+        want = oracles.given_model_force(K, B, M, stiff, dXo, v, a)
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(K).max())
+        J, with_ein = rng.normal(size=(2, 8)), bool(k % 2)
+        out = [np.empty((2, 2)) for _ in range(3)]
+        em.surface_derivatives(K, B, M, J, with_ein, *out)
+        for g, w, blk in zip(out, (K, B, M), (2, 4, 6)):
+            assert np.array_equal(g, w - J[:, blk:blk + 2] if with_ein else w)
 
 
 def test_contact_onset_records_equilibrium_position():
@@ -128,7 +150,7 @@ def test_crank_stiffness_step_is_gradient_of_eq_52():
 
     def E(k_r):
         c = make_crank(K_t=0.0)
-        c.grasp.K_diag[1] = k_r
+        c.grasp.set_params([0.0, k_r, *c.grasp.B_diag])
         return identification_energy(c.estimate(F_c, X, V, A, R)[0], F_c)
 
     g = (E(K0[1] + 1e-3) - E(K0[1] - 1e-3)) / 2e-3

@@ -10,12 +10,29 @@ import pytest
 
 from impedance_learning.core.arm_model import ArmModel
 from impedance_learning.core.errors import SingularityError
-from impedance_learning.core.impedance_law import (impedance_force, passive_gain, operational_space_torque,
-                                                   null_space_posture, rotation)
+from impedance_learning.core import impedance_law
+from impedance_learning.core.impedance_law import operational_space_torque, null_space_posture, rotation
 from sim_node.environments import CrankConfig
 from sim_node.physics import ArmSimulator
 
+import oracles
+
 URDF = Path(__file__).resolve().parents[1] / "config" / "arm.urdf"
+
+
+def impedance_force(O_p, O_v, O_f, dX, dXdot, Xd_ddot, force_error, R=None):
+    """impedance_law.impedance_force as an array; None: no force loop, the world frame."""
+    return np.array(impedance_law.impedance_force(O_p, O_v, np.zeros((2, 2)) if O_f is None else O_f, dX, dXdot,
+                                                  Xd_ddot, np.zeros(2) if force_error is None else force_error,
+                                                  np.eye(2) if R is None else R))
+
+
+def passive_gain(O, fallback):
+    """impedance_law.passive_gain as (the matrix rendered, "" / "shifted" / "fallback")."""
+    out, kept = np.empty((2, 2)), np.array(fallback, dtype=float)
+    what = impedance_law.passive_gain(np.asarray(O, dtype=float), kept, out)
+    assert np.array_equal(kept, out)  # the rendered matrix is the next fallback
+    return out, ("", "shifted", "fallback")[what]
 Q0 = np.array([0.57, 0.68, 1.07, 1.05])
 
 
@@ -109,7 +126,7 @@ def test_passive_gain_keeps_a_passive_matrix():
     """A gain whose symmetric part is positive semi-definite is rendered unchanged, even if asymmetric."""
     O = np.array([[7.24, -1.02], [-1.14, 14.24]])
     out, what = passive_gain(O, np.zeros((2, 2)))
-    assert what == "" and out is O
+    assert what == "" and np.array_equal(out, O)
 
 
 def test_passive_gain_shifts_an_active_matrix_by_its_smallest_eigenvalue():
@@ -131,4 +148,23 @@ def test_passive_gain_falls_back_on_a_non_finite_matrix(bad):
     """NaN or inf anywhere: the fallback (the last rendered gain) is returned."""
     fallback = np.diag([3.0, 4.0])
     out, what = passive_gain(np.array([[1.0, bad], [0.0, 1.0]]), fallback)
-    assert what == "fallback" and out is fallback
+    assert what == "fallback" and np.array_equal(out, fallback)
+
+
+def test_the_compiled_pieces_equal_the_oracles():
+    """passive_gain and impedance_force (compiled) against test/oracles.py's numpy readings of the same
+    equations, on 200 random gain matrices, errors and rotations (1e-12 of the scale), the world frame and
+    the task frame, with and without a force loop."""
+    rng = np.random.default_rng(11)
+    for k in range(200):
+        O = rng.normal(size=(2, 2)) * 10
+        got, what = passive_gain(O, np.eye(2))
+        want, what_o = oracles.passive_gain(O, np.eye(2))
+        assert what == what_o and np.allclose(got, want, rtol=0, atol=1e-12 * np.abs(O).max())
+        O_p, O_v, O_f = (rng.normal(size=(2, 2)) * 50 for _ in range(3))
+        dX, dXd, Xdd, eps = (rng.normal(size=2) for _ in range(4))
+        R = None if k % 2 else rotation(rng.uniform(0, 2 * np.pi))
+        fe = None if k % 3 == 0 else eps
+        got = impedance_force(O_p, O_v, O_f, dX, dXd, Xdd, fe, R)
+        want = oracles.impedance_force(O_p, O_v, O_f, dX, dXd, Xdd, fe, R)
+        assert np.allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())

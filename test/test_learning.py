@@ -5,12 +5,30 @@ import numpy as np
 import pytest
 
 from impedance_learning.core.impedance_law import rotation
-from impedance_learning.core.learning import (force_energy, force_output_gradient, force_sensitivity,
-                                              scheduled_rate, tracking_energy, tracking_output_gradients,
-                                              trajectory_modification)
+from impedance_learning.core import learning
+from impedance_learning.core.learning import (force_energy, force_output_gradient, scheduled_rate, tracking_energy,
+                                              tracking_output_gradients)
+
+import oracles
 
 DT = 1e-3
 RNG = np.random.default_rng(3)
+
+
+def force_sensitivity(K, B, M, dt):
+    """learning.force_sensitivity as a new array."""
+    S = np.empty((2, 2))
+    learning.force_sensitivity(np.asarray(K, float), np.asarray(B, float), np.asarray(M, float), dt, S)
+    return S
+
+
+def trajectory_modification(force_error, O_p, O_v, K, B, dt, rate, R=None, axes=None):
+    """learning.trajectory_modification as (Delta X_d, Delta X_d-dot); None: the world frame, every axis."""
+    m0, m1, n0, n1 = learning.trajectory_modification(
+        np.asarray(force_error, float), np.asarray(O_p, float), np.asarray(O_v, float), np.asarray(K, float),
+        np.asarray(B, float), dt, rate, np.ones(2) if axes is None else np.asarray(axes, float),
+        np.eye(2) if R is None else R)
+    return np.array([m0, m1]), np.array([n0, n1])
 
 
 def fd(f, x, eps=1e-7):
@@ -109,6 +127,22 @@ def test_too_large_force_moves_virtual_trajectory_away_from_surface():
     dXd, _ = trajectory_modification(np.array([0.0, -10.0]), 50 * np.eye(2), 50 * np.eye(2),
                                      np.diag([0.0, 1e4]), np.diag([0.0, 20.0]), DT, 1e-3)
     assert dXd[1] > 0 and dXd[0] == 0
+
+
+def test_the_compiled_pieces_equal_the_oracles():
+    """force_sensitivity and trajectory_modification (compiled) against test/oracles.py's numpy readings,
+    on 100 random models, gains, errors, rotations and axis masks (1e-12 of the scale)."""
+    rng = np.random.default_rng(12)
+    for k in range(100):
+        K, B, M, O_p, O_v = (rng.normal(size=(2, 2)) * s for s in (1e4, 20.0, 0.1, 50.0, 50.0))
+        assert np.allclose(force_sensitivity(K, B, M, DT), oracles.force_sensitivity(K, B, M, DT), rtol=1e-12,
+                           atol=1e-12)
+        eps, R = rng.normal(size=2) * 5, None if k % 2 else rotation(rng.uniform(0, 2 * np.pi))
+        axes = None if k % 3 else np.array([0.0, 1.0])
+        got = trajectory_modification(eps, O_p, O_v, K, B, DT, 0.01, R, axes)
+        want = oracles.trajectory_modification(eps, O_p, O_v, K, B, DT, 0.01, R, axes)
+        for g, w in zip(got, want):
+            assert np.allclose(g, w, rtol=1e-12, atol=1e-12 * max(np.abs(w).max(), 1e-30))
 
 
 def test_scheduled_rate_eqs_33_34():

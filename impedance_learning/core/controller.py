@@ -14,12 +14,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .arm_model import ArmModel
-from .crank import CrankEnvironmentModel, task_rotation_angle
-from .environment_model import SurfaceEnvironmentModel, identification_energy
-from .errors import InputError, SingularityError, all_finite
-from .impedance_law import (MAX_COND, impedance_force, null_space_posture, null_space_projection,
-                            operational_space_torque, passive_gain, rotation)
-from .learning import LearningRates, force_sensitivity, scheduled_rate, trajectory_modification
+from .crank import GRASP, CrankEnvironmentModel, grasp_derivatives
+from .environment_model import SurfaceEnvironmentModel, surface_derivatives
+from .errors import InputError, ModelError, SingularityError, all_finite
+from .impedance_law import MAX_COND, null_space_posture, null_space_projection, operational_space_torque
+from .learning import LearningRates
 from .loading import LazyModule
 from .settings import setting
 
@@ -37,10 +36,6 @@ class Mode(str, Enum):
     PUSH = "push"  # crank estimation: exert a force on the handle (section 5.2.1)
     BRAKE = "brake"  # bring the end-point to rest
     CRANK = "crank"  # crank rotation in the task frame (eqs. 44-53)
-
-
-_I2 = np.eye(2)
-_I2.flags.writeable = False
 
 
 @dataclass(frozen=True)
@@ -112,13 +107,13 @@ class ImpedanceController:
     """Computes tau from (q, q-dot, F_c, t) for the current motion; holds the virtual trajectory."""
 
     def __init__(self, model: ArmModel, cfg: ControllerConfig, rates: LearningRates, dt: float, pcn: MLP, vcn: MLP,
-                 fcn: MLP, surface_model: SurfaceEnvironmentModel, workspace_center: np.ndarray, q_rest: np.ndarray,
-                 compiled: bool = True):
-        """model: the controller's own arm model (M-hat, h-hat); rates: eta_d^MAX and p of eq. 34 (the
-        networks are trained elsewhere); dt: the sampling interval Delta t_s [s]. ``compiled``: free motion,
-        the surface and the crank by one compiled call a step (step_kernel.impedance_step) where the model's
-        dynamics are compiled and the networks are MLPs; the Python below computes the same to rounding (and
-        the push and the brake)."""
+                 fcn: MLP, surface_model: SurfaceEnvironmentModel, workspace_center: np.ndarray, q_rest: np.ndarray):
+        """model: the controller's own arm model (M-hat, h-hat), compiled (ArmModel(..., compiled=True));
+        rates: eta_d^MAX and p of eq. 34 (the networks, MLPs, are trained elsewhere); dt: the sampling
+        interval Delta t_s [s]. Free motion, the surface and the crank are one compiled call a step
+        (step_kernel.impedance_step); the push and the brake are computed here."""
+        if not getattr(model, "compiled", False):
+            raise ModelError("the controller's arm model must be compiled (ArmModel(..., compiled=True))")
         self.model = model
         self.cfg = cfg
         self.rates = rates
@@ -146,29 +141,17 @@ class ImpedanceController:
         self._key = ""
         self.O_f_zero = np.zeros((2, 2))
         # X-dot of the last step, the last rendered gains (the fallback for a non-finite output: zero gains,
-        # passive, at first) and the safety check's counts, in one array (step_kernel.S_ layout)
-        self._state = np.zeros(step_kernel.S_SIZE)
-        self.compiled = bool(compiled) and getattr(model, "compiled", False)
-        self._static_for = {}  # crank or not: (what _static_arguments were built from, them, their flags, EINs)
+        # passive, at first) and the safety check's counts (a step_kernel.STATE record)
+        self._state = np.zeros(1, step_kernel.STATE)
+        self._arguments_for = {}  # crank or not: (what _arguments were built from, them, the EINs)
         self._zero4 = np.zeros(4)
-        m = self.q_rest.shape[0]  # step_kernel.impedance_step's output: the torque, then the OUT_ layout
-        self._out_size = m + step_kernel.OUT_SIZE
-        self._out_slices = {name: slice(m + at, m + at + size) for name, at, size in (
-            ("dX", step_kernel.OUT_DX, 2), ("dXdot", step_kernel.OUT_DXDOT, 2), ("pv", step_kernel.OUT_PV, 8),
-            ("f_in", step_kernel.OUT_FIN, 10), ("force_error", step_kernel.OUT_FERR, 2), ("S", step_kernel.OUT_S, 4),
-            ("env", step_kernel.OUT_ENV, 8), ("F_hat", step_kernel.OUT_FHAT, 2), ("X", step_kernel.OUT_X, 2),
-            ("Xdot", step_kernel.OUT_XDOT, 2), ("Xv", step_kernel.OUT_XV, 2), ("O_p", step_kernel.OUT_OP, 4),
-            ("O_v", step_kernel.OUT_OV, 4), ("O_f", step_kernel.OUT_OF, 4), ("F_cm", step_kernel.OUT_FCM, 2),
-            ("dXd", step_kernel.OUT_DXD, 2), ("dXd_dot", step_kernel.OUT_DXD_DOT, 2), ("y_p", step_kernel.OUT_YP, 4),
-            ("y_v", step_kernel.OUT_YV, 4), ("y_f", step_kernel.OUT_YF, 4), ("y_e", step_kernel.OUT_YE, 2),
-            ("flags", step_kernel.OUT_EE, 4), ("X_cm", step_kernel.OUT_XCM, 2),
-            ("X_cm_dot", step_kernel.OUT_XCM_DOT, 2), ("R", step_kernel.OUT_R, 4))}
+        self._no_grasp = np.zeros(1, GRASP)
 
     @property
     def impedance_checks(self) -> dict[str, int]:
         """How often the safety check shifted a rendered gain matrix and fell back to the last one."""
-        st = self._state
-        return {"shifted": int(st[step_kernel.S_SHIFTED]), "fallback": int(st[step_kernel.S_FALLBACK])}
+        st = self._state[0]
+        return {"shifted": int(st["shifted"]), "fallback": int(st["fallback"])}
 
     def start_motion(self, mode: Mode, trajectory, duration: float, key: str = "") -> None:
         """Begin a motion (one trial): the virtual trajectory starts as the planned one. ``key`` names the
@@ -198,134 +181,44 @@ class ImpedanceController:
     def virtual_offsets(self) -> np.ndarray | None:
         return self.offsets.get(self._key)
 
-    def render(self, which: str, O: np.ndarray) -> np.ndarray:
-        """The gain matrix the law uses this step: the network's output after the safety check
-        (impedance_law.passive_gain; docs/method.md "Safety"), counted in ``impedance_checks``."""
-        at = step_kernel.S_GAINS + 4 * "pvf".index(which)
-        kept = self._state[at:at + 4]
-        out, what = passive_gain(O, kept.reshape(2, 2).copy())
-        if what:
-            self._state[step_kernel.S_SHIFTED if what == "shifted" else step_kernel.S_FALLBACK] += 1.0
-        kept[:] = out.ravel()
-        return out
-
     def _xddot(self, Xdot: np.ndarray) -> np.ndarray:
         """X-ddot by the difference of this step's X-dot and the last step's (zero at the first step)."""
-        st = self._state
-        i = step_kernel.S_PREV
-        Xddot = (Xdot - st[i:i + 2]) / self.dt if st[step_kernel.S_HAS_PREV] else np.zeros(2)
-        st[step_kernel.S_HAS_PREV], st[i:i + 2] = 1.0, Xdot
+        st = self._state[0]
+        Xddot = (Xdot - st["prev_Xdot"]) / self.dt if st["has_prev"] else np.zeros(2)
+        st["has_prev"], st["prev_Xdot"] = True, Xdot
         return Xddot
 
     def command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray, step: int) -> tuple[np.ndarray, Sample]:
         """Torque for the state at ``step`` of the current motion (t = step * dt), and the step's sample."""
         if not all_finite(q, qdot, F_c):
             raise InputError("state or force is not finite")
-        if self.compiled and self.mode in (Mode.TRACK, Mode.CONTACT, Mode.CRANK):
-            compiled = self._compiled_command(q, qdot, F_c, step)
-            if compiled is not None:
-                return compiled
-        cfg, dt = self.cfg, self.dt
+        if self.mode not in (Mode.PUSH, Mode.BRAKE):
+            return self._compiled_command(q, qdot, F_c, step)
+        cfg = self.cfg
         dyn = self.model.dynamics(q, qdot)
         kin, M_hat, h_hat = dyn.kin, dyn.M, dyn.h
         X, Xdot = kin.X, kin.Xdot
-        Xddot = self._xddot(Xdot)
+        self._xddot(Xdot)
         tau_null = null_space_posture(q, qdot, self.q_rest, h_hat, cfg.null_stiffness, cfg.null_damping)
-        mode = self.mode
-        zero2 = np.zeros(2)
-
-        if mode in (Mode.PUSH, Mode.BRAKE):
-            if mode is Mode.PUSH:
-                speed = float(np.hypot(Xdot[0], Xdot[1]))
-                F_push = np.asarray(cfg.push_force, dtype=float)
-                if speed > 0.05:  # keep pushing along the motion, with the same magnitude
-                    F_push = np.hypot(*F_push) * Xdot / speed
-                tau = kin.J.T @ F_push + h_hat + null_space_projection(M_hat, kin.J, tau_null - h_hat)
-            else:
-                tau = operational_space_torque(M_hat, h_hat, kin.J, kin.Jdot_qdot, -cfg.brake_damping * Xdot,
-                                               F_c, tau_null)
-            sample = Sample(mode, step, zero2, zero2, np.zeros(8), None, None, None, None, zero2, F_c, X, Xdot,
-                            X, X, None, np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((2, 2)), False)
-            return tau, sample
-
-        ref = self.trajectory(step * dt)
-        offs = self.virtual_offsets()
-        n = min(step, self._n_steps - 1)
-        # the crank's task frame (eq. 41): its y axis points from X to the estimated centre
-        R = rotation(task_rotation_angle(self.crank_model.center, X)) if mode is Mode.CRANK else None
-        if offs is not None:  # carry_virtual_trajectory: the earlier trials' modifications of this sample
-            Xv, Xv_dot = ref.X + offs[n, :2], ref.Xdot + offs[n, 2:]
-        else:  # eqs. 31-32 on-line: the modifications since the force loop came on (none while it is off),
-            # kept in the task frame on the crank (a radial offset stays radial as the handle turns)
-            Xv, Xv_dot = ref.X + (self.virtual if R is None else R @ self.virtual), ref.Xdot
-        dX, dXdot = Xv - X, Xv_dot - Xdot
-        pv_in = np.concatenate((X - self.center, Xdot, dX, dXdot))
-        O_p = self.render("p", self.pcn.forward(pv_in).reshape(2, 2))
-        O_v = self.render("v", self.vcn.forward(pv_in).reshape(2, 2))
-
-        force_error = f_in = S = env_in = env_part = None
-        F_hat = zero2
-        E_e = 0.0
-        O_f = self.O_f_zero
-        in_contact = force_active = False
-        E_e0 = 0.0
-        if mode is Mode.CONTACT:
-            in_contact = self.surface_model.update_contact(F_c, X)
-            if in_contact:
-                F_hat, env_in, env_part = self.surface_model.estimate(F_c, X, Xdot, Xddot)
-                K, B, M = self.surface_model_derivatives(env_in)
-                S = force_sensitivity(K, B, M, dt)
-                # the force loop acts in contact (F_d applied); with force_loop_gate only while the given model
-                # also predicts contact at the planned X_d
-                force_active = not cfg.force_loop_gate or self.surface_model.expects_contact(ref.X)
-                if self.initial_ein is not None:  # (metrics: the EIN's share of E_e)
-                    E_e0 = identification_energy(env_part + self.initial_ein.forward(env_in), F_c)
-        elif mode is Mode.CRANK:
-            in_contact = force_active = True
-            F_hat, env_in, env_part = self.crank_model.estimate(F_c, X, Xdot, Xddot, R)
-            K, B, M = self.crank_model_derivatives(env_in, R)
-            S = force_sensitivity(K, B, M, dt)
-            if self.initial_ein_crank is not None:
-                E_e0 = identification_energy(self.crank_model.force_with(self.initial_ein_crank, env_in, env_part),
-                                             F_c)
-        if in_contact:
-            E_e = identification_energy(F_hat, F_c)
-        if force_active:
-            force_error = self.F_d - F_hat if R is None else self.F_d - R.T @ F_hat
-            eta_d_max = self.rates.eta_d_max if mode is Mode.CONTACT else self.rates.eta_d_max_crank
-            rate = scheduled_rate(eta_d_max, self.rates.p, E_e)  # eq. 34 with this step's E_e
-            if mode is Mode.CONTACT and self.surface_model.steps_in_contact * dt < cfg.onset_hold:
-                rate = 0.0  # the impact transient is not a trajectory error (docs/method.md)
-            axes = None
-            if cfg.modify_stiff_axes_only:  # the axes the given model is stiff along: y, or radial on the crank
-                axes = self.surface_model.env.stiff if R is None else self.crank_model.grasp.coupled_K
-            dXd, dXd_dot = trajectory_modification(force_error, O_p, O_v, K, B, dt, rate, R, axes)
-            if self._pending is not None:  # kept for the next trial by end_motion (carry_virtual_trajectory)
-                self._pending[n, :2] += dXd
-                self._pending[n, 2:] += dXd_dot
-            else:  # eqs. 31-32: X_d keeps the modification while the force loop acts (task frame on the crank)
-                self.virtual += dXd if R is None else R.T @ dXd
-            Xv, Xv_dot = Xv + dXd, Xv_dot + dXd_dot
-            dX, dXdot = dX + dXd, dXdot + dXd_dot
-            f_in = np.concatenate((X - self.center, Xdot, dX, dXdot, F_c))
-            if R is not None:  # FCN inputs in the task frame: R^T applied to each 2-vector
-                f_in = (f_in.reshape(5, 2) @ R).ravel()
-            O_f = self.render("f", self.fcn.forward(f_in).reshape(2, 2))
-
-        if not force_active:  # the modification holds while the force loop acts: off again, X_v is X_d
-            self.virtual[:] = 0.0
-        F_act = impedance_force(O_p, O_v, O_f, dX, dXdot, ref.Xddot, force_error, R)
-        tau = operational_space_torque(M_hat, h_hat, kin.J, kin.Jdot_qdot, F_act, F_c, tau_null, dyn.Minv)
-        sample = Sample(mode, step, dX, dXdot, pv_in, f_in, force_error, S, env_in, F_hat, F_c, X, Xdot, ref.X,
-                        Xv, R, O_p, O_v, O_f, in_contact, force_active, env_part, E_e, E_e0)
+        if self.mode is Mode.PUSH:
+            speed = float(np.hypot(Xdot[0], Xdot[1]))
+            F_push = np.asarray(cfg.push_force, dtype=float)
+            if speed > 0.05:  # keep pushing along the motion, with the same magnitude
+                F_push = np.hypot(*F_push) * Xdot / speed
+            tau = kin.J.T @ F_push + h_hat + null_space_projection(M_hat, kin.J, tau_null - h_hat)
+        else:
+            tau = operational_space_torque(M_hat, h_hat, kin.J, kin.Jdot_qdot, -cfg.brake_damping * Xdot, F_c,
+                                           tau_null)
+        zero2, zero22 = np.zeros(2), np.zeros((2, 2))
+        sample = Sample(self.mode, step, zero2, zero2, np.zeros(8), None, None, None, None, zero2, F_c, X, Xdot, X, X,
+                        None, zero22, zero22, zero22, False)
         return tau, sample
 
-    def _static_arguments(self, crank: bool) -> tuple | None:
-        """step_kernel.impedance_step's arguments after ``out``, for the crank or for free motion and the
-        surface: the model's, the constants vector and flags (step_kernel.C_ and F_ layouts), the states, the
-        grasp's K_c, B_c and the networks' arrays; rebuilt when an object they come from (the configuration,
-        the rates, the given model, the centre, the crank model, a network) is replaced. None where a network
-        is not an MLP."""
+    def _arguments(self, crank: bool) -> tuple:
+        """step_kernel.impedance_step's arguments after ``step``, for the crank or for free motion and the
+        surface: the model's, the SETUP record of constants and flags, the states, the grasp and the networks'
+        arrays; rebuilt when an object they come from (the configuration, the rates, the given model, the
+        centre, the crank model, a network) is replaced."""
         sm, cm = self.surface_model, self.crank_model
         if crank:
             ein, ein0 = cm.ein, self.initial_ein_crank
@@ -335,100 +228,99 @@ class ImpedanceController:
             ein, ein0 = sm.ein, self.initial_ein
             key = (self.cfg, self.rates, sm.env, sm.X_origin, sm.contact_threshold, sm.ein, ein0, self.center,
                    self.F_d, self.pcn, self.vcn, self.fcn)
-        built = self._static_for.get(crank)
+        built = self._arguments_for.get(crank)
         if built is not None and all(map(operator.is_, key, built[0])):
             return built[1]
         try:
-            nets = (*self.pcn._kernel_args, *self.vcn._kernel_args, *self.fcn._kernel_args, *ein._kernel_args,
-                    *(ein if ein0 is None else ein0)._kernel_args)
-        except AttributeError:
-            return None
+            nets = tuple(n._kernel_args for n in (self.pcn, self.vcn, self.fcn, ein, ein if ein0 is None else ein0))
+        except AttributeError as exc:
+            raise TypeError(f"the controller's networks must be MLPs (networks.MLP): {exc}") from None
         cfg, env, r = self.cfg, sm.env, self.rates
-        crank_part = ([*cm.center, cm.radius, cm.inertia, cm.damping, *cm.grasp.coupled_K] if crank
-                      else [0.0] * (step_kernel.C_SIZE - step_kernel.C_CRANK_CENTER))
-        c = np.concatenate(([self.dt, cfg.null_stiffness, cfg.null_damping, sm.contact_threshold, cfg.onset_hold,
-                             r.eta_d_max_crank if crank else r.eta_d_max, r.p, MAX_COND], env.K.ravel(),
-                            env.B.ravel(), env.M.ravel(), env.stiff.astype(float),
-                            cm.center if crank else sm.X_origin, self.center, self.F_d, crank_part))
-        flags = np.array([0, cfg.force_loop_gate, cfg.modify_stiff_axes_only, cfg.sensitivity_with_ein, 0,
-                          ein0 is not None, crank], dtype=np.int64)
-        args = (*self.model.kernel_args, np.ascontiguousarray(c, dtype=float), flags, self._state, sm.contact_state,
-                cm.grasp.params if crank else self._zero4, *nets)
-        self._static_for[crank] = (key, args, flags, ein, ein0)
+        setup = np.zeros(1, step_kernel.SETUP)
+        c = setup[0]
+        c["dt"], c["K_n"], c["D_n"] = self.dt, cfg.null_stiffness, cfg.null_damping
+        c["contact_threshold"], c["onset_hold"], c["p"], c["max_cond"] = (sm.contact_threshold, cfg.onset_hold, r.p,
+                                                                          MAX_COND)
+        c["eta_d_max"] = r.eta_d_max_crank if crank else r.eta_d_max
+        c["K"], c["B"], c["M"], c["stiff"] = env.K, env.B, env.M, env.stiff
+        c["axes"] = 1.0  # the axes the given model is stiff along (y), or radial on the crank, or all
+        if cfg.modify_stiff_axes_only:
+            c["axes"] = cm.grasp.coupled_K if crank else env.stiff.astype(float)
+        c["origin"], c["center"], c["F_d"] = sm.X_origin, self.center, self.F_d
+        if crank:
+            c["crank_center"], c["radius"], c["inertia"], c["damping"] = cm.center, cm.radius, cm.inertia, cm.damping
+        c["gate"], c["sensitivity_with_ein"] = cfg.force_loop_gate, cfg.sensitivity_with_ein
+        c["initial_ein"], c["crank"] = ein0 is not None, crank
+        args = (self.model.kernel_args, setup, self._state, sm.contact_state,
+                cm.grasp.matrices if crank else self._no_grasp, *nets)
+        self._arguments_for[crank] = (key, args, ein, ein0)
         return args
 
     def _compiled_command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray,
-                          step: int) -> tuple[np.ndarray, Sample] | None:
-        """:meth:`command` in TRACK, CONTACT and CRANK by step_kernel.impedance_step; None where a network is not
-        an MLP (a stand-in the compiled step cannot run: the Python path then)."""
+                          step: int) -> tuple[np.ndarray, Sample]:
+        """:meth:`command` in TRACK, CONTACT and CRANK by step_kernel.impedance_step."""
         mode = self.mode
         crank = mode is Mode.CRANK
-        static = self._static_arguments(crank)
-        if static is None:
-            return None
-        m = self._out_size - step_kernel.OUT_SIZE
+        args = self._arguments(crank)
+        m = self.q_rest.shape[0]
         if len(q) != m or len(qdot) != m or len(F_c) != 2:  # (the kernel does not check)
             raise InputError(f"expected {m} joint positions and velocities and 2 forces, got {len(q)}, {len(qdot)} "
                              f"and {len(F_c)}")
-        _, _, flags, ein, ein0 = self._static_for[crank]
-        pcn, vcn, fcn = self.pcn, self.vcn, self.fcn
+        _, _, ein, ein0 = self._arguments_for[crank]
         offs = self.virtual_offsets()
         n = min(step, self._n_steps - 1)
-        flags[step_kernel.F_CONTACT], flags[step_kernel.F_CARRY] = mode is Mode.CONTACT, offs is not None
+        setup = args[1][0]
+        setup["contact"], setup["carry"] = mode is Mode.CONTACT, offs is not None
         ref = self.trajectory(step * self.dt)
-        out = np.empty(self._out_size)
+        tau, rec = np.empty(m), np.empty(1, step_kernel.STEP)
         if step_kernel.impedance_step(q, qdot, F_c, ref.X, ref.Xdot, ref.Xddot,
-                                      self._zero4 if offs is None else offs[n], self.virtual, self.q_rest, out,
-                                      *static):
+                                      self._zero4 if offs is None else offs[n], self.virtual, self.q_rest, tau, rec,
+                                      *args):
             raise SingularityError("J M^-1 J^T is singular: the arm is at a kinematic singularity")
-        sl = self._out_slices
-        E_e, E_e0, in_contact, active = out[sl["flags"]].tolist()
-        in_contact, active = in_contact != 0.0, active != 0.0
-        pv_in = out[sl["pv"]]
-        pcn.forwarded(pv_in, out[sl["y_p"]])
-        vcn.forwarded(pv_in, out[sl["y_v"]])
+        o = rec[0]
+        in_contact, active = bool(o["in_contact"]), bool(o["force_active"])
+        pv_in = o["pv_inputs"]
+        self.pcn.forwarded(pv_in, o["y_p"])
+        self.vcn.forwarded(pv_in, o["y_v"])
         env_in = env_part = S = f_in = force_error = R = None
         O_f = self.O_f_zero
-        X, Xdot = out[sl["X"]], out[sl["Xdot"]]
+        X, Xdot = o["X"], o["Xdot"]
         if in_contact:
-            env_in, S = out[sl["env"]], out[sl["S"]].reshape(2, 2)
-            ein.forwarded(env_in, out[sl["y_e"]])
+            env_in, S = o["env_inputs"], o["S"]
+            ein.forwarded(env_in, o["y_e"])
             if ein0 is not None:
                 ein0.forwarded(None, None)  # (its buffers hold this pass; no cached input)
             if crank:  # what the crank's EIN learner needs (crank.crank_learn_step's cache)
-                R = out[sl["R"]].reshape(2, 2)
-                env_part = (out[sl["X_cm"]], out[sl["X_cm_dot"]], X, Xdot, R)
+                R = o["R"]
+                env_part = (o["X_cm"], o["X_cm_dot"], X, Xdot, R)
             else:
-                env_part = out[sl["F_cm"]]
+                env_part = o["F_cm"]
         if active:
-            f_in, force_error, O_f = out[sl["f_in"]], out[sl["force_error"]], out[sl["O_f"]].reshape(2, 2)
-            fcn.forwarded(f_in, out[sl["y_f"]])
+            f_in, force_error, O_f = o["f_inputs"], o["force_error"], o["O_f"]
+            self.fcn.forwarded(f_in, o["y_f"])
             if self._pending is not None:  # kept for the next trial by end_motion (carry_virtual_trajectory)
-                self._pending[n, :2] += out[sl["dXd"]]
-                self._pending[n, 2:] += out[sl["dXd_dot"]]
-        sample = Sample(mode, step, out[sl["dX"]], out[sl["dXdot"]], pv_in, f_in, force_error, S, env_in,
-                        out[sl["F_hat"]], F_c, X, Xdot, ref.X, out[sl["Xv"]], R, out[sl["O_p"]].reshape(2, 2),
-                        out[sl["O_v"]].reshape(2, 2), O_f, in_contact, active, env_part, E_e, E_e0)
-        return out[:m], sample
+                self._pending[n, :2] += o["dXd"]
+                self._pending[n, 2:] += o["dXd_dot"]
+        sample = Sample(mode, step, o["dX"], o["dXdot"], pv_in, f_in, force_error, S, env_in, o["F_hat"], F_c, X, Xdot,
+                        ref.X, o["Xv"], R, o["O_p"], o["O_v"], O_f, in_contact, active, env_part, float(o["E_e"]),
+                        float(o["E_e_initial"]))
+        return tau, sample
 
     def surface_model_derivatives(self, env_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """-dF_c-hat/dX, -dF_c-hat/dX-dot, -dF_c-hat/dX-ddot of the surface's F_c-hat = F_cm + F_cn (eqs. 22-23),
-        for eqs. 30 and 32: K_c, B_c, M_c of the given model, less the EIN's derivatives with respect to its
-        inputs X, X-dot, X-ddot where ``sensitivity_with_ein`` (F_c, also an input, is the environment's)."""
-        K, B, M = self._K, self._B, self._M
-        if self.cfg.sensitivity_with_ein:
-            J = self.surface_model.ein.input_jacobian(env_in)  # inputs: F_c, X - X_origin, X-dot, X-ddot
-            K, B, M = K - J[:, 2:4], B - J[:, 4:6], M - J[:, 6:8]
+        """-dF_c-hat/dX, -dF_c-hat/dX-dot, -dF_c-hat/dX-ddot of the surface's F_c-hat at these EIN inputs
+        (environment_model.surface_derivatives, as the compiled step forms them for eqs. 30 and 32)."""
+        env = self.surface_model.env
+        with_ein = self.cfg.sensitivity_with_ein
+        J = self.surface_model.ein.input_jacobian(env_in) if with_ein else np.zeros((2, 8))
+        K, B, M = np.empty((2, 2)), np.empty((2, 2)), np.empty((2, 2))
+        surface_derivatives(env.K, env.B, env.M, J, with_ein, K, B, M)
         return K, B, M
 
     def crank_model_derivatives(self, env_in: np.ndarray, R: np.ndarray):
-        """The same for the crank's F_c-hat = R (K_c R^T (X_cm + X_cn - X) + B_c R^T (X_cm-dot - X-dot)) (eqs.
-        46-48), task frame: K_c (I - J_X), B_c - K_c J_X-dot, -K_c J_X-ddot, J the derivatives of the EIN's X_cn
-        (rotated into the task frame) where ``sensitivity_with_ein``; K_c, B_c, 0 otherwise."""
+        """The same for the crank's F_c-hat (eqs. 46-48), task frame (crank.grasp_derivatives)."""
         grasp = self.crank_model.grasp
-        K, B = np.diag(grasp.K_diag), np.diag(grasp.B_diag)
-        if not self.cfg.sensitivity_with_ein:
-            return K, B, np.zeros((2, 2))
-        J = self.crank_model.ein.input_jacobian(env_in)
-        JX, JXd, JXdd = (R.T @ J[:, a:a + 2] @ R for a in (2, 4, 6))
-        return K @ (_I2 - JX), B - K @ JXd, -(K @ JXdd)
+        with_ein = self.cfg.sensitivity_with_ein
+        J = self.crank_model.ein.input_jacobian(env_in) if with_ein else np.zeros((2, 8))
+        K, B, M = np.empty((2, 2)), np.empty((2, 2)), np.empty((2, 2))
+        grasp_derivatives(grasp.K_c, grasp.B_c, J, np.ascontiguousarray(R, dtype=float), with_ein, K, B, M)
+        return K, B, M

@@ -4,12 +4,15 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .compiled import piece
 from .environment_model import ein_inputs, identification_energy
+from .impedance_law import rotation_matrix
 from .errors import InputError
 from .settings import setting
 
@@ -113,30 +116,137 @@ class CrankModelConfig:
         return GraspModel(np.diag(self.K_c), np.diag(self.B_c), self.adapt_all)
 
 
-def task_rotation_angle(center: np.ndarray, X: np.ndarray) -> float:
+@piece
+def task_rotation_angle(center, X):
     """alpha(t) of eq. 41 in [0, 2 pi): the task y axis R(alpha) e_y points from X to the centre."""
-    u = np.asarray(center) - np.asarray(X)
-    alpha = float(np.arctan2(-u[0], u[1]) % (2.0 * np.pi))
-    return 0.0 if alpha >= 2.0 * np.pi else alpha  # -0.0 % 2 pi rounds up to 2 pi
+    alpha = math.atan2(-(center[0] - X[0]), center[1] - X[1]) % (2.0 * math.pi)
+    return 0.0 if alpha >= 2.0 * math.pi else alpha  # -0.0 % 2 pi rounds up to 2 pi
+
+
+@piece
+def task_rotation(center, X, R):
+    """R(alpha) of eq. 41 into R (2 x 2), alpha = :func:`task_rotation_angle`."""
+    rotation_matrix(task_rotation_angle(center, X), R)
+
+
+@piece
+def predict_handle(center, radius, inertia, damping, dt, F_c, X, Xdot):
+    """X_cm and X_cm-dot one step ahead by eq. 46, I-hat_c phi-ddot + B-hat_phi phi-dot = r-hat F_t, from
+    the handle angle and rate measured through the end-effector (the angle of X about X-hat_oc; the handle
+    feels -F_c). Returns (X_cm x, y, X_cm-dot x, y)."""
+    d0, d1 = X[0] - center[0], X[1] - center[1]
+    phi_m = math.atan2(d1, d0)
+    phidot_m = (d0 * Xdot[1] - d1 * Xdot[0]) / (d0 * d0 + d1 * d1)
+    cs, sn = math.cos(phi_m), math.sin(phi_m)
+    torque = radius * (-sn * -F_c[0] + cs * -F_c[1])
+    phidot = phidot_m + dt * (torque - damping * phidot_m) / inertia
+    phi = phi_m + dt * phidot
+    cs, sn = math.cos(phi), math.sin(phi)
+    rp = radius * phidot
+    return center[0] + radius * cs, center[1] + radius * sn, rp * -sn, rp * cs
+
+
+@piece
+def grasp_deflection(X_cm, X_cm_dot, X_cn, X, Xdot, R):
+    """Eq. 47's task-frame grasp deflection dX = R^T (X_cm + X_cn - X) and its rate dX-dot = R^T (X_cm-dot -
+    X-dot) (X_cn is a slowly learned offset, its rate is not differentiated). Returns (dX t, r, dX-dot t, r)."""
+    e0, e1 = (X_cm[0] + X_cn[0]) - X[0], (X_cm[1] + X_cn[1]) - X[1]
+    v0, v1 = X_cm_dot[0] - Xdot[0], X_cm_dot[1] - Xdot[1]
+    return (R[0, 0] * e0 + R[1, 0] * e1, R[0, 1] * e0 + R[1, 1] * e1,
+            R[0, 0] * v0 + R[1, 0] * v1, R[0, 1] * v0 + R[1, 1] * v1)
+
+
+@piece
+def grasp_force(K_c, B_c, X_cm, X_cm_dot, X_cn, X, Xdot, R):
+    """Eq. 48, F_c-hat = R (K_c dX + B_c dX-dot) with the grasp deflection of eq. 47
+    (:func:`grasp_deflection`); K_c, B_c (2 x 2, task frame). Returns (F_x, F_y)."""
+    dX0, dX1, dV0, dV1 = grasp_deflection(X_cm, X_cm_dot, X_cn, X, Xdot, R)
+    f0 = (K_c[0, 0] * dX0 + K_c[0, 1] * dX1) + (B_c[0, 0] * dV0 + B_c[0, 1] * dV1)
+    f1 = (K_c[1, 0] * dX0 + K_c[1, 1] * dX1) + (B_c[1, 0] * dV0 + B_c[1, 1] * dV1)
+    return R[0, 0] * f0 + R[0, 1] * f1, R[1, 0] * f0 + R[1, 1] * f1
+
+
+@piece
+def grasp_derivatives(K_c, B_c, J, R, with_ein, K_out, B_out, M_out):
+    """-dF_c-hat/dX, -dF_c-hat/dX-dot, -dF_c-hat/dX-ddot of the crank's F_c-hat (eqs. 46-48, :func:`grasp_force`)
+    in the task frame, for eqs. 30 and 32, into K_out, B_out, M_out: K_c (I - J_X), B_c - K_c J_X-dot,
+    -K_c J_X-ddot with J_. = R^T J[:, .] R the derivatives of the EIN's X_cn (J: 2 x 8, inputs F_c, X -
+    X-hat_oc, X-dot, X-ddot) where ``with_ein``; K_c, B_c, 0 otherwise."""
+    for i in range(2):
+        for j in range(2):
+            K_out[i, j], B_out[i, j], M_out[i, j] = K_c[i, j], B_c[i, j], 0.0
+    if not with_ein:
+        return
+    for blk in range(3):
+        a = 2 + 2 * blk  # R^T J[:, a:a + 2] R
+        T00 = R[0, 0] * J[0, a] + R[1, 0] * J[1, a]
+        T01 = R[0, 0] * J[0, a + 1] + R[1, 0] * J[1, a + 1]
+        T10 = R[0, 1] * J[0, a] + R[1, 1] * J[1, a]
+        T11 = R[0, 1] * J[0, a + 1] + R[1, 1] * J[1, a + 1]
+        J00, J01 = T00 * R[0, 0] + T01 * R[1, 0], T00 * R[0, 1] + T01 * R[1, 1]
+        J10, J11 = T10 * R[0, 0] + T11 * R[1, 0], T10 * R[0, 1] + T11 * R[1, 1]
+        for i in range(2):
+            k0, k1 = K_c[i, 0], K_c[i, 1]
+            if blk == 0:  # K_c (I - J_X)
+                K_out[i, 0] = k0 * (1.0 - J00) + k1 * (0.0 - J10)
+                K_out[i, 1] = k0 * (0.0 - J01) + k1 * (1.0 - J11)
+            elif blk == 1:  # B_c - K_c J_X-dot
+                B_out[i, 0] = B_c[i, 0] - (k0 * J00 + k1 * J10)
+                B_out[i, 1] = B_c[i, 1] - (k0 * J01 + k1 * J11)
+            else:  # -K_c J_X-ddot
+                M_out[i, 0] = -(k0 * J00 + k1 * J10)
+                M_out[i, 1] = -(k0 * J01 + k1 * J11)
+
+
+# The grasp of eq. 48 as the compiled step reads it: K_c and B_c, task frame (tangential, radial).
+GRASP = np.dtype([("K_c", np.float64, (2, 2)), ("B_c", np.float64, (2, 2))], align=True)
 
 
 class GraspModel:
     """K_c, B_c of eq. 48: diagonal in the task frame (tangential, radial), adapted by eqs. 52-53 where the
     given model couples (the entries that are non-zero initially), within [0, 4 x initial maximum].
-    ``params`` = (K_t, K_r, B_t, B_r) is the flat vector streamed to the controller."""
+    They live in ``matrices`` (a GRASP array of one), which the compiled step reads; ``params`` = (K_t, K_r,
+    B_t, B_r) is the flat vector streamed to the controller, a layout that only this class knows."""
 
     def __init__(self, K_c: np.ndarray, B_c: np.ndarray, adapt_all: bool = False):
         self.adapt_all = adapt_all
-        self.params = np.concatenate((np.diag(K_c), np.diag(B_c))).astype(float)
-        self.K_diag, self.B_diag = self.params[:2], self.params[2:]
+        self.matrices = np.zeros(1, GRASP)
+        self.set_params(np.concatenate((np.diag(K_c), np.diag(B_c))))
         self.coupled_K = (self.K_diag > 0.0).astype(float)  # the axes the given grasp is stiff along, task frame
         self._adapt_K = np.ones(2, bool) if adapt_all else self.K_diag > 0.0
         self._adapt_B = np.ones(2, bool) if adapt_all else self.B_diag > 0.0
         self.K_max = 4.0 * float(np.max(self.K_diag))  # [N/m]
         self.B_max = 4.0 * float(np.max(self.B_diag))  # [N s/m]
 
+    @property
+    def K_c(self) -> np.ndarray:
+        """K_c (2 x 2, task frame), a view of :attr:`matrices`."""
+        return self.matrices[0]["K_c"]
+
+    @property
+    def B_c(self) -> np.ndarray:
+        """B_c (2 x 2, task frame), a view of :attr:`matrices`."""
+        return self.matrices[0]["B_c"]
+
+    @property
+    def K_diag(self) -> np.ndarray:
+        """(K_t, K_r), a read-only view."""
+        return np.diagonal(self.K_c)
+
+    @property
+    def B_diag(self) -> np.ndarray:
+        """(B_t, B_r), a read-only view."""
+        return np.diagonal(self.B_c)
+
+    @property
+    def params(self) -> np.ndarray:
+        """(K_t, K_r, B_t, B_r), a new array."""
+        return np.concatenate((self.K_diag, self.B_diag))
+
     def set_params(self, flat: np.ndarray) -> None:
-        self.params[:] = flat
+        flat = np.asarray(flat, dtype=float)
+        K, B = self.K_c, self.B_c
+        K[0, 0], K[1, 1], B[0, 0], B[1, 1] = flat
 
     def copy(self) -> "GraspModel":
         """Another grasp model with these K_c, B_c, adapting the same entries within the same bounds."""
@@ -145,21 +255,23 @@ class GraspModel:
         new.K_max, new.B_max = self.K_max, self.B_max
         return new
 
-    def force(self, dX: np.ndarray, dXdot: np.ndarray, R: np.ndarray) -> np.ndarray:
-        """eq. 48: R (K dX + B dX-dot), dX = R^T (X-hat_c - X) [N]."""
-        return R @ (self.K_diag * dX + self.B_diag * dXdot)
+    def force(self, X_cm: np.ndarray, X_cm_dot: np.ndarray, X_cn: np.ndarray, X: np.ndarray, Xdot: np.ndarray,
+              R: np.ndarray) -> np.ndarray:
+        """F_c-hat of eq. 48 (:func:`grasp_force`) [N]."""
+        return np.array(grasp_force(self.K_c, self.B_c, X_cm, X_cm_dot, np.asarray(X_cn, dtype=float), X, Xdot, R))
 
     def adapt(self, err_task: np.ndarray, dX: np.ndarray, dXdot: np.ndarray, rate_k: float, rate_b: float) -> None:
         """Projected gradient steps of eqs. 52-53: dE_e/dK_ii = (R^T (F-hat - F_c))_i dX_i."""
-        np.clip(self.K_diag - rate_k * self._adapt_K * err_task * dX, 0.0, self.K_max, out=self.K_diag)
-        np.clip(self.B_diag - rate_b * self._adapt_B * err_task * dXdot, 0.0, self.B_max, out=self.B_diag)
+        K = np.clip(self.K_diag - rate_k * self._adapt_K * err_task * dX, 0.0, self.K_max)
+        B = np.clip(self.B_diag - rate_b * self._adapt_B * err_task * dXdot, 0.0, self.B_max)
+        self.set_params(np.concatenate((K, B)))
 
 
 def crank_offsets(X_cm: np.ndarray, X_cm_dot: np.ndarray, X_cn: np.ndarray, X: np.ndarray, Xdot: np.ndarray,
                   R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Task-frame grasp deflection dX = R^T (X_cm + X_cn - X) (eq. 47) and its rate R^T (X_cm-dot - X-dot);
-    X_cn is a slowly learned offset, its rate is not differentiated."""
-    return R.T @ (X_cm + X_cn - X), R.T @ (X_cm_dot - Xdot)
+    """:func:`grasp_deflection` as two arrays (dX, dX-dot), task frame (for the adaptation of eqs. 52-53)."""
+    d = grasp_deflection(X_cm, X_cm_dot, np.asarray(X_cn, dtype=float), X, Xdot, R)
+    return np.array(d[:2]), np.array(d[2:])
 
 
 def crank_learn_step(ein: MLP, grasp: GraspModel, x_in: np.ndarray, cache: tuple, F_c: np.ndarray,
@@ -168,10 +280,11 @@ def crank_learn_step(ein: MLP, grasp: GraspModel, x_in: np.ndarray, cache: tuple
     sample's EIN inputs and ``cache`` = (X_cm, X_cm-dot, X, X-dot, R). Returns E_e (eq. 49) and F_c-hat
     (eq. 48), both before the step."""
     X_cm, X_cm_dot, X, Xdot, R = cache
-    dX, dXdot = crank_offsets(X_cm, X_cm_dot, ein.output_at(x_in), X, Xdot, R)
-    F_hat = grasp.force(dX, dXdot, R)
+    X_cn = ein.output_at(x_in)
+    F_hat = grasp.force(X_cm, X_cm_dot, X_cn, X, Xdot, R)
+    dX, dXdot = crank_offsets(X_cm, X_cm_dot, X_cn, X, Xdot, R)
     err_task = R.T @ (F_hat - F_c)
-    ein.descend_at(x_in, R @ (grasp.K_diag * err_task), rate_ein)  # dE_e/dX_cn = (F-hat - F_c)^T R K R^T
+    ein.descend_at(x_in, R @ (grasp.K_c.T @ err_task), rate_ein)  # dE_e/dX_cn = (F-hat - F_c)^T R K_c R^T
     grasp.adapt(err_task, dX, dXdot, rate_k, rate_b)
     return identification_energy(F_hat, F_c), F_hat
 
@@ -202,27 +315,20 @@ class CrankEnvironmentModel:
         return float(np.arctan2(d[1], d[0]))
 
     def predict_handle(self, F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """X_cm and X_cm-dot one step ahead by eq. 46 from the measured handle angle and rate."""
-        d = np.asarray(X) - self.center
-        phi_m = float(np.arctan2(d[1], d[0]))
-        phidot_m = float(d[0] * Xdot[1] - d[1] * Xdot[0]) / float(d @ d)
-        c, s = np.cos(phi_m), np.sin(phi_m)
-        torque = self.radius * float(np.array([-s, c]) @ (-F_c))  # the handle feels -F_c
-        phidot = phidot_m + self.dt * (torque - self.damping * phidot_m) / self.inertia
-        phi = phi_m + self.dt * phidot
-        c, s = np.cos(phi), np.sin(phi)
-        return self.center + self.radius * np.array([c, s]), self.radius * phidot * np.array([-s, c])
+        """X_cm and X_cm-dot one step ahead by eq. 46 (:func:`predict_handle`)."""
+        x0, x1, v0, v1 = predict_handle(self.center, self.radius, self.inertia, self.damping, self.dt,
+                                        np.asarray(F_c, dtype=float), np.asarray(X, dtype=float),
+                                        np.asarray(Xdot, dtype=float))
+        return np.array([x0, x1]), np.array([v0, v1])
 
     def force_with(self, ein: MLP, x_in: np.ndarray, cache: tuple) -> np.ndarray:
         """F_c-hat of eq. 48 with another EIN's X_cn (``ein``), from a step's EIN inputs and cache."""
         X_cm, X_cm_dot, X, Xdot, R = cache
-        dX, dXdot = crank_offsets(X_cm, X_cm_dot, ein.forward(x_in), X, Xdot, R)
-        return self.grasp.force(dX, dXdot, R)
+        return self.grasp.force(X_cm, X_cm_dot, ein.forward(x_in), X, Xdot, R)
 
     def estimate(self, F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray, Xddot: np.ndarray,
                  R: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple]:
         """(F_c-hat, EIN inputs, cache for learning) for the current sample (eqs. 46-48)."""
         X_cm, X_cm_dot = self.predict_handle(F_c, X, Xdot)
         x_in = ein_inputs(F_c, X, Xdot, Xddot, self.center)
-        dX, dXdot = crank_offsets(X_cm, X_cm_dot, self.ein.forward(x_in), X, Xdot, R)
-        return self.grasp.force(dX, dXdot, R), x_in, (X_cm, X_cm_dot, X, Xdot, R)
+        return self.grasp.force(X_cm, X_cm_dot, self.ein.forward(x_in), X, Xdot, R), x_in, (X_cm, X_cm_dot, X, Xdot, R)

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from .compiled import piece
 from .errors import SingularityError
 from .loading import LazyModule
 
@@ -22,47 +23,64 @@ kernels = LazyModule("impedance_learning.core.kernels", globals(), "kernels")  #
 MAX_COND = 1e8  # a larger cond(J M^-1 J^T) is a kinematic singularity
 
 
+@piece
+def rotation_matrix(alpha, R):
+    """R(alpha) of eqs. 41 and 44 into R (2 x 2)."""
+    R[0, 0], R[1, 0] = math.cos(alpha), math.sin(alpha)
+    R[0, 1], R[1, 1] = -R[1, 0], R[0, 0]
+
+
 def rotation(alpha: float) -> np.ndarray:
-    """R(alpha) of eqs. 41 and 44, (2, 2)."""
-    c, s = np.cos(alpha), np.sin(alpha)
-    return np.array([[c, -s], [s, c]])
+    """R(alpha) of eqs. 41 and 44 (:func:`rotation_matrix`), a new (2, 2) array."""
+    R = np.empty((2, 2))
+    rotation_matrix(float(alpha), R)
+    return R
 
 
-def passive_gain(O: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, str]:
+@piece
+def passive_gain(O, kept, out):
     """The safety check of each step on one rendered gain matrix (M^-1 K, M^-1 B or M^-1, 2 x 2): a
-    non-finite matrix is replaced by ``fallback`` (the last one rendered); a matrix whose symmetric part
-    has a negative eigenvalue lambda_min (a stiffness or damping that could inject energy, x^T O x < 0 for
-    some x) is shifted by -lambda_min I, the smallest change that makes x^T O x >= 0 for every x.
-    Returns (the matrix to render, "" / "fallback" / "shifted")."""
-    a, b1, b2, d = O.ravel().tolist()  # Python floats: the same IEEE arithmetic, a fifth of the time
-    if not (math.isfinite(a) and math.isfinite(b1) and math.isfinite(b2) and math.isfinite(d)):
-        return fallback, "fallback"
-    b = 0.5 * (b1 + b2)
-    lam_min = 0.5 * (a + d) - float(np.hypot(0.5 * (a - d), b))  # smallest eigenvalue of the symmetric part
+    non-finite matrix O is replaced by ``kept`` (the last one rendered); a matrix whose symmetric part has
+    a negative eigenvalue lambda_min (a stiffness or damping that could inject energy, x^T O x < 0 for some
+    x) is shifted by -lambda_min I, the smallest change that makes x^T O x >= 0 for every x. The matrix to
+    render goes to ``out`` and becomes ``kept``. Returns 0 (as it is), 1 (shifted) or 2 (the fallback)."""
+    if not (math.isfinite(O[0, 0]) and math.isfinite(O[0, 1]) and math.isfinite(O[1, 0])
+            and math.isfinite(O[1, 1])):
+        for i in range(2):
+            for j in range(2):
+                out[i, j] = kept[i, j]
+        return 2
+    b = 0.5 * (O[0, 1] + O[1, 0])
+    lam_min = 0.5 * (O[0, 0] + O[1, 1]) - math.hypot(0.5 * (O[0, 0] - O[1, 1]), b)  # of the symmetric part
+    shift, what = 0.0, 0
     if lam_min < 0.0:
-        return O - lam_min * np.eye(2), "shifted"
-    return O, ""
+        shift, what = -lam_min, 1
+    out[0, 0], out[0, 1], out[1, 0], out[1, 1] = O[0, 0] + shift, O[0, 1], O[1, 0], O[1, 1] + shift
+    for i in range(2):
+        for j in range(2):
+            kept[i, j] = out[i, j]
+    return what
 
 
-def impedance_force(O_p: np.ndarray, O_v: np.ndarray, O_f: np.ndarray | None, dX: np.ndarray,
-                    dXdot: np.ndarray, Xd_ddot: np.ndarray, force_error: np.ndarray | None,
-                    R: np.ndarray | None = None) -> np.ndarray:
-    """F_act = F_t + F_f + X_d-ddot (eqs. 6, 13, 27; rotated as in eq. 44).
+@piece
+def impedance_force(O_p, O_v, O_f, dX, dXdot, Xd_ddot, force_error, R):
+    """F_act = F_t + F_f + X_d-ddot (eqs. 6, 13, 27; rotated as in eq. 44), (F_x, F_y).
 
     O_p, O_v, O_f: (2, 2) task-frame gain matrices M^-1 K, M^-1 B, M^-1 (network outputs, eqs. 10-12).
     dX, dXdot: X_d - X, X_d-dot - X-dot in the world frame. force_error: F_d - R^T F_c-hat in the task frame
-    (eq. 27/45), or None in free motion (no force loop). R: task-frame rotation (None = identity).
+    (eq. 27/45), zeros in free motion (no force loop). R: the task frame's rotation (the identity in the
+    world frame, which leaves every product exact).
     F_t = R O_p R^T dX + R O_v R^T dX-dot (eq. 7); F_f = -R O_f (F_d - R^T F_c-hat) (eqs. 8, 27, 44).
     """
-    if R is None:
-        F = O_p @ dX + O_v @ dXdot
-        if force_error is not None:
-            F = F - O_f @ force_error
-    else:
-        F = R @ (O_p @ (R.T @ dX) + O_v @ (R.T @ dXdot))
-        if force_error is not None:
-            F = F - R @ (O_f @ force_error)
-    return F + Xd_ddot
+    a0, a1 = R[0, 0] * dX[0] + R[1, 0] * dX[1], R[0, 1] * dX[0] + R[1, 1] * dX[1]
+    b0, b1 = R[0, 0] * dXdot[0] + R[1, 0] * dXdot[1], R[0, 1] * dXdot[0] + R[1, 1] * dXdot[1]
+    t0 = (O_p[0, 0] * a0 + O_p[0, 1] * a1) + (O_v[0, 0] * b0 + O_v[0, 1] * b1)
+    t1 = (O_p[1, 0] * a0 + O_p[1, 1] * a1) + (O_v[1, 0] * b0 + O_v[1, 1] * b1)
+    e0, e1 = force_error[0], force_error[1]
+    g0, g1 = O_f[0, 0] * e0 + O_f[0, 1] * e1, O_f[1, 0] * e0 + O_f[1, 1] * e1
+    F0 = (R[0, 0] * t0 + R[0, 1] * t1) - (R[0, 0] * g0 + R[0, 1] * g1) + Xd_ddot[0]
+    F1 = (R[1, 0] * t0 + R[1, 1] * t1) - (R[1, 0] * g0 + R[1, 1] * g1) + Xd_ddot[1]
+    return F0, F1
 
 
 def operational_space_torque(M_hat: np.ndarray, h_hat: np.ndarray, J: np.ndarray, Jdot_qdot: np.ndarray,

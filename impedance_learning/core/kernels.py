@@ -92,6 +92,39 @@ def mlp_backward(params, dE_dy, sizes, gains, inputs, in_off, tanhs, t_off, grad
         ends = k
 
 
+@exact_jit(f"void({_V}, {_V}, {_I}, {_V}, {_V}, {_I}, float64[:, ::1])")
+def mlp_input_jacobian(params, inv_scale, sizes, gains, tanhs, t_off, J):
+    """dy/dx of eq. 9 from the tanh that the last :func:`mlp_forward` at x left in ``tanhs``, into J
+    (n_outputs x n_inputs): J = diag(a_L (1 - t_L^2)) W_L ... diag(a_1 (1 - t_1^2)) W_1 diag(1 / s)."""
+    n_layers = sizes.shape[0] - 1
+    n_in = sizes[0]
+    widest = 0
+    for i in range(n_layers + 1):
+        widest = max(widest, sizes[i])
+    A = np.zeros((widest, n_in))
+    B = np.zeros((widest, n_in))
+    for j in range(n_in):
+        A[j, j] = inv_scale[j]
+    k = 0
+    for i in range(n_layers):
+        c, r = sizes[i], sizes[i + 1]
+        t, g = t_off[i], gains[i]
+        for row in range(r):
+            th = tanhs[t + row]
+            f = g * (1.0 - th * th)
+            base = k + row * (c + 1)
+            for j in range(n_in):
+                s = 0.0
+                for col in range(c):
+                    s += params[base + col] * A[col, j]
+                B[row, j] = f * s
+        k += r * (c + 1)
+        A, B = B, A
+    for row in range(sizes[n_layers]):
+        for j in range(n_in):
+            J[row, j] = A[row, j]
+
+
 @exact_jit(f"void({_V}, {_V}, float64)")
 def descend(params, grad, rate):
     """params <- params - rate * grad, in place."""

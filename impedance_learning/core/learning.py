@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compiled import piece
 from .settings import setting
 
 
@@ -50,10 +51,13 @@ def force_energy(force_error: np.ndarray) -> float:
     return 0.5 * float(force_error @ force_error)
 
 
-def force_sensitivity(K_c: np.ndarray, B_c: np.ndarray, M_c: np.ndarray, dt: float) -> np.ndarray:
+@piece
+def force_sensitivity(K_c, B_c, M_c, dt, S):
     """S = -(dF_c-hat/dF_f) = K_c dt^2 + B_c dt + M_c (eq. 30 with dX/dF_f ~ dt^2, dX-dot/dF_f ~ dt,
-    dX-ddot/dF_f = I and the derivatives of the linear model of eq. 22), (l, l), task frame."""
-    return K_c * (dt * dt) + B_c * dt + M_c
+    dX-ddot/dF_f = I and -dF_c-hat/d(X, X-dot, X-ddot) = K_c, B_c, M_c), into S (l, l), task frame."""
+    for i in range(2):
+        for j in range(2):
+            S[i, j] = K_c[i, j] * (dt * dt) + B_c[i, j] * dt + M_c[i, j]
 
 
 def force_output_gradient(force_error: np.ndarray, S: np.ndarray) -> np.ndarray:
@@ -65,24 +69,28 @@ def force_output_gradient(force_error: np.ndarray, S: np.ndarray) -> np.ndarray:
     return -np.outer(S @ force_error, force_error).ravel()
 
 
-def trajectory_modification(force_error: np.ndarray, O_p: np.ndarray, O_v: np.ndarray, K_c: np.ndarray,
-                            B_c: np.ndarray, dt: float, rate: float, R: np.ndarray | None = None,
-                            axes: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Delta X_d and Delta X_d-dot, world frame (eqs. 31-32, the path through F_t as in docs/method.md).
+@piece
+def trajectory_modification(force_error, O_p, O_v, K_c, B_c, dt, rate, axes, R):
+    """Delta X_d and Delta X_d-dot, world frame, as (Delta X_d x, y, Delta X_d-dot x, y) (eqs. 31-32, the
+    path through F_t as in docs/method.md).
 
     dE_f/dX_d = dE_f/dF_c-hat dF_c-hat/dX dX/dF_t dF_t/dX_d = eps^T K_c O_p R^T dt^2, so
     Delta X_d = -rate R O_p^T K_c eps dt^2; likewise Delta X_d-dot = -rate R O_v^T B_c eps dt. ``axes``, a
-    task-frame mask (a deviation, docs/method.md), keeps only those components.
+    task-frame mask (ones: every axis, as printed; otherwise a deviation, docs/method.md), keeps only those
+    components. R: the task frame's rotation (the identity in the world frame).
     """
-    dXd = -rate * (dt * dt) * (O_p.T @ (K_c @ force_error))
-    dXd_dot = -rate * dt * (O_v.T @ (B_c @ force_error))
-    if axes is not None:
-        dXd, dXd_dot = dXd * axes, dXd_dot * axes
-    if R is not None:
-        dXd, dXd_dot = R @ dXd, R @ dXd_dot
-    return dXd, dXd_dot
+    e0, e1 = force_error[0], force_error[1]
+    k0, k1 = K_c[0, 0] * e0 + K_c[0, 1] * e1, K_c[1, 0] * e0 + K_c[1, 1] * e1
+    b0, b1 = B_c[0, 0] * e0 + B_c[0, 1] * e1, B_c[1, 0] * e0 + B_c[1, 1] * e1
+    sp, sv = -rate * (dt * dt), -rate * dt
+    m0, m1 = sp * (O_p[0, 0] * k0 + O_p[1, 0] * k1), sp * (O_p[0, 1] * k0 + O_p[1, 1] * k1)
+    n0, n1 = sv * (O_v[0, 0] * b0 + O_v[1, 0] * b1), sv * (O_v[0, 1] * b0 + O_v[1, 1] * b1)
+    m0, m1, n0, n1 = m0 * axes[0], m1 * axes[1], n0 * axes[0], n1 * axes[1]
+    return (R[0, 0] * m0 + R[0, 1] * m1, R[1, 0] * m0 + R[1, 1] * m1,
+            R[0, 0] * n0 + R[0, 1] * n1, R[1, 0] * n0 + R[1, 1] * n1)
 
 
-def scheduled_rate(rate_max: float, p: float, E_e: float) -> float:
+@piece
+def scheduled_rate(rate_max, p, E_e):
     """eta(t) = eta^MAX / (1 + p E_e(t)) (eqs. 33, 34)."""
     return rate_max / (1.0 + p * E_e)

@@ -136,19 +136,17 @@ class MLP:
         kernels.descend(self.params, self.gradient(dE_dy), float(rate))
 
     def input_jacobian(self, x: np.ndarray) -> np.ndarray:
-        """dy/dx, (n_outputs, n_inputs), at input x (unscaled): eq. 9 differentiated layer by layer,
-        J = diag(a_L (1 - t_L^2)) W_L ... diag(a_1 (1 - t_1^2)) W_1 diag(1 / s). Does not touch the cache of
-        :meth:`forward`."""
-        h = np.asarray(x, dtype=float) * self._inv_scale
-        J = np.diag(self._inv_scale)
-        k = 0
-        for (r, c), g in zip(self._shapes, self._gains):
-            block = self.params[k:k + r * (c + 1)].reshape(r, c + 1)
-            k += r * (c + 1)
-            W = block[:, :c]
-            t = np.tanh(W @ h + block[:, c])
-            J = (g * (1.0 - t * t))[:, None] * (W @ J)
-            h = g * t
+        """dy/dx, (n_outputs, n_inputs), at input x (unscaled): eq. 9 differentiated layer by layer
+        (kernels.mlp_input_jacobian, which the compiled controller step calls too). Does not touch the
+        cache of :meth:`forward`."""
+        xa = np.array(x, dtype=float)
+        if xa.shape != (self.cfg.sizes[0],):
+            raise InputError(f"expected {self.cfg.sizes[0]} inputs, got shape {xa.shape}")
+        inputs, tanhs = np.empty_like(self._inputs), np.empty_like(self._tanhs)
+        kernels.mlp_forward(self.params, xa, self._inv_scale, self._sizes, self._gains, inputs, self._in_off, tanhs,
+                            self._t_off)
+        J = np.empty((self.cfg.sizes[-1], self.cfg.sizes[0]))
+        kernels.mlp_input_jacobian(self.params, self._inv_scale, self._sizes, self._gains, tanhs, self._t_off, J)
         return J
 
     def output_at(self, x: np.ndarray) -> np.ndarray:
