@@ -27,7 +27,7 @@ from setuptools import find_packages, setup
 PACKAGE = 'impedance_learning'
 
 # The executables, 'name = module:function' (ros2 run <pkg> <name>), from the one list of them:
-# impedance_learning/executables.py, read as a file (it imports nothing; the package's dependencies need
+# impedance_learning/executables.py, read as a file (it imports only the standard library; the package's dependencies need
 # not be installed to build it). The nodes start through impedance_learning/ros/entry.py, which holds
 # SIGINT and SIGTERM back while their modules import.
 _HERE = os.path.dirname(os.path.abspath(__file__))

@@ -16,7 +16,9 @@ from impedance_learning.experiment import scenario as sc
 from impedance_learning.core.schedule import GRAPH_SCHEDULE
 from impedance_learning.experiment.runner import run_scenario
 from impedance_learning.ros import interfaces
-from impedance_learning.cell.orchestrator import CELL_TOPICS, NODES, RECORDER, executable, node_args
+from impedance_learning.cell.orchestrator import CELL_TOPICS, cell_nodes, executable, node_args, recording_nodes
+
+NODES, RECORDER = cell_nodes(), recording_nodes()
 from impedance_learning.cell.supervisor import ProcessSpec, Supervisor
 from support import max_difference, on_the_graph_schedule
 
@@ -699,3 +701,28 @@ def test_an_endpoint_is_unmatched_until_it_has_matched_every_cell_endpoint_the_g
     assert unmatched_endpoints(matched, lambda k, t: peers[(k, t)]) == ["p:/joint_states=1/2"]
     matched[("p", "/joint_states")] = 2
     assert unmatched_endpoints(matched, lambda k, t: peers[(k, t)]) == []
+
+
+@pytest.mark.cell
+def test_a_fifth_node_of_one_entry_is_started_supervised_and_stopped(tmp_path, monkeypatch):
+    """A stand-in node (test/standin_node.py) registered by one entry of executables.NODES and named in the
+    cell's nodes: the orchestrator starts it with the arguments its description names (the scenario, sim
+    time), waits for it in the graph, runs the cell to the end beside it and stops
+    it: exit code 0, its log shows what it was given and that it stopped; the cell's trials are all there."""
+    from impedance_learning import executables
+    from impedance_learning.cell.orchestrator import run_graph
+
+    monkeypatch.setitem(executables.NODES, "standin_node",
+                        executables.Node("standin_node", "standin_node", "standin", ("scenario", "sim_time")))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
+    path = support.scenario_file(tmp_path, support.TINY)
+    s = on_the_graph_schedule(sc.load(str(path)))
+    out = tmp_path / "run"
+    nodes = list(cell_nodes())  # (the cell's four and the stand-in)
+    assert nodes[-1] == "standin" and len(nodes) == 5
+    summary = run_graph(s, out, nodes, progress=lambda line: None, timeout=600.0)
+    assert summary["exit_codes"] == {name: 0 for name in nodes}, summary["exit_codes"]
+    log = (out / "logs" / "standin.log").read_text()
+    assert f"('scenario', '{s.source}')" in log and "('use_sim_time', True)" in log and "stopped" in log, log
+    assert [t["phase"] for t in summary["trials"]] == ["free_motion", "contact", "crank_estimation",
+                                                        "crank_estimation", "crank"]

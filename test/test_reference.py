@@ -32,7 +32,7 @@ def test_the_parameter_files_set_every_declared_parameter_at_its_default():
 
     from impedance_learning.executables import NODES
 
-    for exe, (_, node) in NODES.items():
+    for exe, node in ((e, n.name) for e, n in NODES.items()):
         (section,) = yaml.safe_load((ROOT / "config" / f"{exe}.yaml").read_text()).values()
         values = section["ros__parameters"]
         assert values == {p.name: p.default for p in PARAMETERS[node]}, exe

@@ -15,9 +15,10 @@ import subprocess
 import sys
 import time
 
+from impedance_learning import executables
 from impedance_learning.ros import interfaces
 
-NODES = ("sim", "controller", "learner", "env_id")
+NODES = tuple(n.name for n in executables.NODES.values() if n.reports_matching)
 
 
 def expected_publishers() -> dict[str, set[str]]:

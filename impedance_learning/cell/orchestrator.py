@@ -25,19 +25,24 @@ from impedance_learning.share import config_dir
 
 from .supervisor import ProcessSpec, Supervisor, describe_exit, pick_domain_id, release_domain, ros_env
 
-# node name -> executable (impedance_learning/executables.py): the cell, and the recorder, which is
-# started with it unless --no-record (it records, it is not the cell)
-_EXECUTABLE = {node: exe for exe, (_, node) in executables.NODES.items()}
-RECORDER = {"recorder": _EXECUTABLE["recorder"]}
-NODES = {node: exe for node, exe in _EXECUTABLE.items() if node not in RECORDER}
+
+def cell_nodes() -> dict[str, str]:
+    """node name -> executable of the cell's nodes (impedance_learning/executables.py, as it is now)."""
+    return {n.name: n.executable for n in executables.NODES.values() if not n.records}
+
+
+def recording_nodes() -> dict[str, str]:
+    """The same of the nodes that record the cell, started with it unless --no-record."""
+    return {n.name: n.executable for n in executables.NODES.values() if n.records}
+
 # The topics of the cell the recorder must have subscribed to before sim time starts (when they exist).
 CELL_TOPICS = tuple(t.name for t in TOPICS)
 
 
-# CPU placement (``--affinity auto``): the lockstep exchange runs sim <-> controller, one waking the other
-# every step; on one CPU that hand-over needs no cross-CPU wake-up (measured here: 1.47x real time against
-# 1.06x with the two on different CPUs, docs/method.md "Speed"). The learners get the other CPUs.
-LOOP_NODES = ("sim", "controller")
+# CPU placement (``--affinity auto``): the lockstep exchange runs sim <-> controller (the nodes described
+# with ``step_loop``), one waking the other every step; on one CPU that hand-over needs no cross-CPU wake-up
+# (measured here: 1.47x real time against 1.06x with the two on different CPUs, docs/method.md "Speed"). The
+# learners get the other CPUs.
 # Real time: the step loops (and their Fast DDS threads) under SCHED_FIFO unless told otherwise
 # (fastpath.py; docs/method.md "Real-time priority"): the controller's at this priority (ros2_control's
 # default thread_priority), the simulator's one above it (SIM_PRIORITY_ABOVE_CONTROLLER): the emulated
@@ -47,15 +52,17 @@ SIM_PRIORITY_ABOVE_CONTROLLER = 1
 
 
 def placement(nodes: list[str], mode: str = "auto") -> dict[str, tuple[int, ...] | None]:
-    """CPUs of each node: ``auto`` puts sim and controller on the last allowed CPU and the learners on the
-    others (everything anywhere if only one CPU is allowed); ``none`` leaves placement to the OS."""
+    """CPUs of each node: ``auto`` puts the step loop's nodes (sim and controller) on the last allowed CPU and
+    the others on the rest (everything anywhere if only one CPU is allowed); ``none`` leaves placement to the
+    OS."""
     if mode not in ("auto", "none"):
         raise ConfigError("--affinity", f"must be auto or none, got {mode!r}")
     allowed = sorted(os.sched_getaffinity(0))
     if mode == "none" or len(allowed) < 2:
         return {n: None for n in nodes}
     loop, rest = (allowed[-1],), tuple(allowed[:-1])
-    return {n: loop if n in LOOP_NODES else rest for n in nodes}
+    described = executables.by_name()
+    return {n: loop if described[n].step_loop else rest for n in nodes}
 
 
 STATUS_PERIOD_S = 10.0  # a progress line at least this often [s wall]
@@ -108,45 +115,55 @@ def executable(exe: str) -> list[str]:
             return [str(path)]
     except Exception:  # not installed in an ament prefix
         pass
-    return [sys.executable, "-m", executables.NODES[exe][0]]
+    return [sys.executable, "-m", executables.NODES[exe].module]
 
 
 def loop_priority_for(exe: str, mode: str, requested: int | None) -> int | None:
-    """The ``loop_priority`` to give ``exe``: None (the parameter files' value) for the learners and the
-    recorder, and for the loops in lockstep unless one is requested. The controller gets the priority
-    requested, else REALTIME_LOOP_PRIORITY in real time; the simulator one more (0 stays 0 for both: the
-    default policy). The simulator's deadlines are the emulated arm's clock: it preempts the controller,
-    never the other way round, so a controller short of CPU time shows as held commands (its own missed
-    deadlines), not as a plant that slows down (docs/method.md "Real-time priority")."""
-    if exe not in ("sim_node", "controller_node"):
+    """The ``loop_priority`` to give ``exe``: None (the parameter files' value) for the nodes outside the step
+    loop, and for the loop's in lockstep unless one is requested. The controller gets the priority
+    requested, else REALTIME_LOOP_PRIORITY in real time; the simulator its ``priority_above_controller``
+    more (0 stays 0 for both: the default policy). The simulator's deadlines are the emulated arm's clock: it
+    preempts the controller, never the other way round, so a controller short of CPU time shows as held
+    commands (its own missed deadlines), not as a plant that slows down (docs/method.md "Real-time
+    priority")."""
+    node = executables.NODES[exe]
+    if not node.step_loop:
         return None
     priority = requested if requested is not None else (REALTIME_LOOP_PRIORITY if mode == "realtime" else None)
-    if priority and exe == "sim_node":
-        return priority + SIM_PRIORITY_ABOVE_CONTROLLER
+    if priority:
+        return priority + node.priority_above_controller
     return priority
+
+
+# What the orchestrator can give a node, in the order it gives them: each node's description
+# (executables.Node.arguments) names those it takes. ``a``: the node's executable, the scenario, the mode, the
+# run directory, the parameter files' directory and the loop priority of loop_priority_for.
+ARGUMENTS = {
+    "params_file": lambda a: ["--params-file", str(Path(a["params_dir"] or config_dir()) / f"{a['exe']}.yaml")],
+    "loop_priority": lambda a: [] if a["priority"] is None else ["-p", f"loop_priority:={int(a['priority'])}"],
+    "output": lambda a: ["-p", f"output:={Path(a['run_dir']).resolve()}"],  # the recorder's bag
+    "scenario": lambda a: ["-p", f"scenario:={a['sc'].source}"],  # every node of the cell reads the same one
+    "mode": lambda a: ["-p", f"mode:={a['mode']}", "-p", "autostart:=false"],
+    "seed": lambda a: ["-p", f"seed:={a['sc'].seed}"],
+    "sim_time": lambda a: ["-p", "use_sim_time:=true"],
+    "schedule": lambda a: [x for name, key in SCHEDULE_KEYS.items()  # the same for controller, learner, env_id
+                           for x in ("-p", f"{name}:={int(getattr(a['sc'].schedule, key))}")],
+    # no /clock reader beside the step loop (docs/performance.md)
+    "sim_time_from_samples": lambda a: ["-p", "sim_time_from_samples:=true"],
+    # real time: the loop never waits for weights
+    "wait_for_weights": lambda a: ["-p", f"wait_for_weights:={'true' if a['mode'] == 'lockstep' else 'false'}"],
+    "checkpoint_dir": lambda a: ["-p", f"checkpoint_dir:={(Path(a['run_dir']) / 'checkpoints').resolve()}"],
+}
 
 
 def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep", bag: Path | None = None,
               params_dir: Path | None = None, loop_priority: int | None = None) -> list[str]:
-    cfg = Path(params_dir or config_dir()) / f"{exe}.yaml"
-    args = ["--ros-args", "--params-file", str(cfg)]
-    priority = loop_priority_for(exe, mode, loop_priority)
-    if priority is not None:
-        args += ["-p", f"loop_priority:={int(priority)}"]
-    if exe == "recorder":
-        return args + ["-p", f"output:={Path(bag).resolve()}", "-p", "use_sim_time:=true"]
-    args += ["-p", f"scenario:={sc.source}"]  # every node of the cell reads the same scenario
-    if exe == "sim_node":
-        args += ["-p", f"mode:={mode}", "-p", "autostart:=false"]
-    else:
-        args += ["-p", f"seed:={sc.seed}", "-p", "use_sim_time:=true"]
-        for name, key in SCHEDULE_KEYS.items():  # the same schedule for controller, learner and env_id
-            args += ["-p", f"{name}:={int(getattr(sc.schedule, key))}"]
-        if exe in ("learner_node", "env_id_node"):  # no /clock reader beside the step loop (docs/performance.md)
-            args += ["-p", "sim_time_from_samples:=true"]
-        if exe == "controller_node":  # real time: the loop never waits for weights
-            args += ["-p", f"wait_for_weights:={'true' if mode == 'lockstep' else 'false'}"]
-    return args
+    """The ``--ros-args`` of ``exe``: the ARGUMENTS its description names, in ARGUMENTS' order. ``bag``: the
+    run directory (the recorder's bag, the learners' checkpoints)."""
+    given = set(executables.NODES[exe].arguments)
+    a = {"exe": exe, "sc": sc, "mode": mode, "run_dir": bag if bag is not None else Path("."),
+         "params_dir": params_dir, "priority": loop_priority_for(exe, mode, loop_priority)}
+    return ["--ros-args"] + [x for name, make in ARGUMENTS.items() if name in given for x in make(a)]
 
 
 def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = None, progress=print,
@@ -171,7 +188,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     from impedance_learning.ros.dds import prefer_cell_dds_settings, prefer_secure_settings
     from impedance_learning.ros.qos import LATCHED_QOS
 
-    nodes = list(NODES) + list(RECORDER) if nodes is None else nodes
+    nodes = list(cell_nodes()) + list(recording_nodes()) if nodes is None else nodes
     cpus = placement(nodes, affinity)
     lock = None
     domain = os.environ.get("ROS_DOMAIN_ID")
@@ -226,12 +243,11 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
             sup.start(ProcessSpec(DISCOVERY, [sys.executable, "-m", "impedance_learning.cell.discovery_server"],
                                   env=env))
             _wait_for_server(sup, address, port)
+        described = executables.by_name()
         for name in nodes:
-            exe = {**NODES, **RECORDER}[name]
+            exe = described[name].executable
             argv = executable(exe) + node_args(exe, sc, mode, bag=out_dir, params_dir=params_dir,
                                                loop_priority=loop_priority)
-            if name in ("learner", "env_id"):
-                argv += ["-p", f"checkpoint_dir:={(out_dir / 'checkpoints').resolve()}"]
             sup.start(ProcessSpec(name, argv, env=env, cpus=cpus[name]))
 
         def on_trial(msg):
@@ -276,11 +292,13 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
         progress(f"graph: ROS_DOMAIN_ID={domain}, nodes {', '.join(nodes)} (logs in {out_dir / 'logs'})")
         _wait_for_graph(probe, sup, nodes)
         _wait_for_matching(probe, sup, nodes, diagnostics)
-        if "sim" in nodes:
-            client = probe.create_client(Trigger, "/sim/start")
-            if not client.wait_for_service(timeout_sec=20.0):
-                raise GraphError("sim: ~/start service not available")
-            client.call_async(Trigger.Request())
+        for name in nodes:  # sim time starts: the simulator's ~/start (executables.Node.start_service)
+            service = described[name].start_service
+            if service:
+                client = probe.create_client(Trigger, service)
+                if not client.wait_for_service(timeout_sec=20.0):
+                    raise GraphError(f"{name}: {service} service not available")
+                client.call_async(Trigger.Request())
         cpu0 = {name: _cpu_time_s(sup.pid(name)) for name in nodes}
         stepping0 = time.perf_counter()
         progress(f"{format_header()}   k/N    rtf")
@@ -320,7 +338,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
         failure = RunInterrupted("interrupted by SIGINT or SIGTERM")
     finally:
         try:
-            codes = sup.stop(last=tuple(RECORDER) + (DISCOVERY,))  # the recorder last: it writes what is queued
+            codes = sup.stop(last=tuple(recording_nodes()) + (DISCOVERY,))  # the recorder last: it writes what is queued
         except KeyboardInterrupt:  # a second Ctrl-C: stop() still finished the escalation
             codes = sup.stop()
             failure = failure or RunInterrupted("interrupted by SIGINT or SIGTERM")
@@ -440,6 +458,7 @@ def step_loop_endpoints() -> dict[str, list[tuple[str, str]]]:
 def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 60.0) -> None:
     """Every node discovered and the step loop's topics matched, or GraphError naming what is missing."""
     need_topics = step_loop_endpoints()
+    described = executables.by_name()
     end = time.monotonic() + timeout
     missing = nodes
     while time.monotonic() < end:
@@ -449,9 +468,9 @@ def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 6
         if not missing:
             unmatched = [(t, k) for n in nodes for t, k in need_topics.get(n, ())
                          if (probe.count_subscribers(t) if k == "sub" else probe.count_publishers(t)) == 0]
-            if "recorder" in nodes:  # the recorder subscribes to each cell topic that has a publisher
+            for rec in (n for n in nodes if described[n].records):  # it subscribes to each topic with a publisher
                 unmatched += [(t, "recorded") for t in CELL_TOPICS if probe.count_publishers(t)
-                              and not any(i.node_name == "recorder" for i in probe.get_subscriptions_info_by_topic(t))]
+                              and not any(i.node_name == rec for i in probe.get_subscriptions_info_by_topic(t))]
             if not unmatched:
                 return
             missing = [f"{t} ({k})" for t, k in unmatched]
@@ -459,8 +478,6 @@ def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 6
     raise GraphError(f"not discovered within {timeout:.0f} s: {', '.join(missing)}")
 
 
-REPORTING_NODES = ("sim", "controller", "learner", "env_id")  # their /diagnostics carry matched_endpoints
-CELL_NODE_NAMES = frozenset(REPORTING_NODES + ("recorder",))
 
 
 def parse_matched(text: str) -> dict[tuple[str, str], int]:
@@ -496,9 +513,10 @@ def _wait_for_matching(probe, sup: Supervisor, nodes: list[str], diagnostics: di
     def peers(kind: str, topic: str) -> int:
         infos = (probe.get_subscriptions_info_by_topic(topic) if kind == "p"
                  else probe.get_publishers_info_by_topic(topic))
-        return sum(1 for i in infos if i.node_name in CELL_NODE_NAMES)
+        return sum(1 for i in infos if i.node_name in described)
 
-    reporting = [n for n in nodes if n in REPORTING_NODES]
+    described = executables.by_name()
+    reporting = [n for n in nodes if described[n].reports_matching]
     end = time.monotonic() + timeout
     pending = {n: ["no /diagnostics yet"] for n in reporting}
     while time.monotonic() < end:

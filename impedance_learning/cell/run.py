@@ -52,11 +52,12 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
     if schedule:
         sc = sc.replace("schedule", **schedule)
     if graph:
-        from .orchestrator import NODES, RECORDER
+        from .orchestrator import cell_nodes, recording_nodes
 
+        known = [*cell_nodes(), *recording_nodes()]
         for n in nodes or []:
-            if n not in NODES and n not in RECORDER:
-                raise ConfigError("--nodes", f"unknown node {n!r} (known: {', '.join([*NODES, *RECORDER])})")
+            if n not in known:
+                raise ConfigError("--nodes", f"unknown node {n!r} (known: {', '.join(known)})")
     if secure is not None or discovery is not None:  # checked before anything runs
         from impedance_learning.ros.secure import DISCOVERY_VAR, ORCHESTRATOR, check_identity, discovery_address
 
@@ -79,13 +80,13 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
     out_dir.mkdir(parents=True, exist_ok=True)
     printer = (lambda line: None) if quiet else (lambda line: print(line, flush=True))
     if graph:
-        from .orchestrator import NODES, RECORDER, GraphError, run_graph
+        from .orchestrator import GraphError, cell_nodes, recording_nodes, run_graph
 
         base: list = []
         cell = InProcessCell(sc)  # before learning: in-process, the same start (it learns nothing)
         cell.drive(baseline_program(cell.side), lambda done: base.append(done.metrics))
         if nodes is None:
-            nodes = list(NODES) + (list(RECORDER) if record else [])
+            nodes = list(cell_nodes()) + (list(recording_nodes()) if record else [])
 
         failure = None
         try:

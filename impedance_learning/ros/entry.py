@@ -41,7 +41,7 @@ def __getattr__(name: str):
     """``entry.<executable>``: the console script's function for that node executable."""
     if name not in NODES:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    module = NODES[name][0]
+    module = NODES[name].module
 
     def main() -> int:
         return run(module)

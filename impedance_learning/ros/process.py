@@ -33,7 +33,7 @@ from impedance_learning.ros.entry import HELD_SIGNALS
 
 PARENT_VAR = "IMPEDANCE_CELL_PARENT_PID"  # set by the orchestrator's Supervisor: the pid the node dies with
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
-_NODE_NAMES = {exe: node for exe, (_, node) in NODES.items()}  # a node executable's identity: its node's name
+_NODE_NAMES = {exe: n.name for exe, n in NODES.items()}  # a node executable's identity: its node's name
 ACK_TIMEOUT_S = 1.0  # on a stop, the longest a node waits for its readers' acknowledgments
 _ACK_SLICE_S = 0.05  # a second signal cuts the wait short within this long
 

@@ -50,7 +50,7 @@ def _constraint(p) -> str:
 
 def parameter_file(node: str) -> str:
     """The text of config/<executable>.yaml: every parameter of ``node`` at its default, described."""
-    exe = next(e for e, (_, n) in NODES.items() if n == node)
+    exe = next(e for e, n in NODES.items() if n.name == node)
     lines = [f"# Parameters of {NODE_TITLES[node]} node (/{node}), each at its declared default:",
              f"#   ros2 run impedance_learning {exe} --ros-args --params-file config/{exe}.yaml",
              "# Written from impedance_learning/ros/parameters.py (change a default there) by",
@@ -137,7 +137,7 @@ def fill(text: str) -> str:
 
 def expected(root: Path = SOURCE_ROOT) -> dict[Path, str]:
     """Every generated file's path (relative to ``root``) and the text it must have."""
-    out = {Path("config") / f"{exe}.yaml": parameter_file(node) for exe, (_, node) in NODES.items()}
+    out = {Path("config") / f"{exe}.yaml": parameter_file(n.name) for exe, n in NODES.items()}
     out[INTERFACES_MD] = fill((root / INTERFACES_MD).read_text())
     return out
 

@@ -47,11 +47,11 @@ ORCHESTRATOR = "impedance_cell"  # the orchestrator's probe node
 DISCOVERY_SERVER = "discovery"  # the fast-discovery-server the orchestrator starts
 # the identities ``keys init`` makes: each node of the cell by its default name, the orchestrator, its
 # discovery server, an operator
-IDENTITIES = tuple(node for _, node in NODES.values()) + (ORCHESTRATOR, DISCOVERY_SERVER, OPERATOR)
+IDENTITIES = tuple(n.name for n in NODES.values()) + (ORCHESTRATOR, DISCOVERY_SERVER, OPERATOR)
 
 # who sees the whole graph (a discovery server's SUPER_CLIENT): the recorder (it subscribes to every topic it
 # finds), the orchestrator's probe and an operator's tools; the other nodes are CLIENTs, told of their peers only
-OBSERVERS = ("recorder", ORCHESTRATOR, OPERATOR)
+OBSERVERS = tuple(n.name for n in NODES.values() if n.records) + (ORCHESTRATOR, OPERATOR)
 
 KEYS_VAR = "IMPEDANCE_CELL_KEYS"
 IDENTITY_VAR = "IMPEDANCE_CELL_IDENTITY"
