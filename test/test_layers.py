@@ -145,3 +145,39 @@ def test_no_test_module_imports_another():
             if name.split(".")[0].startswith("test_"):
                 found.append(f"{path.name}:{line}: {name}")
     assert not found, found
+
+
+MAX_FUNCTION_LINES = 80
+# Functions over MAX_FUNCTION_LINES not split yet (each a known debt, named in the closing note of the issue
+# "The law written once"); a new one fails the test, and so does one of these once it is split (remove it).
+NOT_YET_SPLIT = {"impedance_learning.cell.orchestrator.run_graph", "impedance_learning.bag.report.figures",
+                 "impedance_learning.cell.run.run_command", "impedance_learning.bench.pingpong.measure",
+                 "impedance_learning.bench.bench.main"}
+
+
+def long_functions(source: str, module: str) -> list[tuple[str, int, bool]]:
+    """(qualified name, lines, whether its docstring states why it is long: a line starting "Long:")."""
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            n = node.end_lineno - node.lineno + 1
+            if n > MAX_FUNCTION_LINES:
+                doc = ast.get_docstring(node) or ""
+                out.append((f"{module}.{node.name}", n, any(l.strip().startswith("Long:") for l in doc.splitlines())))
+    return out
+
+
+def test_no_function_is_over_80_lines_without_a_stated_reason():
+    found = [(name, n) for path in sources() for name, n, reason in long_functions(path.read_text(), module_name(path))
+             if not reason and name not in NOT_YET_SPLIT]
+    assert not found, found
+    split = NOT_YET_SPLIT - {name for path in sources() for name, _, _ in long_functions(path.read_text(),
+                                                                                          module_name(path))}
+    assert not split, f"split now, remove from NOT_YET_SPLIT: {sorted(split)}"
+
+
+def test_the_line_rule_sees_a_long_function():
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES))
+    assert long_functions(f"def f():\n{body}\n", "m") == [("m.f", MAX_FUNCTION_LINES + 1, False)]
+    reason = f'def f():\n    """Long: one pass."""\n{body}\n'
+    assert long_functions(reason, "m") == [("m.f", MAX_FUNCTION_LINES + 2, True)]

@@ -9,12 +9,10 @@ from pathlib import Path
 from impedance_learning.core.errors import ConfigError, ImpedanceError, ModelError
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _add_run(sub) -> None:
+    """``run``: a scenario in-process or on the node graph."""
     from .orchestrator import REALTIME_LOOP_PRIORITY  # (orchestrator.py loads rclpy only to run)
 
-    parser = argparse.ArgumentParser(prog="impedance_cell",
-                                     description="On-line impedance learning cell (PCN, VCN, FCN, EIN).")
-    sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a scenario and write run.json")
     run.add_argument("--in-process", action="store_true",
                      help="run simulator, controller and learners in this one process")
@@ -53,6 +51,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="with --secure: where the discovery server listens and the nodes find it (default "
                           "127.0.0.1 and 47300 + ROS_DOMAIN_ID); nodes on other hosts get it in "
                           "IMPEDANCE_CELL_DISCOVERY")
+
+
+def _add_studies(sub) -> None:
+    """``sweep``, ``ablate``, ``results``: many runs and their tables."""
     swp = sub.add_parser("sweep", help="run a scenario for many seeds in parallel; a table of median, min, max")
     swp.add_argument("--scenario", required=True, help="scenario name or YAML path")
     swp.add_argument("--seeds", default="1-10", help="seeds: 1-10, 1,3,5 or 4 (default 1-10)")
@@ -80,6 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
     res.add_argument("--ablation", nargs="*", default=[], metavar="DIR",
                      help="also write the tables of these `ablate` output directories into the FILEs that have "
                           "a <!-- BEGIN <variants>-<scenario> --> part (one at least)")
+
+
+def _add_bag_tools(sub) -> None:
+    """``play``, ``render``, ``report``, ``recover``: what a bag gives."""
     play = sub.add_parser("play", help="republish a bag as ros2 bag play does")
     play.add_argument("bag", help="bag directory (with metadata.yaml) or .mcap file")
     play.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
@@ -101,6 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default=None, help="output directory (default: BAG/report)")
     rec = sub.add_parser("recover", help="finish an unfinished bag (recorder killed): no complete chunk is lost")
     rec.add_argument("bag", help="bag directory holding <name>_0.mcap without metadata.yaml")
+
+
+def _add_machine_tools(sub) -> None:
+    """``bench``, ``latency``, ``slowdown``: this machine and the cell's speed on it."""
     bench = sub.add_parser("bench", help="steps per second of the in-process contact-learning loop")
     bench.add_argument("--repeats", type=int, default=3, help="contact trials to time (default 3)")
     bench.add_argument("--graph", action="store_true",
@@ -114,6 +124,10 @@ def build_parser() -> argparse.ArgumentParser:
     slow.add_argument("--fraction", type=float, required=True, help="share of each CPU to take, in (0, 1)")
     slow.add_argument("--burst-ms", type=float, default=0.1, help="mean burst length [ms] (default 0.1)")
     slow.add_argument("--seconds", type=float, default=3600.0, help="how long (default 3600)")
+
+
+def _add_keys(sub) -> None:
+    """``keys``: the secure mode's certificates."""
     keys = sub.add_parser("keys", help="the cell's certificate authority and its participants' certificates "
                           "and keys, for --secure (openssl)")
     ksub = keys.add_subparsers(dest="keys_command", required=True)
@@ -133,6 +147,14 @@ def build_parser() -> argparse.ArgumentParser:
     kenv.add_argument("--identity", default="operator", help="whose certificate (default operator)")
     kenv.add_argument("--discovery", default=None, metavar="ADDRESS:PORT",
                       help="the cell's discovery server (default 127.0.0.1 and 47300 + ROS_DOMAIN_ID)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="impedance_cell",
+                                     description="On-line impedance learning cell (PCN, VCN, FCN, EIN).")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in (_add_run, _add_studies, _add_bag_tools, _add_machine_tools, _add_keys):
+        add(sub)
     return parser
 
 
@@ -182,89 +204,90 @@ def _terminate(signum, frame):
     raise KeyboardInterrupt
 
 
-def main(argv: list[str] | None = None) -> int:
-    import signal
+def _run(args) -> int:
+    from .run import run_command
 
-    # Ctrl-C semantics however it was started: a non-interactive shell starts a background job (``cmd &``)
-    # with SIGINT ignored, and Python keeps an inherited SIG_IGN; SIGTERM does what SIGINT does
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, _terminate)
-    args = build_parser().parse_args(argv)
-    if args.command == "run":
-        from .run import run_command
+    try:
+        nodes = None if args.nodes is None else [n.strip() for n in args.nodes.split(",") if n.strip()]
+        schedule = {k: v for k, v in (("batch", args.batch), ("delay", args.delay), ("env_batch", args.env_batch),
+                                      ("env_delay", args.env_delay)) if v is not None}
+        return run_command(args.scenario, args.out, args.seed, quiet=args.quiet, graph=not args.in_process,
+                           nodes=nodes, schedule=schedule, affinity=args.affinity,
+                           realtime=args.realtime, record=not args.no_record, params_dir=args.params_dir,
+                           loop_priority=args.loop_priority, secure=args.secure, discovery=args.discovery)
+    except (ConfigError, ModelError) as exc:
+        print(f"impedance_cell run: bad scenario or configuration: {exc}", file=sys.stderr)
+        return 2
+    except ImpedanceError as exc:
+        print(f"impedance_cell run: failed: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:  # in-process (the graph's runner handles its own): the bag is finished
+        print("impedance_cell run: interrupted", file=sys.stderr)
+        return 130
 
-        try:
-            nodes = None if args.nodes is None else [n.strip() for n in args.nodes.split(",") if n.strip()]
-            schedule = {k: v for k, v in (("batch", args.batch), ("delay", args.delay), ("env_batch", args.env_batch),
-                                          ("env_delay", args.env_delay)) if v is not None}
-            return run_command(args.scenario, args.out, args.seed, quiet=args.quiet, graph=not args.in_process,
-                               nodes=nodes, schedule=schedule, affinity=args.affinity,
-                               realtime=args.realtime, record=not args.no_record, params_dir=args.params_dir,
-                               loop_priority=args.loop_priority, secure=args.secure, discovery=args.discovery)
-        except (ConfigError, ModelError) as exc:
-            print(f"impedance_cell run: bad scenario or configuration: {exc}", file=sys.stderr)
-            return 2
-        except ImpedanceError as exc:
-            print(f"impedance_cell run: failed: {exc}", file=sys.stderr)
-            return 1
-        except KeyboardInterrupt:  # in-process (the graph's runner handles its own): the bag is finished
-            print("impedance_cell run: interrupted", file=sys.stderr)
-            return 130
-    if args.command in ("play", "render", "report", "recover"):
-        return _bag_command(args)
-    if args.command == "results":
-        from .results import results_markdown, update, update_regions
-        from .sweep import ablation_tables
 
-        try:
-            text = results_markdown([Path(r) for r in args.runs], [Path(s) for s in args.sweep])
-            for f in args.update:
-                update(Path(f), text)
-                update_regions(Path(f), [Path(r) for r in args.runs])
-            for d in args.ablation:  # into each FILE that has its part; at least one must
-                name, table = ablation_tables(Path(d))
-                files = [Path(f) for f in args.update if f"<!-- BEGIN {name} -->" in Path(f).read_text()]
-                if args.update and not files:
-                    raise ConfigError("--ablation", f"no FILE has a <!-- BEGIN {name} --> part")
-                for f in files:
-                    update(f, table, name)
-        except (ConfigError, OSError, ValueError) as exc:
-            print(f"impedance_cell results: {exc}", file=sys.stderr)
-            return 2
-        print(text)
-        return 0
-    if args.command in ("sweep", "ablate"):
-        from .run import default_out
-        from .sweep import ablate, parse_seeds, sweep
+def _results(args) -> int:
+    from .results import results_markdown, update, update_regions
+    from .sweep import ablation_tables
 
-        try:
-            seeds = parse_seeds(args.seeds)
-            out = Path(args.out) if args.out else default_out(f"{args.command}-{Path(args.scenario).stem}")
-            if args.command == "sweep":
-                md = sweep(args.scenario, seeds, out, graph=args.graph, processes=args.processes)
-            else:
-                md = ablate(args.scenario, seeds, out, processes=args.processes, variants=args.variants)
-                if args.update:
-                    from .results import update
-                    from .sweep import ablation_tables
+    try:
+        text = results_markdown([Path(r) for r in args.runs], [Path(s) for s in args.sweep])
+        for f in args.update:
+            update(Path(f), text)
+            update_regions(Path(f), [Path(r) for r in args.runs])
+        for d in args.ablation:  # into each FILE that has its part; at least one must
+            name, table = ablation_tables(Path(d))
+            files = [Path(f) for f in args.update if f"<!-- BEGIN {name} -->" in Path(f).read_text()]
+            if args.update and not files:
+                raise ConfigError("--ablation", f"no FILE has a <!-- BEGIN {name} --> part")
+            for f in files:
+                update(f, table, name)
+    except (ConfigError, OSError, ValueError) as exc:
+        print(f"impedance_cell results: {exc}", file=sys.stderr)
+        return 2
+    print(text)
+    return 0
 
-                    name, table = ablation_tables(out)
-                    for f in args.update:
-                        update(Path(f), table, name)
-        except ConfigError as exc:
-            print(f"impedance_cell {args.command}: {exc}", file=sys.stderr)
-            return 2
-        print(md.read_text())
-        print(f"wrote {md}", file=sys.stderr)
-        return 0
-    if args.command == "keys":
-        from .keys import main as keys_main
 
-        if args.keys_command == "init":
-            return keys_main("init", args.dir, days=args.days)
-        if args.keys_command == "env":
-            return keys_main("env", args.dir, args.identity, out=args.out, discovery=args.discovery)
-        return keys_main("add", args.dir, args.name, days=args.days)
+def _study(args) -> int:
+    """``sweep`` and ``ablate``."""
+    from .run import default_out
+    from .sweep import ablate, parse_seeds, sweep
+
+    try:
+        seeds = parse_seeds(args.seeds)
+        out = Path(args.out) if args.out else default_out(f"{args.command}-{Path(args.scenario).stem}")
+        if args.command == "sweep":
+            md = sweep(args.scenario, seeds, out, graph=args.graph, processes=args.processes)
+        else:
+            md = ablate(args.scenario, seeds, out, processes=args.processes, variants=args.variants)
+            if args.update:
+                from .results import update
+                from .sweep import ablation_tables
+
+                name, table = ablation_tables(out)
+                for f in args.update:
+                    update(Path(f), table, name)
+    except ConfigError as exc:
+        print(f"impedance_cell {args.command}: {exc}", file=sys.stderr)
+        return 2
+    print(md.read_text())
+    print(f"wrote {md}", file=sys.stderr)
+    return 0
+
+
+def _keys(args) -> int:
+    from .keys import main as keys_main
+
+    if args.keys_command == "init":
+        return keys_main("init", args.dir, days=args.days)
+    if args.keys_command == "env":
+        return keys_main("env", args.dir, args.identity, out=args.out, discovery=args.discovery)
+    return keys_main("add", args.dir, args.name, days=args.days)
+
+
+def _machine(args) -> int:
+    """``latency``, ``slowdown``, ``bench``."""
     if args.command == "latency":
         from impedance_learning.bench.latency import main as latency_main
 
@@ -273,11 +296,26 @@ def main(argv: list[str] | None = None) -> int:
         from impedance_learning.bench.slowdown import main as slowdown_main
 
         return slowdown_main(args.fraction, args.burst_ms, args.seconds)
-    if args.command == "bench":
-        from impedance_learning.bench.bench import main as bench_main
+    from impedance_learning.bench.bench import main as bench_main
 
-        return bench_main(args.repeats, graph=args.graph, graph_runs=args.graph_runs)
-    return 2
+    return bench_main(args.repeats, graph=args.graph, graph_runs=args.graph_runs)
+
+
+_COMMANDS = {"run": _run, "results": _results, "sweep": _study, "ablate": _study, "keys": _keys,
+             "latency": _machine, "slowdown": _machine, "bench": _machine}
+
+
+def main(argv: list[str] | None = None) -> int:
+    import signal
+
+    # Ctrl-C semantics however it was started: a non-interactive shell starts a background job (``cmd &``)
+    # with SIGINT ignored, and Python keeps an inherited SIG_IGN; SIGTERM does what SIGINT does
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _terminate)
+    args = build_parser().parse_args(argv)
+    if args.command in ("play", "render", "report", "recover"):
+        return _bag_command(args)
+    return _COMMANDS[args.command](args)
 
 
 if __name__ == "__main__":

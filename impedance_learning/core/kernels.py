@@ -190,7 +190,10 @@ def planar_dynamics(q, qdot, link, tool, friction, X, Xdot, Jdq, h, pts, J, scra
     I_i Jw_i^T Jw_i, h = sum_i m_i Jc_i^T (Jc-dot theta-dot)_i + friction theta-dot (with theta-ddot = 0 no
     link accelerates angularly, and about z there is no gyroscopic term). Minv by Cholesky (M is symmetric
     positive definite). ``pts`` (m, 6): per joint its origin, the velocity and the acceleration of it at
-    theta-ddot = 0; ``scratch`` (2 m) and ``col`` (m) are work buffers."""
+    theta-ddot = 0; ``scratch`` (2 m) and ``col`` (m) are work buffers.
+
+    Long: one pass down the chain and one Cholesky, in the order Kane's equations take them; split, each
+    part would need the whole chain's per-link quantities passed to it."""
     m = q.shape[0]
     ox = oy = vx = vy = ax = ay = 0.0
     th = w = 0.0

@@ -145,6 +145,56 @@ def _crank(c, o, grasp, F_c, X, Xdot, Xddot, R, ein, ein0, K, B, M):
     return 0.5 * (d0 * d0 + d1 * d1)
 
 
+@numba.njit(**_JIT)
+def _virtual_trajectory(c, Xd, Xd_dot, offset, virtual, R, X, Xdot):
+    """X_v (the planned X_d with the carried modifications of this sample, or those since the force loop
+    came on, kept in the task frame on the crank), dX = X_v - X and dX-dot = X_v-dot - X-dot."""
+    Xv, Xvd = np.empty(2), np.empty(2)
+    for i in range(2):
+        if c.carry:
+            Xv[i], Xvd[i] = Xd[i] + offset[i], Xd_dot[i] + offset[2 + i]
+        elif c.crank:
+            Xv[i], Xvd[i] = Xd[i] + (R[i, 0] * virtual[0] + R[i, 1] * virtual[1]), Xd_dot[i]
+        else:
+            Xv[i], Xvd[i] = Xd[i] + virtual[i], Xd_dot[i]
+    dX, dXd = np.empty(2), np.empty(2)
+    for i in range(2):
+        dX[i], dXd[i] = Xv[i] - X[i], Xvd[i] - Xdot[i]
+    return Xv, dX, dXd
+
+
+@numba.njit(**_JIT)
+def _force_loop(c, o, st, contact, fcn, X, Xdot, F_c, R, K, B, E_e, Xv, dX, dXd, virtual, fe):
+    """The force loop of a step in contact: the force error F_d - R^T F_c-hat (eqs. 27, 45) into fe, the
+    rate of eq. 34, X_d's modification (eqs. 31-32) added to X_v, dX, dX-dot and (unless carried) to
+    ``virtual``, and the FCN's pass with its safety check."""
+    dt = c.dt
+    F0, F1 = o.F_hat[0], o.F_hat[1]
+    fe[0] = c.F_d[0] - (R[0, 0] * F0 + R[1, 0] * F1)
+    fe[1] = c.F_d[1] - (R[0, 1] * F0 + R[1, 1] * F1)
+    rate = _scheduled_rate(c.eta_d_max, c.p, E_e)
+    if not c.crank and contact[0].steps * dt < c.onset_hold:
+        rate = 0.0  # the impact transient is not a trajectory error (docs/method.md)
+    m0, m1, n0, n1 = _trajectory_modification(fe, o.O_p, o.O_v, K, B, dt, rate, c.axes, R)
+    o.dXd[0], o.dXd[1], o.dXd_dot[0], o.dXd_dot[1] = m0, m1, n0, n1
+    if not c.carry:  # X_d keeps the modification while the force loop acts (task frame on the crank)
+        virtual[0] += R[0, 0] * m0 + R[1, 0] * m1
+        virtual[1] += R[0, 1] * m0 + R[1, 1] * m1
+    Xv[0], Xv[1] = Xv[0] + m0, Xv[1] + m1
+    dX[0], dX[1], dXd[0], dXd[1] = dX[0] + m0, dX[1] + m1, dXd[0] + n0, dXd[1] + n1
+    fin = np.empty(10)
+    fin[0], fin[1], fin[2], fin[3] = X[0] - c.center[0], X[1] - c.center[1], Xdot[0], Xdot[1]
+    fin[4], fin[5], fin[6], fin[7], fin[8], fin[9] = dX[0], dX[1], dXd[0], dXd[1], F_c[0], F_c[1]
+    for j in range(5):  # the FCN's inputs in the task frame: R^T applied to each 2-vector
+        a, b = fin[2 * j], fin[2 * j + 1]
+        fin[2 * j], fin[2 * j + 1] = a * R[0, 0] + b * R[1, 0], a * R[0, 1] + b * R[1, 1]
+    _copy(fin, o.f_inputs)
+    o.force_error[0], o.force_error[1] = fe[0], fe[1]
+    y = _forward(fcn, fin)
+    _copy(y, o.y_f)
+    _render(y, 2, st, o.O_f)
+
+
 _V, _RV = numba.float64[::1], numba.types.Array(numba.float64, 1, "A", readonly=True)
 _MODEL = numba.types.Tuple((numba.float64[:, ::1], _V, _V, numba.float64[:, ::1], _V, _V))  # ArmModel.kernel_args
 _NET = numba.types.Tuple((_V, _V, numba.int64[::1], _V, _V, numba.int64[::1], _V, numba.int64[::1]))  # MLP's
@@ -190,19 +240,7 @@ def impedance_step(q, qdot, F_c, Xd, Xd_dot, Xd_ddot, offset, virtual, q_rest, t
     R = np.eye(2)
     if crank_mode:  # eq. 41: the task frame's y axis points from X to the estimated centre
         _task_rotation(c.crank_center, X, R)
-    # the virtual trajectory: the carried modifications of this sample, or those since the force loop came on
-    # (kept in the task frame on the crank)
-    Xv, Xvd = np.empty(2), np.empty(2)
-    for i in range(2):
-        if c.carry:
-            Xv[i], Xvd[i] = Xd[i] + offset[i], Xd_dot[i] + offset[2 + i]
-        elif crank_mode:
-            Xv[i], Xvd[i] = Xd[i] + (R[i, 0] * virtual[0] + R[i, 1] * virtual[1]), Xd_dot[i]
-        else:
-            Xv[i], Xvd[i] = Xd[i] + virtual[i], Xd_dot[i]
-    dX, dXd = np.empty(2), np.empty(2)
-    for i in range(2):
-        dX[i], dXd[i] = Xv[i] - X[i], Xvd[i] - Xdot[i]
+    Xv, dX, dXd = _virtual_trajectory(c, Xd, Xd_dot, offset, virtual, R, X, Xdot)
     pv = np.empty(8)
     pv[0], pv[1], pv[2], pv[3] = X[0] - c.center[0], X[1] - c.center[1], Xdot[0], Xdot[1]
     pv[4], pv[5], pv[6], pv[7] = dX[0], dX[1], dXd[0], dXd[1]
@@ -233,30 +271,7 @@ def impedance_step(q, qdot, F_c, Xd, Xd_dot, Xd_ddot, offset, virtual, q_rest, t
         E_e = 0.5 * (d0 * d0 + d1 * d1)
     fe = np.zeros(2)
     if active:
-        F0, F1 = o.F_hat[0], o.F_hat[1]
-        fe[0] = c.F_d[0] - (R[0, 0] * F0 + R[1, 0] * F1)  # F_d - R^T F_c-hat (eqs. 27, 45)
-        fe[1] = c.F_d[1] - (R[0, 1] * F0 + R[1, 1] * F1)
-        rate = _scheduled_rate(c.eta_d_max, c.p, E_e)  # eq. 34
-        if not crank_mode and contact[0].steps * dt < c.onset_hold:
-            rate = 0.0  # the impact transient is not a trajectory error (docs/method.md)
-        m0, m1, n0, n1 = _trajectory_modification(fe, o.O_p, o.O_v, K, B, dt, rate, c.axes, R)  # eqs. 31-32
-        o.dXd[0], o.dXd[1], o.dXd_dot[0], o.dXd_dot[1] = m0, m1, n0, n1
-        if not c.carry:  # X_d keeps the modification while the force loop acts (task frame on the crank)
-            virtual[0] += R[0, 0] * m0 + R[1, 0] * m1
-            virtual[1] += R[0, 1] * m0 + R[1, 1] * m1
-        Xv[0], Xv[1] = Xv[0] + m0, Xv[1] + m1
-        dX[0], dX[1], dXd[0], dXd[1] = dX[0] + m0, dX[1] + m1, dXd[0] + n0, dXd[1] + n1
-        fin = np.empty(10)
-        fin[0], fin[1], fin[2], fin[3] = X[0] - c.center[0], X[1] - c.center[1], Xdot[0], Xdot[1]
-        fin[4], fin[5], fin[6], fin[7], fin[8], fin[9] = dX[0], dX[1], dXd[0], dXd[1], F_c[0], F_c[1]
-        for j in range(5):  # the FCN's inputs in the task frame: R^T applied to each 2-vector
-            a, b = fin[2 * j], fin[2 * j + 1]
-            fin[2 * j], fin[2 * j + 1] = a * R[0, 0] + b * R[1, 0], a * R[0, 1] + b * R[1, 1]
-        _copy(fin, o.f_inputs)
-        o.force_error[0], o.force_error[1] = fe[0], fe[1]
-        y = _forward(fcn, fin)
-        _copy(y, o.y_f)
-        _render(y, 2, st, o.O_f)
+        _force_loop(c, o, st, contact, fcn, X, Xdot, F_c, R, K, B, E_e, Xv, dX, dXd, virtual, fe)
     else:
         virtual[0] = virtual[1] = 0.0
     F_act = np.empty(2)
