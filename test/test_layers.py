@@ -151,7 +151,7 @@ MAX_FUNCTION_LINES = 80
 # Functions over MAX_FUNCTION_LINES not split yet (each a known debt, named in the closing note of the issue
 # "The law written once"); a new one fails the test, and so does one of these once it is split (remove it).
 NOT_YET_SPLIT = {"impedance_learning.cell.orchestrator.run_graph", "impedance_learning.bag.report.figures",
-                 "impedance_learning.cell.run.run_command", "impedance_learning.bench.pingpong.measure",
+                 "impedance_learning.bench.pingpong.measure",
                  "impedance_learning.bench.bench.main"}
 
 

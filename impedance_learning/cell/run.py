@@ -34,23 +34,8 @@ def default_out(name: str) -> Path:
     return Path("bags") / f"{name}-{stamp}"
 
 
-def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bool = False, graph: bool = False,
-                nodes: list[str] | None = None, schedule: dict | None = None, affinity: str = "auto",
-                realtime: bool = False, record: bool = True, params_dir: str | None = None,
-                loop_priority: int | None = None, secure: str | None = None, discovery: str | None = None) -> int:
-    """Run a scenario in-process or on the graph. ``schedule`` overrides entries of the schedule (batch, delay,
-    env_batch, env_delay): in-process the scenario's, on the graph GRAPH_SCHEDULE (core/schedule.py)."""
-    sc = scenarios.load(scenario_name, seed)  # raises ConfigError before anything runs
-    if loop_priority is not None and not 0 <= loop_priority <= 98:  # (the simulator's is one more)
-        raise ConfigError("--loop-priority", f"must be in [0, 98], got {loop_priority}")
-    schedule = dict(schedule or {})
-    for key, value in schedule.items():
-        if value < 1:
-            raise ConfigError(f"--{key.replace('_', '-')}", f"must be >= 1, got {value}")
-    if graph:  # the graph's own schedule, unless told otherwise
-        schedule = {**dataclasses.asdict(GRAPH_SCHEDULE), **schedule}
-    if schedule:
-        sc = sc.replace("schedule", **schedule)
+def _check_options(graph: bool, nodes, secure, discovery, realtime: bool, params_dir) -> None:
+    """ConfigError naming the option, before anything runs."""
     if graph:
         from .orchestrator import cell_nodes, recording_nodes
 
@@ -58,7 +43,7 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
         for n in nodes or []:
             if n not in known:
                 raise ConfigError("--nodes", f"unknown node {n!r} (known: {', '.join(known)})")
-    if secure is not None or discovery is not None:  # checked before anything runs
+    if secure is not None or discovery is not None:
         from impedance_learning.ros.secure import DISCOVERY_VAR, ORCHESTRATOR, check_identity, discovery_address
 
         if not graph:
@@ -76,55 +61,90 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
                 raise ConfigError("--discovery", str(exc).split(": ", 1)[-1]) from None
     if params_dir is not None and not Path(params_dir).is_dir():
         raise ConfigError("--params-dir", f"{params_dir} is not a directory")
+
+
+def _write_failed(summary: dict, sc, out_dir: Path, what: str, time_format: str) -> Path:
+    """run.json of a run that did not complete, and the line that says where it stopped."""
+    summary["versions"] = versions()
+    summary["scenario_values"] = sc.values
+    path = out_dir / "run.json"
+    path.write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    w = summary["where"]
+    print(f"impedance_cell run: {what} (phase {w['phase']}, {w['trials_done']} trials done, sim time "
+          f"{w['sim_time_s']:{time_format}} s); wrote {path}", file=sys.stderr)
+    return path
+
+
+def _on_the_graph(sc, out_dir: Path, nodes, record: bool, printer, **options) -> tuple[dict, int | None]:
+    """The run's summary on the node graph (the baseline trial in-process), and an exit code if it failed."""
+    from .orchestrator import GraphError, cell_nodes, recording_nodes, run_graph
+
+    base: list = []
+    cell = InProcessCell(sc)  # before learning: in-process, the same start (it learns nothing)
+    cell.drive(baseline_program(cell.side), lambda done: base.append(done.metrics))
+    if nodes is None:
+        nodes = list(cell_nodes()) + (list(recording_nodes()) if record else [])
+    failure = None
+    try:
+        summary = run_graph(sc, out_dir, nodes, printer, **options)
+    except GraphError as exc:
+        if exc.summary is None:
+            raise
+        failure, summary = exc, exc.summary
+    summary["trials"] = base + summary["trials"]
+    summary.update(scenario=sc.name, scenario_file=sc.source, seed=sc.seed)
+    if failure is None:
+        return summary, None
+    _write_failed(summary, sc, out_dir, f"{failure.status}: {failure}", ".1f")  # the bag was finished
+    return summary, 130 if failure.status == "interrupted" else failure.exit_code
+
+
+def _in_process(sc, out_dir: Path, record: bool, printer) -> tuple[dict, int | None]:
+    """The run's summary in this process, and an exit code if it diverged."""
+    from impedance_learning.bag.inprocess import recorder_for
+
+    try:
+        summary = run_scenario(sc, progress=printer, recorder=recorder_for(out_dir, sc) if record else None)
+    except RunDiverged as exc:  # run.json says where; the bag was finished
+        summary = dict(exc.summary, mode="in-process")
+        summary.pop("_records", None)
+        _write_failed(summary, sc, out_dir, f"diverged: {exc}", ".3f")
+        return summary, 1
+    summary.pop("_records", None)
+    summary["mode"] = "in-process"
+    summary.update(status="completed", error=None, where=None)
+    return summary, None
+
+
+def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bool = False, graph: bool = False,
+                nodes: list[str] | None = None, schedule: dict | None = None, affinity: str = "auto",
+                realtime: bool = False, record: bool = True, params_dir: str | None = None,
+                loop_priority: int | None = None, secure: str | None = None, discovery: str | None = None) -> int:
+    """Run a scenario in-process or on the graph. ``schedule`` overrides entries of the schedule (batch, delay,
+    env_batch, env_delay): in-process the scenario's, on the graph GRAPH_SCHEDULE (core/schedule.py)."""
+    sc = scenarios.load(scenario_name, seed)  # raises ConfigError before anything runs
+    if loop_priority is not None and not 0 <= loop_priority <= 98:  # (the simulator's is one more)
+        raise ConfigError("--loop-priority", f"must be in [0, 98], got {loop_priority}")
+    schedule = dict(schedule or {})
+    for key, value in schedule.items():
+        if value < 1:
+            raise ConfigError(f"--{key.replace('_', '-')}", f"must be >= 1, got {value}")
+    if graph:  # the graph's own schedule, unless told otherwise
+        schedule = {**dataclasses.asdict(GRAPH_SCHEDULE), **schedule}
+    if schedule:
+        sc = sc.replace("schedule", **schedule)
+    _check_options(graph, nodes, secure, discovery, realtime, params_dir)
     out_dir = Path(out) if out else default_out(sc.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     printer = (lambda line: None) if quiet else (lambda line: print(line, flush=True))
     if graph:
-        from .orchestrator import GraphError, cell_nodes, recording_nodes, run_graph
-
-        base: list = []
-        cell = InProcessCell(sc)  # before learning: in-process, the same start (it learns nothing)
-        cell.drive(baseline_program(cell.side), lambda done: base.append(done.metrics))
-        if nodes is None:
-            nodes = list(cell_nodes()) + (list(recording_nodes()) if record else [])
-
-        failure = None
-        try:
-            summary = run_graph(sc, out_dir, nodes, printer, affinity=affinity,
-                                mode="realtime" if realtime else "lockstep", params_dir=params_dir,
-                                loop_priority=loop_priority, secure=secure, discovery=discovery)
-        except GraphError as exc:
-            if exc.summary is None:
-                raise
-            failure, summary = exc, exc.summary
-        summary["trials"] = base + summary["trials"]
-        summary.update(scenario=sc.name, scenario_file=sc.source, seed=sc.seed)
-        if failure is not None:  # run.json says what happened and where; the bag was finished
-            summary["versions"] = versions()
-            summary["scenario_values"] = sc.values
-            path = out_dir / "run.json"
-            path.write_text(json.dumps(summary, indent=2, default=float) + "\n")
-            w = summary["where"]
-            print(f"impedance_cell run: {failure.status}: {failure} (phase {w['phase']}, {w['trials_done']} trials "
-                  f"done, sim time {w['sim_time_s']:.1f} s); wrote {path}", file=sys.stderr)
-            return 130 if failure.status == "interrupted" else failure.exit_code
+        summary, failed = _on_the_graph(sc, out_dir, nodes, record, printer, affinity=affinity,
+                                        mode="realtime" if realtime else "lockstep", params_dir=params_dir,
+                                        loop_priority=loop_priority, secure=secure, discovery=discovery)
     else:
-        from impedance_learning.bag.inprocess import recorder_for
-
-        try:
-            summary = run_scenario(sc, progress=printer, recorder=recorder_for(out_dir, sc) if record else None)
-        except RunDiverged as exc:  # run.json says where; the bag was finished
-            summary = dict(exc.summary, mode="in-process", versions=versions(), scenario_values=sc.values)
-            summary.pop("_records", None)
-            path = out_dir / "run.json"
-            path.write_text(json.dumps(summary, indent=2, default=float) + "\n")
-            w = summary["where"]
-            print(f"impedance_cell run: diverged: {exc} (phase {w['phase']}, {w['trials_done']} trials done, "
-                  f"sim time {w['sim_time_s']:.3f} s); wrote {path}", file=sys.stderr)
-            return 1
-        summary.pop("_records", None)
-        summary["mode"] = "in-process"
-        summary.update(status="completed", error=None, where=None)
+        summary, failed = _in_process(sc, out_dir, record, printer)
+    if failed is not None:
+        return failed
     summary["versions"] = versions()
     summary["scenario_values"] = sc.values
     path = out_dir / "run.json"
