@@ -166,36 +166,88 @@ def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep", bag: Pat
     return ["--ros-args"] + [x for name, make in ARGUMENTS.items() if name in given for x in make(a)]
 
 
-def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = None, progress=print,
-              timeout: float = 3600.0, affinity: str = "auto", mode: str = "lockstep",
-              params_dir: Path | None = None, loop_priority: int | None = None, secure: Path | None = None,
-              discovery: str | None = None) -> dict:
-    """Run ``sc`` on the node graph; returns the run summary. Raises GraphError naming a failed node.
-    ``loop_priority``: see :func:`loop_priority_for`. ``secure``: a key directory (``keys init``): every
-    participant on TLS (ros/secure.py), discovery through a server this run starts at ``discovery``
-    (ADDRESS:PORT; default 127.0.0.1 and the domain's port)."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from std_msgs.msg import String
-    from std_srvs.srv import Trigger
+class _Heard:
+    """What the orchestrator's probe hears of a run: the trials (and the wall time each took), the nodes' last
+    /diagnostics, the phases announced, env_id's last crank estimate, and sim time from the simulator's
+    status (without /clock at 1 kHz)."""
 
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import PointStamped
-    from std_msgs.msg import Float64
+    def __init__(self, sc: scenarios.Scenario, progress):
+        from impedance_learning.experiment.table import format_row
 
-    from impedance_learning.experiment.table import format_header, format_row
+        self.format_row, self.progress = format_row, progress
+        self.trials: list[dict] = []
+        self.trial_walls: list[float] = []
+        self.diagnostics: dict[str, dict] = {}
+        self.phases: list[str] = []
+        self.crank: dict = {}
+        self.finished = threading.Event()
+        self.sim_time = 0.0
+        self.stepping0: float | None = None
+        self._last_wall: float | None = None
+        self.planned = {ph.kind: ph.trials for ph in sc.phases}
+        self.planned.update({"crank_estimation": ph.estimation_trials for ph in sc.phases if ph.kind == "crank"})
+
+    def subscribe(self, probe) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PointStamped
+        from std_msgs.msg import Float64, String
+
+        from impedance_learning.ros.qos import LATCHED_QOS
+
+        probe.create_subscription(String, "/controller/trials", self.on_trial, LATCHED_QOS)
+        probe.create_subscription(DiagnosticArray, "/diagnostics", self.on_diagnostics, 10)
+        probe.create_subscription(String, "/controller/phase", self.on_phase, LATCHED_QOS)
+        probe.create_subscription(PointStamped, "/env_id/crank_center", lambda m: self.crank.update(
+            center=[m.point.x, m.point.y], centers=self.crank.get("centers", 0) + 1), LATCHED_QOS)
+        probe.create_subscription(Float64, "/env_id/crank_radius", lambda m: self.crank.update(radius=m.data),
+                                  LATCHED_QOS)
+
+    def on_trial(self, msg) -> None:
+        m = json.loads(msg.data)
+        if m.get("done"):
+            self.finished.set()
+            return
+        now = time.perf_counter()
+        wall = now - (self._last_wall or self.stepping0 or now)
+        self._last_wall = now
+        self.trials.append(m)
+        self.trial_walls.append(wall)
+        # trials that end together (the crank estimations) have no wall time of their own
+        rtf = f"{(m['t_end'] - m['t_start']) / wall:5.2f}x" if wall > 0.05 else "    -"
+        total = self.planned.get(m["phase"])
+        self.progress(f"{self.format_row(m)} {m['trial']:>3}/{total if total else '-':<3} {rtf}")
+
+    def on_diagnostics(self, msg) -> None:
+        for st in msg.status:
+            self.diagnostics[st.name] = {"level": int.from_bytes(st.level, "little") if isinstance(st.level, bytes)
+                                         else int(st.level), "message": st.message,
+                                         "values": {kv.key: kv.value for kv in st.values}}
+            if st.name == SIM_STATUS:
+                self.sim_time = float(self.diagnostics[st.name]["values"].get("sim_time_s", self.sim_time))
+
+    def on_phase(self, msg) -> None:
+        self.phases.append(msg.data)
+        if msg.data != "done":
+            self.progress(f"phase {msg.data}")
+
+    def where(self) -> dict:
+        trials = self.trials
+        return {"phase": next((p for p in reversed(self.phases) if p != "done"), None), "trials_done": len(trials),
+                "last_trial": ({k: trials[-1][k] for k in ("phase", "trial")} if trials else None),
+                "sim_time_s": self.sim_time}
+
+
+def _graph_environment(secure: Path | None, discovery: str | None) -> tuple[dict, str, object, dict | None]:
+    """The nodes' environment in the run's ROS domain (this process's probe joins it, with the nodes' Fast
+    DDS settings, dds.py), the domain, its reservation, and in secure mode the TLS settings (ros/secure.py)."""
     from impedance_learning.ros import secure as secure_mode
     from impedance_learning.ros.dds import prefer_cell_dds_settings, prefer_secure_settings
-    from impedance_learning.ros.qos import LATCHED_QOS
 
-    nodes = list(cell_nodes()) + list(recording_nodes()) if nodes is None else nodes
-    cpus = placement(nodes, affinity)
     lock = None
     domain = os.environ.get("ROS_DOMAIN_ID")
     if domain is None:
         domain, lock = pick_domain_id()
     env = ros_env(int(domain))
-    # this process's probe node joins the same domain, with the same Fast DDS settings as the nodes (dds.py)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE") if k in env})
     prefer_cell_dds_settings()
     secured = None
@@ -210,21 +262,114 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
             for key in (secure_mode.KEYS_VAR, secure_mode.DISCOVERY_VAR):
                 os.environ[key] = env[key]
             os.environ.pop(secure_mode.IDENTITY_VAR, None)
-            secured = prefer_secure_settings(secure_mode.ORCHESTRATOR, "SUPER_CLIENT")
+            secured = dict(prefer_secure_settings(secure_mode.ORCHESTRATOR, "SUPER_CLIENT"), address=address,
+                           port=port, keys=env[secure_mode.KEYS_VAR])
         except ConfigError:  # (run.py checked both before: a file changed since)
             release_domain(lock)
             raise
-    trials: list[dict] = []
-    trial_walls: list[float] = []
-    diagnostics: dict[str, dict] = {}  # the last status of each node
-    phases: list[str] = []  # /controller/phase as announced
-    crank: dict = {}  # env_id's last crank estimate
+    return env, domain, lock, secured
+
+
+def _start(sup: Supervisor, nodes: list[str], cpus: dict, env: dict, secured: dict | None, sc, mode: str,
+           out_dir: Path, params_dir, loop_priority) -> None:
+    """The discovery server (secure mode), then the nodes."""
+    if secured is not None:
+        sup.start(ProcessSpec(DISCOVERY, [sys.executable, "-m", "impedance_learning.cell.discovery_server"], env=env))
+        _wait_for_server(sup, secured["address"], secured["port"])
+    described = executables.by_name()
+    for name in nodes:
+        exe = described[name].executable
+        argv = executable(exe) + node_args(exe, sc, mode, bag=out_dir, params_dir=params_dir,
+                                           loop_priority=loop_priority)
+        sup.start(ProcessSpec(name, argv, env=env, cpus=cpus[name]))
+
+
+def _start_sim_time(probe, sup: Supervisor, nodes: list[str], heard: _Heard) -> None:
+    """Once every node is discovered and matched: sim time starts (each described ``start_service``)."""
+    from std_srvs.srv import Trigger
+
+    _wait_for_graph(probe, sup, nodes)
+    _wait_for_matching(probe, sup, nodes, heard.diagnostics)
+    described = executables.by_name()
+    for name in nodes:  # sim time starts: the simulator's ~/start (executables.Node.start_service)
+        service = described[name].start_service
+        if service:
+            client = probe.create_client(Trigger, service)
+            if not client.wait_for_service(timeout_sec=20.0):
+                raise GraphError(f"{name}: {service} service not available")
+            client.call_async(Trigger.Request())
+
+
+def _until_done(sup: Supervisor, nodes: list[str], heard: _Heard, timeout: float, progress, mode: str,
+                peak_rss: dict, conflicts: list) -> None:
+    """Until the controller says done; GraphError when a node dies, a loop diverges or trips its safety
+    stop, or ``timeout`` passes. Meanwhile each node's peak RSS and a status line every STATUS_PERIOD_S."""
+    end = time.monotonic() + timeout
+    next_status = time.monotonic() + STATUS_PERIOD_S
+    while not heard.finished.is_set():
+        for name in nodes:
+            rss = _peak_rss_mib(sup.pid(name))
+            if rss is not None:
+                peak_rss[name] = max(peak_rss.get(name, 0.0), rss)
+        if time.monotonic() > next_status:  # a live line between trials (long crank trials)
+            elapsed = time.perf_counter() - heard.stepping0
+            progress(f"  ... sim time {heard.sim_time:.1f} s after {elapsed:.0f} s wall "
+                     f"({heard.sim_time / elapsed:.2f}x real time overall)")
+            next_status = time.monotonic() + STATUS_PERIOD_S
+        dead = sup.poll()
+        if dead:
+            name, rc = dead[0]
+            raise GraphError(f"{name} {describe_exit(rc)} (see {sup.log_path(name)})")
+        failed = [(n, d["message"]) for n, d in list(heard.diagnostics.items())
+                  if int(d["values"].get("failed_steps", 0) or 0) > 0
+                  or int(d["values"].get("safety_trips", 0) or 0) > 0]
+        if failed:  # a diverged loop or a safe stop: stop instead of waiting for the timeout
+            raise GraphError("; ".join(f"{n}: {msg}" for n, msg in failed))
+        _watch_commanders(heard.diagnostics.get(SIM_STATUS), conflicts, progress, mode)
+        if time.monotonic() > end:
+            raise GraphError("timed out")
+        heard.finished.wait(0.2)
+
+
+def _summary(sc, heard: _Heard, failure, nodes, codes, wall0, stepping_wall, domain, secured, cpus, peak_rss,
+             stepping_cpu, mode, conflicts) -> dict:
+    """The run summary (run.json's content) of a graph run, completed or not."""
+    sim_time = max((t["t_end"] for t in heard.trials), default=0.0)
+    return {"status": failure.status if failure else "completed", "error": str(failure) if failure else None,
+               "where": None if failure is None else heard.where(), "nodes": nodes, "exit_codes": codes,
+               "wall_time_s": time.perf_counter() - wall0, "sim_time_s": sim_time,
+               "stepping_wall_time_s": stepping_wall,
+               "real_time_factor": sim_time / stepping_wall if stepping_wall else None,
+               "schedule": sc.values["schedule"], "ros_domain_id": int(domain),
+               "secure": None if secured is None else {"keys": secured["keys"], "discovery": secured["discovery"],
+                                                       "transport": "TCPv4+TLS"},
+               "cpus": {n: (list(c) if c else None) for n, c in cpus.items()},
+               "peak_rss_mib": peak_rss, "stepping_cpu_time_s": stepping_cpu, "trial_wall_time_s": heard.trial_walls,
+               "mode": "graph" if mode == "lockstep" else "graph-realtime", "command_conflicts": conflicts,
+               "diagnostics": heard.diagnostics, "phases": heard.phases, "crank_estimate": heard.crank or None,
+               "trials": heard.trials}
+
+
+def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = None, progress=print,
+              timeout: float = 3600.0, affinity: str = "auto", mode: str = "lockstep",
+              params_dir: Path | None = None, loop_priority: int | None = None, secure: Path | None = None,
+              discovery: str | None = None) -> dict:
+    """Run ``sc`` on the node graph; returns the run summary. Raises GraphError naming a failed node.
+    ``loop_priority``: see :func:`loop_priority_for`. ``secure``: a key directory (``keys init``): every
+    participant on TLS (ros/secure.py), discovery through a server this run starts at ``discovery``
+    (ADDRESS:PORT; default 127.0.0.1 and the domain's port)."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from impedance_learning.experiment.table import format_header
+
+    nodes = list(cell_nodes()) + list(recording_nodes()) if nodes is None else nodes
+    cpus = placement(nodes, affinity)
+    env, domain, lock, secured = _graph_environment(secure, discovery)
+    heard = _Heard(sc, progress)
     peak_rss: dict[str, float] = {}
     conflicts: list[dict] = []  # the simulator's refusals of a second commander (_watch_commanders)
     stepping_cpu: dict[str, float] = {}  # CPU time of each node while sim time ran [s]
-    planned = {ph.kind: ph.trials for ph in sc.phases}
-    planned.update({"crank_estimation": ph.estimation_trials for ph in sc.phases if ph.kind == "crank"})
-    finished = threading.Event()
     wall0 = time.perf_counter()
     sup = Supervisor(out_dir / "logs")
     ctx = rclpy.Context()
@@ -234,100 +379,19 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     executor.add_node(probe)
     spin = threading.Thread(target=lambda: _spin(executor), daemon=True)
     codes: dict = {}
-    stepping0 = None
     stepping_wall = None
-    last = {"wall": None, "sim": 0.0}
     failure: GraphError | None = None
     try:
-        if secured is not None:
-            sup.start(ProcessSpec(DISCOVERY, [sys.executable, "-m", "impedance_learning.cell.discovery_server"],
-                                  env=env))
-            _wait_for_server(sup, address, port)
-        described = executables.by_name()
-        for name in nodes:
-            exe = described[name].executable
-            argv = executable(exe) + node_args(exe, sc, mode, bag=out_dir, params_dir=params_dir,
-                                               loop_priority=loop_priority)
-            sup.start(ProcessSpec(name, argv, env=env, cpus=cpus[name]))
-
-        def on_trial(msg):
-            m = json.loads(msg.data)
-            if m.get("done"):
-                finished.set()
-                return
-            now = time.perf_counter()
-            wall = now - (last["wall"] or stepping0 or now)
-            last["wall"] = now
-            trials.append(m)
-            trial_walls.append(wall)
-            # trials that end together (the crank estimations) have no wall time of their own
-            rtf = f"{(m['t_end'] - m['t_start']) / wall:5.2f}x" if wall > 0.05 else "    -"
-            total = planned.get(m["phase"])
-            progress(f"{format_row(m)} {m['trial']:>3}/{total if total else '-':<3} {rtf}")
-
-        probe.create_subscription(String, "/controller/trials", on_trial, LATCHED_QOS)
-
-        def on_diagnostics(msg):
-            for st in msg.status:
-                diagnostics[st.name] = {"level": int.from_bytes(st.level, "little") if isinstance(st.level, bytes)
-                                        else int(st.level), "message": st.message,
-                                        "values": {kv.key: kv.value for kv in st.values}}
-                if st.name == SIM_STATUS:  # sim time for the status line, without /clock at 1 kHz
-                    last["sim"] = float(diagnostics[st.name]["values"].get("sim_time_s", last["sim"]))
-
-        probe.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
-
-        def on_phase(msg):
-            phases.append(msg.data)
-            if msg.data != "done":
-                progress(f"phase {msg.data}")
-
-        probe.create_subscription(String, "/controller/phase", on_phase, LATCHED_QOS)
-        # env_id's crank estimates (eqs. 36-43): the last one of each topic
-        probe.create_subscription(PointStamped, "/env_id/crank_center",
-                                  lambda m: crank.update(center=[m.point.x, m.point.y],
-                                                         centers=crank.get("centers", 0) + 1), LATCHED_QOS)
-        probe.create_subscription(Float64, "/env_id/crank_radius", lambda m: crank.update(radius=m.data), LATCHED_QOS)
+        _start(sup, nodes, cpus, env, secured, sc, mode, out_dir, params_dir, loop_priority)
+        heard.subscribe(probe)
         spin.start()
         progress(f"graph: ROS_DOMAIN_ID={domain}, nodes {', '.join(nodes)} (logs in {out_dir / 'logs'})")
-        _wait_for_graph(probe, sup, nodes)
-        _wait_for_matching(probe, sup, nodes, diagnostics)
-        for name in nodes:  # sim time starts: the simulator's ~/start (executables.Node.start_service)
-            service = described[name].start_service
-            if service:
-                client = probe.create_client(Trigger, service)
-                if not client.wait_for_service(timeout_sec=20.0):
-                    raise GraphError(f"{name}: {service} service not available")
-                client.call_async(Trigger.Request())
+        _start_sim_time(probe, sup, nodes, heard)
         cpu0 = {name: _cpu_time_s(sup.pid(name)) for name in nodes}
-        stepping0 = time.perf_counter()
+        heard.stepping0 = time.perf_counter()
         progress(f"{format_header()}   k/N    rtf")
-        end = time.monotonic() + timeout
-        next_status = time.monotonic() + STATUS_PERIOD_S
-        while not finished.is_set():
-            for name in nodes:
-                rss = _peak_rss_mib(sup.pid(name))
-                if rss is not None:
-                    peak_rss[name] = max(peak_rss.get(name, 0.0), rss)
-            if time.monotonic() > next_status:  # a live line between trials (long crank trials)
-                elapsed = time.perf_counter() - stepping0
-                progress(f"  ... sim time {last['sim']:.1f} s after {elapsed:.0f} s wall "
-                         f"({last['sim'] / elapsed:.2f}x real time overall)")
-                next_status = time.monotonic() + STATUS_PERIOD_S
-            dead = sup.poll()
-            if dead:
-                name, rc = dead[0]
-                raise GraphError(f"{name} {describe_exit(rc)} (see {sup.log_path(name)})")
-            failed = [(n, d["message"]) for n, d in list(diagnostics.items())
-                      if int(d["values"].get("failed_steps", 0) or 0) > 0
-                      or int(d["values"].get("safety_trips", 0) or 0) > 0]
-            if failed:  # a diverged loop or a safe stop: stop instead of waiting for the timeout
-                raise GraphError("; ".join(f"{n}: {msg}" for n, msg in failed))
-            _watch_commanders(diagnostics.get(SIM_STATUS), conflicts, progress, mode)
-            if time.monotonic() > end:
-                raise GraphError("timed out")
-            finished.wait(0.2)
-        stepping_wall = time.perf_counter() - stepping0
+        _until_done(sup, nodes, heard, timeout, progress, mode, peak_rss, conflicts)
+        stepping_wall = time.perf_counter() - heard.stepping0
         for name in nodes:
             now = _cpu_time_s(sup.pid(name))
             if now is not None and cpu0.get(name) is not None:
@@ -350,22 +414,8 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
         probe.destroy_node()
         rclpy.try_shutdown(context=ctx)
         release_domain(lock)
-    wall = time.perf_counter() - wall0
-    sim_time = max((t["t_end"] for t in trials), default=0.0)
-    where = {"phase": next((p for p in reversed(phases) if p != "done"), None), "trials_done": len(trials),
-             "last_trial": ({k: trials[-1][k] for k in ("phase", "trial")} if trials else None),
-             "sim_time_s": last["sim"]}
-    summary = {"status": failure.status if failure else "completed", "error": str(failure) if failure else None,
-               "where": None if failure is None else where, "nodes": nodes, "exit_codes": codes, "wall_time_s": wall, "sim_time_s": sim_time,
-            "stepping_wall_time_s": stepping_wall,
-            "real_time_factor": sim_time / stepping_wall if stepping_wall else None,
-            "schedule": sc.values["schedule"], "ros_domain_id": int(domain),
-            "secure": None if secured is None else {"keys": env[secure_mode.KEYS_VAR],
-                                                    "discovery": secured["discovery"], "transport": "TCPv4+TLS"},
-            "cpus": {n: (list(c) if c else None) for n, c in cpus.items()},
-            "peak_rss_mib": peak_rss, "stepping_cpu_time_s": stepping_cpu, "trial_wall_time_s": trial_walls, "mode": "graph" if mode == "lockstep" else "graph-realtime",
-            "command_conflicts": conflicts,
-            "diagnostics": diagnostics, "phases": phases, "crank_estimate": crank or None, "trials": trials}
+    summary = _summary(sc, heard, failure, nodes, codes, wall0, stepping_wall, domain, secured, cpus, peak_rss,
+                       stepping_cpu, mode, conflicts)
     if failure is not None:
         failure.summary = summary
         raise failure

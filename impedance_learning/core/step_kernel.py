@@ -11,7 +11,6 @@ environment_model.CONTACT_STATE record and the grasp a crank.GRASP record (each 
 
 from __future__ import annotations
 
-import math
 
 import numba
 import numpy as np
