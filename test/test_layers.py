@@ -150,7 +150,7 @@ def test_no_test_module_imports_another():
 MAX_FUNCTION_LINES = 80
 # Functions over MAX_FUNCTION_LINES not split yet (each a known debt, named in the closing note of the issue
 # "The law written once"); a new one fails the test, and so does one of these once it is split (remove it).
-NOT_YET_SPLIT = {"impedance_learning.bag.report.figures",
+NOT_YET_SPLIT = {
                  "impedance_learning.bench.pingpong.measure",
                  "impedance_learning.bench.bench.main"}
 

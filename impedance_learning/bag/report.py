@@ -230,25 +230,10 @@ def _window(s: Signals, r: dict, which: str = "ref"):
     return np.flatnonzero((kk >= a) & (kk < b))
 
 
-def figures(s: Signals, table: list[dict], out: Path) -> list[tuple[str, str, str]]:
-    """Write the PNGs; returns (file, title, what it shows) for each figure written."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def _fig_07(plt, save, s: Signals, free: list, contact: list, crank: list, est: list) -> None:
+    """Fig. 7: the free-motion trajectories."""
     from matplotlib.ticker import MaxNLocator
 
-    made = []
-
-    def save(fig, name, title, caption):
-        fig.suptitle(title)
-        fig.tight_layout()
-        fig.savefig(out / name, dpi=80)
-        plt.close(fig)
-        made.append((name, title, caption))
-
-    free, contact, crank = (_phase_trials(table, p) for p in ("free_motion", "contact", "crank"))
-    est = _phase_trials(table, "crank_estimation")
     if free:  # Fig. 7
         fig, ax = plt.subplots(figsize=(5.5, 5.5))
         ax.xaxis.set_major_locator(MaxNLocator(5))
@@ -264,6 +249,10 @@ def figures(s: Signals, table: list[dict], out: Path) -> list[tuple[str, str, st
         save(fig, "fig07_free_motion_trajectories.png", "Fig. 7: end-point trajectories, free motion",
              "End-point path of each free-motion trial (forward kinematics of /joint_states) against the "
              "desired circle.")
+
+
+def _fig_08(plt, save, s: Signals, free: list, contact: list, crank: list, est: list) -> None:
+    """Fig. 8: the impedance before and after free-motion learning."""
     if free and s.imp_k.size:  # Fig. 8
         fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), squeeze=False)
         first, last = _window(s, free[0], "imp"), _window(s, free[-1], "imp")
@@ -281,6 +270,12 @@ def figures(s: Signals, table: list[dict], out: Path) -> list[tuple[str, str, st
         save(fig, "fig08_impedance_free_motion.png", "Fig. 8: impedance before and after free-motion learning",
              "PCN and VCN outputs (M^-1 K, M^-1 B elements) at the first step of the first free-motion trial "
              "and the last step of the last one (/controller/impedance).")
+
+
+def _fig_09_16(plt, save, s: Signals, free: list, contact: list, crank: list, est: list) -> None:
+    """Figs. 9 and 16: the identification error."""
+    from matplotlib.ticker import MaxNLocator
+
     for fig_no, trials, phase in (("09", contact, "contact"), ("16", crank, "crank")):  # Figs. 9, 16
         if not trials or not s.E_e.size:
             continue
@@ -309,6 +304,10 @@ def figures(s: Signals, table: list[dict], out: Path) -> list[tuple[str, str, st
              f"E_e(t) of eq. {'24' if phase == 'contact' else '49'} over the {phase} trials, from the start of "
              "learning (/env_id/identification_error), and its mean per trial in contact, with the learned EIN and "
              "with the EIN at its initial weights on the same steps (/controller/trials).")
+
+
+def _fig_10_17(plt, save, s: Signals, free: list, contact: list, crank: list, est: list) -> None:
+    """Figs. 10 and 17: the end-point force."""
     for fig_no, trials, phase in (("10", contact, "contact"), ("17", crank, "crank")):  # Figs. 10, 17
         if not trials:
             continue
@@ -338,6 +337,10 @@ def figures(s: Signals, table: list[dict], out: Path) -> list[tuple[str, str, st
              f"End-point force per {phase} trial (/ft_sensor/wrench; "
              f"{'y component' if phase == 'contact' else 'radial component, towards the estimated centre'}) "
              "against the 5 N target; the y axis is cut at 25 N (impact peaks are in the table).")
+
+
+def _fig_11_18(plt, save, s: Signals, free: list, contact: list, crank: list, est: list) -> None:
+    """Figs. 11 and 18: M^-1 over time."""
     for fig_no, trials, phase in (("11", contact, "contact"), ("18", crank, "crank")):  # Figs. 11, 18
         if not trials or not s.imp_k.size:
             continue
@@ -356,6 +359,10 @@ def figures(s: Signals, table: list[dict], out: Path) -> list[tuple[str, str, st
         save(fig, f"fig{fig_no}_inertia_{phase}.png", f"Fig. {int(fig_no)}: M^-1 over time, {phase}",
              f"FCN output M^-1 (elements (i, j)) in the first and last {phase} trial (/controller/impedance); "
              "zero while the force loop is off.")
+
+
+def _fig_12(plt, save, s: Signals, free: list, contact: list, crank: list, est: list) -> None:
+    """Fig. 12: the virtual trajectories."""
     if contact and s.ref_k.size:  # Fig. 12
         fig, ax = plt.subplots(figsize=(7, 4))
         r0 = _window(s, contact[0])
@@ -372,6 +379,12 @@ def figures(s: Signals, table: list[dict], out: Path) -> list[tuple[str, str, st
         save(fig, "fig12_virtual_trajectories.png", "Fig. 12: virtual trajectories, contact",
              "The virtual desired trajectory (eqs. 31-32, /controller/virtual_reference) of each contact trial "
              "near the surface, against the planned circle.")
+
+
+def _fig_15(plt, save, s: Signals, free: list, contact: list, crank: list, est: list) -> None:
+    """Fig. 15: the crank centre and radius errors."""
+    from matplotlib.ticker import MaxNLocator
+
     if est:  # Fig. 15
         fig, ax = plt.subplots(figsize=(5, 3.6))
         ax.semilogy([r["trial"] for r in est], [r.get("center_error") for r in est], "o-", label="e_oc (centre)")
@@ -384,6 +397,28 @@ def figures(s: Signals, table: list[dict], out: Path) -> list[tuple[str, str, st
         save(fig, "fig15_crank_estimation.png", "Fig. 15: crank centre and radius errors",
              "e_oc = |X_oc-hat - X_oc| and e_r = |r-hat - r| after each estimation push (eqs. 36-43; "
              "/controller/trials).")
+
+
+def figures(s: Signals, table: list[dict], out: Path) -> list[tuple[str, str, str]]:
+    """Write the PNGs; returns (file, title, what it shows) for each figure written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    made = []
+
+    def save(fig, name, title, caption):
+        fig.suptitle(title)
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=80)
+        plt.close(fig)
+        made.append((name, title, caption))
+
+    free, contact, crank = (_phase_trials(table, p) for p in ("free_motion", "contact", "crank"))
+    est = _phase_trials(table, "crank_estimation")
+    for draw in (_fig_07, _fig_08, _fig_09_16, _fig_10_17, _fig_11_18, _fig_12, _fig_15):
+        draw(plt, save, s, free, contact, crank, est)
     return made
 
 
