@@ -148,13 +148,6 @@ def test_no_test_module_imports_another():
 
 
 MAX_FUNCTION_LINES = 80
-# Functions over MAX_FUNCTION_LINES not split yet (each a known debt, named in the closing note of the issue
-# "The law written once"); a new one fails the test, and so does one of these once it is split (remove it).
-NOT_YET_SPLIT = {
-                 "impedance_learning.bench.pingpong.measure",
-                 "impedance_learning.bench.bench.main"}
-
-
 def long_functions(source: str, module: str) -> list[tuple[str, int, bool]]:
     """(qualified name, lines, whether its docstring states why it is long: a line starting "Long:")."""
     out = []
@@ -169,11 +162,8 @@ def long_functions(source: str, module: str) -> list[tuple[str, int, bool]]:
 
 def test_no_function_is_over_80_lines_without_a_stated_reason():
     found = [(name, n) for path in sources() for name, n, reason in long_functions(path.read_text(), module_name(path))
-             if not reason and name not in NOT_YET_SPLIT]
+             if not reason]
     assert not found, found
-    split = NOT_YET_SPLIT - {name for path in sources() for name, _, _ in long_functions(path.read_text(),
-                                                                                          module_name(path))}
-    assert not split, f"split now, remove from NOT_YET_SPLIT: {sorted(split)}"
 
 
 def test_the_line_rule_sees_a_long_function():

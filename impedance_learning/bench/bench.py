@@ -212,6 +212,61 @@ def _reference_pair(first: dict, last: dict) -> dict:
     return {k: 0.5 * (first[k] + last[k]) for k in first}
 
 
+def _graph_figures(graph_runs: int, round_trip_us: float, ref: dict) -> None:
+    """``bench --graph``'s node-graph part: lockstep runs with and without the recorder (alternated), the
+    round trip after them, newcomers joining, a real-time run, and both again under an emulated slow phase."""
+    from . import workloads
+    from .pingpong import measure
+
+    factors = {True: [], False: []}
+    for i in range(graph_runs):  # alternated, so both see the same phases of a noisy machine
+        for record in (False, True):
+            g = graph_rate(record=record)[0]
+            factors[record].append(g["real_time_factor"])
+            trials = ", ".join(f"{ph} {r:.2f}x" for ph, r in g["trial_rtf"])
+            rss = ", ".join(f"{n} {v:.0f}" for n, v in g["peak_rss_mib"].items())
+            cpu = ", ".join(f"{n} {v:.0f}" for n, v in g["cpu_us_per_step"].items())
+            share = workloads.round_trip_share(g["real_time_factor"], round_trip_us)
+            cpu_ref = ", ".join(f"{n} {workloads.cpu_ratio(v, ref['python_us']):.3f}"
+                                for n, v in g["cpu_us_per_step"].items())
+            print(f"graph run {i + 1} (lockstep, {'with' if record else 'without'} the recorder, CPUs "
+                  f"{g['cpus']}): {g['real_time_factor']:.2f}x real time overall ({share:.2f} of the "
+                  f"round-trip limit); {_steal(g['steal'])}; "
+                  f"per trial: {trials}; "
+                  f"CPU per step [us]: {cpu} (in Python workloads: {cpu_ref}); "
+                  f"peak RSS [MiB]: {rss} (total {sum(g['peak_rss_mib'].values()):.0f})")
+    p = measure(n=2000, publication_mode="SYNCHRONOUS")
+    print(f"rclpy ping-pong after the lockstep runs (synchronous publication): median {p['median_us']:.0f} us "
+          f"(the shares above are of the {round_trip_us:.0f} us measured before them)")
+    cost = 1.0 - sum(factors[True]) / sum(factors[False])
+    print(f"recording costs {100 * cost:.0f} % of the real-time factor (mean "
+          f"{sum(factors[False]) / graph_runs:.2f}x without, {sum(factors[True]) / graph_runs:.2f}x with)")
+    lock_force = [t["rms_force_error"] for t in g["trials"] if t["phase"] == "contact"]
+    from . import discovery
+
+    print(f"newcomers joining a lockstep run (discovery.py): {discovery.describe(discovery.probe())}")
+    _realtime_run("real time", lock_force)
+    # the same under an emulated slow phase of this VM (slowdown.py), lockstep first: the limit on
+    # deadline misses applies where the graph keeps up
+    from .slowdown import Slowdown, describe as describe_slowdown
+
+    taken = Slowdown(SLOWDOWN_FRACTION).start()
+    try:
+        g = graph_rate(record=True)[0]
+    finally:
+        for r in taken.stop():
+            print(f"slowdown during the lockstep run, {describe_slowdown(r)}")
+    print(f"graph run (lockstep, with the recorder, {100 * SLOWDOWN_FRACTION:g} % of each CPU taken): "
+          f"{g['real_time_factor']:.2f}x real time overall; "
+          f"per trial: {', '.join(f'{ph} {r:.2f}x' for ph, r in g['trial_rtf'])}")
+    taken = Slowdown(SLOWDOWN_FRACTION).start()
+    try:
+        _realtime_run(f"real time, {100 * SLOWDOWN_FRACTION:g} % of each CPU taken", lock_force)
+    finally:
+        for r in taken.stop():
+            print(f"slowdown during the real-time run, {describe_slowdown(r)}")
+
+
 def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
     from . import workloads
 
@@ -251,51 +306,5 @@ def main(repeats: int = 3, graph: bool = False, graph_runs: int = 3) -> int:
           f"alternated: {rec['recorded_steps_per_s']:.0f} and {rec['unrecorded_steps_per_s']:.0f} steps/s median "
           f"(ratio {rec['rate_ratio']:.2f})")
     if graph:
-        factors = {True: [], False: []}
-        for i in range(graph_runs):  # alternated, so both see the same phases of a noisy machine
-            for record in (False, True):
-                g = graph_rate(record=record)[0]
-                factors[record].append(g["real_time_factor"])
-                trials = ", ".join(f"{ph} {r:.2f}x" for ph, r in g["trial_rtf"])
-                rss = ", ".join(f"{n} {v:.0f}" for n, v in g["peak_rss_mib"].items())
-                cpu = ", ".join(f"{n} {v:.0f}" for n, v in g["cpu_us_per_step"].items())
-                share = workloads.round_trip_share(g["real_time_factor"], round_trip_us)
-                cpu_ref = ", ".join(f"{n} {workloads.cpu_ratio(v, ref['python_us']):.3f}"
-                                    for n, v in g["cpu_us_per_step"].items())
-                print(f"graph run {i + 1} (lockstep, {'with' if record else 'without'} the recorder, CPUs "
-                      f"{g['cpus']}): {g['real_time_factor']:.2f}x real time overall ({share:.2f} of the "
-                      f"round-trip limit); {_steal(g['steal'])}; "
-                      f"per trial: {trials}; "
-                      f"CPU per step [us]: {cpu} (in Python workloads: {cpu_ref}); "
-                      f"peak RSS [MiB]: {rss} (total {sum(g['peak_rss_mib'].values()):.0f})")
-        p = measure(n=2000, publication_mode="SYNCHRONOUS")
-        print(f"rclpy ping-pong after the lockstep runs (synchronous publication): median {p['median_us']:.0f} us "
-              f"(the shares above are of the {round_trip_us:.0f} us measured before them)")
-        cost = 1.0 - sum(factors[True]) / sum(factors[False])
-        print(f"recording costs {100 * cost:.0f} % of the real-time factor (mean "
-              f"{sum(factors[False]) / graph_runs:.2f}x without, {sum(factors[True]) / graph_runs:.2f}x with)")
-        lock_force = [t["rms_force_error"] for t in g["trials"] if t["phase"] == "contact"]
-        from . import discovery
-
-        print(f"newcomers joining a lockstep run (discovery.py): {discovery.describe(discovery.probe())}")
-        _realtime_run("real time", lock_force)
-        # the same under an emulated slow phase of this VM (slowdown.py), lockstep first: the limit on
-        # deadline misses applies where the graph keeps up
-        from .slowdown import Slowdown, describe as describe_slowdown
-
-        taken = Slowdown(SLOWDOWN_FRACTION).start()
-        try:
-            g = graph_rate(record=True)[0]
-        finally:
-            for r in taken.stop():
-                print(f"slowdown during the lockstep run, {describe_slowdown(r)}")
-        print(f"graph run (lockstep, with the recorder, {100 * SLOWDOWN_FRACTION:g} % of each CPU taken): "
-              f"{g['real_time_factor']:.2f}x real time overall; "
-              f"per trial: {', '.join(f'{ph} {r:.2f}x' for ph, r in g['trial_rtf'])}")
-        taken = Slowdown(SLOWDOWN_FRACTION).start()
-        try:
-            _realtime_run(f"real time, {100 * SLOWDOWN_FRACTION:g} % of each CPU taken", lock_force)
-        finally:
-            for r in taken.stop():
-                print(f"slowdown during the real-time run, {describe_slowdown(r)}")
+        _graph_figures(graph_runs, round_trip_us, ref)
     return 0

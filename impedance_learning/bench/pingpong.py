@@ -124,6 +124,44 @@ def _echo_stderr(log) -> str:
     return f"; its stderr:\n{text}" if text else ""
 
 
+def _wait_for_echo(pub, sub, executor, proc, log) -> None:
+    """Until the echo process's endpoints have matched this one's (or an error naming what is missing)."""
+    deadline = time.monotonic() + MATCH_TIMEOUT_S
+    while not (pub.get_subscription_count() >= 1 and sub.get_publisher_count() >= 1):
+        if proc.poll() is not None:
+            raise RuntimeError(f"pingpong echo process exited with code {proc.returncode} before matching"
+                               + _echo_stderr(log))
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"pingpong echo not matched within {MATCH_TIMEOUT_S:.0f} s "
+                               f"({PING_TOPIC} subscribers: {pub.get_subscription_count()}, "
+                               f"{PONG_TOPIC} publishers: {sub.get_publisher_count()})" + _echo_stderr(log))
+        executor.spin_once(timeout_sec=0.05)
+
+
+def _round_trip(seq: int, recorded: bool, names, pub, executor, last_pong, proc, log) -> int | None:
+    """One ping and its pong [ns] (None for a warm-up ping, which is resent until answered)."""
+    msg = _ping_msg(seq, names)
+    limit = ROUND_TRIP_TIMEOUT_S if recorded else WARMUP_RESEND_S
+    t0 = time.perf_counter_ns()
+    pub.publish(msg)
+    sent = time.monotonic()
+    resends = 0
+    while last_pong[0] != seq:
+        executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        if last_pong[0] == seq:
+            break
+        if time.monotonic() - sent > limit:
+            if proc.poll() is not None:
+                raise RuntimeError(f"pingpong echo process exited with code {proc.returncode}" + _echo_stderr(log))
+            if recorded or resends * WARMUP_RESEND_S >= ROUND_TRIP_TIMEOUT_S:
+                raise TimeoutError(f"no pong for ping {seq} within {ROUND_TRIP_TIMEOUT_S:.0f} s")
+            resends += 1
+            pub.publish(msg)
+            sent = time.monotonic()
+    t1 = time.perf_counter_ns()
+    return t1 - t0 if recorded else None
+
+
 def measure(n: int = 2000, warmup: int = 200, payload_joints: int = 4, publication_mode: str | None = None) -> dict:
     """Round-trip times of ``n`` sequential pings to a separate echo process (after ``warmup`` unrecorded).
     ``publication_mode`` sets RMW_FASTRTPS_PUBLICATION_MODE for both processes (None: as inherited,
@@ -164,42 +202,9 @@ def measure(n: int = 2000, warmup: int = 200, payload_joints: int = 4, publicati
         pub = node.create_publisher(JointState, PING_TOPIC, QOS)
         sub = node.create_subscription(JointState, PONG_TOPIC, on_pong, QOS)
 
-        deadline = time.monotonic() + MATCH_TIMEOUT_S
-        while not (pub.get_subscription_count() >= 1 and sub.get_publisher_count() >= 1):
-            if proc.poll() is not None:
-                raise RuntimeError(f"pingpong echo process exited with code {proc.returncode} before matching"
-                                   + _echo_stderr(log))
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"pingpong echo not matched within {MATCH_TIMEOUT_S:.0f} s "
-                                   f"({PING_TOPIC} subscribers: {pub.get_subscription_count()}, "
-                                   f"{PONG_TOPIC} publishers: {sub.get_publisher_count()})" + _echo_stderr(log))
-            executor.spin_once(timeout_sec=0.05)
-
-        round_trips: list[int] = []
-        for seq in range(warmup + n):
-            msg = _ping_msg(seq, names)
-            recorded = seq >= warmup
-            limit = ROUND_TRIP_TIMEOUT_S if recorded else WARMUP_RESEND_S
-            t0 = time.perf_counter_ns()
-            pub.publish(msg)
-            sent = time.monotonic()
-            resends = 0
-            while last_pong[0] != seq:
-                executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-                if last_pong[0] == seq:
-                    break
-                if time.monotonic() - sent > limit:
-                    if proc.poll() is not None:
-                        raise RuntimeError(f"pingpong echo process exited with code {proc.returncode}"
-                                           + _echo_stderr(log))
-                    if recorded or resends * WARMUP_RESEND_S >= ROUND_TRIP_TIMEOUT_S:
-                        raise TimeoutError(f"no pong for ping {seq} within {ROUND_TRIP_TIMEOUT_S:.0f} s")
-                    resends += 1
-                    pub.publish(msg)
-                    sent = time.monotonic()
-            t1 = time.perf_counter_ns()
-            if recorded:
-                round_trips.append(t1 - t0)
+        _wait_for_echo(pub, sub, executor, proc, log)
+        round_trips = [t for seq in range(warmup + n)
+                       if (t := _round_trip(seq, seq >= warmup, names, pub, executor, last_pong, proc, log)) is not None]
 
         echo_rss = peak_rss_mb(proc.pid)
         rt = sorted(round_trips)
