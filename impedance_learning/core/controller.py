@@ -103,6 +103,27 @@ class Sample:
     E_e_initial: float = 0.0  # the same with the EIN at its initial weights (metrics: what learning it did)
 
 
+class _StepRecords:
+    """step_kernel.STEP records, one per step, handed out from blocks of :attr:`BLOCK` (one allocation and
+    one field view each per block, not per step): a step's field is a row of its field's array (a view, as
+    the step's Sample keeps it; a block lives while a Sample of it does)."""
+
+    BLOCK = 1024
+
+    def __init__(self):
+        self._i = self.BLOCK
+
+    def next(self) -> tuple[np.ndarray, int, dict]:
+        """(the record, an array of one, its row i, every field's array over the block)."""
+        if self._i == self.BLOCK:
+            self._block = np.empty(self.BLOCK, step_kernel.STEP)
+            self._fields = {name: self._block[name] for name in step_kernel.STEP.names}
+            self._i = 0
+        i = self._i
+        self._i += 1
+        return self._block[i:i + 1], i, self._fields
+
+
 class ImpedanceController:
     """Computes tau from (q, q-dot, F_c, t) for the current motion; holds the virtual trajectory."""
 
@@ -146,6 +167,8 @@ class ImpedanceController:
         self._arguments_for = {}  # crank or not: (what _arguments were built from, them, the EINs)
         self._zero4 = np.zeros(4)
         self._no_grasp = np.zeros(1, GRASP)
+        self._records = _StepRecords()
+        self._flags_set: dict = {}  # crank or not: the SETUP record's (contact, carry) as last written
 
     @property
     def impedance_checks(self) -> dict[str, int]:
@@ -253,57 +276,64 @@ class ImpedanceController:
         c["initial_ein"], c["crank"] = ein0 is not None, crank
         args = (self.model.kernel_args, setup, self._state, sm.contact_state,
                 cm.grasp.matrices if crank else self._no_grasp, *nets)
-        self._arguments_for[crank] = (key, args, ein, ein0)
+        self._arguments_for[crank] = (key, args, ein, ein0, c)
+        self._flags_set.pop(crank, None)
         return args
 
     def _compiled_command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray,
                           step: int) -> tuple[np.ndarray, Sample]:
-        """:meth:`command` in TRACK, CONTACT and CRANK by step_kernel.impedance_step."""
+        """:meth:`command` in TRACK, CONTACT and CRANK by step_kernel.impedance_step (its compiled entry point:
+        every argument's type is the signature's, checked here or built by :meth:`_arguments`)."""
         mode = self.mode
         crank = mode is Mode.CRANK
         args = self._arguments(crank)
         m = self.q_rest.shape[0]
-        if len(q) != m or len(qdot) != m or len(F_c) != 2:  # (the kernel does not check)
-            raise InputError(f"expected {m} joint positions and velocities and 2 forces, got {len(q)}, {len(qdot)} "
-                             f"and {len(F_c)}")
-        _, _, ein, ein0 = self._arguments_for[crank]
+        if not (type(q) is type(qdot) is type(F_c) is np.ndarray
+                and q.dtype == qdot.dtype == F_c.dtype == np.float64):
+            q, qdot, F_c = (np.asarray(v, dtype=np.float64) for v in (q, qdot, F_c))
+        if q.shape != (m,) or qdot.shape != (m,) or F_c.shape != (2,):  # (the kernel does not check)
+            raise InputError(f"expected {m} joint positions and velocities and 2 forces, got shapes {q.shape}, "
+                             f"{qdot.shape} and {F_c.shape}")
+        _, _, ein, ein0, setup = self._arguments_for[crank]
         offs = self.virtual_offsets()
         n = min(step, self._n_steps - 1)
-        setup = args[1][0]
-        setup["contact"], setup["carry"] = mode is Mode.CONTACT, offs is not None
+        flags = (mode is Mode.CONTACT, offs is not None)
+        if flags != self._flags_set.get(crank):  # (a motion's; written when they change)
+            setup["contact"], setup["carry"] = flags
+            self._flags_set[crank] = flags
         ref = self.trajectory(step * self.dt)
-        tau, rec = np.empty(m), np.empty(1, step_kernel.STEP)
-        if step_kernel.impedance_step(q, qdot, F_c, ref.X, ref.Xdot, ref.Xddot,
-                                      self._zero4 if offs is None else offs[n], self.virtual, self.q_rest, tau, rec,
-                                      *args):
+        tau = np.empty(m)
+        rec, i, f = self._records.next()
+        if step_kernel.impedance_step_entry(q, qdot, F_c, ref.X, ref.Xdot, ref.Xddot,
+                                            self._zero4 if offs is None else offs[n], self.virtual, self.q_rest, tau,
+                                            rec, *args):
             raise SingularityError("J M^-1 J^T is singular: the arm is at a kinematic singularity")
-        o = rec[0]
-        in_contact, active = bool(o["in_contact"]), bool(o["force_active"])
-        pv_in = o["pv_inputs"]
-        self.pcn.forwarded(pv_in, o["y_p"])
-        self.vcn.forwarded(pv_in, o["y_v"])
+        in_contact, active = f["in_contact"].item(i), f["force_active"].item(i)
+        pv_in = f["pv_inputs"][i]
+        self.pcn.forwarded(pv_in, f["y_p"][i])
+        self.vcn.forwarded(pv_in, f["y_v"][i])
         env_in = env_part = S = f_in = force_error = R = None
         O_f = self.O_f_zero
-        X, Xdot = o["X"], o["Xdot"]
+        X, Xdot = f["X"][i], f["Xdot"][i]
         if in_contact:
-            env_in, S = o["env_inputs"], o["S"]
-            ein.forwarded(env_in, o["y_e"])
+            env_in, S = f["env_inputs"][i], f["S"][i]
+            ein.forwarded(env_in, f["y_e"][i])
             if ein0 is not None:
                 ein0.forwarded(None, None)  # (its buffers hold this pass; no cached input)
             if crank:  # what the crank's EIN learner needs (crank.crank_learn_step's cache)
-                R = o["R"]
-                env_part = (o["X_cm"], o["X_cm_dot"], X, Xdot, R)
+                R = f["R"][i]
+                env_part = (f["X_cm"][i], f["X_cm_dot"][i], X, Xdot, R)
             else:
-                env_part = o["F_cm"]
+                env_part = f["F_cm"][i]
         if active:
-            f_in, force_error, O_f = o["f_inputs"], o["force_error"], o["O_f"]
-            self.fcn.forwarded(f_in, o["y_f"])
+            f_in, force_error, O_f = f["f_inputs"][i], f["force_error"][i], f["O_f"][i]
+            self.fcn.forwarded(f_in, f["y_f"][i])
             if self._pending is not None:  # kept for the next trial by end_motion (carry_virtual_trajectory)
-                self._pending[n, :2] += o["dXd"]
-                self._pending[n, 2:] += o["dXd_dot"]
-        sample = Sample(mode, step, o["dX"], o["dXdot"], pv_in, f_in, force_error, S, env_in, o["F_hat"], F_c, X, Xdot,
-                        ref.X, o["Xv"], R, o["O_p"], o["O_v"], O_f, in_contact, active, env_part, float(o["E_e"]),
-                        float(o["E_e_initial"]))
+                self._pending[n, :2] += f["dXd"][i]
+                self._pending[n, 2:] += f["dXd_dot"][i]
+        sample = Sample(mode, step, f["dX"][i], f["dXdot"][i], pv_in, f_in, force_error, S, env_in, f["F_hat"][i], F_c,
+                        X, Xdot, ref.X, f["Xv"][i], R, f["O_p"][i], f["O_v"][i], O_f, in_contact, active, env_part,
+                        f["E_e"].item(i), f["E_e_initial"].item(i))
         return tau, sample
 
     def surface_model_derivatives(self, env_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -284,3 +284,6 @@ def impedance_step(q, qdot, F_c, Xd, Xd_dot, Xd_ddot, offset, virtual, q_rest, t
 
 
 impedance_step = compile_composed(impedance_step, _SIGNATURE, PIECE_MODULES + (__name__,))
+# The compiled code's own entry, without the dispatcher's type resolution (about 5 us a call here: the
+# tuples' arrays are typed one by one in Python). Its caller passes exactly the signature's types.
+impedance_step_entry = impedance_step.overloads[impedance_step.signatures[0]].entry_point
