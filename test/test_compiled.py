@@ -83,3 +83,25 @@ def test_every_piece_module_is_in_the_steps_cache_key():
 
     modules = {name.rsplit(".", 1)[0] for name in compiled.PIECES}
     assert modules <= set(step_kernel.PIECE_MODULES), modules - set(step_kernel.PIECE_MODULES)
+
+
+def test_the_learners_pieces_are_compiled_at_start_up():
+    """core.learner.compile_pieces (a learner node's start-up) leaves the pieces the learners call from
+    Python compiled for the types they are called with: a crank learning step compiles nothing more."""
+    import numpy as np
+
+    from impedance_learning.core.crank import GraspModel, crank_learn_step, grasp_deflection, grasp_force
+    from impedance_learning.core.learner import compile_pieces
+    from impedance_learning.core.learning import scheduled_rate
+    from impedance_learning.core.networks import MLP, NetworkConfig
+
+    compile_pieces()
+    pieces = (scheduled_rate, grasp_deflection, grasp_force)
+    before = [len(p.kernel.signatures) for p in pieces]
+    assert all(before)
+    ein = MLP(NetworkConfig((8, 4, 2), 0.01, (1.0,) * 8), np.random.default_rng(0))
+    R = np.array([[0.0, -1.0], [1.0, 0.0]])
+    x = np.arange(8.0)
+    crank_learn_step(ein, GraspModel(np.diag([0.0, 1e4]), np.diag([0.0, 20.0])), x,
+                     (np.ones(2), np.zeros(2), np.zeros(2), np.zeros(2), R), np.ones(2), 1e-4, 100.0, 50.0)
+    assert [len(p.kernel.signatures) for p in pieces] == before

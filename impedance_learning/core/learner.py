@@ -85,3 +85,14 @@ class EnvironmentLearner:
             E_e, self.F_hat = crank_learn_step(self.ein_crank, self.grasp, s.env_inputs, s.env_part, s.F_c,
                                                r.eta_e_crank, r.eta_kc, r.eta_bc)
         return E_e
+
+
+def compile_pieces() -> None:
+    """Compile (or load from numba's cache) the law's pieces the learners call from Python (eq. 33's rate,
+    eqs. 47-48's grasp), at a node's start-up rather than at the first sample that needs them."""
+    from .crank import grasp_deflection, grasp_force
+
+    z2, eye = np.zeros(2), np.eye(2)
+    scheduled_rate(1.0, 1.0, 0.0)
+    grasp_deflection(z2, z2, z2, z2, z2, eye)
+    grasp_force(eye, eye, z2, z2, z2, z2, z2, eye)

@@ -16,6 +16,7 @@ from rclpy.node import Node
 
 from impedance_learning.core.errors import CheckpointError, InputError
 from impedance_learning.core.learning import LearningRates
+from impedance_learning.core.learner import compile_pieces
 from impedance_learning.core.loading import load_now
 from impedance_learning.core.schedule import LearningSchedule
 from impedance_learning.ros import interfaces, sim_time, streams
@@ -47,6 +48,7 @@ class LearningNode(Node):
         self.rates: LearningRates = sc.rates
         self.nets = self.build(sc, p)
         load_now("impedance_learning.core.kernels")  # the compiled passes (numba) now, not at the first step
+        compile_pieces()  # and the law's pieces the learners call
         self.schedule: LearningSchedule = self.schedule_of(sc)
         self._sent = {n: net.params.copy() for n, net in self.nets.items()}
         self.version = 0
