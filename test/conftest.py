@@ -53,6 +53,29 @@ def pytest_configure(config):
         print(f"conftest: this pytest process ({os.getpid()}) started with "
               f"{sorted(signal.Signals(s).name for s in inherited)} ignored; put back to the defaults",
               file=sys.stderr, flush=True)
+    if getattr(config.option, "numprocesses", None) and not hasattr(config, "workerinput"):
+        _warm_the_compiled_law()  # (the xdist controller, before it starts its workers)
+
+
+def _warm_the_compiled_law() -> None:
+    """Compile the controller's step and the learners' pieces into numba's caches once, before the xdist
+    workers start: otherwise each worker, and each node the first cells start, compiles them cold at the
+    same time in a fresh clone (26 s of CPU each here), on two CPUs. Two processes, at once: the source
+    tree's copy (what the tests and the CLI import) and the installed one (what the ros2-run executables
+    import; skipped where the package is not installed)."""
+    import subprocess
+
+    code = ("import impedance_learning.core.step_kernel; from impedance_learning.core.learner import compile_pieces; "
+            "compile_pieces()")
+    installed = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    procs = [subprocess.Popen([sys.executable, "-c", code], cwd=cwd, env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True)
+             for cwd, env in ((support.REPO, None), ("/", installed))]
+    t0 = time.monotonic()
+    errors = [p.communicate(timeout=900)[1] for p in procs]
+    if procs[0].returncode:
+        print(f"conftest: compiling the law failed: {errors[0].strip()[-300:]}", file=sys.stderr, flush=True)
+    print(f"conftest: the compiled law in numba's caches ({time.monotonic() - t0:.1f} s)", file=sys.stderr, flush=True)
 
 
 def pytest_collection_modifyitems(config, items):
