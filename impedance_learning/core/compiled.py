@@ -45,7 +45,8 @@ class Piece:
         return self._kernel
 
     def __call__(self, *args):
-        return self.kernel(*args)
+        kernel = self._kernel
+        return (kernel if kernel is not None else self.kernel)(*args)
 
     def __repr__(self) -> str:
         return f"<piece of the law {self.py.__module__}.{self.py.__qualname__}>"

@@ -211,6 +211,9 @@ class GraspModel:
     def __init__(self, K_c: np.ndarray, B_c: np.ndarray, adapt_all: bool = False):
         self.adapt_all = adapt_all
         self.matrices = np.zeros(1, GRASP)
+        m = self.matrices[0]
+        # the diagonals as views of the matrices (elements 0 and 3 of each row-major 2 x 2): written in place
+        self._K_diag, self._B_diag = m["K_c"].reshape(4)[::3], m["B_c"].reshape(4)[::3]
         self.set_params(np.concatenate((np.diag(K_c), np.diag(B_c))))
         self.coupled_K = (self.K_diag > 0.0).astype(float)  # the axes the given grasp is stiff along, task frame
         self._adapt_K = np.ones(2, bool) if adapt_all else self.K_diag > 0.0
@@ -230,13 +233,13 @@ class GraspModel:
 
     @property
     def K_diag(self) -> np.ndarray:
-        """(K_t, K_r), a read-only view."""
-        return np.diagonal(self.K_c)
+        """(K_t, K_r), a view of K_c's diagonal."""
+        return self._K_diag
 
     @property
     def B_diag(self) -> np.ndarray:
-        """(B_t, B_r), a read-only view."""
-        return np.diagonal(self.B_c)
+        """(B_t, B_r), a view of B_c's diagonal."""
+        return self._B_diag
 
     @property
     def params(self) -> np.ndarray:
@@ -244,9 +247,8 @@ class GraspModel:
         return np.concatenate((self.K_diag, self.B_diag))
 
     def set_params(self, flat: np.ndarray) -> None:
-        flat = np.asarray(flat, dtype=float)
-        K, B = self.K_c, self.B_c
-        K[0, 0], K[1, 1], B[0, 0], B[1, 1] = flat
+        self._K_diag[:] = flat[:2]
+        self._B_diag[:] = flat[2:]
 
     def copy(self) -> "GraspModel":
         """Another grasp model with these K_c, B_c, adapting the same entries within the same bounds."""
@@ -262,9 +264,8 @@ class GraspModel:
 
     def adapt(self, err_task: np.ndarray, dX: np.ndarray, dXdot: np.ndarray, rate_k: float, rate_b: float) -> None:
         """Projected gradient steps of eqs. 52-53: dE_e/dK_ii = (R^T (F-hat - F_c))_i dX_i."""
-        K = np.clip(self.K_diag - rate_k * self._adapt_K * err_task * dX, 0.0, self.K_max)
-        B = np.clip(self.B_diag - rate_b * self._adapt_B * err_task * dXdot, 0.0, self.B_max)
-        self.set_params(np.concatenate((K, B)))
+        np.clip(self._K_diag - rate_k * self._adapt_K * err_task * dX, 0.0, self.K_max, out=self._K_diag)
+        np.clip(self._B_diag - rate_b * self._adapt_B * err_task * dXdot, 0.0, self.B_max, out=self._B_diag)
 
 
 def crank_offsets(X_cm: np.ndarray, X_cm_dot: np.ndarray, X_cn: np.ndarray, X: np.ndarray, Xdot: np.ndarray,
