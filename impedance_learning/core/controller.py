@@ -168,6 +168,7 @@ class ImpedanceController:
         self._zero4 = np.zeros(4)
         self._no_grasp = np.zeros(1, GRASP)
         self._records = _StepRecords()
+        self._flags_set: dict = {}  # crank or not: the SETUP record's (contact, carry) as last written
 
     @property
     def impedance_checks(self) -> dict[str, int]:
@@ -240,16 +241,16 @@ class ImpedanceController:
         """step_kernel.impedance_step's arguments after ``step``, for the crank or for free motion and the
         surface: the model's, the SETUP record of constants and flags, the states, the grasp and the networks'
         arrays; rebuilt when an object they come from (the configuration, the rates, the given model, the
-        centre, the crank model, a network) is replaced, or the motion's mode or carrying."""
+        centre, the crank model, a network) is replaced."""
         sm, cm = self.surface_model, self.crank_model
         if crank:
             ein, ein0 = cm.ein, self.initial_ein_crank
             key = (self.cfg, self.rates, cm, cm.center, cm.grasp, cm.ein, ein0, self.center, self.F_d, self.pcn,
-                   self.vcn, self.fcn, self.mode, bool(self._key))
+                   self.vcn, self.fcn)
         else:
             ein, ein0 = sm.ein, self.initial_ein
             key = (self.cfg, self.rates, sm.env, sm.X_origin, sm.contact_threshold, sm.ein, ein0, self.center,
-                   self.F_d, self.pcn, self.vcn, self.fcn, self.mode, bool(self._key))
+                   self.F_d, self.pcn, self.vcn, self.fcn)
         built = self._arguments_for.get(crank)
         if built is not None and all(map(operator.is_, key, built[0])):
             return built[1]
@@ -273,10 +274,10 @@ class ImpedanceController:
             c["crank_center"], c["radius"], c["inertia"], c["damping"] = cm.center, cm.radius, cm.inertia, cm.damping
         c["gate"], c["sensitivity_with_ein"] = cfg.force_loop_gate, cfg.sensitivity_with_ein
         c["initial_ein"], c["crank"] = ein0 is not None, crank
-        c["contact"], c["carry"] = self.mode is Mode.CONTACT, bool(self._key)  # (the motion's: its offsets are carried)
         args = (self.model.kernel_args, setup, self._state, sm.contact_state,
                 cm.grasp.matrices if crank else self._no_grasp, *nets)
-        self._arguments_for[crank] = (key, args, ein, ein0)
+        self._arguments_for[crank] = (key, args, ein, ein0, c)
+        self._flags_set.pop(crank, None)
         return args
 
     def _compiled_command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray,
@@ -293,9 +294,13 @@ class ImpedanceController:
         if q.shape != (m,) or qdot.shape != (m,) or F_c.shape != (2,):  # (the kernel does not check)
             raise InputError(f"expected {m} joint positions and velocities and 2 forces, got shapes {q.shape}, "
                              f"{qdot.shape} and {F_c.shape}")
-        _, _, ein, ein0 = self._arguments_for[crank]
+        _, _, ein, ein0, setup = self._arguments_for[crank]
         offs = self.virtual_offsets()
         n = min(step, self._n_steps - 1)
+        flags = (mode is Mode.CONTACT, offs is not None)
+        if flags != self._flags_set.get(crank):  # (a motion's; written when they change)
+            setup["contact"], setup["carry"] = flags
+            self._flags_set[crank] = flags
         ref = self.trajectory(step * self.dt)
         tau = np.empty(m)
         rec, i, f = self._records.next()

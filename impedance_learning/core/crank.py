@@ -157,19 +157,13 @@ def grasp_deflection(X_cm, X_cm_dot, X_cn, X, Xdot, R):
 
 
 @piece
-def grasp_spring(K_c, B_c, dX0, dX1, dV0, dV1, R):
-    """Eq. 48 from the task-frame grasp deflection (dX, dX-dot) of eq. 47: F_c-hat = R (K_c dX + B_c dX-dot);
-    K_c, B_c (2 x 2, task frame). Returns (F_x, F_y)."""
+def grasp_force(K_c, B_c, X_cm, X_cm_dot, X_cn, X, Xdot, R):
+    """Eq. 48, F_c-hat = R (K_c dX + B_c dX-dot) with the grasp deflection of eq. 47
+    (:func:`grasp_deflection`); K_c, B_c (2 x 2, task frame). Returns (F_x, F_y)."""
+    dX0, dX1, dV0, dV1 = grasp_deflection(X_cm, X_cm_dot, X_cn, X, Xdot, R)
     f0 = (K_c[0, 0] * dX0 + K_c[0, 1] * dX1) + (B_c[0, 0] * dV0 + B_c[0, 1] * dV1)
     f1 = (K_c[1, 0] * dX0 + K_c[1, 1] * dX1) + (B_c[1, 0] * dV0 + B_c[1, 1] * dV1)
     return R[0, 0] * f0 + R[0, 1] * f1, R[1, 0] * f0 + R[1, 1] * f1
-
-
-@piece
-def grasp_force(K_c, B_c, X_cm, X_cm_dot, X_cn, X, Xdot, R):
-    """Eq. 48 with the grasp deflection of eq. 47 (:func:`grasp_deflection`, :func:`grasp_spring`)."""
-    dX0, dX1, dV0, dV1 = grasp_deflection(X_cm, X_cm_dot, X_cn, X, Xdot, R)
-    return grasp_spring(K_c, B_c, dX0, dX1, dV0, dV1, R)
 
 
 @piece
@@ -287,8 +281,9 @@ def crank_learn_step(ein: MLP, grasp: GraspModel, x_in: np.ndarray, cache: tuple
     sample's EIN inputs and ``cache`` = (X_cm, X_cm-dot, X, X-dot, R). Returns E_e (eq. 49) and F_c-hat
     (eq. 48), both before the step."""
     X_cm, X_cm_dot, X, Xdot, R = cache
-    dX, dXdot = crank_offsets(X_cm, X_cm_dot, ein.output_at(x_in), X, Xdot, R)
-    F_hat = np.array(grasp_spring(grasp.K_c, grasp.B_c, dX[0], dX[1], dXdot[0], dXdot[1], R))  # (the deflection once)
+    X_cn = ein.output_at(x_in)
+    F_hat = grasp.force(X_cm, X_cm_dot, X_cn, X, Xdot, R)
+    dX, dXdot = crank_offsets(X_cm, X_cm_dot, X_cn, X, Xdot, R)
     err_task = R.T @ (F_hat - F_c)
     ein.descend_at(x_in, R @ (grasp.K_c.T @ err_task), rate_ein)  # dE_e/dX_cn = (F-hat - F_c)^T R K_c R^T
     grasp.adapt(err_task, dX, dXdot, rate_k, rate_b)
