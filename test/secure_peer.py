@@ -8,7 +8,8 @@ certificate of its own), ``other_ca`` (KEYS_DIR is another CA's directory: its c
 ``expired`` (KEYS_DIR holds ``expired.pem``/``expired.key`` signed by the cell's CA, no longer valid) and
 ``plain`` (no profile: the cell's domain with Fast DDS's defaults, UDP and shared memory). Each looks at the
 graph, listens to /joint_states and publishes well-formed and junk /joint_commands at the current stamp for
-SECONDS, then prints one JSON line: topics and nodes seen, states received, its command publisher's matched
+SECONDS (the operator first waits for a state and the
+parameter's answer: it says ``looking`` once it has them), then prints one JSON line: topics and nodes seen, states received, its command publisher's matched
 subscriptions, (operator) the simulator's ``mode`` parameter, the wall-clock window it looked in (``window``:
 time.time() at its first and last look) and the states it received in it (``state_times``: [wall clock,
 stamp ns] of every tenth, the first and the last): with the operator beside an outsider, what shows the
@@ -83,8 +84,20 @@ def main(mode: str, keys: str, seconds: float, stop_file: str | None = None) -> 
     topics, nodes = set(), set()
     param = None
     client = node.create_client(GetParameters, "/sim/get_parameters")
-    future = None
     end = time.monotonic() + seconds
+    asked = []  # (the operator's one GetParameters call)
+
+    def ask_mode():
+        if not asked and client.service_is_ready():
+            asked.append(client.call_async(GetParameters.Request(names=["mode"])))
+        if asked and asked[0].done() and asked[0].result() is not None:
+            return asked[0].result().values[0].string_value
+        return None
+
+    if mode == "operator":  # (the liveness control: a state and the answer before the outsiders start)
+        while (not states or param is None) and time.monotonic() < end:
+            param = ask_mode()
+            rclpy.spin_once(node, timeout_sec=0.01)
     first_look = time.time()
     print("looking", flush=True)  # (the test starts what it holds against this peer's window now)
     while time.monotonic() < end and not (stop_file and os.path.exists(stop_file)):
@@ -97,10 +110,8 @@ def main(mode: str, keys: str, seconds: float, stop_file: str | None = None) -> 
                 cmd.header.stamp = stamp
             pub.publish(cmd)
             pub.publish(JointState(name=["a"], effort=[float("nan")]))  # junk
-        if mode == "operator" and future is None and client.service_is_ready():
-            future = client.call_async(GetParameters.Request(names=["mode"]))
-        if future is not None and future.done() and param is None:
-            param = future.result().values[0].string_value
+        if mode == "operator" and param is None:
+            param = ask_mode()
         rclpy.spin_once(node, timeout_sec=0.01)
     window = [first_look, time.time()]
     kept = [t for i, t in enumerate(times) if i % 10 == 0 or i == len(times) - 1]
