@@ -1,10 +1,12 @@
 """Forward dynamics of the arm and its environment at a fixed step (ROS-free).
 
 Integrator: semi-implicit (symplectic) Euler, theta-dot += dt * theta-ddot; theta += dt * theta-dot, at
-dt = 1 ms by default. theta-ddot solves eq. 1, M theta-ddot + h = tau + J^T F_c (Pinocchio's ABA when F_c does not depend
-on the acceleration). In contact with the surface the force depends on the end-point acceleration
-(F_c = f0 + A X-ddot, the inertia term of eqs. 22/35): substituting X-ddot = J theta-ddot + J-dot
-theta-dot gives (M - J^T A J) theta-ddot = tau - h + J^T (f0 + A J-dot theta-dot), solved exactly. Commanded torques are clipped to the URDF effort limits.
+dt = 1 ms by default. theta-ddot solves eq. 1, M theta-ddot + h = tau + J^T F_c, from the arm's dynamics
+at the state (ArmModel.dynamics, one compiled call per state: X, X-dot, J, J-dot theta-dot, M, M^-1, h):
+theta-ddot = M^-1 (tau - h + J^T F_c) when F_c does not depend on the acceleration. In contact with the
+surface the force depends on the end-point acceleration (F_c = f0 + A X-ddot, the inertia term of eqs.
+22/35): substituting X-ddot = J theta-ddot + J-dot theta-dot gives (M - J^T A J) theta-ddot = tau - h +
+J^T (f0 + A J-dot theta-dot), solved exactly. Commanded torques are clipped to the URDF effort limits.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from impedance_learning.core.arm_model import ArmModel
+from impedance_learning.core.arm_model import ArmModel, Dynamics
 from impedance_learning.core.errors import SimulationError, all_finite
 
 from .environments import Crank, CrankConfig, SurfaceConfig, surface_force
@@ -62,8 +64,8 @@ class ArmSimulator:
         self._effort_limit = arm.effort_limit.tolist()
         self._tau = np.zeros(arm.n_joints)
         self._F_c = np.zeros(2)
-        self._tool_key = b""  # the state (q, q-dot bytes) that _tool belongs to
-        self._tool: tuple[np.ndarray, np.ndarray] = (np.zeros(2), np.zeros(2))
+        self._dyn_key = b""  # the state (q, q-dot bytes) that _dyn belongs to
+        self._dyn: Dynamics | None = None
 
     def set_environment(self, kind: EnvironmentKind | str, surface_offset: float | None = None) -> None:
         """Select free space, the surface, or the crank (the crank is grasped where its handle is);
@@ -88,15 +90,21 @@ class ArmSimulator:
         return SimState(self.t, self.q.copy(), self.qdot.copy(), self._tau, self._F_c)
 
     def end_point(self) -> tuple[np.ndarray, np.ndarray]:
-        """True end-point position X [m] and velocity X-dot [m/s] now, computed once per state (the node's
-        safety check, the environment force of :meth:`step` and /ee_pose share it). Read-only arrays."""
-        key = self.q.tobytes() + self.qdot.tobytes()  # any change of the state, also one made in place
-        if key != self._tool_key:
-            X, V = self.arm.tool_state(self.q, self.qdot)
-            X, V = X.copy(), V.copy()
-            X.flags.writeable = V.flags.writeable = False
-            self._tool, self._tool_key = (X, V), key
-        return self._tool
+        """True end-point position X [m] and velocity X-dot [m/s] now (the node's safety check, the
+        environment force of :meth:`step` and /ee_pose share them). Read-only arrays."""
+        kin = self.dynamics().kin
+        return kin.X, kin.Xdot
+
+    def dynamics(self) -> Dynamics:
+        """The arm's dynamics at the current state (ArmModel.dynamics), computed once per state: any change
+        of q or q-dot, also one made in place, computes them anew. Its arrays are read-only (shared)."""
+        key = self.q.tobytes() + self.qdot.tobytes()
+        if key != self._dyn_key:
+            d = self.arm.dynamics(self.q, self.qdot)
+            for a in (*d.kin, d.M, d.Minv, d.h):
+                a.flags.writeable = False
+            self._dyn, self._dyn_key = d, key
+        return self._dyn
 
     def step(self, tau: np.ndarray) -> SimState:
         """Apply tau (clipped to the effort limits) for one step dt and return the new state. Raises
@@ -107,27 +115,22 @@ class ArmSimulator:
         if any(abs(t) > lim for t, lim in zip(clipped.tolist(), self._effort_limit)):
             clipped = np.minimum(np.maximum(clipped, -limit), limit)
             self.saturations += 1
-        arm, q, qdot = self.arm, self.q, self.qdot
+        dyn = self.dynamics()
         F_c = _ZERO2
         if self.kind is EnvironmentKind.FREE:
-            qddot = arm.forward_dynamics(q, qdot, clipped)
+            qddot = dyn.Minv @ (clipped - dyn.h)
         else:
-            X, Xdot = self.end_point()
+            X, Xdot = dyn.kin.X, dyn.kin.Xdot
             if self.kind is EnvironmentKind.SURFACE:
                 f0, A = surface_force(self.surface_cfg, X, Xdot)
             else:
                 f0, A = self.crank.force(X, Xdot), None
+            J = dyn.kin.J
             # (A is m_c in y only, environments.py; Python floats rather than numpy reductions)
-            if A is None or not A[1, 1]:  # force independent of the acceleration: ABA with J^T f0
-                if f0[0] or f0[1]:
-                    J = arm.tool_jacobian(q)
-                    qddot = arm.forward_dynamics(q, qdot, clipped + J.T @ f0)
-                else:
-                    qddot = arm.forward_dynamics(q, qdot, clipped)
+            if A is None or not A[1, 1]:  # force independent of the acceleration
+                qddot = dyn.Minv @ (clipped - dyn.h + J.T @ f0) if (f0[0] or f0[1]) else dyn.Minv @ (clipped - dyn.h)
                 F_c = f0
             else:  # (M + m_c j j^T) theta-ddot = tau - h + J^T (f0 - m_c e_y (J-dot theta-dot)_y)
-                dyn = arm.dynamics(q, qdot)
-                J = dyn.kin.J
                 qddot = dyn.Minv @ (clipped - dyn.h + J.T @ (f0 + A @ dyn.kin.Jdot_qdot))
                 m_c = -A[1, 1]  # A is m_c in y only (environments.py): Sherman-Morrison with j = J_y
                 u = dyn.Minv @ J[1]

@@ -1,16 +1,60 @@
 """Independent oracles of the compiled law: the paper's equations written again with numpy, in matrix form, so
 that the tests can hold each compiled piece (impedance_law, learning, environment_model, crank) and the
-composed step (step_kernel.impedance_step) against a second, plain reading of the same equations. The
-package has no second copy of the law; this module is that copy, and only the tests import it."""
+composed step (step_kernel.impedance_step) against a second, plain reading of the same equations, and the
+arm's dynamics (core.arm_model on kernels.planar_dynamics) against Pinocchio's algorithms. The package has
+no second copy of the law or of the dynamics; this module is that copy, and only the tests import it."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pinocchio as pin
 
+from impedance_learning.core.arm_model import TOOL_FRAME, Dynamics, Kinematics, ModelErrorConfig
 from impedance_learning.core.controller import ImpedanceController, Mode, Sample
 from impedance_learning.core.impedance_law import null_space_posture, operational_space_torque
+
+
+class PinocchioArm:
+    """The arm's dynamics by Pinocchio's own algorithms (computeAllTerms, computeMinverse, ABA, frame
+    kinematics): the oracle of core.arm_model.ArmModel (kernels.planar_dynamics), with its model error."""
+
+    def __init__(self, urdf_path, error: ModelErrorConfig | None = None):
+        self.model = pin.buildModelFromUrdf(str(urdf_path))
+        if error is not None and error.mass_scale != 1.0:
+            for i in range(1, self.model.njoints):
+                inertia = self.model.inertias[i]
+                self.model.inertias[i] = pin.Inertia(inertia.mass * error.mass_scale, inertia.lever,
+                                                     inertia.inertia * error.mass_scale)
+        self.friction = np.array(self.model.damping, dtype=float)
+        if error is not None and not error.friction_known:
+            self.friction = np.zeros(self.model.nv)
+        self.data = self.model.createData()
+        self.tool = self.model.getFrameId(TOOL_FRAME)
+
+    def dynamics(self, q, qdot) -> Dynamics:
+        model, data = self.model, self.data
+        pin.computeAllTerms(model, data, q, qdot)
+        J = pin.getFrameJacobian(model, data, self.tool, pin.LOCAL_WORLD_ALIGNED)[:2]
+        acc = pin.getFrameClassicalAcceleration(model, data, self.tool, pin.LOCAL_WORLD_ALIGNED).linear[:2]
+        X = pin.updateFramePlacement(model, data, self.tool).translation[:2].copy()
+        M = data.M.copy()
+        M = np.triu(M) + np.triu(M, 1).T
+        Minv = pin.computeMinverse(model, data, q).copy()
+        Minv = np.triu(Minv) + np.triu(Minv, 1).T
+        return Dynamics(Kinematics(X, J @ qdot, J.copy(), acc.copy()), M, Minv, data.nle + self.friction * qdot)
+
+    def forward_dynamics(self, q, qdot, tau) -> np.ndarray:
+        """theta-ddot by the articulated-body algorithm."""
+        return pin.aba(self.model, self.data, q, qdot, tau - self.friction * qdot).copy()
+
+    def joint_positions(self, q) -> np.ndarray:
+        pin.forwardKinematics(self.model, self.data, q)
+        pin.updateFramePlacement(self.model, self.data, self.tool)
+        points = [self.data.oMi[i].translation[:2] for i in range(1, self.model.njoints)]
+        points.append(self.data.oMf[self.tool].translation[:2])
+        return np.array(points, dtype=float)
 
 
 def rotation(alpha: float) -> np.ndarray:

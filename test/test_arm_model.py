@@ -7,6 +7,7 @@ import pytest
 
 from impedance_learning.core.arm_model import ArmModel, ModelErrorConfig
 from impedance_learning.core.errors import ModelError
+from oracles import PinocchioArm
 
 URDF = Path(__file__).resolve().parents[1] / "config" / "arm.urdf"
 Q = np.array([0.57, 0.68, 1.07, 1.05])
@@ -19,7 +20,7 @@ def test_urdf_is_the_papers_arm():
     assert arm.n_joints == 4
     X = arm.position(np.zeros(4))
     assert np.allclose(X, [0.1 + 0.8, -0.4], atol=1e-12)
-    assert [arm.model.inertias[i].mass for i in range(1, 5)] == pytest.approx([1.57] * 4)
+    assert arm.link[:, 3].tolist() == pytest.approx([1.57] * 4)
 
 
 def test_mass_matrix_is_symmetric_positive_definite():
@@ -85,31 +86,49 @@ def test_joint_positions_start_at_the_base_and_end_at_the_tool():
 
 
 @pytest.mark.parametrize("error", [None, ModelErrorConfig(mass_scale=1.2, friction_known=False)])
-def test_compiled_dynamics_equal_pinocchios_to_rounding(error):
-    """compiled=True (kernels.planar_dynamics): X, X-dot, J, J-dot theta-dot, M, h equal Pinocchio's to
-    1e-13 and M^-1 to 1e-12 (relative to the largest entry) at 100 random states, with and without a
-    model error."""
-    exact, compiled = ArmModel(URDF, error), ArmModel(URDF, error, compiled=True)
+def test_the_dynamics_equal_pinocchios_to_rounding(error):
+    """kernels.planar_dynamics against Pinocchio's algorithms (test/oracles.py): X, X-dot, J, J-dot
+    theta-dot, M, h to 1e-13 and M^-1 to 1e-12 (relative to the largest entry) at 100 random states,
+    with and without a model error."""
+    exact, arm = PinocchioArm(URDF, error), ArmModel(URDF, error)
     rng = np.random.default_rng(3)
     for _ in range(100):
         q, qd = rng.uniform(-3.0, 3.0, 4), rng.uniform(-5.0, 5.0, 4)
-        a, b = exact.dynamics(q, qd), compiled.dynamics(q, qd)
+        a, b = exact.dynamics(q, qd), arm.dynamics(q, qd)
         pairs = [*zip(a.kin, b.kin), (a.M, b.M), (a.h, b.h)]
         for x, y in pairs:
             assert np.max(np.abs(x - y)) <= 1e-13 * max(1.0, np.max(np.abs(x)))
         assert np.max(np.abs(a.Minv - b.Minv)) <= 1e-12 * np.max(np.abs(a.Minv))
 
 
-def test_compiled_dynamics_refuse_an_arm_that_is_not_planar(tmp_path):
-    """A joint about x cannot be compiled: ModelError naming the need, at construction."""
+def test_forward_dynamics_equal_the_articulated_body_algorithm():
+    """theta-ddot = M^-1 (tau - h) equals Pinocchio's ABA to 1e-11 (relative to its largest entry) at 100
+    random states and torques."""
+    exact, arm = PinocchioArm(URDF), ArmModel(URDF)
+    rng = np.random.default_rng(4)
+    for _ in range(100):
+        q, qd, tau = rng.uniform(-3.0, 3.0, 4), rng.uniform(-5.0, 5.0, 4), rng.uniform(-20.0, 20.0, 4)
+        a, b = exact.forward_dynamics(q, qd, tau), arm.forward_dynamics(q, qd, tau)
+        assert np.max(np.abs(a - b)) <= 1e-11 * np.max(np.abs(a))
+
+
+def test_joint_positions_equal_pinocchios():
+    """Every joint origin and the tool point equal Pinocchio's forward kinematics to 1e-14 m."""
+    exact, arm = PinocchioArm(URDF), ArmModel(URDF)
+    for q in np.random.default_rng(5).uniform(-3.0, 3.0, (20, 4)):
+        assert np.max(np.abs(exact.joint_positions(q) - arm.joint_positions(q))) <= 1e-14
+
+
+def test_an_arm_that_is_not_planar_is_refused_naming_the_joint(tmp_path):
+    """A joint about x: ModelError at construction, naming the joint and the need."""
     urdf = tmp_path / "bent.urdf"
     urdf.write_text(URDF.read_text().replace('<axis xyz="0 0 1"/>', '<axis xyz="1 0 0"/>', 1))
-    ArmModel(urdf)  # (Pinocchio's dynamics take it)
-    with pytest.raises(ModelError, match="revolute joints about z"):
-        ArmModel(urdf, compiled=True)
+    with pytest.raises(ModelError, match=r"revolute about z .*not: joint1 \(revolute about 1 0 0\)"):
+        ArmModel(urdf)
 
 
-def test_compiled_dynamics_refuse_a_wrong_state_length():
+def test_a_wrong_state_length_is_refused():
     """Three joint positions for a four-joint arm: ModelError, not a read past the array."""
     with pytest.raises(ModelError, match="expected 4"):
-        ArmModel(URDF, compiled=True).dynamics(Q[:3], QD[:3])
+        ArmModel(URDF).dynamics(Q[:3], QD[:3])
+

@@ -126,13 +126,15 @@ def test_the_ros_free_layers_load_no_ros():
 
 def test_every_name_of_the_core_resolves_and_the_simulator_loads_no_numba():
     """Each name in impedance_learning.core.__all__ resolves (lazily, from its module); importing the
-    simulator's physics loads neither numba nor the core's networks (about 110 MiB per process)."""
+    simulator's physics loads neither numba (its dynamics compile or load at their first call) nor the core's
+    networks nor Pinocchio (the tests' oracle)."""
     proc = run("import impedance_learning.core as core\n"
                "missing = [n for n in core.__all__ if getattr(core, n, None) is None]\n"
                "assert not missing, missing\n")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     proc = run("import sys, sim_node.physics; loaded = [m for m in sys.modules if m.split('.')[0] == 'numba' "
-               "or m == 'impedance_learning.core.networks']; print(loaded); sys.exit(1 if loaded else 0)")
+               "or m.split('.')[0] == 'pinocchio' or m == 'impedance_learning.core.networks']; print(loaded); "
+               "sys.exit(1 if loaded else 0)")
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 

@@ -615,8 +615,9 @@ def test_graph_run_reports_speed_and_memory(graph_run):
     assert len(graph_run["trial_wall_time_s"]) == len(graph_run["trials"]) - 1  # before_learning: in-process
     rss = graph_run["peak_rss_mib"]
     assert set(rss) == set(NODES) | set(RECORDER)
-    # the controller maps numba and its compiler (~110 MiB), the simulator neither; the cell within 1 GiB
-    assert rss["controller"] > rss["sim"] + 50 and sum(rss.values()) < 1024, rss
+    # every node maps numba and its compiler (~110 MiB: the arm's dynamics and the networks are compiled),
+    # the recorder does not; the cell within 1 GiB
+    assert min(rss[n] for n in NODES) > max(rss[n] for n in RECORDER) + 50 and sum(rss.values()) < 1024, rss
 
 
 def test_graph_run_collects_every_nodes_diagnostics(graph_run):

@@ -117,23 +117,25 @@ def test_a_step_that_would_go_non_finite_raises_and_leaves_the_state():
 
     arm = ArmModel(config_dir() / "arm.urdf")
     sim = ArmSimulator(arm, np.array([1.2, 0.6, 0.6, 0.6]), 0.001)
-    sim.step(np.zeros(4))
+    sim.step(np.ones(4))  # (moving: the next state's dynamics are computed anew)
     before = (sim.q.copy(), sim.qdot.copy(), sim.steps, sim.t)
-    arm.forward_dynamics = lambda q, qdot, tau: np.full(4, np.nan)  # a diverged model
+    real = arm.dynamics
+    arm.dynamics = lambda q, qdot: real(q, qdot)._replace(Minv=np.full((4, 4), np.nan))  # a diverged model
     with pytest.raises(SimulationError, match="non-finite"):
         sim.step(np.zeros(4))
     assert np.array_equal(sim.q, before[0]) and np.array_equal(sim.qdot, before[1])
     assert (sim.steps, sim.t) == before[2:]
 
 
-def test_end_point_is_computed_once_per_state_and_follows_every_change_of_it():
+def test_the_dynamics_are_computed_once_per_state_and_follow_every_change_of_it():
     """ArmSimulator.end_point equals ArmModel.tool_state at every state: after steps, in every environment,
-    and after q or q-dot is changed in place (a reset); its arrays are read-only (they are shared)."""
+    and after q or q-dot is changed in place (a reset); the arm's dynamics behind it are computed once per
+    state; its arrays are read-only (they are shared)."""
     arm = ArmModel(URDF)
     sim = ArmSimulator(arm, np.array([0.3, 0.5, -0.4, 0.8]), 1e-3)
     calls = []
-    orig = arm.tool_state
-    arm.tool_state = lambda q, qd: (calls.append(1), orig(q, qd))[1]
+    orig, real = arm.tool_state, arm.dynamics
+    arm.dynamics = lambda q, qd: (calls.append(1), real(q, qd))[1]
 
     def check():
         X, V = sim.end_point()

@@ -62,13 +62,14 @@ def test_graph_shows_topics_with_types(sim):
     assert probe.wait_for(lambda: ("sim", "/") in probe.node.get_node_names_and_namespaces(), timeout=30)
 
 
-def test_the_simulator_process_does_not_load_the_compiled_kernels(sim):
-    """The simulator runs no network: numba and its compiler (about 110 MiB) are not in its process."""
+def test_the_simulator_process_maps_the_compiled_dynamics_and_not_pinocchio(sim):
+    """The arm's dynamics are the compiled kernels.planar_dynamics (numba is in the simulator's process);
+    Pinocchio, the tests' oracle, is not (about 50 MiB a process)."""
     proc, probe, states, *_ = sim
     assert probe.wait_for(lambda: states, timeout=20)
     with open(f"/proc/{proc.pid}/maps") as f:
         maps = f.read()
-    assert "llvmlite" not in maps and "numba" not in maps
+    assert "llvmlite" in maps and "pinocchio" not in maps
 
 
 def test_parameters_answer_through_parameter_services(sim):

@@ -21,12 +21,12 @@ from impedance_learning.experiment.runner import InProcessCell, run_scenario
 
 def versions() -> dict:
     """The versions of what computed the run, and the BLAS kernels it ran (impedance_learning/portable.py)."""
-    import pinocchio
+    import numba
 
     from impedance_learning.portable import blas_core
 
     return {"impedance_learning": impedance_learning.__version__, "python": platform.python_version(),
-            "numpy": np.__version__, "pinocchio": pinocchio.__version__, "blas_core": blas_core()}
+            "numpy": np.__version__, "numba": numba.__version__, "blas_core": blas_core()}
 
 
 def default_out(name: str) -> Path:

@@ -1,10 +1,10 @@
-"""The ROS-free core of the method: numpy + Pinocchio only, no rclpy, no messages, no clock.
+"""The ROS-free core of the method: numpy and numba only, no rclpy, no messages, no clock.
 
 State, reference and dt go in as arguments; numpy arrays come out.
 
 The names below are imported from their modules when first used (PEP 562), so a process that needs one
-module (the simulator: arm_model) does not load the others (kernels.py loads numba and its compiler,
-about 110 MiB per process).
+module (a scenario's check: arm_model) does not load the others (kernels.py loads numba and its
+compiler, about 110 MiB per process, at the first dynamics or network call).
 """
 
 from __future__ import annotations

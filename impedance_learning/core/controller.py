@@ -16,7 +16,7 @@ import numpy as np
 from .arm_model import ArmModel
 from .crank import GRASP, CrankEnvironmentModel, grasp_derivatives
 from .environment_model import SurfaceEnvironmentModel, surface_derivatives
-from .errors import InputError, ModelError, SingularityError, all_finite
+from .errors import InputError, SingularityError, all_finite
 from .impedance_law import MAX_COND, null_space_posture, null_space_projection, operational_space_torque
 from .learning import LearningRates
 from .loading import LazyModule
@@ -129,12 +129,10 @@ class ImpedanceController:
 
     def __init__(self, model: ArmModel, cfg: ControllerConfig, rates: LearningRates, dt: float, pcn: MLP, vcn: MLP,
                  fcn: MLP, surface_model: SurfaceEnvironmentModel, workspace_center: np.ndarray, q_rest: np.ndarray):
-        """model: the controller's own arm model (M-hat, h-hat), compiled (ArmModel(..., compiled=True));
+        """model: the controller's own arm model (M-hat, h-hat; its kernel_args go into the compiled step);
         rates: eta_d^MAX and p of eq. 34 (the networks, MLPs, are trained elsewhere); dt: the sampling
         interval Delta t_s [s]. Free motion, the surface and the crank are one compiled call a step
         (step_kernel.impedance_step); the push and the brake are computed here."""
-        if not getattr(model, "compiled", False):
-            raise ModelError("the controller's arm model must be compiled (ArmModel(..., compiled=True))")
         self.model = model
         self.cfg = cfg
         self.rates = rates

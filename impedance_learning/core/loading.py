@@ -1,6 +1,6 @@
 """A module imported on first use: the compiled kernels (kernels.py) bring numba and its compiler, about
-110 MiB per process, which only the processes that run the networks need (not the simulator, the recorder,
-or a tool that only reads a scenario)."""
+110 MiB per process, which only the processes that compute the arm's dynamics or run the networks need
+(not the recorder, or a tool that only reads a scenario)."""
 
 from __future__ import annotations
 

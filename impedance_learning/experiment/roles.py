@@ -41,7 +41,7 @@ def build_controller_side(sc: Scenario, networks: dict[str, MLP] | None = None) 
     model error), its PCN, VCN, FCN and EINs (``networks``, or its own at the seed's initial weights),
     the given surface model, the crank estimator."""
     nets = networks if networks is not None else initial_networks(sc.networks, sc.seed, ORDER)
-    model = ArmModel(sc.urdf, sc.model_error, compiled=True)  # (the controller runs networks: numba is loaded)
+    model = ArmModel(sc.urdf, sc.model_error)
     center = np.asarray(sc.circle.center, dtype=float)
     surface_model = SurfaceEnvironmentModel(sc.surface_model.environment(), nets["ein"],
                                             sc.controller.contact_threshold, center)

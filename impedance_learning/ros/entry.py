@@ -1,7 +1,7 @@
 """Entry points of the node executables (setup.py's console scripts, what ``ros2 run`` starts): one per
 executable of :data:`impedance_learning.executables.NODES`, ``impedance_learning.ros.entry:<executable>``.
 
-A node spends its first half second or so importing numpy, rclpy and Pinocchio. A SIGINT or SIGTERM in
+A node spends its first half second or so importing numpy, rclpy and numba. A SIGINT or SIGTERM in
 that time (Ctrl-C right after the start, or the orchestrator stopping the cell because another node
 failed at start-up) would end it with a KeyboardInterrupt traceback and exit code 130, or -15. So the
 two signals are held back (blocked) from the first line, in every thread the process will start, and
