@@ -153,6 +153,10 @@ def input_jacobian(net, x) -> np.ndarray:
     return J
 
 
+def dt_of(cm) -> float:
+    return cm.dt
+
+
 class PythonController(ImpedanceController):
     """The controller's step written with the oracles above, on the controller's own state records (the
     virtual trajectory, the gains' fallbacks and counts, the surface's contact state): what
@@ -178,6 +182,23 @@ class PythonController(ImpedanceController):
             st["steps"] += 1
         st["in_contact"] = touching
         return touching
+
+    def _integrate_py(self, cm, F_c, X, Xdot):
+        """Eq. 46 integrated over the motion from the handle measured at its start (the STATE record's)."""
+        st = self._state[0]
+        h = st["handle"]
+        if not st["handle_set"]:
+            d = np.asarray(X) - cm.center
+            h[0] = math.atan2(d[1], d[0])
+            h[1] = float(d[0] * Xdot[1] - d[1] * Xdot[0]) / float(d @ d)
+            st["handle_set"] = True
+        else:
+            tangent = np.array([-math.sin(h[0]), math.cos(h[0])])
+            torque = cm.radius * float(tangent @ (-np.asarray(F_c)))
+            h[1] = h[1] + dt_of(cm) * (torque - cm.damping * h[1]) / cm.inertia
+            h[0] = h[0] + dt_of(cm) * h[1]
+        return (cm.center + cm.radius * np.array([math.cos(h[0]), math.sin(h[0])]),
+                cm.radius * h[1] * np.array([-math.sin(h[0]), math.cos(h[0])]))
 
     def command(self, q, qdot, F_c, step):
         if self.mode in (Mode.PUSH, Mode.BRAKE):
@@ -222,7 +243,10 @@ class PythonController(ImpedanceController):
                     E_e0 = 0.5 * float(np.sum((env_part + self.initial_ein.forward(env_in) - F_c) ** 2))
         elif mode is Mode.CRANK:
             in_contact = force_active = True
-            X_cm, X_cm_dot = predict_handle(cm.center, cm.radius, cm.inertia, cm.damping, dt, F_c, X, Xdot)
+            if cm.one_step:
+                X_cm, X_cm_dot = predict_handle(cm.center, cm.radius, cm.inertia, cm.damping, dt, F_c, X, Xdot)
+            else:
+                X_cm, X_cm_dot = self._integrate_py(cm, F_c, X, Xdot)
             env_in = np.concatenate((F_c, X - cm.center, Xdot, Xddot))
             g = cm.grasp
             F_hat = grasp_force(g.K_c, g.B_c, X_cm, X_cm_dot, cm.ein.forward(env_in), X, Xdot, R)

@@ -90,13 +90,13 @@ def test_the_learners_pieces_are_compiled_at_start_up():
     Python compiled for the types they are called with: a crank learning step compiles nothing more."""
     import numpy as np
 
-    from impedance_learning.core.crank import GraspModel, crank_learn_step, grasp_deflection, grasp_force
+    from impedance_learning.core.crank import GraspModel, crank_learn_step, grasp_deflection, grasp_spring
     from impedance_learning.core.learner import compile_pieces
     from impedance_learning.core.learning import scheduled_rate
     from impedance_learning.core.networks import MLP, NetworkConfig
 
     compile_pieces()
-    pieces = (scheduled_rate, grasp_deflection, grasp_force)
+    pieces = (scheduled_rate, grasp_deflection, grasp_spring)
     before = [len(p.kernel.signatures) for p in pieces]
     assert all(before)
     ein = MLP(NetworkConfig((8, 4, 2), 0.01, (1.0,) * 8), np.random.default_rng(0))

@@ -27,6 +27,17 @@ def inner(pytester):
     return pytester
 
 
+# an inner test whose child must end on SIGINT (-2); its module imports signal, subprocess and sys
+CHILD_STOPS_ON_SIGINT = """
+        def {name}():
+            child = subprocess.Popen([sys.executable, "-c", "import time; print('up', flush=True); time.sleep(60)"],
+                                     stdout=subprocess.PIPE, text=True)
+            assert child.stdout.readline() == "up\\n"
+            child.send_signal(signal.SIGINT)
+            assert child.wait(timeout=30) == -signal.SIGINT
+        """
+
+
 def run_inner(pytester, *args):
     # (a process of its own: the inner run's conftest sets this process's variables otherwise)
     return pytester.runpytest_subprocess("-p", "no:cacheprovider", *args)
@@ -62,13 +73,7 @@ def test_a_test_that_leaves_sigint_blocked_fails_and_the_next_ones_child_stops_o
         def test_blocks_sigint():
             signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
 
-        def test_after_it():
-            child = subprocess.Popen([sys.executable, "-c", "import time; print('up', flush=True); time.sleep(60)"],
-                                     stdout=subprocess.PIPE, text=True)
-            assert child.stdout.readline() == "up\\n"
-            child.send_signal(signal.SIGINT)
-            assert child.wait(timeout=30) == -signal.SIGINT
-        """)
+        """ + CHILD_STOPS_ON_SIGINT.format(name="test_after_it"))
     result = run_inner(inner)
     result.assert_outcomes(passed=2, errors=1)
     result.stdout.re_match_lines([r".*the test left this process's signals changed.*: blocked \[\] -> \['SIGINT'\],.*"])
@@ -81,13 +86,7 @@ def test_a_suite_started_with_sigint_ignored_still_stops_its_children_on_sigint(
     inner.makepyfile(test_child="""
         import signal, subprocess, sys
 
-        def test_a_child_stops_on_sigint():
-            child = subprocess.Popen([sys.executable, "-c", "import time; print('up', flush=True); time.sleep(60)"],
-                                     stdout=subprocess.PIPE, text=True)
-            assert child.stdout.readline() == "up\\n"
-            child.send_signal(signal.SIGINT)
-            assert child.wait(timeout=30) == -signal.SIGINT
-        """)
+        """ + CHILD_STOPS_ON_SIGINT.format(name="test_a_child_stops_on_sigint"))
     proc = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-q", str(inner.path)],
                           cwd=inner.path, capture_output=True, text=True, timeout=120,
                           preexec_fn=lambda: [signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGQUIT)])

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from impedance_learning.core.controller import Mode
+from impedance_learning.core.crank import CrankEnvironmentModel, CrankModelConfig
 from impedance_learning.core.errors import InputError
 from impedance_learning.core.trajectory import LineTrajectory
 from impedance_learning.experiment import roles
@@ -193,7 +194,6 @@ def test_on_the_crank_the_modification_of_x_d_stays_radial_as_the_handle_turns(c
     """Eqs. 31-32 on the crank: the accumulated modification of X_d is kept in the task frame, so an offset
     built up along the radius at one handle angle is along the radius at the next (a world-frame offset
     would be tangential a quarter turn later)."""
-    from impedance_learning.core.crank import CrankEnvironmentModel, CrankModelConfig
     from impedance_learning.core.trajectory import CircleTrajectory
 
     ctrl = cell.controller
@@ -223,18 +223,21 @@ SAMPLE_SCALARS = ("in_contact", "force_active", "E_e", "E_e_initial")
 
 
 @pytest.mark.parametrize("change", [{}, {"force_loop_gate": False}, {"sensitivity_with_ein": False},
-                                    {"modify_stiff_axes_only": False}, {"carry_virtual_trajectory": True}])
+                                    {"modify_stiff_axes_only": False}, {"carry_virtual_trajectory": True},
+                                    {"crank": CrankModelConfig(one_step=True, diagonal=True, adapt_all=False)}])
 def test_the_compiled_step_equals_the_oracle_step(change):
     """step_kernel.impedance_step (TRACK, then CONTACT with onsets, the onset hold, the force loop, then CRANK
     in its task frame) against the oracles' step (test/oracles.py: the equations again in numpy) on the same
     states, both learning from their own
     samples each step (so the networks' cached activations are used as the learners find them): torque,
     every sample array (the crank's cache too), the safety check's counts, the virtual trajectory, the
-    contact state and the grasp equal to 1e-10 of each one's scale at every step, the flags exactly."""
+    contact state and the grasp equal to 1e-10 of each one's scale at every step, the flags exactly. The
+    crank as printed (eq. 46 integrated, K_c, B_c full and every entry adapted), and (``crank``) as the
+    one-step predictor with diagonal K_c, B_c adapted where coupled."""
     from dataclasses import replace
 
-    from impedance_learning.core.crank import CrankEnvironmentModel, CrankModelConfig
-
+    change = dict(change)
+    crank_cfg = change.pop("crank", CrankModelConfig())
     s = sc.load("smoke")
     cells = []
     for oracle in (False, True):
@@ -246,9 +249,9 @@ def test_the_compiled_step_equals_the_oracle_step(change):
         nets = side.networks()
         env_learner = roles.build_env_learner(s, nets)
         X_rest = ctrl.model.position(ctrl.q_rest)
-        env_learner.grasp = CrankModelConfig().grasp()
+        env_learner.grasp = crank_cfg.grasp()
         ctrl.crank_model = CrankEnvironmentModel(X_rest + [0.02, 0.2], 0.2, 0.066, 0.01, env_learner.grasp,
-                                                 side.ein_crank, ctrl.dt)
+                                                 side.ein_crank, ctrl.dt, crank_cfg.one_step)
         cells.append((ctrl, roles.build_learner(s, nets), env_learner))
     assert type(cells[1][0]) is oracles.PythonController and type(cells[0][0]) is not oracles.PythonController
     q0 = cells[0][0].q_rest.copy()

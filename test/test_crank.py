@@ -71,16 +71,28 @@ def test_task_frame_y_axis_points_to_centre():
         assert np.allclose(rotation(alpha) @ [0, 1], (centre - X) / 0.2, atol=1e-12)
 
 
-@pytest.mark.parametrize("adapt_all", [False, True])
-def test_a_grasp_copy_adapts_the_same_entries(adapt_all):
+@pytest.mark.parametrize("adapt_all, diagonal", [(True, False), (False, True), (True, True)])
+def test_a_grasp_copy_adapts_the_same_entries(adapt_all, diagonal):
     """GraspModel.copy (the learner's own copy of the controller's grasp) adapts the entries the original
-    does: with adapt_all the tangential ones too, otherwise only the radial ones (eqs. 52-53)."""
-    a = GraspModel(np.diag([0.0, 1e4]), np.diag([0.0, 20.0]), adapt_all)
+    does: every entry of the full matrices as printed, the diagonals only, or only the radial ones."""
+    a = GraspModel(np.diag([0.0, 1e4]), np.diag([0.0, 20.0]), adapt_all, diagonal)
     b = a.copy()
     for g in (a, b):
         g.adapt(np.array([-1.0, -1.0]), np.array([1e-3, 1e-3]), np.array([1e-2, 1e-2]), 100.0, 50.0)
     np.testing.assert_array_equal(a.params, b.params)
-    assert (b.K_diag[0] > 0.0) == adapt_all and b.K_diag[1] > 1e4
+    assert (b.K_c[0, 0] > 0.0) == adapt_all and b.K_c[1, 1] > 1e4 and (b.K_c[0, 1] != 0.0) == (not diagonal)
+
+
+def test_each_grasp_entry_stays_within_its_bound():
+    """A diagonal entry within [0, 4 x the initial maximum], an off-diagonal one within +-4 x it (the
+    bounds the paper does not print)."""
+    g = GraspModel(np.diag([0.0, 1e4]), np.diag([0.0, 20.0]))
+    for sign in (1.0, -1.0):
+        for _ in range(3):
+            g.adapt(np.array([sign, -sign]), np.array([1.0, 1.0]), np.array([1.0, 1.0]), 1e6, 1e6)
+        assert g.K_c.min() >= -4e4 and g.K_c.max() <= 4e4 and np.diag(g.K_c).min() >= 0.0
+        assert g.B_c.min() >= -80.0 and g.B_c.max() <= 80.0 and np.diag(g.B_c).min() >= 0.0
+        assert abs(g.K_c[0, 1]) == 4e4 and abs(g.B_c[1, 0]) == 80.0
 
 
 def test_the_compiled_pieces_equal_the_oracles():
@@ -111,11 +123,31 @@ def test_the_compiled_pieces_equal_the_oracles():
             assert np.allclose(g, w, rtol=1e-12, atol=1e-11 * np.abs(K).max())
 
 
-def test_the_streamed_grasp_is_k_t_k_r_b_t_b_r_of_the_matrices():
-    """GraspModel.params, the vector streamed to the controller, is (K_t, K_r, B_t, B_r), the diagonals of the
-    matrices the compiled step reads, and set_params writes them there (off-diagonals stay 0)."""
+def test_the_streamed_grasp_is_k_c_then_b_c_row_major():
+    """GraspModel.params, the vector streamed to the controller, is K_c then B_c row-major (8 numbers), the
+    matrices the compiled step reads, and set_params writes them there."""
     g = GraspModel(np.diag([0.0, 1e4]), np.diag([0.0, 20.0]))
-    assert np.array_equal(g.params, [0.0, 1e4, 0.0, 20.0])
-    g.set_params([1.0, 2.0, 3.0, 4.0])
-    assert np.array_equal(g.K_c, np.diag([1.0, 2.0])) and np.array_equal(g.B_c, np.diag([3.0, 4.0]))
-    assert np.array_equal(g.matrices[0]["K_c"], np.diag([1.0, 2.0])) and np.array_equal(g.params, [1, 2, 3, 4])
+    assert np.array_equal(g.params, [0.0, 0.0, 0.0, 1e4, 0.0, 0.0, 0.0, 20.0])
+    g.set_params(np.arange(1.0, 9.0))
+    assert np.array_equal(g.K_c, [[1.0, 2.0], [3.0, 4.0]]) and np.array_equal(g.B_c, [[5.0, 6.0], [7.0, 8.0]])
+    assert np.array_equal(g.matrices[0]["K_c"], [[1.0, 2.0], [3.0, 4.0]])
+
+def test_the_integrated_handle_starts_measured_and_then_follows_eq_46_alone():
+    """integrate_handle: at the motion's start phi-hat and phi-hat-dot are the handle's measured through the
+    end-effector; then, with no force, I-hat phi-ddot + B-hat phi-dot = 0 alone moves it: phi-hat(t) =
+    phi0 + w0 I/B (1 - exp(-B t / I)) (semi-implicit Euler at 1 ms: within 1e-3 rad after 2 s), whatever the
+    end-effector does meanwhile."""
+    from impedance_learning.core import crank
+
+    center, r, I, B, dt = np.array([0.2, 0.0]), 0.2, 0.066, 0.05, 1e-3
+    phi0, w0 = 1.0, 0.8
+    X = center + r * np.array([np.cos(phi0), np.sin(phi0)])
+    Xdot = r * w0 * np.array([-np.sin(phi0), np.cos(phi0)])
+    handle = np.zeros(2)
+    out = crank.integrate_handle(center, r, I, B, dt, np.zeros(2), X, Xdot, handle, True)
+    assert handle == pytest.approx([phi0, w0], abs=1e-12) and out[:2] == pytest.approx(X, abs=1e-12)
+    for _ in range(2000):
+        out = crank.integrate_handle(center, r, I, B, dt, np.zeros(2), center, np.zeros(2), handle, False)
+    want = phi0 + w0 * I / B * (1.0 - np.exp(-B * 2.0 / I))
+    assert handle[0] == pytest.approx(want, abs=1e-3)
+    assert out[:2] == pytest.approx(center + r * np.array([np.cos(handle[0]), np.sin(handle[0])]), abs=1e-12)

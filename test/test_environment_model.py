@@ -105,6 +105,18 @@ def make_crank(seed=0, K_t=300.0):
                                  ein(gain=0.005, seed=seed, init=0.3), 1e-3)
 
 
+def crank_estimate(cm, F_c, X, Xdot, Xddot, R):
+    """(F_c-hat, EIN inputs, cache) of one crank sample, as the compiled step makes them (the handle by
+    eq. 46 one step ahead)."""
+    from impedance_learning.core import crank
+    from impedance_learning.core.environment_model import ein_inputs
+
+    x0, x1, v0, v1 = crank.predict_handle(cm.center, cm.radius, cm.inertia, cm.damping, cm.dt, F_c, X, Xdot)
+    X_cm, X_cm_dot = np.array([x0, x1]), np.array([v0, v1])
+    x_in = ein_inputs(F_c, X, Xdot, Xddot, cm.center)
+    return cm.grasp.force(X_cm, X_cm_dot, cm.ein.forward(x_in), X, Xdot, R), x_in, (X_cm, X_cm_dot, X, Xdot, R)
+
+
 def crank_learn(cm, x_in, cache, F_c, rate_ein, rate_k, rate_b):
     return crank_learn_step(cm.ein, cm.grasp, x_in, cache, F_c, rate_ein, rate_k, rate_b)
 
@@ -118,7 +130,7 @@ def test_crank_ein_gradient_matches_finite_differences():
     """The EIN step of eqs. 50-51 equals -rate * dE_e/dw from finite differences (1e-5 rel)."""
     F_c, X, V, A, R = crank_sample()
     cm = make_crank()
-    F_hat, x_in, cache = cm.estimate(F_c, X, V, A, R)
+    F_hat, x_in, cache = crank_estimate(cm, F_c, X, V, A, R)
     p0 = cm.ein.params.copy()
     crank_learn(cm, x_in, cache, F_c, 1.0, 0.0, 0.0)
     step = cm.ein.params - p0
@@ -126,7 +138,7 @@ def test_crank_ein_gradient_matches_finite_differences():
     def E(p):
         c = make_crank()
         c.ein.params[:] = p
-        return identification_energy(c.estimate(F_c, X, V, A, R)[0], F_c)
+        return identification_energy(crank_estimate(c, F_c, X, V, A, R)[0], F_c)
 
     # E_e carries K_c (1e4 N/m) times the rounding of the grasp deflection, about 1e-12 of noise: central
     # differences over 1e-6 turn that into up to 7e-7 of error, over 1e-5 into 1e-7 (truncation as small)
@@ -139,20 +151,43 @@ def test_crank_ein_gradient_matches_finite_differences():
     assert np.allclose(step, -grad, rtol=1e-5, atol=1e-9 * np.abs(grad).max())
 
 
-def test_crank_stiffness_step_is_gradient_of_eq_52():
-    """Delta K_c (eqs. 52-53) is -rate * dE_e/dK_c for the radial entry; a zero (uncoupled) entry stays 0."""
+def test_crank_grasp_steps_are_the_gradient_of_eqs_52_53():
+    """Delta K_c and Delta B_c (eqs. 52-53) are -rate * dE_e/dK_c and -rate * dE_e/dB_c, every entry of
+    the full matrices (finite differences, 1e-5 rel), as printed."""
     F_c, X, V, A, R = crank_sample()
-    cm = make_crank(K_t=0.0)
-    F_hat, x_in, cache = cm.estimate(F_c, X, V, A, R)
-    K0 = cm.grasp.K_diag.copy()
-    rate = 1e-3
-    crank_learn(cm, x_in, cache, F_c, 0.0, rate, 0.0)
+    cm = make_crank()
+    _, x_in, cache = crank_estimate(cm, F_c, X, V, A, R)
+    p0 = cm.grasp.params
+    rates = np.array([1e-3] * 4 + [2e-4] * 4)
+    crank_learn(cm, x_in, cache, F_c, 0.0, 1e-3, 2e-4)
+    step = cm.grasp.params - p0
 
-    def E(k_r):
-        c = make_crank(K_t=0.0)
-        c.grasp.set_params([0.0, k_r, *c.grasp.B_diag])
-        return identification_energy(c.estimate(F_c, X, V, A, R)[0], F_c)
+    def E(p):
+        c = make_crank()
+        c.grasp.set_params(p)
+        return identification_energy(crank_estimate(c, F_c, X, V, A, R)[0], F_c)
 
-    g = (E(K0[1] + 1e-3) - E(K0[1] - 1e-3)) / 2e-3
-    assert cm.grasp.K_diag[1] - K0[1] == pytest.approx(-rate * g, rel=1e-5)
-    assert cm.grasp.K_diag[0] == 0.0
+    grad = np.array([(E(p0 + h * e) - E(p0 - h * e)) / (2 * h)
+                     for e, h in zip(np.eye(8), [1e-3] * 4 + [1e-4] * 4)])
+    assert np.all(grad != 0.0)
+    assert np.allclose(step, -rates * grad, rtol=1e-5, atol=1e-12)
+
+
+def test_a_grasp_adapted_where_coupled_keeps_its_uncoupled_entries():
+    """adapt_all false (a deviation): only the entries non-zero initially move; diagonal (a deviation):
+    the off-diagonal entries stay 0 whatever the gradient."""
+    F_c, X, V, A, R = crank_sample()
+    for adapt_all, diagonal in ((False, True), (False, False), (True, True)):
+        cm = CrankEnvironmentModel(np.array([0.2, 0.0]), 0.2, 0.066, 0.0,
+                                   GraspModel(np.diag([100.0 * adapt_all, 1e4]), np.diag([1.0 * adapt_all, 20.0]),
+                                              adapt_all, diagonal),  # (tangential > 0: off their bound)
+                                   ein(gain=0.005, init=0.3), 1e-3)
+        _, x_in, cache = crank_estimate(cm, F_c, X, V, A, R)
+        before = cm.grasp.params
+        crank_learn(cm, x_in, cache, F_c, 0.0, 1e-3, 1e-3)
+        moved = cm.grasp.params != before
+        want = np.zeros(8, bool)
+        want[[3, 7]] = True  # K_r, B_r
+        if adapt_all:
+            want[[0, 4]] = True
+        assert np.array_equal(moved, want), (adapt_all, diagonal, moved)

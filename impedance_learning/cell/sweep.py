@@ -40,14 +40,17 @@ DEVIATIONS = {
     "X_d carried from trial to trial (option)": {"controller": {"carry_virtual_trajectory": True}},
     "the graph's schedule (10, 20; 1, 2)": {"schedule": {"batch": 10, "delay": 20, "env_batch": 1, "env_delay": 2}},
     "FCN carried over into the crank (option)": {"learner": {"fresh_fcn_for_crank": False}},
-    "every K_c, B_c entry adapts (paper)": {"crank_model": {"adapt_all": True}},
+    "eq. 46 integrated (paper)": {"crank_model": {"one_step": False}},
+    "K_c, B_c full, every entry adapted (paper)": {"crank_model": {"diagonal": False, "adapt_all": True}},
+    "the crank model as printed (both)": {"crank_model": {"one_step": False, "diagonal": False, "adapt_all": True}},
     "true grasp = the given K_c, B_c (1e4, 20)": {"crank": {"K_grasp": (10_000.0, 10_000.0),
                                                               "B_grasp": (20.0, 20.0)}},
     "no null-space stiffness on the crank": {"controller": {"crank_null_stiffness": 0.0}},
 }
 VARIANTS = {"ablations": ABLATIONS, "deviations": DEVIATIONS}
 # variants that only act on a crank phase: left out of a scenario without one
-CRANK_ONLY = ("FCN carried over into the crank (option)", "every K_c, B_c entry adapts (paper)",
+CRANK_ONLY = ("FCN carried over into the crank (option)", "eq. 46 integrated (paper)",
+              "K_c, B_c full, every entry adapted (paper)", "the crank model as printed (both)",
               "true grasp = the given K_c, B_c (1e4, 20)", "no null-space stiffness on the crank")
 # The metrics of the ablation table, per task phase: (run.json key, label, unit scale, format, columns shown)
 SUMMARY = (("rms_force_error", "force error, all contact [N]", 1.0, ".2f", ("first", "last")),

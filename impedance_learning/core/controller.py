@@ -166,7 +166,6 @@ class ImpedanceController:
         self._zero4 = np.zeros(4)
         self._no_grasp = np.zeros(1, GRASP)
         self._records = _StepRecords()
-        self._flags_set: dict = {}  # crank or not: the SETUP record's (contact, carry) as last written
 
     @property
     def impedance_checks(self) -> dict[str, int]:
@@ -182,6 +181,7 @@ class ImpedanceController:
         self._n_steps = int(round(duration / self.dt)) + 1
         self._key = key if self.cfg.carry_virtual_trajectory else ""
         self.virtual = np.zeros(2)
+        self._state[0]["handle_set"] = False  # (eq. 46 integrated afresh from the handle at the motion's start)
         if self._key and self._key not in self.offsets:
             self.offsets[self._key] = np.zeros((self._n_steps, 4))
         self._pending = np.zeros((self._n_steps, 4)) if self._key else None
@@ -239,16 +239,16 @@ class ImpedanceController:
         """step_kernel.impedance_step's arguments after ``step``, for the crank or for free motion and the
         surface: the model's, the SETUP record of constants and flags, the states, the grasp and the networks'
         arrays; rebuilt when an object they come from (the configuration, the rates, the given model, the
-        centre, the crank model, a network) is replaced."""
+        centre, the crank model, a network) is replaced, or the motion's mode or carrying."""
         sm, cm = self.surface_model, self.crank_model
         if crank:
             ein, ein0 = cm.ein, self.initial_ein_crank
             key = (self.cfg, self.rates, cm, cm.center, cm.grasp, cm.ein, ein0, self.center, self.F_d, self.pcn,
-                   self.vcn, self.fcn)
+                   self.vcn, self.fcn, self.mode, bool(self._key))
         else:
             ein, ein0 = sm.ein, self.initial_ein
             key = (self.cfg, self.rates, sm.env, sm.X_origin, sm.contact_threshold, sm.ein, ein0, self.center,
-                   self.F_d, self.pcn, self.vcn, self.fcn)
+                   self.F_d, self.pcn, self.vcn, self.fcn, self.mode, bool(self._key))
         built = self._arguments_for.get(crank)
         if built is not None and all(map(operator.is_, key, built[0])):
             return built[1]
@@ -270,12 +270,13 @@ class ImpedanceController:
         c["origin"], c["center"], c["F_d"] = sm.X_origin, self.center, self.F_d
         if crank:
             c["crank_center"], c["radius"], c["inertia"], c["damping"] = cm.center, cm.radius, cm.inertia, cm.damping
+            c["one_step"] = cm.one_step
         c["gate"], c["sensitivity_with_ein"] = cfg.force_loop_gate, cfg.sensitivity_with_ein
         c["initial_ein"], c["crank"] = ein0 is not None, crank
+        c["contact"], c["carry"] = self.mode is Mode.CONTACT, bool(self._key)  # (the motion's: its offsets are carried)
         args = (self.model.kernel_args, setup, self._state, sm.contact_state,
                 cm.grasp.matrices if crank else self._no_grasp, *nets)
-        self._arguments_for[crank] = (key, args, ein, ein0, c)
-        self._flags_set.pop(crank, None)
+        self._arguments_for[crank] = (key, args, ein, ein0)
         return args
 
     def _compiled_command(self, q: np.ndarray, qdot: np.ndarray, F_c: np.ndarray,
@@ -292,13 +293,9 @@ class ImpedanceController:
         if q.shape != (m,) or qdot.shape != (m,) or F_c.shape != (2,):  # (the kernel does not check)
             raise InputError(f"expected {m} joint positions and velocities and 2 forces, got shapes {q.shape}, "
                              f"{qdot.shape} and {F_c.shape}")
-        _, _, ein, ein0, setup = self._arguments_for[crank]
+        _, _, ein, ein0 = self._arguments_for[crank]
         offs = self.virtual_offsets()
         n = min(step, self._n_steps - 1)
-        flags = (mode is Mode.CONTACT, offs is not None)
-        if flags != self._flags_set.get(crank):  # (a motion's; written when they change)
-            setup["contact"], setup["carry"] = flags
-            self._flags_set[crank] = flags
         ref = self.trajectory(step * self.dt)
         tau = np.empty(m)
         rec, i, f = self._records.next()

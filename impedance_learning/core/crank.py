@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .compiled import piece
-from .environment_model import ein_inputs, identification_energy
+from .environment_model import identification_energy
 from .impedance_law import rotation_matrix
 from .errors import InputError
 from .settings import setting
@@ -98,22 +98,26 @@ class CrankCenterEstimator:
 @dataclass(frozen=True)
 class CrankModelConfig:
     """The crank model the controller is given (section 5.2.3): eq. 46 with I-hat_c and B-hat_phi, and the
-    initial grasp K_c, B_c of eq. 48, diagonal in the task frame (tangential, radial); scenario section
+    initial grasp K_c, B_c of eq. 48 (their diagonals in the task frame: tangential, radial); scenario section
     ``crank_model``."""
 
     inertia: float = setting(0.066, "I-hat_c of eq. 46 (the printed 'I-dot_c = 0.066 Nm')", "kg m^2", above=0.0)
     damping: float = setting(0.0, "B-hat_phi of eq. 46", "N m s/rad", low=0.0)
-    K_c: tuple[float, float] = setting((0.0, 10_000.0), "initial grasp stiffness K_c (eq. 48), task frame",
-                                       "N/m", low=0.0)
-    B_c: tuple[float, float] = setting((0.0, 20.0), "initial grasp viscosity B_c (eq. 48), task frame", "N s/m",
-                                       low=0.0)
-
-    adapt_all: bool = setting(False, "eqs. 52-53 adapt every entry of K_c, B_c; false: only those the given "
-                              "model couples (non-zero initially: the radial ones), a deviation (docs/method.md)")
+    K_c: tuple[float, float] = setting((0.0, 10_000.0), "initial grasp stiffness K_c (eq. 48), the diagonal of "
+                                       "the task frame (tangential, radial)", "N/m", low=0.0)
+    B_c: tuple[float, float] = setting((0.0, 20.0), "initial grasp viscosity B_c (eq. 48), the diagonal of the "
+                                       "task frame (tangential, radial)", "N s/m", low=0.0)
+    diagonal: bool = setting(True, "K_c, B_c kept diagonal in the task frame (a deviation, docs/method.md); "
+                             "false: full 2 x 2 matrices as printed (eq. 48)")
+    adapt_all: bool = setting(False, "eqs. 52-53 adapt every entry of K_c, B_c, as printed; false: only those "
+                              "the given model couples (non-zero initially: the radial ones), a deviation")
+    one_step: bool = setting(True, "eq. 46 as a one-step predictor from the handle measured through the "
+                             "end-effector (a deviation, docs/method.md); false: integrated over each trial, "
+                             "as printed")
 
     def grasp(self) -> "GraspModel":
         """A fresh grasp model at these initial values (eqs. 52-53 adapt it)."""
-        return GraspModel(np.diag(self.K_c), np.diag(self.B_c), self.adapt_all)
+        return GraspModel(np.diag(self.K_c), np.diag(self.B_c), self.adapt_all, self.diagonal)
 
 
 @piece
@@ -133,7 +137,8 @@ def task_rotation(center, X, R):
 def predict_handle(center, radius, inertia, damping, dt, F_c, X, Xdot):
     """X_cm and X_cm-dot one step ahead by eq. 46, I-hat_c phi-ddot + B-hat_phi phi-dot = r-hat F_t, from
     the handle angle and rate measured through the end-effector (the angle of X about X-hat_oc; the handle
-    feels -F_c). Returns (X_cm x, y, X_cm-dot x, y)."""
+    feels -F_c): the one-step predictor (``CrankModelConfig.one_step``, a deviation; :func:`integrate_handle`
+    integrates eq. 46 as printed). Returns (X_cm x, y, X_cm-dot x, y)."""
     d0, d1 = X[0] - center[0], X[1] - center[1]
     phi_m = math.atan2(d1, d0)
     phidot_m = (d0 * Xdot[1] - d1 * Xdot[0]) / (d0 * d0 + d1 * d1)
@@ -143,6 +148,27 @@ def predict_handle(center, radius, inertia, damping, dt, F_c, X, Xdot):
     phi = phi_m + dt * phidot
     cs, sn = math.cos(phi), math.sin(phi)
     rp = radius * phidot
+    return center[0] + radius * cs, center[1] + radius * sn, rp * -sn, rp * cs
+
+
+@piece
+def integrate_handle(center, radius, inertia, damping, dt, F_c, X, Xdot, handle, start):
+    """X_cm and X_cm-dot by eq. 46 integrated over the motion, I-hat_c phi-hat-ddot + B-hat_phi phi-hat-dot
+    = r-hat F_t (the handle feels -F_c; F_t its component along the model handle's tangent), semi-implicit
+    Euler at dt. ``handle`` = (phi-hat, phi-hat-dot), updated in place: where ``start`` (the motion's first
+    step) it is set to the handle angle and rate measured through the end-effector, afterwards it is driven
+    by the force alone. Returns (X_cm x, y, X_cm-dot x, y) at phi-hat."""
+    if start:
+        d0, d1 = X[0] - center[0], X[1] - center[1]
+        handle[0] = math.atan2(d1, d0)
+        handle[1] = (d0 * Xdot[1] - d1 * Xdot[0]) / (d0 * d0 + d1 * d1)
+    else:
+        cs, sn = math.cos(handle[0]), math.sin(handle[0])
+        torque = radius * (-sn * -F_c[0] + cs * -F_c[1])
+        handle[1] = handle[1] + dt * (torque - damping * handle[1]) / inertia
+        handle[0] = handle[0] + dt * handle[1]
+    cs, sn = math.cos(handle[0]), math.sin(handle[0])
+    rp = radius * handle[1]
     return center[0] + radius * cs, center[1] + radius * sn, rp * -sn, rp * cs
 
 
@@ -157,13 +183,19 @@ def grasp_deflection(X_cm, X_cm_dot, X_cn, X, Xdot, R):
 
 
 @piece
-def grasp_force(K_c, B_c, X_cm, X_cm_dot, X_cn, X, Xdot, R):
-    """Eq. 48, F_c-hat = R (K_c dX + B_c dX-dot) with the grasp deflection of eq. 47
-    (:func:`grasp_deflection`); K_c, B_c (2 x 2, task frame). Returns (F_x, F_y)."""
-    dX0, dX1, dV0, dV1 = grasp_deflection(X_cm, X_cm_dot, X_cn, X, Xdot, R)
+def grasp_spring(K_c, B_c, dX0, dX1, dV0, dV1, R):
+    """Eq. 48 from the task-frame grasp deflection (dX, dX-dot) of eq. 47: F_c-hat = R (K_c dX + B_c dX-dot);
+    K_c, B_c (2 x 2, task frame). Returns (F_x, F_y)."""
     f0 = (K_c[0, 0] * dX0 + K_c[0, 1] * dX1) + (B_c[0, 0] * dV0 + B_c[0, 1] * dV1)
     f1 = (K_c[1, 0] * dX0 + K_c[1, 1] * dX1) + (B_c[1, 0] * dV0 + B_c[1, 1] * dV1)
     return R[0, 0] * f0 + R[0, 1] * f1, R[1, 0] * f0 + R[1, 1] * f1
+
+
+@piece
+def grasp_force(K_c, B_c, X_cm, X_cm_dot, X_cn, X, Xdot, R):
+    """Eq. 48 with the grasp deflection of eq. 47 (:func:`grasp_deflection`, :func:`grasp_spring`)."""
+    dX0, dX1, dV0, dV1 = grasp_deflection(X_cm, X_cm_dot, X_cn, X, Xdot, R)
+    return grasp_spring(K_c, B_c, dX0, dX1, dV0, dV1, R)
 
 
 @piece
@@ -203,23 +235,27 @@ GRASP = np.dtype([("K_c", np.float64, (2, 2)), ("B_c", np.float64, (2, 2))], ali
 
 
 class GraspModel:
-    """K_c, B_c of eq. 48: diagonal in the task frame (tangential, radial), adapted by eqs. 52-53 where the
-    given model couples (the entries that are non-zero initially), within [0, 4 x initial maximum].
-    They live in ``matrices`` (a GRASP array of one), which the compiled step reads; ``params`` = (K_t, K_r,
-    B_t, B_r) is the flat vector streamed to the controller, a layout that only this class knows."""
+    """K_c, B_c of eq. 48 (2 x 2, task frame: tangential, radial), adapted by eqs. 52-53 as matrices
+    (``diagonal``: their diagonals only, a deviation), every entry (``adapt_all``, as printed) or only those
+    the given model couples (non-zero initially); each entry within its bound (not printed): a diagonal
+    entry in [0, 4 x the initial maximum], an off-diagonal one within +-4 x it. They live in ``matrices`` (a
+    GRASP array of one), which the compiled step reads; ``params``, the flat vector streamed to the
+    controller, is K_c then B_c row-major (8 numbers), a layout that only this class knows."""
 
-    def __init__(self, K_c: np.ndarray, B_c: np.ndarray, adapt_all: bool = False):
-        self.adapt_all = adapt_all
+    def __init__(self, K_c: np.ndarray, B_c: np.ndarray, adapt_all: bool = True, diagonal: bool = False):
+        self.adapt_all, self.diagonal = bool(adapt_all), bool(diagonal)
         self.matrices = np.zeros(1, GRASP)
-        m = self.matrices[0]
-        # the diagonals as views of the matrices (elements 0 and 3 of each row-major 2 x 2): written in place
-        self._K_diag, self._B_diag = m["K_c"].reshape(4)[::3], m["B_c"].reshape(4)[::3]
-        self.set_params(np.concatenate((np.diag(K_c), np.diag(B_c))))
-        self.coupled_K = (self.K_diag > 0.0).astype(float)  # the axes the given grasp is stiff along, task frame
-        self._adapt_K = np.ones(2, bool) if adapt_all else self.K_diag > 0.0
-        self._adapt_B = np.ones(2, bool) if adapt_all else self.B_diag > 0.0
-        self.K_max = 4.0 * float(np.max(self.K_diag))  # [N/m]
-        self.B_max = 4.0 * float(np.max(self.B_diag))  # [N s/m]
+        self._flat = self.matrices.view(np.float64)  # (K_c then B_c, row-major: written in place)
+        K0, B0 = np.asarray(K_c, dtype=float), np.asarray(B_c, dtype=float)
+        self.K_c[:], self.B_c[:] = K0, B0
+        self.coupled_K = (np.diag(K0) > 0.0).astype(float)  # the axes the given grasp is stiff along, task frame
+        shape = np.eye(2) if diagonal else np.ones((2, 2))
+        self._adapt_K = shape * (1.0 if adapt_all else (K0 != 0.0))
+        self._adapt_B = shape * (1.0 if adapt_all else (B0 != 0.0))
+        self.K_max = 4.0 * float(np.max(np.abs(K0)))  # [N/m]
+        self.B_max = 4.0 * float(np.max(np.abs(B0)))  # [N s/m]
+        diag = np.eye(2, dtype=bool)
+        self._K_lo, self._B_lo = np.where(diag, 0.0, -self.K_max), np.where(diag, 0.0, -self.B_max)
 
     @property
     def K_c(self) -> np.ndarray:
@@ -232,28 +268,18 @@ class GraspModel:
         return self.matrices[0]["B_c"]
 
     @property
-    def K_diag(self) -> np.ndarray:
-        """(K_t, K_r), a view of K_c's diagonal."""
-        return self._K_diag
-
-    @property
-    def B_diag(self) -> np.ndarray:
-        """(B_t, B_r), a view of B_c's diagonal."""
-        return self._B_diag
-
-    @property
     def params(self) -> np.ndarray:
-        """(K_t, K_r, B_t, B_r), a new array."""
-        return np.concatenate((self.K_diag, self.B_diag))
+        """K_c then B_c, row-major (8 numbers), a new array."""
+        return self._flat.copy()
 
     def set_params(self, flat: np.ndarray) -> None:
-        self._K_diag[:] = flat[:2]
-        self._B_diag[:] = flat[2:]
+        self._flat[:] = flat
 
     def copy(self) -> "GraspModel":
         """Another grasp model with these K_c, B_c, adapting the same entries within the same bounds."""
-        new = GraspModel(np.diag(self.K_diag), np.diag(self.B_diag), self.adapt_all)
-        new.coupled_K, new._adapt_K, new._adapt_B = self.coupled_K.copy(), self._adapt_K.copy(), self._adapt_B.copy()
+        new = GraspModel(self.K_c.copy(), self.B_c.copy(), self.adapt_all, self.diagonal)
+        for name in ("coupled_K", "_adapt_K", "_adapt_B", "_K_lo", "_B_lo"):
+            setattr(new, name, getattr(self, name).copy())
         new.K_max, new.B_max = self.K_max, self.B_max
         return new
 
@@ -263,9 +289,12 @@ class GraspModel:
         return np.array(grasp_force(self.K_c, self.B_c, X_cm, X_cm_dot, np.asarray(X_cn, dtype=float), X, Xdot, R))
 
     def adapt(self, err_task: np.ndarray, dX: np.ndarray, dXdot: np.ndarray, rate_k: float, rate_b: float) -> None:
-        """Projected gradient steps of eqs. 52-53: dE_e/dK_ii = (R^T (F-hat - F_c))_i dX_i."""
-        np.clip(self._K_diag - rate_k * self._adapt_K * err_task * dX, 0.0, self.K_max, out=self._K_diag)
-        np.clip(self._B_diag - rate_b * self._adapt_B * err_task * dXdot, 0.0, self.B_max, out=self._B_diag)
+        """Projected gradient steps of eqs. 52-53: dE_e/dK_c = (R^T (F-hat - F_c)) dX^T, dE_e/dB_c =
+        (R^T (F-hat - F_c)) dX-dot^T (task frame), on the adapted entries, each clipped to its bound."""
+        e = err_task[:, None]
+        K, B = self.K_c, self.B_c
+        np.clip(K - rate_k * self._adapt_K * e * dX[None, :], self._K_lo, self.K_max, out=K)
+        np.clip(B - rate_b * self._adapt_B * e * dXdot[None, :], self._B_lo, self.B_max, out=B)
 
 
 def crank_offsets(X_cm: np.ndarray, X_cm_dot: np.ndarray, X_cn: np.ndarray, X: np.ndarray, Xdot: np.ndarray,
@@ -281,9 +310,8 @@ def crank_learn_step(ein: MLP, grasp: GraspModel, x_in: np.ndarray, cache: tuple
     sample's EIN inputs and ``cache`` = (X_cm, X_cm-dot, X, X-dot, R). Returns E_e (eq. 49) and F_c-hat
     (eq. 48), both before the step."""
     X_cm, X_cm_dot, X, Xdot, R = cache
-    X_cn = ein.output_at(x_in)
-    F_hat = grasp.force(X_cm, X_cm_dot, X_cn, X, Xdot, R)
-    dX, dXdot = crank_offsets(X_cm, X_cm_dot, X_cn, X, Xdot, R)
+    dX, dXdot = crank_offsets(X_cm, X_cm_dot, ein.output_at(x_in), X, Xdot, R)
+    F_hat = np.array(grasp_spring(grasp.K_c, grasp.B_c, dX[0], dX[1], dXdot[0], dXdot[1], R))  # (the deflection once)
     err_task = R.T @ (F_hat - F_c)
     ein.descend_at(x_in, R @ (grasp.K_c.T @ err_task), rate_ein)  # dE_e/dX_cn = (F-hat - F_c)^T R K_c R^T
     grasp.adapt(err_task, dX, dXdot, rate_k, rate_b)
@@ -292,17 +320,17 @@ def crank_learn_step(ein: MLP, grasp: GraspModel, x_in: np.ndarray, cache: tuple
 
 class CrankEnvironmentModel:
     """F_c-hat of the crank task (controller side): the crank model (eq. 46) plus the EIN correction of the
-    handle position (eq. 47) and the grasp model K_c, B_c (eq. 48). The EIN and the grasp are trained
-    elsewhere (:func:`crank_learn_step`) from the sample's inputs and cache.
+    handle position (eq. 47) and the grasp model K_c, B_c (eq. 48), computed in the controller's compiled
+    step (step_kernel). The EIN and the grasp are trained elsewhere (:func:`crank_learn_step`) from the
+    sample's inputs and cache.
 
-    The crank model is used as a one-step predictor: each step it starts from the handle angle and rate
-    measured through the end-effector (angle of X about X-hat_oc) and advances eq. 46,
-    I-hat_c phi-ddot + B-hat_phi phi-dot = r-hat F_t, by dt (docs/method.md explains why an open-loop
-    integration of eq. 46 with wrong I-hat_c, B-hat_phi would drift by radians within one revolution).
+    Eq. 46 is integrated over each motion from the handle measured at its start (:func:`integrate_handle`,
+    as printed), or, with ``one_step`` (a deviation), used as a one-step predictor from the handle angle and
+    rate measured through the end-effector each step (:func:`predict_handle`).
     """
 
     def __init__(self, center: np.ndarray, radius: float, inertia: float, damping: float, grasp: GraspModel,
-                 ein: MLP, dt: float):
+                 ein: MLP, dt: float, one_step: bool = False):
         self.center = np.asarray(center, dtype=float)
         self.radius = float(radius)
         self.inertia = float(inertia)
@@ -310,26 +338,13 @@ class CrankEnvironmentModel:
         self.grasp = grasp
         self.ein = ein
         self.dt = float(dt)
+        self.one_step = bool(one_step)
 
     def handle_angle(self, X: np.ndarray) -> float:
         d = np.asarray(X) - self.center
         return float(np.arctan2(d[1], d[0]))
 
-    def predict_handle(self, F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """X_cm and X_cm-dot one step ahead by eq. 46 (:func:`predict_handle`)."""
-        x0, x1, v0, v1 = predict_handle(self.center, self.radius, self.inertia, self.damping, self.dt,
-                                        np.asarray(F_c, dtype=float), np.asarray(X, dtype=float),
-                                        np.asarray(Xdot, dtype=float))
-        return np.array([x0, x1]), np.array([v0, v1])
-
     def force_with(self, ein: MLP, x_in: np.ndarray, cache: tuple) -> np.ndarray:
         """F_c-hat of eq. 48 with another EIN's X_cn (``ein``), from a step's EIN inputs and cache."""
         X_cm, X_cm_dot, X, Xdot, R = cache
         return self.grasp.force(X_cm, X_cm_dot, ein.forward(x_in), X, Xdot, R)
-
-    def estimate(self, F_c: np.ndarray, X: np.ndarray, Xdot: np.ndarray, Xddot: np.ndarray,
-                 R: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple]:
-        """(F_c-hat, EIN inputs, cache for learning) for the current sample (eqs. 46-48)."""
-        X_cm, X_cm_dot = self.predict_handle(F_c, X, Xdot)
-        x_in = ein_inputs(F_c, X, Xdot, Xddot, self.center)
-        return self.grasp.force(X_cm, X_cm_dot, self.ein.forward(x_in), X, Xdot, R), x_in, (X_cm, X_cm_dot, X, Xdot, R)

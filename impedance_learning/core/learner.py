@@ -90,9 +90,9 @@ class EnvironmentLearner:
 def compile_pieces() -> None:
     """Compile (or load from numba's cache) the law's pieces the learners call from Python (eq. 33's rate,
     eqs. 47-48's grasp), at a node's start-up rather than at the first sample that needs them."""
-    from .crank import grasp_deflection, grasp_force
+    from .crank import grasp_deflection, grasp_spring
 
     z2, eye = np.zeros(2), np.eye(2)
     scheduled_rate(1.0, 1.0, 0.0)
     grasp_deflection(z2, z2, z2, z2, z2, eye)
-    grasp_force(eye, eye, z2, z2, z2, z2, z2, eye)
+    grasp_spring(eye, eye, 0.0, 0.0, 0.0, 0.0, eye)

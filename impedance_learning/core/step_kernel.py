@@ -29,12 +29,14 @@ SETUP = np.dtype([
     ("axes", _F, 2),  # eqs. 31-32 modify X_d along these task-frame axes (ones: all, as printed)
     ("origin", _F, 2), ("center", _F, 2), ("F_d", _F, 2),  # the EIN's X_origin, the workspace centre, F_d
     ("crank_center", _F, 2), ("radius", _F), ("inertia", _F), ("damping", _F),  # the crank's estimates (eq. 46)
+    ("one_step", _B),  # eq. 46 as a one-step predictor (a deviation) instead of integrated over the motion
     ("contact", _B), ("gate", _B), ("sensitivity_with_ein", _B), ("carry", _B), ("initial_ein", _B), ("crank", _B),
 ], align=True)
 # The controller's state between steps: X-dot of the last step (for X-ddot), the last rendered gains p, v, f
-# (the fallback of the next step) and the safety check's counts.
+# (the fallback of the next step), the safety check's counts, and eq. 46's integrated handle (phi-hat,
+# phi-hat-dot; handle_set: false at a motion's start).
 STATE = np.dtype([("has_prev", _B), ("prev_Xdot", _F, 2), ("gains", _F, (3, 2, 2)), ("shifted", _I),
-                  ("fallback", _I)], align=True)
+                  ("fallback", _I), ("handle", _F, 2), ("handle_set", _B)], align=True)
 # One step's results besides the torque (controller.Sample takes its arrays from here).
 STEP = np.dtype([
     ("X", _F, 2), ("Xdot", _F, 2), ("Xv", _F, 2), ("dX", _F, 2), ("dXdot", _F, 2),
@@ -51,6 +53,7 @@ _given_model_force = environment_model.given_model_force.kernel
 _update_contact, _expects_contact = environment_model.update_contact.kernel, environment_model.expects_contact.kernel
 _surface_derivatives = environment_model.surface_derivatives.kernel
 _task_rotation, _predict_handle = crank.task_rotation.kernel, crank.predict_handle.kernel
+_integrate_handle = crank.integrate_handle.kernel
 _grasp_force, _grasp_derivatives = crank.grasp_force.kernel, crank.grasp_derivatives.kernel
 _force_sensitivity, _scheduled_rate = learning.force_sensitivity.kernel, learning.scheduled_rate.kernel
 _trajectory_modification = learning.trajectory_modification.kernel
@@ -117,13 +120,18 @@ def _surface(c, o, contact, F_c, X, Xdot, Xddot, Xd, ein, ein0, K, B, M):
 
 
 @numba.njit(**_JIT)
-def _crank(c, o, grasp, F_c, X, Xdot, Xddot, R, ein, ein0, K, B, M):
-    """CRANK: the handle one step ahead (eq. 46), X_cn from the EIN (eq. 47), F_c-hat of the grasp (eq. 48)
-    with the derivatives of eq. 30 into K, B, M (task frame); returns E_e with the EIN at its initial
-    weights."""
+def _crank(c, o, st, grasp, F_c, X, Xdot, Xddot, R, ein, ein0, K, B, M):
+    """CRANK: the model's handle by eq. 46 (integrated, or one step ahead where ``one_step``), X_cn from the
+    EIN (eq. 47), F_c-hat of the grasp (eq. 48) with the derivatives of eq. 30 into K, B, M (task frame);
+    returns E_e with the EIN at its initial weights."""
     g = grasp[0]
-    o.X_cm[0], o.X_cm[1], o.X_cm_dot[0], o.X_cm_dot[1] = _predict_handle(c.crank_center, c.radius, c.inertia,
-                                                                         c.damping, c.dt, F_c, X, Xdot)
+    if c.one_step:
+        o.X_cm[0], o.X_cm[1], o.X_cm_dot[0], o.X_cm_dot[1] = _predict_handle(c.crank_center, c.radius, c.inertia,
+                                                                             c.damping, c.dt, F_c, X, Xdot)
+    else:
+        o.X_cm[0], o.X_cm[1], o.X_cm_dot[0], o.X_cm_dot[1] = _integrate_handle(
+            c.crank_center, c.radius, c.inertia, c.damping, c.dt, F_c, X, Xdot, st.handle, not st.handle_set)
+        st.handle_set = True
     env = np.empty(8)  # environment_model.ein_inputs about the crank's centre
     env[0], env[1], env[2], env[3] = F_c[0], F_c[1], X[0] - c.crank_center[0], X[1] - c.crank_center[1]
     env[4], env[5], env[6], env[7] = Xdot[0], Xdot[1], Xddot[0], Xddot[1]
@@ -264,7 +272,7 @@ def impedance_step(q, qdot, F_c, Xd, Xd_dot, Xd_ddot, offset, virtual, q_rest, t
         for i in range(2):
             for j in range(2):
                 o.R[i, j] = R[i, j]
-        E_e0 = _crank(c, o, grasp, F_c, X, Xdot, Xddot, R, ein, ein0, K, B, M)
+        E_e0 = _crank(c, o, st, grasp, F_c, X, Xdot, Xddot, R, ein, ein0, K, B, M)
     if in_contact:  # eq. 24
         d0, d1 = o.F_hat[0] - F_c[0], o.F_hat[1] - F_c[1]
         E_e = 0.5 * (d0 * d0 + d1 * d1)

@@ -303,7 +303,7 @@ def crank_phase(side: ControllerSide, phase, run, state) -> Program:
     reply = yield GraspCreated(grasp)
     state[0] = reply if reply is not None else state[0]
     cm = CrankEnvironmentModel(est.center, est.radius, side.crank_model.inertia, side.crank_model.damping, grasp,
-                               side.ein_crank, ctrl.dt)
+                               side.ein_crank, ctrl.dt, side.crank_model.one_step)
     ctrl.crank_model = cm
     ctrl.center = np.asarray(est.center, dtype=float)  # network inputs relative to the task centre
     # the null space pulls towards the posture the crank trials start in (without, it drifts trial by trial)
@@ -313,7 +313,7 @@ def crank_phase(side: ControllerSide, phase, run, state) -> Program:
     traj = CircleTrajectory(tuple(est.center), float(est.radius), start, pc.crank_period)
     for k in range(1, phase.trials + 1):
         log = yield from run(Mode.CRANK, traj, traj.period, key="crank")
-        extra = {"K_c": [float(x) for x in grasp.K_diag], "B_c": [float(x) for x in grasp.B_diag]}
+        extra = {"K_c": [float(x) for x in grasp.K_c.ravel()], "B_c": [float(x) for x in grasp.B_c.ravel()]}
         if truth:
             extra.update(center_error=float(np.linalg.norm(est.center - truth["center"])),
                          radius_error=abs(est.radius - truth["radius"]))
