@@ -85,3 +85,33 @@ def test_the_crank_trials_pull_the_null_space_towards_the_posture_they_start_in(
     assert np.array_equal(seen[0][1], seen[1][1])
     est = cell.side.estimator  # the rest posture holds the handle: its end point is on the estimated crank
     assert abs(np.linalg.norm(ctrl.model.position(seen[0][1]) - est.center) - est.radius) < 2e-3
+
+
+NO_ESTIMATE = """name: no_estimate
+seed: 1
+estimation: {v0: 5.0}
+circle: {period: 1.0}
+program: {max_push_time: 0.5}
+phases:
+  - {kind: free_motion, trials: 1, min_trials: 1}
+  - {kind: crank, trials: 1, estimation_trials: 1}
+"""
+
+
+def test_a_crank_that_cannot_be_estimated_stops_the_run_in_one_line(tmp_path):
+    """No estimate within max_push_time (the handle never reaches v0): ``impedance_cell run --in-process``
+    exits 1 with one line saying why, no traceback; run.json has status no_estimate and where it stopped,
+    and the bag is finished (its metadata written)."""
+    import json
+
+    import support
+
+    scenario = tmp_path / "no_estimate.yaml"
+    scenario.write_text(NO_ESTIMATE)
+    proc = support.cli("run", "--in-process", "--scenario", scenario, "--quiet", "--out", tmp_path / "run")
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "no estimate: the crank estimation produced no estimate within max_push_time (0.5 s)" in proc.stderr
+    data = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert data["status"] == "no_estimate" and data["where"]["phase"] == "crank", data["where"]
+    assert (tmp_path / "run" / "metadata.yaml").is_file() and (tmp_path / "run" / "run_0.mcap").stat().st_size > 0

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 import impedance_learning
-from impedance_learning.core.errors import ConfigError, RunDiverged
+from impedance_learning.core.errors import ConfigError, RunStopped
 from impedance_learning.core.schedule import GRAPH_SCHEDULE
 from impedance_learning.experiment import scenario as scenarios
 from impedance_learning.experiment.program import baseline_program
@@ -105,10 +105,10 @@ def _in_process(sc, out_dir: Path, record: bool, printer) -> tuple[dict, int | N
 
     try:
         summary = run_scenario(sc, progress=printer, recorder=recorder_for(out_dir, sc) if record else None)
-    except RunDiverged as exc:  # run.json says where; the bag was finished
+    except RunStopped as exc:  # diverged, or no crank estimate: run.json says where; the bag was finished
         summary = dict(exc.summary, mode="in-process")
         summary.pop("_records", None)
-        _write_failed(summary, sc, out_dir, f"diverged: {exc}", ".3f")
+        _write_failed(summary, sc, out_dir, f"{summary['status'].replace('_', ' ')}: {exc}", ".3f")
         return summary, 1
     summary.pop("_records", None)
     summary["mode"] = "in-process"

@@ -115,9 +115,12 @@ def completed(run: dict) -> bool:
 
 
 def outcome(run: dict) -> str:
-    """What became of a run that did not complete: "diverged at step N" or "failed"."""
+    """What became of a run that did not complete: "diverged at step N", "no crank estimate at step N" or
+    "failed"."""
     if run.get("status") == "diverged":
         return f"diverged at step {run['where']['step']}"
+    if run.get("status") == "no_estimate":
+        return f"no crank estimate at step {run['where']['step']}"
     return "failed"
 
 

@@ -38,13 +38,21 @@ class SimulationError(ImpedanceError):
     """A simulation step would leave the state non-finite (a diverged loop); the state is left unchanged."""
 
 
-class RunDiverged(SimulationError):
-    """A run stopped by a diverged loop. ``summary`` is the run's summary up to there (status ``diverged``,
-    ``where`` it stopped: phase, step, sim time, trials done), what run.json then holds."""
+class EstimationError(ImpedanceError):
+    """The crank's centre and radius could not be estimated (eqs. 36-43): no estimate within the push."""
+
+
+class RunStopped(ImpedanceError):
+    """A run that stopped before its end. ``summary`` is the run's summary up to there (its ``status`` says
+    why, ``where`` it stopped: phase, step, sim time, trials done), what run.json then holds."""
 
     def __init__(self, message: str, summary: dict):
         super().__init__(message)
         self.summary = summary
+
+
+class RunDiverged(RunStopped, SimulationError):
+    """A run stopped by a diverged loop (status ``diverged``)."""
 
 
 def all_finite(*arrays) -> bool:

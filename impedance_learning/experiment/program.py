@@ -26,6 +26,7 @@ import numpy as np
 
 from impedance_learning.core.controller import ImpedanceController, Mode, Sample
 from impedance_learning.core.crank import CrankCenterEstimator, CrankEnvironmentModel, CrankModelConfig, GraspModel
+from impedance_learning.core.errors import EstimationError
 from impedance_learning.core.metrics import TrialLog, trial_metrics
 from impedance_learning.core.networks import MLP
 from impedance_learning.core.settings import setting
@@ -297,7 +298,8 @@ def crank_phase(side: ControllerSide, phase, run, state) -> Program:
         yield _metrics(side, "crank_estimation", i, log if i == len(est.history) else log.head(done[i - 1] + 1),
                        extra)
     if est.center is None:
-        raise RuntimeError("crank estimation produced no estimate within max_push_time")
+        raise EstimationError(f"the crank estimation produced no estimate within max_push_time "
+                              f"({pc.max_push_time:g} s): the handle did not turn fast enough (v0) or far enough")
     yield from run(Mode.BRAKE, None, pc.brake_time, learn=False)
     grasp = side.crank_model.grasp()
     reply = yield GraspCreated(grasp)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 from impedance_learning.core.controller import Mode
 from impedance_learning.core.crank import GraspModel
-from impedance_learning.core.errors import RunDiverged, SimulationError
+from impedance_learning.core.errors import EstimationError, RunDiverged, RunStopped, SimulationError
 from impedance_learning.core.metrics import TrialLog
 from impedance_learning.core.schedule import WeightSync
 from sim_node.physics import EnvironmentKind
@@ -148,8 +148,9 @@ def run_scenario(scenario: Scenario, progress=print, share: bool | None = None, 
     a function of the :class:`InProcessCell` (bag/inprocess.py), makes the recorder that is handed the
     messages the node graph would publish; it is closed at the end, also of an interrupted run.
 
-    A loop that diverges (the simulator's SimulationError) raises :class:`RunDiverged`, whose ``summary``
-    has the trials done up to there, status ``diverged`` and where: phase, step, sim time."""
+    A loop that diverges (the simulator's SimulationError) raises :class:`RunDiverged`, a crank that could
+    not be estimated (EstimationError) :class:`RunStopped`; their ``summary`` has the trials done up to
+    there, status ``diverged`` or ``no_estimate`` and where: phase, step, sim time."""
     wall0 = time.perf_counter()
     trials: list[dict] = []
     records: list[TrialRecord] = []
@@ -171,12 +172,13 @@ def run_scenario(scenario: Scenario, progress=print, share: bool | None = None, 
         rec = None if recorder is None else recorder(cell)
         cell.drive(scenario_program(cell.side, scenario.phases), on_trial, rec, on_phase=phase.append)
         done = True
-    except SimulationError as exc:
+    except (SimulationError, EstimationError) as exc:
         summary = _summary(scenario, cell, wall0, trials, records)
-        summary.update(status="diverged", error=str(exc),
+        diverged = isinstance(exc, SimulationError)
+        summary.update(status="diverged" if diverged else "no_estimate", error=str(exc),
                        where={"phase": phase[-1], "step": cell.sim.steps, "sim_time_s": cell.sim.t,
                               "trials_done": sum(t["phase"] != "before_learning" for t in trials)})
-        raise RunDiverged(str(exc), summary) from exc
+        raise (RunDiverged if diverged else RunStopped)(str(exc), summary) from exc
     finally:  # an interrupted run's bag is finished too, without the "done" phase
         if rec is not None:
             rec.close(done)
