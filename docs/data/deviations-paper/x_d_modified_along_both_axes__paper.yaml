@@ -59,7 +59,9 @@ crank_model:
   B_c:
   - 0.0
   - 20.0
+  diagonal: true
   adapt_all: false
+  one_step: true
 estimation:
   v0: 0.45
   v1: 0.15
