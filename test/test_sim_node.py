@@ -332,8 +332,12 @@ def test_realtime_makes_its_safe_stop_while_two_commanders_publish():
         assert command_until(carries_tau)
         pubs.append(rogue.node.create_publisher(JointState, "/joint_commands", STATE_QOS))
         assert command_until(safe_stopped), "the simulator obeyed a command with two commanders"
-        assert command_until(lambda: "publishers on /joint_commands" in getattr(
-            sim_status(got["/diagnostics"])[0], "message", ""))
+        def says_refused():  # (a status of the moment the conflict was seen may predate the first refusal)
+            st, kv = sim_status(got["/diagnostics"])
+            return ("publishers on /joint_commands" in getattr(st, "message", "")
+                    and int(kv.get("refused_commands", 0)) > 0)
+
+        assert command_until(says_refused)
         st, kv = sim_status(got["/diagnostics"])
         assert st.level == b"\x02" and kv["command_conflicts"] == "1" and int(kv["refused_commands"]) > 0
         pubs.pop()
