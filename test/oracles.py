@@ -153,10 +153,6 @@ def input_jacobian(net, x) -> np.ndarray:
     return J
 
 
-def dt_of(cm) -> float:
-    return cm.dt
-
-
 class PythonController(ImpedanceController):
     """The controller's step written with the oracles above, on the controller's own state records (the
     virtual trajectory, the gains' fallbacks and counts, the surface's contact state): what
@@ -195,8 +191,8 @@ class PythonController(ImpedanceController):
         else:
             tangent = np.array([-math.sin(h[0]), math.cos(h[0])])
             torque = cm.radius * float(tangent @ (-np.asarray(F_c)))
-            h[1] = h[1] + dt_of(cm) * (torque - cm.damping * h[1]) / cm.inertia
-            h[0] = h[0] + dt_of(cm) * h[1]
+            h[1] = h[1] + cm.dt * (torque - cm.damping * h[1]) / cm.inertia
+            h[0] = h[0] + cm.dt * h[1]
         return (cm.center + cm.radius * np.array([math.cos(h[0]), math.sin(h[0])]),
                 cm.radius * h[1] * np.array([-math.sin(h[0]), math.cos(h[0])]))
 

@@ -134,17 +134,26 @@ def task_rotation(center, X, R):
 
 
 @piece
+def measured_handle(center, X, Xdot):
+    """The handle's angle about X-hat_oc and its rate, as measured through the end-effector (X, X-dot)."""
+    d0, d1 = X[0] - center[0], X[1] - center[1]
+    return math.atan2(d1, d0), (d0 * Xdot[1] - d1 * Xdot[0]) / (d0 * d0 + d1 * d1)
+
+
+@piece
+def handle_torque(radius, phi, F_c):
+    """r-hat F_t of eq. 46: the torque on a handle at angle phi of the force it feels, -F_c."""
+    return radius * (-math.sin(phi) * -F_c[0] + math.cos(phi) * -F_c[1])
+
+
+@piece
 def predict_handle(center, radius, inertia, damping, dt, F_c, X, Xdot):
     """X_cm and X_cm-dot one step ahead by eq. 46, I-hat_c phi-ddot + B-hat_phi phi-dot = r-hat F_t, from
-    the handle angle and rate measured through the end-effector (the angle of X about X-hat_oc; the handle
-    feels -F_c): the one-step predictor (``CrankModelConfig.one_step``, a deviation; :func:`integrate_handle`
+    the handle angle and rate measured through the end-effector (:func:`measured_handle`; the handle feels
+    -F_c): the one-step predictor (``CrankModelConfig.one_step``, a deviation; :func:`integrate_handle`
     integrates eq. 46 as printed). Returns (X_cm x, y, X_cm-dot x, y)."""
-    d0, d1 = X[0] - center[0], X[1] - center[1]
-    phi_m = math.atan2(d1, d0)
-    phidot_m = (d0 * Xdot[1] - d1 * Xdot[0]) / (d0 * d0 + d1 * d1)
-    cs, sn = math.cos(phi_m), math.sin(phi_m)
-    torque = radius * (-sn * -F_c[0] + cs * -F_c[1])
-    phidot = phidot_m + dt * (torque - damping * phidot_m) / inertia
+    phi_m, phidot_m = measured_handle(center, X, Xdot)
+    phidot = phidot_m + dt * (handle_torque(radius, phi_m, F_c) - damping * phidot_m) / inertia
     phi = phi_m + dt * phidot
     cs, sn = math.cos(phi), math.sin(phi)
     rp = radius * phidot
@@ -159,13 +168,9 @@ def integrate_handle(center, radius, inertia, damping, dt, F_c, X, Xdot, handle,
     step) it is set to the handle angle and rate measured through the end-effector, afterwards it is driven
     by the force alone. Returns (X_cm x, y, X_cm-dot x, y) at phi-hat."""
     if start:
-        d0, d1 = X[0] - center[0], X[1] - center[1]
-        handle[0] = math.atan2(d1, d0)
-        handle[1] = (d0 * Xdot[1] - d1 * Xdot[0]) / (d0 * d0 + d1 * d1)
+        handle[0], handle[1] = measured_handle(center, X, Xdot)
     else:
-        cs, sn = math.cos(handle[0]), math.sin(handle[0])
-        torque = radius * (-sn * -F_c[0] + cs * -F_c[1])
-        handle[1] = handle[1] + dt * (torque - damping * handle[1]) / inertia
+        handle[1] = handle[1] + dt * (handle_torque(radius, handle[0], F_c) - damping * handle[1]) / inertia
         handle[0] = handle[0] + dt * handle[1]
     cs, sn = math.cos(handle[0]), math.sin(handle[0])
     rp = radius * handle[1]
