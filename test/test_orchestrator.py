@@ -3,6 +3,8 @@
 import dataclasses
 import json
 import os
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -727,3 +729,53 @@ def test_a_fifth_node_of_one_entry_is_started_supervised_and_stopped(tmp_path, m
     assert f"('scenario', '{s.source}')" in log and "('use_sim_time', True)" in log and "stopped" in log, log
     assert [t["phase"] for t in summary["trials"]] == ["free_motion", "contact", "crank_estimation",
                                                         "crank_estimation", "crank"]
+
+
+# -- secure mode: a node whose participant never joins the graph is restarted once ------------------------
+
+DDS_THREAD = """import ctypes, signal, sys, threading, time
+signal.signal(signal.SIGINT, lambda *a: sys.exit(0))
+def named():
+    ctypes.CDLL(None).prctl(15, b"dds.fake", 0, 0, 0)  # PR_SET_NAME: a Fast DDS-like thread
+    time.sleep(600)
+threading.Thread(target=named, daemon=True).start()
+print("up", flush=True)
+time.sleep(600)
+"""
+
+
+class _Graph:
+    """A stand-in for the orchestrator's probe: the controller is absent until its pid changes (a restart)."""
+
+    def __init__(self, sup):
+        self.sup, self.first = sup, sup.pid("controller")
+
+    def get_node_names_and_namespaces(self):
+        return [("controller", "/")] if self.sup.pid("controller") != self.first else []
+
+    def count_publishers(self, topic):
+        return 1
+
+    count_subscribers = count_publishers
+
+
+def test_a_node_whose_participant_stays_out_of_the_graph_is_restarted_once(tmp_path):
+    """_wait_for_graph with restart_after: a node with Fast DDS threads that the graph does not show after
+    restart_after is restarted (its name in ``restarted``, a line said), then found; without restart_after
+    the same wait fails naming it."""
+    from impedance_learning.cell import orchestrator
+    from impedance_learning.cell.orchestrator import GraphError
+
+    lines, restarted = [], []
+    with Supervisor(tmp_path / "logs") as sup:
+        sup.start(ProcessSpec("controller", [sys.executable, "-u", "-c", DDS_THREAD]))
+        end = time.monotonic() + 10.0
+        while "up" not in sup.log_path("controller").read_text() and time.monotonic() < end:
+            time.sleep(0.05)
+        first = sup.pid("controller")
+        orchestrator._wait_for_graph(_Graph(sup), sup, ["controller"], timeout=10.0, restart_after=1.0,
+                                     restarted=restarted, progress=lines.append)
+        assert restarted == ["controller"] and sup.pid("controller") != first
+        assert lines == ["controller: its participant is not in the graph 1 s after its start: restarted"]
+        with pytest.raises(GraphError, match="not discovered within 1 s: controller"):
+            orchestrator._wait_for_graph(_Graph(sup), sup, ["controller"], timeout=1.0)

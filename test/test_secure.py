@@ -107,7 +107,8 @@ def test_a_secure_cell_gives_the_in_process_metrics(secure_run, tiny_on_the_grap
     assert run["exit_codes"] == {n: 0 for n in ("discovery", "sim", "controller", "learner", "env_id", "recorder")}
     assert run["secure"]["transport"] == "TCPv4+TLS"
     assert max_difference(tiny_on_the_graph_schedule["trials"], run["trials"]) <= 1e-9
-    print(f"secure tiny: {run['real_time_factor']:.2f}x real time")
+    print(f"secure tiny: {run['real_time_factor']:.2f}x real time; nodes restarted at start-up (their participant "
+          f"out of the graph for 20 s): {run['secure']['restarted'] or 'none'}")
 
 
 def test_no_participant_of_the_secure_cell_uses_udp_or_shared_memory(secure_run):

@@ -216,6 +216,25 @@ def test_context_manager_stops_processes_on_exception(tmp_path):
     assert not s.alive("running")
 
 
+def test_restart_stops_the_process_and_starts_its_spec_again(sup):
+    """restart(): the process stops (SIGINT first: a clean exit), the same spec starts again under a new pid,
+    its log keeps both lives with the reason between them, and the first exit is not reported."""
+    sup.start(child("node", """
+        def on_int(signum, frame):
+            print('clean exit', flush=True)
+            sys.exit(0)
+        signal.signal(signal.SIGINT, on_int)
+        print('life', os.getpid(), flush=True)
+        """, READY, WAIT_FOREVER))
+    wait_for_log(sup, "node", "ready")
+    first = sup.pid("node")
+    sup.restart("node", "not discovered within 20 s")
+    log = wait_for_log(sup, "node", f"life {sup.pid('node')}")
+    assert sup.pid("node") != first and gone(first) and sup.alive("node")
+    assert log.index("clean exit") < log.index("--- restarted by its supervisor: not discovered within 20 s ---")
+    assert log.count("life ") == 2 and sup.poll() == []
+
+
 def test_duplicate_names_are_refused(sup):
     """Starting a second process under a name already used raises ValueError."""
     sup.start(child("twin", "pass"))

@@ -284,11 +284,17 @@ def _start(sup: Supervisor, nodes: list[str], cpus: dict, env: dict, secured: di
         sup.start(ProcessSpec(name, argv, env=env, cpus=cpus[name]))
 
 
-def _start_sim_time(probe, sup: Supervisor, nodes: list[str], heard: _Heard) -> None:
-    """Once every node is discovered and matched: sim time starts (each described ``start_service``)."""
+def _start_sim_time(probe, sup: Supervisor, nodes: list[str], heard: _Heard, secured: dict | None = None,
+                    progress=print) -> None:
+    """Once every node is discovered and matched: sim time starts (each described ``start_service``). In
+    secure mode a node not in the graph SECURE_RESTART_S after the start is restarted once (_wait_for_graph)."""
     from std_srvs.srv import Trigger
 
-    _wait_for_graph(probe, sup, nodes)
+    if secured is None:
+        _wait_for_graph(probe, sup, nodes)
+    else:
+        _wait_for_graph(probe, sup, nodes, restart_after=SECURE_RESTART_S, restarted=secured.setdefault("restarted", []),
+                        progress=progress)
     _wait_for_matching(probe, sup, nodes, heard.diagnostics)
     described = executables.by_name()
     for name in nodes:  # sim time starts: the simulator's ~/start (executables.Node.start_service)
@@ -342,7 +348,8 @@ def _summary(sc, heard: _Heard, failure, nodes, codes, wall0, stepping_wall, dom
                "real_time_factor": sim_time / stepping_wall if stepping_wall else None,
                "schedule": sc.values["schedule"], "ros_domain_id": int(domain),
                "secure": None if secured is None else {"keys": secured["keys"], "discovery": secured["discovery"],
-                                                       "transport": "TCPv4+TLS"},
+                                                       "transport": "TCPv4+TLS",
+                                                       "restarted": secured.get("restarted", [])},
                "cpus": {n: (list(c) if c else None) for n, c in cpus.items()},
                "peak_rss_mib": peak_rss, "stepping_cpu_time_s": stepping_cpu, "trial_wall_time_s": heard.trial_walls,
                "mode": "graph" if mode == "lockstep" else "graph-realtime", "command_conflicts": conflicts,
@@ -386,7 +393,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
         heard.subscribe(probe)
         spin.start()
         progress(f"graph: ROS_DOMAIN_ID={domain}, nodes {', '.join(nodes)} (logs in {out_dir / 'logs'})")
-        _start_sim_time(probe, sup, nodes, heard)
+        _start_sim_time(probe, sup, nodes, heard, secured, progress)
         cpu0 = {name: _cpu_time_s(sup.pid(name)) for name in nodes}
         heard.stepping0 = time.perf_counter()
         progress(f"{format_header()}   k/N    rtf")
@@ -505,16 +512,45 @@ def step_loop_endpoints() -> dict[str, list[tuple[str, str]]]:
     return out
 
 
-def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 60.0) -> None:
-    """Every node discovered and the step loop's topics matched, or GraphError naming what is missing."""
+# Secure mode: a node that is not in the graph this long after the start is restarted, once. Seen in 3 of
+# about 10 runs of the suite (docs/reliability.md): one node's participant never reached the discovery server
+# over TLS, while its process stayed responsive (it stopped cleanly at the run's end) and the others ran.
+SECURE_RESTART_S = 20.0
+
+
+def _has_participant(pid: int) -> bool:
+    """Whether process ``pid`` runs Fast DDS threads (``dds.*``): its participant exists."""
+    try:
+        return any(Path(f"/proc/{pid}/task/{t}/comm").read_text().startswith("dds.")
+                   for t in os.listdir(f"/proc/{pid}/task"))
+    except OSError:  # it exited (or a thread did, meanwhile)
+        return False
+
+
+def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 60.0,
+                    restart_after: float | None = None, restarted: list | None = None, progress=print) -> None:
+    """Every node discovered and the step loop's topics matched, or GraphError naming what is missing.
+    With ``restart_after``: each node still absent from the graph then is restarted once (its name goes to
+    ``restarted``) and the wait starts again from that moment."""
     need_topics = step_loop_endpoints()
     described = executables.by_name()
     end = time.monotonic() + timeout
+    restart_at = None if restart_after is None else time.monotonic() + restart_after
     missing = nodes
     while time.monotonic() < end:
         _raise_if_one_died(sup)
         present = {n for n, ns in probe.get_node_names_and_namespaces()}
         missing = [n for n in nodes if n not in present]
+        stuck = [n for n in missing if _has_participant(sup.pid(n))]  # (not one still importing or compiling)
+        if restart_at is not None and stuck and time.monotonic() > restart_at:
+            for name in stuck:
+                progress(f"{name}: its participant is not in the graph {restart_after:.0f} s after its start: "
+                         f"restarted")
+                sup.restart(name, f"its participant not in the graph {restart_after:.0f} s after its start")
+                if restarted is not None:
+                    restarted.append(name)
+            restart_at, end = None, time.monotonic() + timeout
+            continue
         if not missing:
             unmatched = [(t, k) for n in nodes for t, k in need_topics.get(n, ())
                          if (probe.count_subscribers(t) if k == "sub" else probe.count_publishers(t)) == 0]

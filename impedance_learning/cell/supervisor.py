@@ -106,6 +106,7 @@ class Supervisor:
     def __init__(self, log_dir: str | os.PathLike):
         self.log_dir = Path(log_dir)
         self._procs: dict[str, subprocess.Popen] = {}
+        self._specs: dict[str, ProcessSpec] = {}
         self._reported: set[str] = set()
 
     # -- context manager -------------------------------------------------------------------
@@ -146,9 +147,23 @@ class Supervisor:
                 list(spec.argv), stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
                 env=env, cwd=spec.cwd, start_new_session=True)
         self._procs[spec.name] = proc
+        self._specs[spec.name] = spec
         if spec.cpus:
             set_affinity(proc.pid, spec.cpus)
         return proc
+
+    def restart(self, name: str, why: str, grace: float = 2.0) -> subprocess.Popen:
+        """Stop process ``name`` (its group: SIGINT, then SIGTERM and SIGKILL ``grace`` s apart), reap it and
+        start its spec again; a line saying ``why`` goes into its log between the two lives. Its first exit is
+        not reported by :meth:`poll`."""
+        proc = self._procs[name]
+        self._stop_group([proc], grace, grace)
+        proc.poll()  # reap
+        with open(self.log_path(name), "a") as log:
+            log.write(f"--- restarted by its supervisor: {why} ---\n")
+        del self._procs[name]
+        self._reported.discard(name)
+        return self.start(self._specs[name])
 
     def returncode(self, name: str) -> int | None:
         """The return code of process ``name``, ``None`` while it runs (``KeyError`` if unknown)."""
