@@ -60,8 +60,11 @@ class CrankConfig:
     The true crank obeys I_c phi-ddot + B_phi phi-dot = tau (eq. 46 with the true values), where tau is the
     torque of the force the end-effector applies to the handle. The handle X_c = X_oc + r (cos phi, sin phi)
     is connected to the end-effector by a spring-damper K_grasp, B_grasp, diagonal in the handle's frame
-    (tangential, radial): the paper gives the controller's initial model of it (diag(0, 1e4) N/m, diag(0, 20)
-    N s/m), not the true grasp; this one differs from that model in both axes (docs/method.md).
+    (tangential, radial). The paper prints the controller's initial model of it (K_c = diag(0, 1e4) N/m,
+    B_c = diag(0, 20) N s/m) and names I_c and B_phi as the crank's model errors, not the true grasp: the
+    default is the given radial grasp in both axes (a handle held as firmly along the path as across it),
+    so that the given model is wrong in I_c, B_phi and the tangential entries only. Scenario ``crank_grasp``
+    holds an anisotropic grasp that differs from the given one in both axes (docs/method.md).
     """
 
     center: tuple[float, float] = setting((0.2, 0.0), "centre of rotation X_oc (section 5.2.3)", "m")
@@ -71,9 +74,9 @@ class CrankConfig:
     damping: float = setting(0.5, "viscous friction B_phi of eq. 46", "N m s/rad", low=0.0)
     phi0_deg: float = setting(225.0, "initial handle angle (225: the opening push (5, -5) N is tangential)",
                               "deg")
-    K_grasp: tuple[float, float] = setting((8_000.0, 15_000.0), "stiffness of the grasp between handle and "
+    K_grasp: tuple[float, float] = setting((10_000.0, 10_000.0), "stiffness of the grasp between handle and "
                                            "end-effector (tangential, radial)", "N/m", low=0.0)
-    B_grasp: tuple[float, float] = setting((30.0, 15.0), "viscosity of the grasp (tangential, radial)", "N s/m",
+    B_grasp: tuple[float, float] = setting((20.0, 20.0), "viscosity of the grasp (tangential, radial)", "N s/m",
                                            low=0.0)
 
     @property

@@ -3,13 +3,16 @@
 import numpy as np
 import pytest
 
-from impedance_learning.core.metrics import TrialLog, force_error_mask, trial_metrics
+from impedance_learning.core.metrics import TrialLog, force_error_mask, liftoff_window, trial_metrics
+
+Y_SURFACE = 0.005  # the synthetic log's planned X_d is below it until step 699 and above it from step 700
 
 
 def synthetic_log(n=1000):
     log = TrialLog.allocate(n)
     log.X[:, 0] = np.linspace(-0.2, 0.0, n)  # crosses x = -0.1 at step 500
-    log.Xd[:] = log.X + np.array([0.003, 0.004])  # |X_d - X| = 5 mm everywhere
+    log.X[700:, 1] = 0.002
+    log.Xd[:] = log.X + np.array([0.003, 0.004])  # |X_d - X| = 5 mm everywhere; X_d y 4 mm, from step 700 6 mm
     log.contact[200:800] = True
     log.force_active[200:700] = True
     log.F_c[200:800, 1] = 5.0
@@ -42,13 +45,13 @@ def test_the_force_error_is_the_rms_over_every_step_in_contact():
 
 
 def test_each_region_left_out_of_the_masked_error_has_its_own():
-    """The onset (0.1 s after it), the switch (+-5 mm) and the lift-off (in contact, F_d released) each get
-    their RMS error: 3 N too much on half of the onset window, 4 N too little on half of the lift-off, none
-    at the switch."""
+    """The onset (0.1 s after it), the switch (+-5 mm) and the lift-off (in contact after the planned X_d has
+    left the surface) each get their RMS error: 3 N too much on half of the onset window, 4 N too little on
+    half of the lift-off, none at the switch."""
     log = synthetic_log()
     log.F_c[250:300, 1] = 8.0  # 3 N too much in the onset window
     log.F_c[750:800, 1] = 1.0  # 4 N too little during the lift-off
-    met = trial_metrics(log, (0.0, 5.0), -0.1, "contact")
+    met = trial_metrics(log, (0.0, 5.0), -0.1, "contact", Y_SURFACE)
     assert met["rms_force_error_onset"] == pytest.approx(np.sqrt(50 * 9.0 / 100), rel=1e-12)
     assert met["rms_force_error_liftoff"] == pytest.approx(np.sqrt(50 * 16.0 / 100), rel=1e-12)
     near = (np.abs(log.X[:, 0] + 0.1) < 0.005) & log.contact
@@ -63,9 +66,35 @@ def test_each_region_has_its_mean_e_e():
     near = (np.abs(log.X[:, 0] + 0.1) < 0.005)
     log.E_e[near] = 2.0
     log.E_e[700:800] = 3.0  # the lift-off
-    met = trial_metrics(log, (0.0, 5.0), -0.1, "contact")
+    met = trial_metrics(log, (0.0, 5.0), -0.1, "contact", Y_SURFACE)
     assert (met["mean_E_e_onset"], met["mean_E_e_switch"], met["mean_E_e_liftoff"]) == pytest.approx((1.0, 2.0, 3.0))
     assert met["mean_E_e_masked"] == pytest.approx(0.5)  # the rest of the contact
+
+
+def test_the_lift_off_starts_after_the_planned_x_d_s_last_step_in_the_surface():
+    """liftoff_window: the steps after the planned X_d's last step below y_surface; none without a surface or
+    when the planned X_d never enters it."""
+    log = synthetic_log()
+    w = liftoff_window(log, Y_SURFACE)
+    assert not w[:700].any() and w[700:].all()
+    assert not liftoff_window(log, None).any() and not liftoff_window(log, -1.0).any()
+
+
+def test_the_claimed_force_error_keeps_the_onset_and_leaves_out_switch_and_lift_off():
+    """rms_force_error_outside_switch_liftoff: over contact but the +-5 mm about the switch and the lift-off
+    (steps 700-799), the onset window included: an error put in the onset counts, one in the lift-off or at
+    the switch does not."""
+    log = synthetic_log()
+    log.F_c[200:800, 1] = 5.0
+    log.F_c[250:300, 1] = 8.0  # 3 N too much in the onset window: counted
+    log.F_c[750:800, 1] = 1.0  # in the lift-off: not counted
+    near = (np.abs(log.X[:, 0] + 0.1) < 0.005)
+    log.F_c[near & log.contact, 1] = 0.0  # at the switch: not counted
+    kept = log.contact & ~near
+    kept[700:] = False
+    met = trial_metrics(log, (0.0, 5.0), -0.1, "contact", Y_SURFACE)
+    assert met["rms_force_error_outside_switch_liftoff"] == pytest.approx(np.sqrt(50 * 9.0 / kept.sum()), rel=1e-12)
+    assert "rms_force_error_outside_switch_liftoff" not in trial_metrics(log, (0.0, 5.0), -0.1, "crank")
 
 
 def test_task_frame_force_uses_rotation():

@@ -115,3 +115,25 @@ def test_a_crank_that_cannot_be_estimated_stops_the_run_in_one_line(tmp_path):
     data = json.loads((tmp_path / "run" / "run.json").read_text())
     assert data["status"] == "no_estimate" and data["where"]["phase"] == "crank", data["where"]
     assert (tmp_path / "run" / "metadata.yaml").is_file() and (tmp_path / "run" / "run_0.mcap").stat().st_size > 0
+
+
+def test_the_given_geometry_probe_puts_the_true_crank_into_the_crank_trials(tmp_path):
+    """estimation.given (the ablation's probe): the estimates are made and reported as before, and the crank
+    trials run on the true centre and radius (their centre and radius errors 0); without it they run on the
+    estimate (errors > 0)."""
+    errors = {}
+    for given in (False, True):
+        path = tmp_path / f"given_{given}.yaml"
+        path.write_text(f"name: given\nseed: 1\nestimation: {{given: {str(given).lower()}}}\ncircle: {{period: 1.0}}\n"
+                        "program: {crank_period: 1.0}\n"
+                        "phases:\n  - {kind: free_motion, trials: 1, min_trials: 1}\n"
+                        "  - {kind: crank, trials: 1, estimation_trials: 2}\n")
+        s = sc.load(str(path))
+        cell = InProcessCell(s)
+        events = drive_recording(cell, scenario_program(cell.side, s.phases))
+        done = [e.metrics for e in events if isinstance(e, TrialDone)]
+        est = [m for m in done if m["phase"] == "crank_estimation"]
+        crank = [m for m in done if m["phase"] == "crank"]
+        errors[given] = (est[-1]["center_error"], crank[0]["center_error"], crank[0]["radius_error"])
+    assert errors[True][0] == errors[False][0] > 0  # the same estimates either way
+    assert errors[False][1] > 0 and errors[True][1:] == (0.0, 0.0)

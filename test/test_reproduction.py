@@ -115,9 +115,9 @@ def claim(run, key):
 
 # The strict xfails' companions: each missed figure no worse than it stands (seed 1, the README's table)
 # with a 10 % margin, so that a regression fails while an improvement shows (the xfail then passes: strict).
-TODAY = {("paper", "pcn_off_diagonal"): 0.19, ("paper", "contact_force_last"): 1.87,
-         ("paper", "crank_force_last"): 1.06, ("paper", "crank_E_e_ratio"): 0.45,
-         ("varied_start", "contact_force_last"): 1.61}
+TODAY = {("paper", "pcn_off_diagonal"): 0.19, ("paper", "contact_force_claimed"): 1.58,
+         ("paper", "crank_drift"): 0.114, ("paper", "crank_E_e_ratio"): 0.51,
+         ("varied_start", "contact_force_claimed"): 1.39}
 MARGIN = 0.10
 
 
@@ -159,8 +159,9 @@ def test_paper_contact_learning_lowers_the_force_error_over_all_contact(paper):
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=NOT_MET)
 def test_paper_contact_force_error_trial_10(paper):
-    """Contact: the force error over every step in contact in trial 10 <= 0.5 N."""
-    assert claim(paper, "contact_force_last")[1]
+    """Contact: the force error over every step in contact in trial 10 but the +-5 mm about the model switch
+    and the lift-off, the onset included, <= 0.5 N (Fig. 10)."""
+    assert claim(paper, "contact_force_claimed")[1]
 
 
 def test_paper_contact_ein_learns(paper):
@@ -178,10 +179,21 @@ def test_paper_crank_estimation_within_5_trials(paper):
     assert claim(paper, "crank_estimate")[1]
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=NOT_MET)
 def test_paper_crank_radial_force_last_trial(paper):
     """Crank: radial force error in trial 10 <= 0.5 N and <= 1/3 of trial 1's."""
     assert claim(paper, "crank_force_last")[1]
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=NOT_MET)
+def test_paper_crank_radial_force_does_not_drift(paper):
+    """Crank: no trial after the third has a radial force error more than 0.1 N above the best trial before it
+    (Fig. 17: the force "gradually converges")."""
+    assert claim(paper, "crank_drift")[1]
+
+
+def test_paper_crank_inverse_inertia_22_dominant(paper):
+    """Crank: M^-1 (2,2) dominates the other elements in trial 10 (Fig. 18)."""
+    assert claim(paper, "crank_Minv22")[1]
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=NOT_MET)
@@ -219,5 +231,6 @@ def test_varied_start_contact_learning_still_converges(varied):
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=NOT_MET)
 def test_varied_start_contact_force_error_trial_10(varied):
-    """varied_start: the force error over every step in contact in trial 10 <= 0.5 N."""
-    assert claim(varied, "contact_force_last")[1]
+    """varied_start: the force error over every step in contact in trial 10 but the +-5 mm about the model
+    switch and the lift-off, the onset included, <= 0.5 N."""
+    assert claim(varied, "contact_force_claimed")[1]

@@ -2,7 +2,7 @@
 fresh runs.
 
 scripts/results.sh makes every table from fresh runs and keeps what the tables are computed from in
-docs/data/: the sweeps' run.json (`paper` and `varied_start`, seeds 1-10) and sweep.json, the ablations'
+docs/data/: the sweeps' run.json (`paper`, `varied_start` and `crank_grasp`, seeds 1-10) and sweep.json, the ablations'
 ablation.json (the statistics of their runs). Here: each table is what `impedance_cell results` computes
 from those files; the sweeps' seed-1 runs are the fresh seed-1 runs of this test run (at the tables'
 printed digits: the same on every CPU, where the last bits of a long run may not be); seed 1 lies within
@@ -20,8 +20,10 @@ import support
 from impedance_learning.cell import results, sweep
 
 DATA = support.REPO / "docs" / "data"
-SCENARIOS = ("paper", "varied_start")
-ABLATIONS = ("ablations-contact", "ablations-crank", "deviations-paper", "deviations-varied_start")
+SCENARIOS = ("paper", "varied_start", "crank_grasp")  # the sweeps of the results table
+FRESH = ("paper", "varied_start")  # the suite's fresh runs (conftest.py paper_and_varied_start)
+ABLATIONS = ("ablations-contact", "ablations-crank", "deviations-paper", "deviations-varied_start",
+             "unprinted-paper")
 
 
 def block(path, name: str) -> str:
@@ -69,7 +71,7 @@ def test_seed_1_lies_within_the_sweeps_range(scenario):
             assert min(values) <= value <= max(values), (scenario, key)
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("scenario", FRESH)
 def test_the_committed_seed_1_run_is_the_fresh_one(paper_and_varied_start, scenario):
     """Every claim of the sweep's seed-1 run, as the tables print it, equals the fresh seed-1 run's (the
     run of this test run), and both ran every trial of the scenario."""
@@ -92,7 +94,7 @@ def _numbers(trial: dict) -> dict:
     return {k: v for k, v in trial.items() if isinstance(v, float)}
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("scenario", ("paper", "varied_start"))  # (the deviations tables' scenarios)
 def test_the_deviations_tables_as_built_row_is_the_sweeps_seeds_1_to_3(scenario):
     """The "as built (defaults)" row of a deviations table (seeds 1-3) holds the statistics of the
     sweep's seeds 1-3 runs of the same scenario: two sets of runs made apart, the same figures."""

@@ -67,10 +67,10 @@ def _first(table, variant, key):
 
 
 def test_ablation_runs_every_variant_and_prints_the_table(ablation):
-    """ablate runs the five variants and prints one row each: completed, or marked with what became of it
-    (a marginally stable variant may diverge on another CPU; its row stays)."""
+    """ablate runs every variant that acts on a contact scenario and prints one row each: completed, or marked
+    with what became of it (a marginally stable variant may diverge on another CPU; its row stays)."""
     table, stdout, _ = ablation
-    assert set(table) == set(sweep.ABLATIONS)
+    assert set(table) == set(sweep.ABLATIONS) - set(sweep.CRANK_ONLY) and len(table) == 5
     for label, row in table.items():
         assert row["runs"] + len(row["not_completed"]) == 1, (label, row)
         assert f"| {sweep._row_label(label, row)} |" in stdout, label
@@ -82,7 +82,8 @@ def test_ablate_writes_its_tables_into_the_documents_it_is_given(ablation):
     text = doc.read_text()
     body = text.split("<!-- BEGIN ablations-small_contact -->\n", 1)[1].split("<!-- END ablations-small_contact -->")[0]
     assert text.startswith("a\n") and text.endswith("-->\nb\n")
-    assert body.strip() and body in stdout and all(f"| {label} |" in body for label in sweep.ABLATIONS)
+    assert body.strip() and body in stdout
+    assert all(f"| {label} |" in body for label in set(sweep.ABLATIONS) - set(sweep.CRANK_ONLY))
 
 
 def test_learning_the_fcn_lowers_the_force_error(ablation):
@@ -208,7 +209,7 @@ def test_a_diverged_variant_is_a_row_that_says_so(diverged):
     out, _, ablate, _ = diverged
     assert ablate.returncode == 0, ablate.stderr[-2000:]
     table = json.loads((out / "ablate" / "ablation.json").read_text())["tables"]["contact"]
-    assert set(table) == set(sweep.ABLATIONS)
+    assert set(table) == set(sweep.ABLATIONS) - set(sweep.CRANK_ONLY)
     for label, row in table.items():
         (what,) = row["not_completed"].values()
         assert row["runs"] == 0 and what.startswith("diverged at step ")
@@ -246,6 +247,29 @@ def test_every_variant_is_a_valid_change_of_the_paper_scenario(tmp_path):
                     assert (list(got) if isinstance(got, tuple) else got) == \
                         (list(value) if isinstance(value, tuple) else value), label
             assert sc.load(str(sweep.write_scenario(changed, tmp_path / "v.yaml"))).values == changed.values
+
+
+def test_the_cli_offers_every_set_of_variants():
+    """`impedance_cell ablate --variants` accepts exactly the sets of sweep.VARIANTS."""
+    from impedance_learning.cell.cli import build_parser
+
+    ablate = next(a for a in build_parser()._subparsers._group_actions[0].choices["ablate"]._actions
+                  if a.dest == "variants")
+    assert tuple(ablate.choices) == tuple(sweep.VARIANTS)
+
+
+def test_the_unprinted_variants_scale_each_number_by_a_third_and_three():
+    """--variants unprinted: each of UNPRINTED_NUMBERS at a third and at three times its default (a tuple
+    elementwise), beside the defaults, one number at a time."""
+    from impedance_learning.experiment import scenario as sc
+
+    variants = sweep.UNPRINTED
+    assert variants["as built (defaults)"] == {} and len(variants) == 1 + 2 * len(sweep.UNPRINTED_NUMBERS)
+    for section, key in sweep.UNPRINTED_NUMBERS:
+        default = getattr(sc.SECTIONS[section](), key)
+        got = sorted([v[section][key] for v in variants.values() if v and key in v.get(section, {})])
+        want = sorted([sweep._scaled(default, 1 / 3), sweep._scaled(default, 3.0)])
+        assert got == want, (section, key)
 
 
 def test_ablate_refuses_unknown_variants_naming_the_option(tmp_path):

@@ -64,9 +64,10 @@ def _add_studies(sub) -> None:
     abl = sub.add_parser("ablate", help="the scenario with each learned part switched off in turn, over seeds")
     abl.add_argument("--scenario", required=True, help="scenario name or YAML path (contact or crank task)")
     abl.add_argument("--seeds", default="1-3", help="seeds (default 1-3)")
-    abl.add_argument("--variants", default="ablations", choices=("ablations", "deviations"),
+    abl.add_argument("--variants", default="ablations", choices=("ablations", "deviations", "unprinted"),
                      help="ablations (default): each learned part switched off; deviations: each deviation from "
-                          "the paper undone, each option switched on (docs/method.md)")
+                          "the paper undone, each option switched on; unprinted: each number the paper does not "
+                          "print at a third and three times its value (docs/method.md)")
     abl.add_argument("--processes", type=int, default=None, help="runs at a time (default: the CPUs)")
     abl.add_argument("--out", default=None, help="output directory (default: bags/ablate-<scenario>-<UTC time>)")
     abl.add_argument("--update", nargs="*", default=[], metavar="FILE",

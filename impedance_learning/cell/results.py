@@ -2,8 +2,10 @@
 directories alone (their run.json), so that the README, docs/method.md and the reproduction tests cannot
 disagree. ``impedance_cell results RUN_DIR [--sweep SWEEP_DIR] [--update FILE]``.
 
-Every force figure is the RMS over all steps in contact (run.json's ``rms_force_error``); the masked one
-is shown beside it, labelled.
+Every force figure is the RMS over all steps in contact (run.json's ``rms_force_error``), except the
+contact claim's, which leaves out the model switch and the lift-off as the paper's words for Fig. 10 do
+(``rms_force_error_outside_switch_liftoff``), printed below the all-contact figure; the masked one is shown
+beside them, labelled, not a target.
 """
 
 from __future__ import annotations
@@ -35,11 +37,20 @@ CLAIMS = (
           1e3, ".2f"),
     Claim("pcn_off_diagonal", "free motion: PCN off-diagonal / smaller diagonal, last trial", "< 10 %", "%", 100,
           ".0f"),
+    Claim("pcn_off_diagonal_larger", "free motion: the same, over the larger diagonal", "(not a target)", "%", 100,
+          ".0f"),
     Claim("vcn_off_diagonal", "free motion: VCN off-diagonal / smaller diagonal, last trial", "< 10 %", "%", 100,
           ".0f"),
     Claim("contact_force_first", "contact: force error over all contact, trial 1", "", "N", 1, ".2f"),
-    Claim("contact_force_last", "contact: force error over all contact, trial 10", "<= 0.5 N", "N", 1, ".2f"),
-    Claim("contact_masked_last", "contact: the same, masked (onset, switch, lift-off left out), trial 10",
+    Claim("contact_force_last", "contact: force error over all contact, trial 10", "(beside the next)", "N", 1,
+          ".2f"),
+    Claim("contact_force_claimed", "contact: force error over all contact but the model switch (+-5 mm) and "
+          "the lift-off, onset included, trial 10", "<= 0.5 N (Fig. 10)", "N", 1, ".2f"),
+    Claim("contact_switch_last", "contact: the same at the model switch (+-5 mm), trial 10", "(not a target)", "N",
+          1, ".2f"),
+    Claim("contact_liftoff_last", "contact: the same in the lift-off, trial 10", "(not a target)", "N", 1, ".2f"),
+    Claim("contact_masked_last", "contact: the same, masked (onset, switch, force loop released left out), "
+          "trial 10",
           "(not a target)", "N", 1, ".2f"),
     Claim("contact_E_e_ratio", "contact: mean E_e learned / with the EIN at its initial weights, trial 10",
           "<= 1/10", "", 1, ".3g"),
@@ -49,10 +60,14 @@ CLAIMS = (
     Claim("crank_force_first", "crank: radial force error, trial 1", "", "N", 1, ".2f"),
     Claim("crank_force_last", "crank: radial force error, trial 10", "<= 0.5 N and <= 1/3 of trial 1", "N", 1,
           ".2f"),
+    Claim("crank_drift", "crank: largest rise of the radial force error after trial 3 over the best trial "
+          "before it", "<= 0.1 N (Fig. 17)", "N", 1, ".2f"),
     Claim("crank_E_e_ratio", "crank: mean E_e learned / with the EIN at its initial weights, trial 10", "<= 1/10",
           "", 1, ".3g"),
     Claim("crank_E_e_tangential", "crank: the tangential part of the learned mean E_e, trial 10",
           "(not a target)", "%", 100, ".0f"),
+    Claim("crank_Minv22", "crank: M^-1 (2,2) over the largest other element, trial 10", "> 10 (Fig. 18)", "", 1,
+          ".0f"),
 )
 
 
@@ -60,9 +75,23 @@ def _trials(run: dict, phase: str) -> list[dict]:
     return [t for t in run["trials"] if t["phase"] == phase]
 
 
-def _off_diagonal(imp, block: int) -> float:
+def _off_diagonal(imp, block: int, larger: bool = False) -> float:
     M = np.asarray(imp[4 * block:4 * block + 4]).reshape(2, 2)
-    return max(abs(M[0, 1]), abs(M[1, 0])) / min(M[0, 0], M[1, 1])
+    return max(abs(M[0, 1]), abs(M[1, 0])) / (max if larger else min)(M[0, 0], M[1, 1])
+
+
+def _minv22(imp) -> float:
+    """|M^-1 (2,2)| over the largest of the other three elements (Figs. 11, 18)."""
+    m_inv = np.abs(np.asarray(imp[8:12]))
+    return float(m_inv[3] / max(m_inv[0], m_inv[1], m_inv[2], 1e-12))
+
+
+def drift(errors: list[float]) -> float | None:
+    """The largest rise of a trial's error after trial 3 over the best trial before it (Fig. 17: the force
+    "gradually converges"); None with fewer than 4 trials."""
+    if len(errors) < 4:
+        return None
+    return max(errors[k] - min(errors[:k]) for k in range(3, len(errors)))
 
 
 def measure(run: dict) -> dict[str, tuple[float | None, bool | None]]:
@@ -77,6 +106,7 @@ def measure(run: dict) -> dict[str, tuple[float | None, bool | None]]:
         for key, block in (("pcn_off_diagonal", 0), ("vcn_off_diagonal", 1)):
             share = _off_diagonal(free[-1]["impedance"], block)
             out[key] = (share, share < 0.1)
+        out["pcn_off_diagonal_larger"] = (_off_diagonal(free[-1]["impedance"], 0, larger=True), None)
     for phase, prefix in (("contact", "contact"), ("crank", "crank")):
         ts = _trials(run, phase)
         if not ts:
@@ -87,12 +117,19 @@ def measure(run: dict) -> dict[str, tuple[float | None, bool | None]]:
         ok = f_last is not None and f_last <= 0.5
         if phase == "crank" and f_last is not None and first.get("rms_force_error"):
             ok = ok and f_last <= first["rms_force_error"] / 3
-        out[f"{prefix}_force_last"] = (f_last, ok)
+        out[f"{prefix}_force_last"] = (f_last, ok if phase == "crank" else None)  # contact: beside the claim
         if phase == "contact":
+            claimed = last.get("rms_force_error_outside_switch_liftoff")
+            out["contact_force_claimed"] = (claimed, None if claimed is None else claimed <= 0.5)
+            out["contact_switch_last"] = (last.get("rms_force_error_switch"), None)
+            out["contact_liftoff_last"] = (last.get("rms_force_error_liftoff"), None)
             out["contact_masked_last"] = (last.get("rms_force_error_masked"), None)
-            m_inv = np.abs(np.asarray(last["impedance"][8:12]))
-            ratio = m_inv[3] / max(m_inv[0], m_inv[1], m_inv[2], 1e-12)
-            out["contact_Minv22"] = (float(ratio), bool(ratio > 10))
+        ratio = _minv22(last["impedance"])
+        out[f"{prefix}_Minv22"] = (ratio, bool(ratio > 10))
+        if phase == "crank":
+            errors = [t.get("rms_force_error") for t in ts]
+            if None not in errors and (d := drift(errors)) is not None:
+                out["crank_drift"] = (d, d <= 0.1)
         if last.get("mean_E_e") is not None and last.get("mean_E_e_initial"):
             r = last["mean_E_e"] / last["mean_E_e_initial"]
             out[f"{prefix}_E_e_ratio"] = (r, r <= 0.1)
@@ -180,6 +217,7 @@ def results_markdown(runs: list[Path], sweeps: list[Path | None]) -> str:
 
 
 REGION_COLUMNS = (("rms_force_error", "force error, all contact [N]", ".2f"),
+                  ("rms_force_error_outside_switch_liftoff", "but switch, lift-off [N]", ".2f"),
                   ("rms_force_error_onset", "onset [N]", ".2f"), ("rms_force_error_switch", "switch [N]", ".2f"),
                   ("rms_force_error_liftoff", "lift-off [N]", ".2f"), ("rms_force_error_masked", "the rest [N]", ".2f"),
                   ("mean_E_e", "mean E_e [N^2]", ".3g"), ("mean_E_e_onset", "onset", ".3g"),

@@ -28,6 +28,7 @@ ABLATIONS = {
     "EIN frozen at its initial weights": {"rates": {"eta_e": 0.0, "eta_e_crank": 0.0}},
     "no trajectory modification (eqs. 31-32)": {"rates": {"eta_d_max": 0.0, "eta_d_max_crank": 0.0}},
     "PCN/VCN at their initial weights": {"rates": {"eta_p": 0.0, "eta_v": 0.0}},
+    "crank geometry given (no estimation error; a probe)": {"estimation": {"given": True}},
 }
 # The deviations from the paper (docs/method.md, "Deviations"), each switched back to the paper as printed,
 # and the options that are off by default, switched on.
@@ -43,15 +44,41 @@ DEVIATIONS = {
     "eq. 46 integrated (paper)": {"crank_model": {"one_step": False}},
     "K_c, B_c full, every entry adapted (paper)": {"crank_model": {"diagonal": False, "adapt_all": True}},
     "the crank model as printed (both)": {"crank_model": {"one_step": False, "diagonal": False, "adapt_all": True}},
-    "true grasp = the given K_c, B_c (1e4, 20)": {"crank": {"K_grasp": (10_000.0, 10_000.0),
-                                                              "B_grasp": (20.0, 20.0)}},
     "no null-space stiffness on the crank": {"controller": {"crank_null_stiffness": 0.0}},
 }
-VARIANTS = {"ablations": ABLATIONS, "deviations": DEVIATIONS}
+# The numbers the paper does not print (docs/method.md, "Numbers the paper does not give") that are scenario
+# keys: each at a third and at three times its default (a tuple: each element), one at a time.
+UNPRINTED_NUMBERS = (("networks", "f_output_gain"), ("networks", "ein_output_gain"),
+                     ("networks", "ein_crank_output_gain"), ("networks", "hidden_gain"),
+                     ("controller", "contact_threshold"), ("controller", "onset_hold"),
+                     ("controller", "null_stiffness"), ("controller", "crank_null_stiffness"),
+                     ("crank", "K_grasp"), ("crank", "B_grasp"))
+
+
+def _scaled(value, factor: float):
+    return tuple(factor * v for v in value) if isinstance(value, tuple) else factor * value
+
+
+def unprinted_variants() -> dict[str, dict]:
+    """{label: variant} of UNPRINTED_NUMBERS, the defaults read from the scenario's sections."""
+    out: dict[str, dict] = {"as built (defaults)": {}}
+    for section, key in UNPRINTED_NUMBERS:
+        default = getattr(scenarios.SECTIONS[section](), key)
+        for name, factor in (("a third", 1.0 / 3.0), ("three times", 3.0)):
+            value = _scaled(default, factor)
+            shown = (", ".join(f"{v:.3g}" for v in value) if isinstance(value, tuple) else f"{value:.3g}")
+            out[f"{section}.{key} = {shown} ({name})"] = {section: {key: value}}
+    return out
+
+
+UNPRINTED = unprinted_variants()
+VARIANTS = {"ablations": ABLATIONS, "deviations": DEVIATIONS, "unprinted": UNPRINTED}
 # variants that only act on a crank phase: left out of a scenario without one
-CRANK_ONLY = ("FCN carried over into the crank (option)", "eq. 46 integrated (paper)",
-              "K_c, B_c full, every entry adapted (paper)", "the crank model as printed (both)",
-              "true grasp = the given K_c, B_c (1e4, 20)", "no null-space stiffness on the crank")
+CRANK_ONLY = ("crank geometry given (no estimation error; a probe)", "FCN carried over into the crank (option)",
+              "eq. 46 integrated (paper)", "K_c, B_c full, every entry adapted (paper)",
+              "the crank model as printed (both)", "no null-space stiffness on the crank") + tuple(
+    label for label, v in UNPRINTED.items() if "crank" in v or "ein_crank_output_gain" in v.get("networks", {})
+    or "crank_null_stiffness" in v.get("controller", {}))
 # The metrics of the ablation table, per task phase: (run.json key, label, unit scale, format, columns shown)
 SUMMARY = (("rms_force_error", "force error, all contact [N]", 1.0, ".2f", ("first", "last")),
            ("rms_force_error_masked", "masked [N]", 1.0, ".2f", ("last",)),
@@ -266,8 +293,10 @@ def ablation_marker(data: dict) -> str:
 
 def ablation_markdown(data: dict) -> str:
     """The tables of an ablation.json (one per task phase)."""
-    what = ("each learned part switched off in turn (its learning rates set to 0)" if data["variants"] == "ablations"
-            else "each deviation from the paper undone in turn, and each option switched on")
+    what = {"ablations": "each learned part switched off in turn (its learning rates set to 0)",
+            "deviations": "each deviation from the paper undone in turn, and each option switched on",
+            "unprinted": "each number the paper does not print at a third and at three times its value, one at "
+                         "a time"}[data["variants"]]
     lines = [f"`{data['scenario']}` with {what}, in-process; median [min, max] over seeds "
              f"{_seed_text(data['seeds'])}; the first and the last trial of each task "
              f"(`impedance_cell ablate --scenario {data['scenario']} --variants {data['variants']} --seeds "

@@ -50,6 +50,8 @@ class EstimatorConfig:
     gamma: float = setting(0.7, "gamma of eqs. 42-43", low=0.0, high=1.0)
     min_angle: float = setting(0.8, "minimum turn of X-dot between t_a and t_b (added: nearly parallel normals "
                                "meet ill-conditioned)", "rad", low=0.0)
+    given: bool = setting(False, "a probe, not the paper (the ablation 'crank geometry given'): once estimated, "
+                          "the centre and radius are replaced by the true crank's for the crank trials")
 
 
 class CrankCenterEstimator:

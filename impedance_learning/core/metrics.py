@@ -104,14 +104,31 @@ def _rms(x: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(x ** 2))) if x.size else None
 
 
-def trial_metrics(log: TrialLog, F_d, x_switch: float, phase: str) -> dict:
-    """The per-trial metrics of run.json (SI units).
+def liftoff_window(log: TrialLog, y_surface: float | None) -> np.ndarray:
+    """The steps after the planned X_d has left the surface y = ``y_surface`` (after its last step below it;
+    none if it never enters it or no surface is given): in contact there, the arm is lifting off."""
+    out = np.zeros(log.n, bool)
+    if y_surface is None or not log.n:
+        return out
+    inside = np.flatnonzero(log.Xd[:, 1] < y_surface)
+    if inside.size:
+        out[inside[-1] + 1:] = True
+    return out
+
+
+def trial_metrics(log: TrialLog, F_d, x_switch: float, phase: str, y_surface: float | None = None) -> dict:
+    """The per-trial metrics of run.json (SI units); ``y_surface`` is the true surface's height in this trial
+    (contact; metrics only).
 
     ``rms_force_error`` is the RMS of the normal (task-frame y; radial on the crank) force error F_d - F_c
-    over every step in contact, nothing left out. Beside it, labelled: ``rms_force_error_masked`` leaves out
-    the windows where the errors are largest (the 0.1 s after each onset, +-5 mm around the model switch,
-    the lift-off after the force loop is released), and the error in each of those regions
-    (``..._onset``, ``..._switch``, ``..._liftoff``), and the mean E_e in each (``mean_E_e_onset`` ...) and outside them
+    over every step in contact, nothing left out. ``rms_force_error_outside_switch_liftoff`` is the same
+    over every step in contact but the +-5 mm about the model switch and the lift-off (in contact after the
+    planned X_d has left the surface: :func:`liftoff_window`), the onset included: the paper's claim for
+    Fig. 10 ("the force control errors remain only in a moment when environmental characteristics change
+    discontinuously"). Beside them, labelled: ``rms_force_error_masked`` leaves out the windows where the
+    errors are largest (the 0.1 s after each onset, +-5 mm around the model switch, the steps where the force
+    loop is released), and the error in each region (``..._onset``; ``..._switch`` and ``..._liftoff``
+    outside the onset's 0.1 s), and the mean E_e in each (``mean_E_e_onset`` ...) and in the masked steps
     (``mean_E_e_masked``).
     ``mean_E_e_tangential`` is the part of ``mean_E_e``
     (eqs. 24, 49) from the task frame's x component (along the surface; tangential on the crank).
@@ -131,14 +148,18 @@ def trial_metrics(log: TrialLog, F_d, x_switch: float, phase: str) -> dict:
     if log.contact.any():
         contact = log.contact
         normal_err = F_d[1] - log.force_in_task_frame()[:, 1]
-        switch = (np.abs(log.X[:, 0] - x_switch) < SWITCH_EXCLUSION) if phase == "contact" else np.zeros(log.n, bool)
+        surface = phase == "contact"
+        switch = (np.abs(log.X[:, 0] - x_switch) < SWITCH_EXCLUSION) if surface else np.zeros(log.n, bool)
+        liftoff = liftoff_window(log, y_surface if surface else None)
         onset = onset_window(log)
-        masked = force_error_mask(log, x_switch if phase == "contact" else None)
+        masked = force_error_mask(log, x_switch if surface else None)
         m["rms_force_error"] = _rms(normal_err[contact])
         m["max_force_error"] = float(np.abs(normal_err[contact]).max())
+        if surface:
+            m["rms_force_error_outside_switch_liftoff"] = _rms(normal_err[contact & ~switch & ~liftoff])
         m["rms_force_error_masked"] = _rms(normal_err[masked])
         regions = {"onset": contact & onset, "switch": contact & switch & ~onset,
-                   "liftoff": contact & ~log.force_active & ~onset}
+                   "liftoff": contact & liftoff & ~onset}
         for name, region in regions.items():
             m[f"rms_force_error_{name}"] = _rms(normal_err[region])
             m[f"mean_E_e_{name}"] = float(log.E_e[region].mean()) if region.any() else None

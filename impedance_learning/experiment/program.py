@@ -147,6 +147,7 @@ class ControllerSide:
     program: ProgramConfig
     crank_model: CrankModelConfig  # the given crank model (eq. 46) and initial grasp (eq. 48)
     x_switch: float  # where the surface's model changes (metrics only: the force error's exclusion)
+    y_surface: float  # the true surface's configured height (metrics only: the lift-off)
     ein_crank: MLP  # the controller's crank EIN
     truth: dict | None = None  # crank centre/radius for reporting estimation errors (metrics only)
     end_phase: bool = False  # set from outside: end the current phase after the trial in progress
@@ -190,7 +191,8 @@ def motion(side: ControllerSide, state: list, mode: Mode, trajectory, duration: 
 
 
 def _metrics(side: ControllerSide, phase: str, trial: int, log: TrialLog, extra: dict | None = None):
-    m = trial_metrics(log, side.controller.cfg.F_d, side.x_switch, phase)
+    offset = (extra or {}).get("surface_offset") or 0.0  # (varied_start moves the surface)
+    m = trial_metrics(log, side.controller.cfg.F_d, side.x_switch, phase, side.y_surface + offset)
     m.update({"phase": phase, "trial": trial, "impedance": [float(x) for x in log.impedance_at_end()]})
     if extra:
         m.update(extra)
@@ -300,6 +302,8 @@ def crank_phase(side: ControllerSide, phase, run, state) -> Program:
     if est.center is None:
         raise EstimationError(f"the crank estimation produced no estimate within max_push_time "
                               f"({pc.max_push_time:g} s): the handle did not turn fast enough (v0) or far enough")
+    if est.cfg.given and truth:  # the probe: no estimation error in the crank trials
+        est.center, est.radius = np.array(truth["center"], dtype=float), float(truth["radius"])
     yield from run(Mode.BRAKE, None, pc.brake_time, learn=False)
     grasp = side.crank_model.grasp()
     reply = yield GraspCreated(grasp)

@@ -52,7 +52,7 @@ def build_controller_side(sc: Scenario, networks: dict[str, MLP] | None = None) 
     return ControllerSide(
         controller=controller, estimator=CrankCenterEstimator(sc.estimation), circle=sc.circle,
         crank_handle=sc.crank.handle(), program=sc.program, crank_model=sc.crank_model,
-        x_switch=sc.surface.x_switch, ein_crank=nets["ein_crank"], varied_start=sc.varied_start,
+        x_switch=sc.surface.x_switch, y_surface=sc.surface.y_surface, ein_crank=nets["ein_crank"], varied_start=sc.varied_start,
         draws=np.random.default_rng((sc.seed, sc.varied_start.seed)),
         truth={"center": np.asarray(sc.crank.center, dtype=float), "radius": sc.crank.radius})
 

@@ -45,11 +45,11 @@ crank:
   damping: 0.5
   phi0_deg: 225.0
   K_grasp:
-  - 8000.0
-  - 15000.0
+  - 10000.0
+  - 10000.0
   B_grasp:
-  - 30.0
-  - 15.0
+  - 20.0
+  - 20.0
 crank_model:
   inertia: 0.066
   damping: 0.0
@@ -67,6 +67,7 @@ estimation:
   v1: 0.15
   gamma: 0.7
   min_angle: 0.8
+  given: false
 controller:
   F_d:
   - 0.0

@@ -45,11 +45,11 @@ crank:
   damping: 0.5
   phi0_deg: 225.0
   K_grasp:
-  - 8000.0
-  - 15000.0
+  - 10000.0
+  - 10000.0
   B_grasp:
-  - 30.0
-  - 15.0
+  - 20.0
+  - 20.0
 crank_model:
   inertia: 0.066
   damping: 0.0

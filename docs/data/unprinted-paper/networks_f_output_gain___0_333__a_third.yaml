@@ -67,6 +67,7 @@ estimation:
   v1: 0.15
   gamma: 0.7
   min_angle: 0.8
+  given: false
 controller:
   F_d:
   - 0.0
@@ -101,7 +102,7 @@ learner:
   fresh_fcn_for_crank: true
 networks:
   pv_output_gain: 100.0
-  f_output_gain: 1.0
+  f_output_gain: 0.3333333333333333
   ein_output_gain: 20.0
   ein_crank_output_gain: 0.005
   hidden_gain: 1.0
