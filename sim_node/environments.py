@@ -89,6 +89,38 @@ class CrankConfig:
         return np.asarray(self.center, dtype=float) + self.radius * np.array([np.cos(self.phi0), np.sin(self.phi0)])
 
 
+@dataclass(frozen=True)
+class CrankVariedConfig:
+    """Another crank per seed (issue: "any reasonable crank"); scenario section ``crank_varied``. The true
+    crank is drawn about section ``crank``: its centre moved by up to ``center`` in x and y, its radius by up
+    to ``radius``, its inertia and friction scaled by a factor between 1/``inertia`` and ``inertia`` (and
+    1/``damping`` .. ``damping``; log-uniform), its handle's start angle moved by up to ``start_angle``.
+    The controller's given crank model (section ``crank_model``) stays as it is. Defaults: no draw."""
+
+    center: float = setting(0.0, "the crank's centre moves by up to this in x and in y", "m", low=0.0)
+    radius: float = setting(0.0, "the crank's radius moves by up to this", "m", low=0.0)
+    inertia: float = setting(1.0, "I_c is scaled by a factor within 1/this .. this (log-uniform)", low=1.0)
+    damping: float = setting(1.0, "B_phi is scaled by a factor within 1/this .. this (log-uniform)", low=1.0)
+    start_angle: float = setting(0.0, "the handle's start angle moves by up to this", "deg", low=0.0)
+    seed: int = setting(0, "the draws' seed (with the scenario's seed)", low=0)
+
+    @property
+    def active(self) -> bool:
+        return bool(self.center or self.radius or self.inertia != 1.0 or self.damping != 1.0 or self.start_angle)
+
+    def draw(self, crank: CrankConfig, rng: np.random.Generator) -> CrankConfig:
+        """A crank drawn about ``crank`` with ``rng``."""
+        from dataclasses import replace
+
+        u = rng.uniform(-1.0, 1.0, 6)
+        cx, cy = crank.center
+        return replace(crank, center=(float(cx + self.center * u[0]), float(cy + self.center * u[1])),
+                       radius=float(crank.radius + self.radius * u[2]),
+                       inertia=float(crank.inertia * self.inertia ** u[3]),
+                       damping=float(crank.damping * self.damping ** u[4]),
+                       phi0_deg=float(crank.phi0_deg + self.start_angle * u[5]))
+
+
 class Crank:
     """State (phi, phi-dot) of the true crank, integrated with the arm by the simulator."""
 

@@ -137,3 +137,17 @@ def test_the_given_geometry_probe_puts_the_true_crank_into_the_crank_trials(tmp_
         errors[given] = (est[-1]["center_error"], crank[0]["center_error"], crank[0]["radius_error"])
     assert errors[True][0] == errors[False][0] > 0  # the same estimates either way
     assert errors[False][1] > 0 and errors[True][1:] == (0.0, 0.0)
+
+
+def test_a_drawn_crank_is_the_simulators_and_the_controllers_truth(tmp_path):
+    """With crank_varied the simulator's crank and the controller side's handle and truth are the seed's
+    draw, not section crank."""
+    import numpy as np
+
+    s = sc.load("crank_varied", seed=2)
+    cell = InProcessCell(s)
+    drawn = s.true_crank
+    assert drawn.center != s.crank.center
+    assert np.allclose(cell.side.truth["center"], drawn.center) and cell.side.truth["radius"] == drawn.radius
+    assert np.allclose(cell.side.crank_handle, drawn.handle())
+    assert cell.sim.crank_cfg == drawn

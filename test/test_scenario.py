@@ -100,8 +100,25 @@ def test_every_section_is_a_property_of_its_class():
 
     scenario = sc.load("smoke")
     props = {n: p for n, p in vars(sc.Scenario).items() if isinstance(p, property)}
-    sections = {n for n in props if n not in ("name", "seed", "dt", "urdf", "values")}
+    sections = {n for n in props if n not in ("name", "seed", "dt", "urdf", "values", "true_crank")}
     assert sections == set(sc.SECTIONS)
     for name, cls in sc.SECTIONS.items():
         assert inspect.signature(props[name].fget).return_annotation in (cls, cls.__name__), name
         assert getattr(scenario, name) is scenario.sections[name] and isinstance(getattr(scenario, name), cls)
+
+
+def test_the_true_crank_is_the_crank_section_unless_crank_varied_draws_one():
+    """true_crank: section crank as it is by default; with crank_varied a draw for the seed, within the
+    ranges (centre +-3 cm, radius +-5 cm, inertia and friction within half and twice, start +-30 deg), the
+    same for the same seed and another for another seed."""
+    paper = sc.load("paper")
+    assert paper.true_crank is paper.crank
+    drawn = [sc.load("crank_varied", seed=seed).true_crank for seed in range(1, 11)]
+    base = sc.load("crank_varied").crank
+    for c in drawn:
+        assert max(abs(c.center[0] - base.center[0]), abs(c.center[1] - base.center[1])) <= 0.03
+        assert abs(c.radius - base.radius) <= 0.05 and abs(c.phi0_deg - base.phi0_deg) <= 30.0
+        assert 0.5 <= c.inertia / base.inertia <= 2.0 and 0.5 <= c.damping / base.damping <= 2.0
+        assert (c.K_grasp, c.B_grasp) == (base.K_grasp, base.B_grasp)
+    assert len({c.center for c in drawn}) == 10
+    assert sc.load("crank_varied", seed=3).true_crank == drawn[2]

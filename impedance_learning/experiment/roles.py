@@ -33,7 +33,7 @@ def start_posture(model: ArmModel, sc: Scenario) -> np.ndarray:
 def build_simulator(sc: Scenario) -> ArmSimulator:
     """The true arm (the URDF, no model error) at the start posture, with the scenario's surface and crank."""
     arm = ArmModel(sc.urdf)
-    return ArmSimulator(arm, start_posture(arm, sc), sc.dt, sc.surface, sc.crank)
+    return ArmSimulator(arm, start_posture(arm, sc), sc.dt, sc.surface, sc.true_crank)
 
 
 def build_controller_side(sc: Scenario, networks: dict[str, MLP] | None = None) -> ControllerSide:
@@ -51,10 +51,10 @@ def build_controller_side(sc: Scenario, networks: dict[str, MLP] | None = None) 
     controller.initial_ein, controller.initial_ein_crank = copy_network(nets["ein"]), copy_network(nets["ein_crank"])
     return ControllerSide(
         controller=controller, estimator=CrankCenterEstimator(sc.estimation), circle=sc.circle,
-        crank_handle=sc.crank.handle(), program=sc.program, crank_model=sc.crank_model,
+        crank_handle=sc.true_crank.handle(), program=sc.program, crank_model=sc.crank_model,
         x_switch=sc.surface.x_switch, y_surface=sc.surface.y_surface, ein_crank=nets["ein_crank"], varied_start=sc.varied_start,
         draws=np.random.default_rng((sc.seed, sc.varied_start.seed)),
-        truth={"center": np.asarray(sc.crank.center, dtype=float), "radius": sc.crank.radius})
+        truth={"center": np.asarray(sc.true_crank.center, dtype=float), "radius": sc.true_crank.radius})
 
 
 def build_learner(sc: Scenario, networks: dict[str, MLP] | None = None) -> Learner:

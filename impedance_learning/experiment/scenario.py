@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from impedance_learning.core.arm_model import ModelErrorConfig
@@ -27,7 +28,7 @@ from impedance_learning.core.schedule import ScheduleConfig
 from impedance_learning.core.settings import plain, setting, settings_of
 from impedance_learning.core.trajectory import CircleTrajectory
 from impedance_learning.share import config_dir
-from sim_node.environments import CrankConfig, SurfaceConfig
+from sim_node.environments import CrankConfig, CrankVariedConfig, SurfaceConfig
 
 from .networks import NetworkGains
 from .program import ProgramConfig, VariedStartConfig
@@ -53,6 +54,7 @@ SECTIONS: dict[str, type] = {
     "surface": SurfaceConfig,
     "surface_model": LinearModelConfig,
     "crank": CrankConfig,
+    "crank_varied": CrankVariedConfig,
     "crank_model": CrankModelConfig,
     "estimation": EstimatorConfig,
     "controller": ControllerConfig,
@@ -128,6 +130,19 @@ class Scenario:
     @property
     def crank(self) -> CrankConfig:
         return self.sections["crank"]
+
+    @property
+    def crank_varied(self) -> CrankVariedConfig:
+        return self.sections["crank_varied"]
+
+    @property
+    def true_crank(self) -> CrankConfig:
+        """The crank this run's simulator has: section ``crank``, or with ``crank_varied`` active its draw
+        for this scenario's seed (the same in every process that loads the scenario)."""
+        varied = self.crank_varied
+        if not varied.active:
+            return self.crank
+        return varied.draw(self.crank, np.random.default_rng((self.seed, varied.seed, 5_2)))
 
     @property
     def crank_model(self) -> CrankModelConfig:
