@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Make every figure table of README.md and docs/method.md from fresh runs (about 1.5 hours on 2 cores): the
-# sweeps over seeds 1-10 of `paper`, `varied_start` and `crank_grasp`; over seeds 1-3 the ablations of
+# sweeps over seeds 1-10 of `paper`, `varied_start`, `crank_grasp` and `crank_varied`; over seeds 1-3 the ablations of
 # `contact` and `crank`, the deviations of `paper` and `varied_start` and the unprinted numbers of `paper`;
 # all in-process, into docs/data/ (their
 # sweeps' run.json and sweep.json, the ablations' ablation.json, which holds the statistics of its runs:
@@ -17,7 +17,7 @@ data=docs/data
 
 find "$data" -mindepth 1 -not -name README.md -delete 2>/dev/null || true
 mkdir -p "$data"
-for scenario in paper varied_start crank_grasp; do
+for scenario in paper varied_start crank_grasp crank_varied; do
   "$cell" sweep --scenario "$scenario" --seeds 1-10 --out "$data/sweep-$scenario"
 done
 for scenario in contact crank; do
