@@ -541,8 +541,9 @@ def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 6
         _raise_if_one_died(sup)
         present = {n for n, ns in probe.get_node_names_and_namespaces()}
         missing = [n for n in nodes if n not in present]
-        stuck = [n for n in missing if _has_participant(sup.pid(n))]  # (not one still importing or compiling)
-        if restart_at is not None and stuck and time.monotonic() > restart_at:
+        due = restart_at is not None and missing and time.monotonic() > restart_at
+        stuck = [n for n in missing if _has_participant(sup.pid(n))] if due else []  # (not one still importing)
+        if stuck:
             for name in stuck:
                 progress(f"{name}: its participant is not in the graph {restart_after:.0f} s after its start: "
                          f"restarted")

@@ -114,10 +114,12 @@ def measure(run: dict) -> dict[str, tuple[float | None, bool | None]]:
         first, last = ts[0], ts[-1]
         out[f"{prefix}_force_first"] = (first.get("rms_force_error"), None)
         f_last = last.get("rms_force_error")
-        ok = f_last is not None and f_last <= 0.5
-        if phase == "crank" and f_last is not None and first.get("rms_force_error"):
-            ok = ok and f_last <= first["rms_force_error"] / 3
-        out[f"{prefix}_force_last"] = (f_last, ok if phase == "crank" else None)  # contact: beside the claim
+        ok = None  # contact: beside the claim, not a target
+        if phase == "crank":
+            ok = f_last is not None and f_last <= 0.5
+            if f_last is not None and first.get("rms_force_error"):
+                ok = ok and f_last <= first["rms_force_error"] / 3
+        out[f"{prefix}_force_last"] = (f_last, ok)
         if phase == "contact":
             claimed = last.get("rms_force_error_outside_switch_liftoff")
             out["contact_force_claimed"] = (claimed, None if claimed is None else claimed <= 0.5)

@@ -53,6 +53,8 @@ UNPRINTED_NUMBERS = (("networks", "f_output_gain"), ("networks", "ein_output_gai
                      ("controller", "contact_threshold"), ("controller", "onset_hold"),
                      ("controller", "null_stiffness"), ("controller", "crank_null_stiffness"),
                      ("crank", "K_grasp"), ("crank", "B_grasp"))
+UNPRINTED_CRANK_ONLY = {("networks", "ein_crank_output_gain"), ("controller", "crank_null_stiffness"),
+                        ("crank", "K_grasp"), ("crank", "B_grasp")}  # (they act on a crank phase only)
 
 
 def _scaled(value, factor: float):
@@ -77,8 +79,8 @@ VARIANTS = {"ablations": ABLATIONS, "deviations": DEVIATIONS, "unprinted": UNPRI
 CRANK_ONLY = ("crank geometry given (no estimation error; a probe)", "FCN carried over into the crank (option)",
               "eq. 46 integrated (paper)", "K_c, B_c full, every entry adapted (paper)",
               "the crank model as printed (both)", "no null-space stiffness on the crank") + tuple(
-    label for label, v in UNPRINTED.items() if "crank" in v or "ein_crank_output_gain" in v.get("networks", {})
-    or "crank_null_stiffness" in v.get("controller", {}))
+    label for label, v in UNPRINTED.items()
+    if v and all((section, key) in UNPRINTED_CRANK_ONLY for section, keys in v.items() for key in keys))
 # The metrics of the ablation table, per task phase: (run.json key, label, unit scale, format, columns shown)
 SUMMARY = (("rms_force_error", "force error, all contact [N]", 1.0, ".2f", ("first", "last")),
            ("rms_force_error_masked", "masked [N]", 1.0, ".2f", ("last",)),

@@ -49,12 +49,13 @@ def build_controller_side(sc: Scenario, networks: dict[str, MLP] | None = None) 
                                      surface_model, center, start_posture(model, sc))
     # (the networks are at their initial weights now: frozen copies give the metrics E_e without EIN learning)
     controller.initial_ein, controller.initial_ein_crank = copy_network(nets["ein"]), copy_network(nets["ein_crank"])
+    crank = sc.true_crank  # (metrics and the approach only: the controller estimates it)
     return ControllerSide(
         controller=controller, estimator=CrankCenterEstimator(sc.estimation), circle=sc.circle,
-        crank_handle=sc.true_crank.handle(), program=sc.program, crank_model=sc.crank_model,
+        crank_handle=crank.handle(), program=sc.program, crank_model=sc.crank_model,
         x_switch=sc.surface.x_switch, y_surface=sc.surface.y_surface, ein_crank=nets["ein_crank"], varied_start=sc.varied_start,
         draws=np.random.default_rng((sc.seed, sc.varied_start.seed)),
-        truth={"center": np.asarray(sc.true_crank.center, dtype=float), "radius": sc.true_crank.radius})
+        truth={"center": np.asarray(crank.center, dtype=float), "radius": crank.radius})
 
 
 def build_learner(sc: Scenario, networks: dict[str, MLP] | None = None) -> Learner:
