@@ -100,7 +100,7 @@ def trajectory_modification(force_error, O_p, O_v, K, B, dt, rate, R=None, axes=
 
 
 def given_model_force(K, B, M, stiff, dXo, dXo_dot, dXo_ddot) -> np.ndarray:
-    """Eq. 22 with the elastic and viscous part clamped at >= 0 where stiff."""
+    """Eq. 22 with the elastic and viscous part clamped at >= 0 where ``stiff`` (LinearEnvironment.clamped)."""
     f = K @ dXo + B @ dXo_dot
     f = np.where(np.asarray(stiff, bool) & (f < 0.0), 0.0, f)
     return f + M @ dXo_ddot
@@ -227,7 +227,7 @@ class PythonController(ImpedanceController):
             env_in = np.concatenate((F_c, X - sm.X_origin, Xdot, Xddot))
             if in_contact:
                 env = sm.env
-                env_part = given_model_force(env.K, env.B, env.M, env.stiff, sm.X_e - X, -Xdot, -Xddot)
+                env_part = given_model_force(env.K, env.B, env.M, env.clamped, sm.X_e - X, -Xdot, -Xddot)
                 F_hat = env_part + sm.ein.forward(env_in)
                 K, B, M = env.K, env.B, env.M
                 if cfg.sensitivity_with_ein:

@@ -224,7 +224,8 @@ SAMPLE_SCALARS = ("in_contact", "force_active", "E_e", "E_e_initial")
 
 @pytest.mark.parametrize("change", [{}, {"force_loop_gate": False}, {"sensitivity_with_ein": False},
                                     {"modify_stiff_axes_only": False}, {"carry_virtual_trajectory": True},
-                                    {"crank": CrankModelConfig(one_step=True, diagonal=True, adapt_all=False)}])
+                                    {"crank": CrankModelConfig(one_step=True, diagonal=True, adapt_all=False)},
+                                    {"clamp": False}])
 def test_the_compiled_step_equals_the_oracle_step(change):
     """step_kernel.impedance_step (TRACK, then CONTACT with onsets, the onset hold, the force loop, then CRANK
     in its task frame) against the oracles' step (test/oracles.py: the equations again in numpy) on the same
@@ -233,11 +234,12 @@ def test_the_compiled_step_equals_the_oracle_step(change):
     every sample array (the crank's cache too), the safety check's counts, the virtual trajectory, the
     contact state and the grasp equal to 1e-10 of each one's scale at every step, the flags exactly. The
     crank as printed (eq. 46 integrated, K_c, B_c full and every entry adapted), and (``crank``) as the
-    one-step predictor with diagonal K_c, B_c adapted where coupled."""
+    one-step predictor with diagonal K_c, B_c adapted where coupled; (``clamp``) eq. 22 without its clamp."""
     from dataclasses import replace
 
     change = dict(change)
     crank_cfg = change.pop("crank", CrankModelConfig())
+    clamp = change.pop("clamp", True)
     s = sc.load("smoke")
     cells = []
     for oracle in (False, True):
@@ -246,6 +248,7 @@ def test_the_compiled_step_equals_the_oracle_step(change):
         if oracle:
             ctrl.__class__ = oracles.PythonController
         ctrl.cfg = replace(ctrl.cfg, **change)
+        ctrl.surface_model.env = replace(ctrl.surface_model.env, clamp=clamp)
         nets = side.networks()
         env_learner = roles.build_env_learner(s, nets)
         X_rest = ctrl.model.position(ctrl.q_rest)
@@ -306,3 +309,18 @@ def test_a_state_of_the_wrong_size_is_refused_before_the_compiled_step(cell):
     cell.controller.start_motion(Mode.TRACK, cell.circle, 4.0)
     with pytest.raises(InputError, match="expected 4 joint positions"):
         cell.controller.command(cell.q[:3], np.zeros(3), np.zeros(2), 0)
+
+
+def test_the_push_follows_the_direction_of_motion_low_passed():
+    """push_direction (deviation 6): from the first direction, a turn of X-dot by 90 deg is followed first
+    order: after one step by dt / (tau + dt) of it, after 5 tau to within 1 % (1e-12 on the first step)."""
+    from impedance_learning.core.controller import push_direction
+
+    ex, ey, dt, tau = np.array([1.0, 0.0]), np.array([0.0, 1.0]), 1e-3, 0.1
+    d = push_direction(ex, None, dt, tau)
+    assert np.allclose(d, ex, atol=0.0)
+    d = push_direction(ey, d, dt, tau)
+    assert d == pytest.approx([1.0 - dt / (tau + dt), dt / (tau + dt)], abs=1e-12)
+    for _ in range(int(5 * tau / dt)):
+        d = push_direction(ey, d, dt, tau)
+    assert np.degrees(np.arctan2(d[0], d[1])) < 0.01 * 90.0

@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from impedance_learning.core.crank import (CrankCenterEstimator, EstimatorConfig, GraspModel, intersect_normals,
-                                           task_rotation_angle)
+from impedance_learning.core.crank import (CrankCenterEstimator, EstimatorConfig, GraspModel, fit_circle, handle_path,
+                                           intersect_normals, refit_geometry, task_rotation_angle)
+from impedance_learning.core.errors import InputError
 from impedance_learning.core.impedance_law import rotation
 
 import oracles
@@ -83,16 +84,18 @@ def test_a_grasp_copy_adapts_the_same_entries(adapt_all, diagonal):
     assert (b.K_c[0, 0] > 0.0) == adapt_all and b.K_c[1, 1] > 1e4 and (b.K_c[0, 1] != 0.0) == (not diagonal)
 
 
-def test_each_grasp_entry_stays_within_its_bound():
-    """A diagonal entry within [0, 4 x the initial maximum], an off-diagonal one within +-4 x it (the
-    bounds the paper does not print)."""
-    g = GraspModel(np.diag([0.0, 1e4]), np.diag([0.0, 20.0]))
+@pytest.mark.parametrize("bound", [4.0, 1.5])
+def test_each_grasp_entry_stays_within_its_bound(bound):
+    """A diagonal entry within [0, bound x the initial maximum], an off-diagonal one within +-bound x it (the
+    bounds the paper does not print; crank_model.bound, 4 by default); a copy keeps them."""
+    g = GraspModel(np.diag([0.0, 1e4]), np.diag([0.0, 20.0]), bound=bound).copy()
+    K, B = bound * 1e4, bound * 20.0
     for sign in (1.0, -1.0):
         for _ in range(3):
             g.adapt(np.array([sign, -sign]), np.array([1.0, 1.0]), np.array([1.0, 1.0]), 1e6, 1e6)
-        assert g.K_c.min() >= -4e4 and g.K_c.max() <= 4e4 and np.diag(g.K_c).min() >= 0.0
-        assert g.B_c.min() >= -80.0 and g.B_c.max() <= 80.0 and np.diag(g.B_c).min() >= 0.0
-        assert abs(g.K_c[0, 1]) == 4e4 and abs(g.B_c[1, 0]) == 80.0
+        assert g.K_c.min() >= -K and g.K_c.max() <= K and np.diag(g.K_c).min() >= 0.0
+        assert g.B_c.min() >= -B and g.B_c.max() <= B and np.diag(g.B_c).min() >= 0.0
+        assert abs(g.K_c[0, 1]) == K and abs(g.B_c[1, 0]) == B
 
 
 def test_the_compiled_pieces_equal_the_oracles():
@@ -151,3 +154,28 @@ def test_the_integrated_handle_starts_measured_and_then_follows_eq_46_alone():
     want = phi0 + w0 * I / B * (1.0 - np.exp(-B * 2.0 / I))
     assert handle[0] == pytest.approx(want, abs=1e-3)
     assert out[:2] == pytest.approx(center + r * np.array([np.cos(handle[0]), np.sin(handle[0])]), abs=1e-12)
+
+
+def test_the_circle_fit_recovers_centre_and_radius_from_an_arc():
+    """fit_circle: a third of a circle (no noise) gives its centre and radius to 1e-12 m."""
+    ang = np.linspace(0.3, 2.4, 200)
+    P = np.column_stack((0.2 + 0.18 * np.cos(ang), -0.05 + 0.18 * np.sin(ang)))
+    c, r = fit_circle(P)
+    assert c == pytest.approx([0.2, -0.05], abs=1e-12) and r == pytest.approx(0.18, abs=1e-12)
+    with pytest.raises(InputError):
+        fit_circle(P[:2])
+
+
+def test_the_handle_path_is_eq_48_inverted_along_the_radial_axis():
+    """handle_path: an end-effector 0.5 mm inside the handle's circle with the radial force K_r dX it feels
+    (eq. 48, K_t = 0) is put back on the circle (1e-12 m), and the refitted geometry is the true crank's."""
+    center, radius, K_r = np.array([0.2, 0.0]), 0.2, 1e4
+    ang = np.linspace(0.0, 2.0 * np.pi, 400, endpoint=False)
+    u = np.column_stack((np.cos(ang), np.sin(ang)))
+    X = center + (radius - 5e-4) * u  # the handle pulls outwards: it is 0.5 mm further out
+    Rs = np.array([rotation(task_rotation_angle(center, x)).ravel() for x in X])  # task y axis towards the centre
+    F_c = 5.0 * u  # towards the handle, away from the centre: (R^T F_c)_r = -5 N
+    P = handle_path(X, F_c, Rs, K_r)
+    assert np.abs(np.linalg.norm(P - center, axis=1) - radius).max() < 1e-12
+    c, r = refit_geometry(X, F_c, Rs, K_r)
+    assert c == pytest.approx(center, abs=1e-12) and r == pytest.approx(radius, abs=1e-12)

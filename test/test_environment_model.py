@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from impedance_learning.core.crank import CrankEnvironmentModel, GraspModel, crank_learn_step
-from impedance_learning.core.environment_model import (LinearEnvironment, SurfaceEnvironmentModel,
+from impedance_learning.core.environment_model import (LinearEnvironment, LinearModelConfig, SurfaceEnvironmentModel,
                                                        identification_energy, linear_model_force,
                                                        surface_ein_step)
 from impedance_learning.core.impedance_law import rotation
@@ -24,6 +24,17 @@ def test_linear_model_is_eq_22():
     """F_cm = K dX_o + B dX_o-dot + M dX_o-ddot in y, 0 in x (1e-12)."""
     f = linear_model_force(ENV, np.array([0.3, 1e-3]), np.array([0.1, 0.01]), np.array([2.0, -1.0]))
     assert f == pytest.approx([0.0, 1e4 * 1e-3 + 20 * 0.01 + 0.1 * -1.0], abs=1e-12)
+
+
+def test_the_clamp_of_eq_22_is_an_option():
+    """A surface cannot pull: with the clamp (default) F_cm's spring and viscous part is >= 0 along the stiff
+    axis; without it (surface_model.clamp: false) eq. 22 as printed, a pull of -K 1 mm - B 0.01 m/s."""
+    args = (np.array([0.3, -1e-3]), np.array([0.1, -0.01]), np.zeros(2))
+    assert linear_model_force(ENV, *args) == pytest.approx([0.0, 0.0], abs=1e-12)
+    loose = LinearEnvironment(ENV.K, ENV.B, ENV.M, clamp=False)
+    assert linear_model_force(loose, *args) == pytest.approx([0.0, -1e4 * 1e-3 - 20 * 0.01], abs=1e-12)
+    assert LinearModelConfig(clamp=False).environment().clamped.tolist() == [False, False]
+    assert LinearModelConfig().environment().clamped.tolist() == [False, True]
 
 
 def test_the_given_models_force_and_derivatives_equal_the_oracles():

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from impedance_learning.core.metrics import TrialLog, force_error_mask, liftoff_window, trial_metrics
+from impedance_learning.core.metrics import TrialLog, drift, force_error_mask, liftoff_window, trial_metrics
 
 Y_SURFACE = 0.005  # the synthetic log's planned X_d is below it until step 699 and above it from step 700
 
@@ -123,3 +123,22 @@ def test_no_contact_leaves_force_metrics_empty():
     log = TrialLog.allocate(10)
     met = trial_metrics(log, (0.0, 5.0), -0.1, "free_motion")
     assert met["rms_force_error"] is None and met["mean_E_e"] is None
+
+
+def test_drift_is_the_largest_rise_after_trial_3_over_the_best_trial_before_it():
+    """Trial 4 on: each error less the smallest error before it; the largest such rise."""
+    assert drift([1.7, 0.16, 0.15, 0.15, 0.16, 0.27]) == pytest.approx(0.12)
+    assert drift([1.0, 0.5, 0.4, 0.3, 0.2]) == pytest.approx(-0.1)  # converging: every rise negative
+    assert drift([1.0, 0.2, 0.9]) is None  # fewer than 4 trials
+
+
+def test_steps_touching_below_the_contact_threshold_are_counted_and_have_their_own_error():
+    """10 steps with 0 < |F_c| = 0.03 N before the contact are not contact: counted, and the error over
+    every step with a force (contact and those 10, where it is 5 - 0.03 N) is beside the contact one."""
+    log = synthetic_log()
+    log.F_c[190:200, 1] = 0.03
+    met = trial_metrics(log, (0.0, 5.0), -0.1, "contact")
+    assert met["touching_outside_contact"] == 10
+    expected = np.sqrt((100 * 4.0 + 10 * 4.97 ** 2) / 610)
+    assert met["rms_force_error_touching"] == pytest.approx(expected, rel=1e-12)
+    assert met["rms_force_error"] == pytest.approx(np.sqrt(100 * 4.0 / 600), rel=1e-12)

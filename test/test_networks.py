@@ -91,3 +91,17 @@ def test_forward_takes_a_read_only_input():
     ro = np.frombuffer(x.tobytes())
     assert not ro.flags.writeable
     assert np.array_equal(net.forward(ro), net.forward(x.copy()))
+
+
+def test_each_networks_input_scales_follow_their_scenario_factor():
+    """experiment.networks: networks.pv_input_scale, f_input_scale, ein_input_scale multiply the input scales
+    of PCN/VCN, FCN and both EINs (the unprinted table's variants); 1 keeps the fixed scales exactly."""
+    from impedance_learning.experiment.networks import EIN_SCALE, F_SCALE, PV_SCALE, NetworkGains, network_configs
+
+    base = network_configs(NetworkGains())
+    assert base["pcn"].input_scale == PV_SCALE and base["fcn"].input_scale == F_SCALE
+    assert base["ein"].input_scale == base["ein_crank"].input_scale == EIN_SCALE
+    scaled = network_configs(NetworkGains(pv_input_scale=3.0, f_input_scale=0.5, ein_input_scale=2.0))
+    for name, factor, scale in (("pcn", 3.0, PV_SCALE), ("vcn", 3.0, PV_SCALE), ("fcn", 0.5, F_SCALE),
+                                ("ein", 2.0, EIN_SCALE), ("ein_crank", 2.0, EIN_SCALE)):
+        assert scaled[name].input_scale == pytest.approx([factor * x for x in scale], rel=1e-15), name

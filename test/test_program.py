@@ -151,3 +151,40 @@ def test_a_drawn_crank_is_the_simulators_and_the_controllers_truth(tmp_path):
     assert np.allclose(cell.side.truth["center"], drawn.center) and cell.side.truth["radius"] == drawn.radius
     assert np.allclose(cell.side.crank_handle, drawn.handle())
     assert cell.sim.crank_cfg == drawn
+
+
+def _crank_trials(tmp_path, name, extra, trials=2, program="", logs=False):
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(f"name: {name}\nseed: 1\n{extra}circle: {{period: 1.0}}\nprogram: {{crank_period: 4.0{program}}}\n"
+                    "phases:\n  - {kind: free_motion, trials: 1, min_trials: 1}\n"
+                    f"  - {{kind: crank, trials: {trials}, estimation_trials: 5}}\n")
+    s = sc.load(str(path))
+    cell = InProcessCell(s)
+    events = drive_recording(cell, scenario_program(cell.side, s.phases))
+    done = [e for e in events if isinstance(e, TrialDone)]
+    return done if logs else [e.metrics for e in done]
+
+
+def test_the_refit_gives_the_next_crank_trial_the_geometry_of_the_handle_path(tmp_path):
+    """estimation.refine (the extension, on by default): trial 2 runs on the centre and radius fitted to trial
+    1's handle path, within 0.05 mm of the true crank where the estimates left it more than 0.1 mm off; with
+    refine off trial 2 keeps the estimate."""
+    errors = {}
+    for refine in (False, True):
+        done = _crank_trials(tmp_path, f"refine_{refine}", f"estimation: {{refine: {str(refine).lower()}}}\n")
+        crank = [m for m in done if m["phase"] == "crank"]
+        errors[refine] = [(m["center_error"], m["radius_error"]) for m in crank]
+    assert errors[False][1] == errors[False][0] == errors[True][0]
+    assert max(errors[True][0]) > 1e-4  # the estimate
+    assert max(errors[True][1]) < 5e-5
+
+
+def test_the_arm_can_be_led_off_the_handle_before_the_grasp(tmp_path):
+    """program.handle_error: led 1 mm off the handle along +x, the grasp starts preloaded: at the push's first
+    step with the crank attached (its second sample) the force along x is K_grasp x 1 mm = 10 N lower than
+    when led onto the handle (the default), within 1 N; along y within 1 N of it."""
+    first = {}
+    for err in (0.0, 0.001):
+        done = _crank_trials(tmp_path, f"off_{err:g}", "", trials=1, program=f", handle_error: {err}", logs=True)
+        first[err] = next(e for e in done if e.metrics["phase"] == "crank_estimation").log.F_c[1]
+    assert abs((first[0.0][0] - first[0.001][0]) - 10.0) < 1.0 and abs(first[0.0][1] - first[0.001][1]) < 1.0, first

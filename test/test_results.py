@@ -2,14 +2,7 @@
 
 import pytest
 
-from impedance_learning.cell.results import drift, measure
-
-
-def test_drift_is_the_largest_rise_after_trial_3_over_the_best_trial_before_it():
-    """Trial 4 on: each error less the smallest error before it; the largest such rise."""
-    assert drift([1.7, 0.16, 0.15, 0.15, 0.16, 0.27]) == pytest.approx(0.12)
-    assert drift([1.0, 0.5, 0.4, 0.3, 0.2]) == pytest.approx(-0.1)  # converging: every rise negative
-    assert drift([1.0, 0.2, 0.9]) is None  # fewer than 4 trials
+from impedance_learning.cell.results import measure
 
 
 def _trial(phase, k, force, impedance=None, **extra):

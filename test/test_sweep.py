@@ -258,9 +258,10 @@ def test_the_cli_offers_every_set_of_variants():
     assert tuple(ablate.choices) == tuple(sweep.VARIANTS)
 
 
-def test_the_unprinted_variants_scale_each_number_by_a_third_and_three():
+def test_the_unprinted_variants_scale_each_number_by_a_third_and_three(tmp_path):
     """--variants unprinted: each of UNPRINTED_NUMBERS at a third and at three times its default (a tuple
-    elementwise), beside the defaults, one number at a time."""
+    elementwise), or at its setting's upper bound where three times is beyond it (gamma: 1), beside the
+    defaults, one number at a time; every variant is a valid scenario."""
     from impedance_learning.experiment import scenario as sc
 
     variants = sweep.UNPRINTED
@@ -269,7 +270,12 @@ def test_the_unprinted_variants_scale_each_number_by_a_third_and_three():
         default = getattr(sc.SECTIONS[section](), key)
         got = sorted([v[section][key] for v in variants.values() if v and key in v.get(section, {})])
         want = sorted([sweep._scaled(default, 1 / 3), sweep._scaled(default, 3.0)])
+        if (section, key) == ("estimation", "gamma"):
+            want = sorted([default / 3, 1.0])
         assert got == want, (section, key)
+    base = sc.load("paper")
+    for i, variant in enumerate(variants.values()):  # loading checks every value against its setting's range
+        sc.load(str(sweep.write_scenario(sweep.apply_variant(base, variant), tmp_path / f"v{i}.yaml")))
 
 
 def test_ablate_refuses_unknown_variants_naming_the_option(tmp_path):
@@ -289,3 +295,20 @@ def test_a_graph_sweep_runs_every_seed_on_the_node_graph_each_in_a_domain_of_its
     assert [r["seed"] for r in runs] == [1, 2] and all(r["mode"] == "graph" for r in runs)
     assert runs[0]["ros_domain_id"] != runs[1]["ros_domain_id"]
     assert all(r["schedule"] == {"batch": 10, "delay": 20, "env_batch": 1, "env_delay": 2} for r in runs)
+
+
+def test_an_ablation_table_has_the_claimed_region_and_the_drift_of_each_variant():
+    """ablation_markdown: the claimed region's error (the contact claim) and the drift over the trials (the
+    crank claim) are columns beside the others, each median [min, max]; a variant without them shows '-'."""
+    stat = {"median": 0.12, "min": 0.1, "max": 0.2}
+    row = {"runs": 3, "not_completed": {}, "rms_force_error_outside_switch_liftoff_last": stat, "drift": stat}
+    data = {"scenario": "paper", "variants": "deviations", "seeds": [1, 2, 3],
+            "tables": {"crank": {"as built (defaults)": row, "other": {"runs": 3, "not_completed": {}}}}}
+    md = sweep.ablation_markdown(data)
+    head = next(line for line in md.splitlines() if line.startswith("| variant |"))
+    cols = [c.strip() for c in head.strip("|").split("|")]
+    built = next(line for line in md.splitlines() if line.startswith("| as built"))
+    cells = [c.strip() for c in built.strip("|").split("|")]
+    other = [c.strip() for c in next(line for line in md.splitlines() if line.startswith("| other")).strip("|").split("|")]
+    for label in ("claimed region [N], last trial", "drift [N]"):
+        assert cells[cols.index(label)] == "0.12 [0.10, 0.20]" and other[cols.index(label)] == "-"

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from impedance_learning.core.errors import ConfigError
+from impedance_learning.core.metrics import drift
 
 
 @dataclass(frozen=True)
@@ -84,14 +85,6 @@ def _minv22(imp) -> float:
     """|M^-1 (2,2)| over the largest of the other three elements (Figs. 11, 18)."""
     m_inv = np.abs(np.asarray(imp[8:12]))
     return float(m_inv[3] / max(m_inv[0], m_inv[1], m_inv[2], 1e-12))
-
-
-def drift(errors: list[float]) -> float | None:
-    """The largest rise of a trial's error after trial 3 over the best trial before it (Fig. 17: the force
-    "gradually converges"); None with fewer than 4 trials."""
-    if len(errors) < 4:
-        return None
-    return max(errors[k] - min(errors[:k]) for k in range(3, len(errors)))
 
 
 def measure(run: dict) -> dict[str, tuple[float | None, bool | None]]:

@@ -8,6 +8,7 @@ under the output directory, and the tables are computed from their run.json file
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -18,6 +19,7 @@ from pathlib import Path
 import yaml
 
 from impedance_learning.core.errors import ConfigError
+from impedance_learning.core.metrics import drift
 from impedance_learning.experiment import scenario as scenarios
 
 # The variants of an ablation: what each switches off, as learning rates set to zero (docs/method.md);
@@ -45,16 +47,24 @@ DEVIATIONS = {
     "K_c, B_c full, every entry adapted (paper)": {"crank_model": {"diagonal": False, "adapt_all": True}},
     "the crank model as printed (both)": {"crank_model": {"one_step": False, "diagonal": False, "adapt_all": True}},
     "no null-space stiffness on the crank": {"controller": {"crank_null_stiffness": 0.0}},
+    "geometry estimated once, not refitted (paper)": {"estimation": {"refine": False}},
+    "eq. 22 not clamped at >= 0 (paper)": {"surface_model": {"clamp": False}},
+    "the arm led 1 mm off the handle": {"program": {"handle_error": 0.001}},
 }
 # The numbers the paper does not print (docs/method.md, "Numbers the paper does not give") that are scenario
 # keys: each at a third and at three times its default (a tuple: each element), one at a time.
 UNPRINTED_NUMBERS = (("networks", "f_output_gain"), ("networks", "ein_output_gain"),
                      ("networks", "ein_crank_output_gain"), ("networks", "hidden_gain"),
+                     ("networks", "pv_input_scale"), ("networks", "f_input_scale"), ("networks", "ein_input_scale"),
+                     ("crank_model", "bound"), ("estimation", "v0"), ("estimation", "v1"), ("estimation", "gamma"),
+                     ("controller", "push_filter"),
                      ("controller", "contact_threshold"), ("controller", "onset_hold"),
                      ("controller", "null_stiffness"), ("controller", "crank_null_stiffness"),
                      ("crank", "K_grasp"), ("crank", "B_grasp"))
+# (the numbers that act on a crank phase only)
 UNPRINTED_CRANK_ONLY = {("networks", "ein_crank_output_gain"), ("controller", "crank_null_stiffness"),
-                        ("crank", "K_grasp"), ("crank", "B_grasp")}  # (they act on a crank phase only)
+                        ("crank", "K_grasp"), ("crank", "B_grasp"), ("crank_model", "bound"), ("estimation", "v0"),
+                        ("estimation", "v1"), ("estimation", "gamma"), ("controller", "push_filter")}
 
 
 def _scaled(value, factor: float):
@@ -62,12 +72,17 @@ def _scaled(value, factor: float):
 
 
 def unprinted_variants() -> dict[str, dict]:
-    """{label: variant} of UNPRINTED_NUMBERS, the defaults read from the scenario's sections."""
+    """{label: variant} of UNPRINTED_NUMBERS, the defaults read from the scenario's sections; a value beyond
+    the setting's upper bound is the bound (gamma of eqs. 42-43: 1, no filtering)."""
     out: dict[str, dict] = {"as built (defaults)": {}}
     for section, key in UNPRINTED_NUMBERS:
-        default = getattr(scenarios.SECTIONS[section](), key)
+        cls = scenarios.SECTIONS[section]
+        default = getattr(cls(), key)
+        high = next(f.metadata.get("high") for f in dataclasses.fields(cls) if f.name == key)
         for name, factor in (("a third", 1.0 / 3.0), ("three times", 3.0)):
             value = _scaled(default, factor)
+            if high is not None and not isinstance(value, tuple) and value > high:
+                value, name = float(high), "its upper bound"
             shown = (", ".join(f"{v:.3g}" for v in value) if isinstance(value, tuple) else f"{value:.3g}")
             out[f"{section}.{key} = {shown} ({name})"] = {section: {key: value}}
     return out
@@ -78,17 +93,21 @@ VARIANTS = {"ablations": ABLATIONS, "deviations": DEVIATIONS, "unprinted": UNPRI
 # variants that only act on a crank phase: left out of a scenario without one
 CRANK_ONLY = ("crank geometry given (no estimation error; a probe)", "FCN carried over into the crank (option)",
               "eq. 46 integrated (paper)", "K_c, B_c full, every entry adapted (paper)",
-              "the crank model as printed (both)", "no null-space stiffness on the crank") + tuple(
+              "the crank model as printed (both)", "no null-space stiffness on the crank",
+              "geometry estimated once, not refitted (paper)", "the arm led 1 mm off the handle") + tuple(
     label for label, v in UNPRINTED.items()
     if v and all((section, key) in UNPRINTED_CRANK_ONLY for section, keys in v.items() for key in keys))
 # The metrics of the ablation table, per task phase: (run.json key, label, unit scale, format, columns shown)
 SUMMARY = (("rms_force_error", "force error, all contact [N]", 1.0, ".2f", ("first", "last")),
+           ("rms_force_error_outside_switch_liftoff", "claimed region [N]", 1.0, ".2f", ("last",)),
            ("rms_force_error_masked", "masked [N]", 1.0, ".2f", ("last",)),
            ("mean_E_e", "mean E_e [N^2]", 1.0, ".3g", ("last",)),
            ("mean_E_e_initial", "E_e, initial EIN [N^2]", 1.0, ".3g", ("last",)),
            ("mean_E_e_tangential", "E_e, tangential part [N^2]", 1.0, ".3g", ("last",)),
            ("rms_tracking_error", "tracking error [mm]", 1e3, ".2f", ("first", "last")),
            ("contact_time", "contact [s]", 1.0, ".2f", ("last",)))
+# over a task's trials of each run: (label, unit scale, format) of the drift of its all-contact force error
+DRIFT = ("drift [N]", 1.0, ".2f")
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -268,6 +287,9 @@ def ablate(scenario_name: str, seeds: list[int], out: Path, processes: int | Non
                 for which, pick, pool in (("first", 0, trials), ("last", -1, whole)):
                     vals = [ts[pick].get(key) for ts in pool if ts and ts[pick].get(key) is not None]
                     row[f"{key}_{which}"] = dict(zip(("median", "min", "max"), _stats(vals))) if vals else None
+            drifts = [d for d in (drift([t.get("rms_force_error") for t in ts]) for ts in whole
+                                  if all(t.get("rms_force_error") is not None for t in ts)) if d is not None]
+            row["drift"] = dict(zip(("median", "min", "max"), _stats(drifts))) if drifts else None
             table[label] = row
     data = {"scenario": sc.name, "variants": variants, "seeds": seeds, "changes": chosen, "tables": tables}
     (out / "ablation.json").write_text(json.dumps(data, indent=1))
@@ -305,9 +327,10 @@ def ablation_markdown(data: dict) -> str:
              f"{_seed_text(data['seeds']).replace(', ', ',')}`)."]
     for task, table in data["tables"].items():
         heads = [f"{label}, {'trial 1' if w == 'first' else 'last trial'}" for _, label, _, _, shown in SUMMARY
-                 for w in shown]
+                 for w in shown] + [DRIFT[0]]
         lines += ["", f"**{task}**", "", "| variant | " + " | ".join(heads) + " |", "|---|" + "---|" * len(heads)]
         for label, row in table.items():
-            cells = [_cell(row[f"{key}_{w}"], scale, spec) for key, _, scale, spec, shown in SUMMARY for w in shown]
+            cells = [_cell(row.get(f"{key}_{w}"), scale, spec) for key, _, scale, spec, shown in SUMMARY for w in shown]
+            cells.append(_cell(row.get("drift"), *DRIFT[1:]))
             lines.append(f"| {_row_label(label, row)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -47,6 +47,9 @@ class ControllerConfig:
     F_d: tuple[float, float] = setting((0.0, 5.0), "desired end-point force F_d, task frame (section 5.1.2)", "N")
     push_force: tuple[float, float] = setting((5.0, -5.0), "the opening push F on the crank handle (section "
                                               "5.2.1)", "N")
+    push_filter: float = setting(0.1, "the push follows the direction of X-dot low-passed with this time "
+                                 "constant (deviation 6; 0: X-dot's own direction, which pumps a vibration of the "
+                                 "arm on the grasp at slow pushes)", "s", low=0.0)
     brake_damping: float = setting(30.0, "F_act = -b X-dot while braking after the push", "1/s", low=0.0)
     null_stiffness: float = setting(2.0, "null-space posture stiffness K_n (redundancy)",
                                     "N m/rad", low=0.0)
@@ -124,6 +127,16 @@ class _StepRecords:
         return self._block[i:i + 1], i, self._fields
 
 
+def push_direction(u: np.ndarray, prev: np.ndarray | None, dt: float, time_constant: float) -> np.ndarray:
+    """The estimation push's direction of motion (section 5.2.1, deviation 6): the unit X-dot direction ``u``
+    low-passed, first order with ``time_constant`` (``controller.push_filter``), from ``prev`` (None: start
+    at ``u``). Not normalised. Without the filter the push follows every vibration of the arm on the grasp
+    and pumps it (docs/method.md)."""
+    if prev is None:
+        return np.array(u, dtype=float)
+    return prev + (dt / (time_constant + dt)) * (u - prev)
+
+
 class ImpedanceController:
     """Computes tau from (q, q-dot, F_c, t) for the current motion; holds the virtual trajectory."""
 
@@ -152,6 +165,7 @@ class ImpedanceController:
         # eqs. 31-32 on-line: the modifications of X_d accumulated since the force loop came on, (2,) [m]; the
         # desired velocity is modified by each step's own Delta X_d-dot (docs/method.md)
         self.virtual = np.zeros(2)
+        self._push_dir = None
         # with carry_virtual_trajectory (a deviation): X_v - X_d per step kept from trial to trial, (n, 4) per
         # key, and this motion's modifications, folded in by end_motion
         self.offsets: dict[str, np.ndarray] = {}
@@ -182,6 +196,7 @@ class ImpedanceController:
         self._key = key if self.cfg.carry_virtual_trajectory else ""
         self.virtual = np.zeros(2)
         self._state[0]["handle_set"] = False  # (eq. 46 integrated afresh from the handle at the motion's start)
+        self._push_dir = None  # (the push's low-passed direction of motion)
         if self._key and self._key not in self.offsets:
             self.offsets[self._key] = np.zeros((self._n_steps, 4))
         self._pending = np.zeros((self._n_steps, 4)) if self._key else None
@@ -225,7 +240,11 @@ class ImpedanceController:
             speed = float(np.hypot(Xdot[0], Xdot[1]))
             F_push = np.asarray(cfg.push_force, dtype=float)
             if speed > 0.05:  # keep pushing along the motion, with the same magnitude
-                F_push = np.hypot(*F_push) * Xdot / speed
+                if cfg.push_filter > 0.0:
+                    self._push_dir = push_direction(Xdot / speed, self._push_dir, self.dt, cfg.push_filter)
+                    F_push = np.hypot(*F_push) * self._push_dir / max(float(np.hypot(*self._push_dir)), 1e-12)
+                else:
+                    F_push = np.hypot(*F_push) * Xdot / speed
             tau = kin.J.T @ F_push + h_hat + null_space_projection(M_hat, kin.J, tau_null - h_hat)
         else:
             tau = operational_space_torque(M_hat, h_hat, kin.J, kin.Jdot_qdot, -cfg.brake_damping * Xdot, F_c,
@@ -263,7 +282,7 @@ class ImpedanceController:
         c["contact_threshold"], c["onset_hold"], c["p"], c["max_cond"] = (sm.contact_threshold, cfg.onset_hold, r.p,
                                                                           MAX_COND)
         c["eta_d_max"] = r.eta_d_max_crank if crank else r.eta_d_max
-        c["K"], c["B"], c["M"], c["stiff"] = env.K, env.B, env.M, env.stiff
+        c["K"], c["B"], c["M"], c["stiff"], c["clamped"] = env.K, env.B, env.M, env.stiff, env.clamped
         c["axes"] = 1.0  # the axes the given model is stiff along (y), or radial on the crank, or all
         if cfg.modify_stiff_axes_only:
             c["axes"] = cm.grasp.coupled_K if crank else env.stiff.astype(float)

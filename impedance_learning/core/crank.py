@@ -45,13 +45,17 @@ class EstimatorConfig:
     """The thresholds of the centre and radius estimation (section 5.2.1, eqs. 36-43); scenario section
     ``estimation``. The paper gives no v0, v1 or gamma."""
 
-    v0: float = setting(0.45, "v_0: both samples faster than this", "m/s", low=0.0)
+    v0: float = setting(0.15, "v_0: both samples faster than this (below the push's terminal speed r^2 |F| / "
+                        "B_phi of every crank of crank_varied, 0.159 m/s at the slowest; docs/method.md)", "m/s",
+                        low=0.0)
     v1: float = setting(0.15, "v_1: |X-dot(t_b) - X-dot(t_a)| larger than this", "m/s", low=0.0)
     gamma: float = setting(0.7, "gamma of eqs. 42-43", low=0.0, high=1.0)
     min_angle: float = setting(0.8, "minimum turn of X-dot between t_a and t_b (added: nearly parallel normals "
                                "meet ill-conditioned)", "rad", low=0.0)
     given: bool = setting(False, "a probe, not the paper (the ablation 'crank geometry given'): once estimated, "
                           "the centre and radius are replaced by the true crank's for the crank trials")
+    refine: bool = setting(True, "an extension, not the paper (deviation 10): after each crank trial the centre "
+                           "and radius are re-fitted to the handle's path seen through the grasp (refit_geometry)")
 
 
 class CrankCenterEstimator:
@@ -97,6 +101,37 @@ class CrankCenterEstimator:
         return True
 
 
+def fit_circle(P: np.ndarray) -> tuple[np.ndarray, float]:
+    """The least-squares circle through the points P (n, 2), n >= 3 (Kasa's fit: |P|^2 = 2 c.P + (r^2 - |c|^2),
+    linear in c and r^2 - |c|^2). Not in the paper (the extension ``estimation.refine``)."""
+    P = np.asarray(P, dtype=float)
+    if P.shape[0] < 3:
+        raise InputError(f"a circle needs at least 3 points, got {P.shape[0]}")
+    A = np.column_stack((2.0 * P, np.ones(P.shape[0])))
+    (c0, c1, k), *_ = np.linalg.lstsq(A, (P * P).sum(axis=1), rcond=None)
+    r2 = k + c0 * c0 + c1 * c1
+    if not np.isfinite(r2) or r2 <= 0.0:
+        raise InputError("the points do not lie on a circle")
+    return np.array([c0, c1]), float(np.sqrt(r2))
+
+
+def handle_path(X: np.ndarray, F_c: np.ndarray, R: np.ndarray, K_r: float) -> np.ndarray:
+    """The handle's positions seen through the grasp, eq. 48 inverted along the radial axis: X_c = X + R (0,
+    F_r / K_r), F_r = (R^T F_c)_r the radial force (the tangential deflection, unobservable with K_t = 0, is
+    taken as 0; it moves the fitted radius in second order only). X, F_c (n, 2), R (n, 4) row-major."""
+    Rm = np.asarray(R, dtype=float).reshape(-1, 2, 2)
+    F_r = np.einsum("ni,ni->n", Rm[:, :, 1], F_c)  # (R^T F_c)_1
+    return np.asarray(X, dtype=float) + Rm[:, :, 1] * (F_r / K_r)[:, None]
+
+
+def refit_geometry(X: np.ndarray, F_c: np.ndarray, R: np.ndarray, K_r: float) -> tuple[np.ndarray, float]:
+    """The extension ``estimation.refine`` (not the paper): X-hat_oc and r-hat re-fitted after a crank trial,
+    the circle (:func:`fit_circle`) through the handle's path (:func:`handle_path`) over the trial's steps in
+    contact. It removes the radius error that eqs. 42-43 leave (0.12 mm on ``crank`` seed 1), which the
+    world-frame X_cn of eq. 47 can cancel only by chasing a vector that turns with the crank (docs/method.md)."""
+    return fit_circle(handle_path(X, F_c, R, K_r))
+
+
 @dataclass(frozen=True)
 class CrankModelConfig:
     """The crank model the controller is given (section 5.2.3): eq. 46 with I-hat_c and B-hat_phi, and the
@@ -113,13 +148,16 @@ class CrankModelConfig:
                              "false: full 2 x 2 matrices as printed (eq. 48)")
     adapt_all: bool = setting(False, "eqs. 52-53 adapt every entry of K_c, B_c, as printed; false: only those "
                               "the given model couples (non-zero initially: the radial ones), a deviation")
+    bound: float = setting(4.0, "each entry of K_c, B_c stays within this times the initial largest entry (a "
+                           "diagonal one in [0, bound x it], an off-diagonal one within +-bound x it; not printed)",
+                           above=0.0)
     one_step: bool = setting(True, "eq. 46 as a one-step predictor from the handle measured through the "
                              "end-effector (a deviation, docs/method.md); false: integrated over each trial, "
                              "as printed")
 
     def grasp(self) -> "GraspModel":
         """A fresh grasp model at these initial values (eqs. 52-53 adapt it)."""
-        return GraspModel(np.diag(self.K_c), np.diag(self.B_c), self.adapt_all, self.diagonal)
+        return GraspModel(np.diag(self.K_c), np.diag(self.B_c), self.adapt_all, self.diagonal, self.bound)
 
 
 @piece
@@ -244,12 +282,13 @@ GRASP = np.dtype([("K_c", np.float64, (2, 2)), ("B_c", np.float64, (2, 2))], ali
 class GraspModel:
     """K_c, B_c of eq. 48 (2 x 2, task frame: tangential, radial), adapted by eqs. 52-53 as matrices
     (``diagonal``: their diagonals only, a deviation), every entry (``adapt_all``, as printed) or only those
-    the given model couples (non-zero initially); each entry within its bound (not printed): a diagonal
-    entry in [0, 4 x the initial maximum], an off-diagonal one within +-4 x it. They live in ``matrices`` (a
-    GRASP array of one), which the compiled step reads; ``params``, the flat vector streamed to the
+    the given model couples (non-zero initially); each entry within its bound (not printed, ``bound`` = 4): a
+    diagonal entry in [0, bound x the initial maximum], an off-diagonal one within +-bound x it. They live in
+    ``matrices`` (a GRASP array of one), which the compiled step reads; ``params``, the flat vector streamed to the
     controller, is K_c then B_c row-major (8 numbers), a layout that only this class knows."""
 
-    def __init__(self, K_c: np.ndarray, B_c: np.ndarray, adapt_all: bool = True, diagonal: bool = False):
+    def __init__(self, K_c: np.ndarray, B_c: np.ndarray, adapt_all: bool = True, diagonal: bool = False,
+                 bound: float = 4.0):
         self.adapt_all, self.diagonal = bool(adapt_all), bool(diagonal)
         self.matrices = np.zeros(1, GRASP)
         self._flat = self.matrices.view(np.float64)  # (K_c then B_c, row-major: written in place)
@@ -259,8 +298,8 @@ class GraspModel:
         shape = np.eye(2) if diagonal else np.ones((2, 2))
         self._adapt_K = shape * (1.0 if adapt_all else (K0 != 0.0))
         self._adapt_B = shape * (1.0 if adapt_all else (B0 != 0.0))
-        self.K_max = 4.0 * float(np.max(np.abs(K0)))  # [N/m]
-        self.B_max = 4.0 * float(np.max(np.abs(B0)))  # [N s/m]
+        self.K_max = float(bound) * float(np.max(np.abs(K0)))  # [N/m]
+        self.B_max = float(bound) * float(np.max(np.abs(B0)))  # [N s/m]
         diag = np.eye(2, dtype=bool)
         self._K_lo, self._B_lo = np.where(diag, 0.0, -self.K_max), np.where(diag, 0.0, -self.B_max)
 

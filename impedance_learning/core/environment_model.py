@@ -22,15 +22,19 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class LinearEnvironment:
-    """K_c, B_c, M_c of eq. 22, each (2, 2) [N/m], [N s/m], [kg]. ``stiff`` marks the axes with K_c > 0."""
+    """K_c, B_c, M_c of eq. 22, each (2, 2) [N/m], [N s/m], [kg]. ``stiff`` marks the axes with K_c > 0;
+    ``clamped`` those where the spring and viscous part is clamped at >= 0 (the stiff ones, with ``clamp``)."""
 
     K: np.ndarray
     B: np.ndarray
     M: np.ndarray
+    clamp: bool = True
     stiff: np.ndarray = field(init=False, repr=False)
+    clamped: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self):
         object.__setattr__(self, "stiff", np.diag(self.K) > 0.0)
+        object.__setattr__(self, "clamped", self.stiff & bool(self.clamp))
 
 
 @dataclass(frozen=True)
@@ -41,9 +45,11 @@ class LinearModelConfig:
     K: tuple[float, float] = setting((0.0, 10_000.0), "diagonal of the given stiffness K_c (eq. 22)", "N/m", low=0.0)
     B: tuple[float, float] = setting((0.0, 20.0), "diagonal of the given viscosity B_c (eq. 22)", "N s/m", low=0.0)
     M: tuple[float, float] = setting((0.0, 0.1), "diagonal of the given inertia M_c (eq. 22)", "kg", low=0.0)
+    clamp: bool = setting(True, "the spring and viscous part of eq. 22 clamped at >= 0 along the stiff axes (a "
+                          "surface cannot pull; not printed, deviation 7); false: eq. 22 as printed")
 
     def environment(self) -> LinearEnvironment:
-        return LinearEnvironment(np.diag(self.K), np.diag(self.B), np.diag(self.M))
+        return LinearEnvironment(np.diag(self.K), np.diag(self.B), np.diag(self.M), self.clamp)
 
 
 # The surface model's contact state, one record (the compiled controller step updates it): in contact, X_o^e
@@ -55,19 +61,19 @@ CONTACT_STATE = np.dtype([("in_contact", np.bool_), ("has_X_e", np.bool_), ("X_e
 def linear_model_force(env: LinearEnvironment, dXo: np.ndarray, dXo_dot: np.ndarray,
                        dXo_ddot: np.ndarray) -> np.ndarray:
     """F_cm of eq. 22 (:func:`given_model_force`) as an array."""
-    return np.array(given_model_force(env.K, env.B, env.M, env.stiff, dXo, dXo_dot, dXo_ddot))
+    return np.array(given_model_force(env.K, env.B, env.M, env.clamped, dXo, dXo_dot, dXo_ddot))
 
 
 @piece
-def given_model_force(K, B, M, stiff, dXo, dXo_dot, dXo_ddot):
+def given_model_force(K, B, M, clamped, dXo, dXo_dot, dXo_ddot):
     """F_cm = K_c dX_o + B_c dX_o-dot + M_c dX_o-ddot (eq. 22), dX_o = X_o^e - X, as (F_x, F_y); the elastic
-    and viscous part is clamped at >= 0 per axis where the stiffness is non-zero (``stiff``: a surface
-    pushes, it does not pull; 1 or 0, or True or False)."""
+    and viscous part is clamped at >= 0 per axis where ``clamped`` (LinearEnvironment.clamped, the stiff axes
+    by default: a surface pushes, it does not pull; 1 or 0, or True or False; not printed, deviation 7)."""
     f0 = (K[0, 0] * dXo[0] + K[0, 1] * dXo[1]) + (B[0, 0] * dXo_dot[0] + B[0, 1] * dXo_dot[1])
     f1 = (K[1, 0] * dXo[0] + K[1, 1] * dXo[1]) + (B[1, 0] * dXo_dot[0] + B[1, 1] * dXo_dot[1])
-    if stiff[0] != 0 and f0 < 0.0:
+    if clamped[0] != 0 and f0 < 0.0:
         f0 = 0.0
-    if stiff[1] != 0 and f1 < 0.0:
+    if clamped[1] != 0 and f1 < 0.0:
         f1 = 0.0
     return (f0 + (M[0, 0] * dXo_ddot[0] + M[0, 1] * dXo_ddot[1]),
             f1 + (M[1, 0] * dXo_ddot[0] + M[1, 1] * dXo_ddot[1]))

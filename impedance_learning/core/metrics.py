@@ -132,6 +132,8 @@ def trial_metrics(log: TrialLog, F_d, x_switch: float, phase: str, y_surface: fl
     (``mean_E_e_masked``).
     ``mean_E_e_tangential`` is the part of ``mean_E_e``
     (eqs. 24, 49) from the task frame's x component (along the surface; tangential on the crank).
+    ``touching_outside_contact`` counts the steps with 0 < |F_c| <= the contact threshold (they are not
+    contact), ``rms_force_error_touching`` is the normal force error over every step with |F_c| > 0.
     """
     err = np.linalg.norm(log.Xd - log.X, axis=1)
     m = {
@@ -145,9 +147,12 @@ def trial_metrics(log: TrialLog, F_d, x_switch: float, phase: str, y_surface: fl
         "mean_E_e": None,
         "contact_time": float(log.contact.sum() * log.dt),
     }
+    normal_err = F_d[1] - log.force_in_task_frame()[:, 1] if log.n else np.zeros(0)
+    touching = np.linalg.norm(log.F_c, axis=1) > 0.0  # any force at all (contact needs |F_c| > threshold)
+    m["touching_outside_contact"] = int(np.count_nonzero(touching & ~log.contact))
+    m["rms_force_error_touching"] = _rms(normal_err[touching]) if touching.any() else None
     if log.contact.any():
         contact = log.contact
-        normal_err = F_d[1] - log.force_in_task_frame()[:, 1]
         surface = phase == "contact"
         switch = (np.abs(log.X[:, 0] - x_switch) < SWITCH_EXCLUSION) if surface else np.zeros(log.n, bool)
         liftoff = liftoff_window(log, y_surface if surface else None)
@@ -172,3 +177,11 @@ def trial_metrics(log: TrialLog, F_d, x_switch: float, phase: str, y_surface: fl
         m["mean_E_e_tangential"] = float((0.5 * tangential[contact] ** 2).mean())
         m["mean_E_e_initial"] = float(log.E_e0[contact].mean())  # the EIN at its initial weights, same steps
     return m
+
+
+def drift(errors: list[float]) -> float | None:
+    """The largest rise of a trial's error after trial 3 over the best trial before it (Fig. 17: the force
+    "gradually converges"); None with fewer than 4 trials."""
+    if len(errors) < 4:
+        return None
+    return max(errors[k] - min(errors[:k]) for k in range(3, len(errors)))

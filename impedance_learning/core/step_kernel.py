@@ -25,7 +25,8 @@ _F, _B, _I = np.float64, np.bool_, np.int64
 SETUP = np.dtype([
     ("dt", _F), ("K_n", _F), ("D_n", _F), ("contact_threshold", _F), ("onset_hold", _F), ("eta_d_max", _F),
     ("p", _F), ("max_cond", _F),
-    ("K", _F, (2, 2)), ("B", _F, (2, 2)), ("M", _F, (2, 2)), ("stiff", _F, 2),  # the given surface model (eq. 22; stiff: 1 or 0)
+    # the given surface model (eq. 22; stiff, clamped: 1 or 0 per axis)
+    ("K", _F, (2, 2)), ("B", _F, (2, 2)), ("M", _F, (2, 2)), ("stiff", _F, 2), ("clamped", _F, 2),
     ("axes", _F, 2),  # eqs. 31-32 modify X_d along these task-frame axes (ones: all, as printed)
     ("origin", _F, 2), ("center", _F, 2), ("F_d", _F, 2),  # the EIN's X_origin, the workspace centre, F_d
     ("crank_center", _F, 2), ("radius", _F), ("inertia", _F), ("damping", _F),  # the crank's estimates (eq. 46)
@@ -101,7 +102,7 @@ def _surface(c, o, contact, F_c, X, Xdot, Xddot, Xd, ein, ein0, K, B, M):
         return in_contact, False, 0.0
     dXo = np.empty(2)
     dXo[0], dXo[1] = st.X_e[0] - X[0], st.X_e[1] - X[1]
-    o.F_cm[0], o.F_cm[1] = _given_model_force(c.K, c.B, c.M, c.stiff, dXo, -Xdot, -Xddot)
+    o.F_cm[0], o.F_cm[1] = _given_model_force(c.K, c.B, c.M, c.clamped, dXo, -Xdot, -Xddot)
     y = _forward(ein, env)
     _copy(y, o.y_e)
     o.F_hat[0], o.F_hat[1] = o.F_cm[0] + y[0], o.F_cm[1] + y[1]

@@ -36,18 +36,24 @@ class NetworkGains:
     ein_crank_output_gain: float = setting(0.005, "crank EIN output limit (X_cn, eq. 47; not printed)", "m",
                                            above=0.0)
     hidden_gain: float = setting(1.0, "hidden units' a_i", above=0.0)
+    pv_input_scale: float = setting(1.0, "PCN/VCN input scales (PV_SCALE, not printed) times this", above=0.0)
+    f_input_scale: float = setting(1.0, "FCN input scales (F_SCALE, not printed) times this", above=0.0)
+    ein_input_scale: float = setting(1.0, "both EINs' input scales (EIN_SCALE, not printed) times this", above=0.0)
     init_range: float = setting(0.01, "initial |w| below this (section 5.1.1)", above=0.0)
 
 
 def network_configs(gains: NetworkGains) -> dict[str, NetworkConfig]:
     """Structure of each network (section 5): PCN/VCN 8-20-20-4, FCN 10-20-20-4, EINs 8-20-20-2."""
     common = dict(hidden_gain=gains.hidden_gain, init_range=gains.init_range)
+    pv, f, e = (tuple(gain * x for x in scale) for gain, scale in ((gains.pv_input_scale, PV_SCALE),
+                                                                   (gains.f_input_scale, F_SCALE),
+                                                                   (gains.ein_input_scale, EIN_SCALE)))
     return {
-        "pcn": NetworkConfig((8, 20, 20, 4), gains.pv_output_gain, PV_SCALE, **common),
-        "vcn": NetworkConfig((8, 20, 20, 4), gains.pv_output_gain, PV_SCALE, **common),
-        "fcn": NetworkConfig((10, 20, 20, 4), gains.f_output_gain, F_SCALE, **common),
-        "ein": NetworkConfig((8, 20, 20, 2), gains.ein_output_gain, EIN_SCALE, **common),
-        "ein_crank": NetworkConfig((8, 20, 20, 2), gains.ein_crank_output_gain, EIN_SCALE, **common),
+        "pcn": NetworkConfig((8, 20, 20, 4), gains.pv_output_gain, pv, **common),
+        "vcn": NetworkConfig((8, 20, 20, 4), gains.pv_output_gain, pv, **common),
+        "fcn": NetworkConfig((10, 20, 20, 4), gains.f_output_gain, f, **common),
+        "ein": NetworkConfig((8, 20, 20, 2), gains.ein_output_gain, e, **common),
+        "ein_crank": NetworkConfig((8, 20, 20, 2), gains.ein_crank_output_gain, e, **common),
     }
 
 

@@ -25,7 +25,8 @@ from typing import Any, Generator, NamedTuple
 import numpy as np
 
 from impedance_learning.core.controller import ImpedanceController, Mode, Sample
-from impedance_learning.core.crank import CrankCenterEstimator, CrankEnvironmentModel, CrankModelConfig, GraspModel
+from impedance_learning.core.crank import (CrankCenterEstimator, CrankEnvironmentModel, CrankModelConfig, GraspModel,
+                                           refit_geometry)
 from impedance_learning.core.errors import EstimationError
 from impedance_learning.core.metrics import TrialLog, trial_metrics
 from impedance_learning.core.networks import MLP
@@ -65,6 +66,8 @@ class ProgramConfig:
     max_push_time: float = setting(5.0, "the estimation push (section 5.2.1) ends after this at the latest",
                                    "s", above=0.0)
     brake_time: float = setting(1.0, "bringing the end-point to rest after the push", "s", above=0.0)
+    handle_error: float = setting(0.0, "the arm is led to the true handle position plus this along x before the "
+                                  "grasp (0: the paper's arm grasps the handle; a measure of deviation 7)", "m")
     baseline_stop: float = setting(0.3, "the no-learning run (before_learning) stops at this tracking error",
                                    "m", above=0.0)
 
@@ -276,7 +279,7 @@ def crank_phase(side: ControllerSide, phase, run, state) -> Program:
     the crank trials in the task frame (eqs. 44-53)."""
     ctrl, pc = side.controller, side.program
     X_now = ctrl.model.position(state[0].q)
-    handle = tuple(side.crank_handle)
+    handle = (float(side.crank_handle[0]) + pc.handle_error, float(side.crank_handle[1]))
     yield from run(Mode.TRACK, LineTrajectory(tuple(X_now), handle, pc.approach_time), pc.approach_time, learn=False)
     # hold the handle position until at rest on it (the grasp then starts without a preload)
     yield from run(Mode.TRACK, LineTrajectory(handle, handle, pc.hold_time), pc.hold_time, learn=False)
@@ -326,3 +329,12 @@ def crank_phase(side: ControllerSide, phase, run, state) -> Program:
         yield _metrics(side, "crank", k, log, extra)
         if side.take_end_phase():
             break
+        if est.cfg.refine and k < phase.trials and np.count_nonzero(log.contact) >= 3:
+            # the extension: the next trial's geometry from this trial's handle path (refit_geometry)
+            center, radius = refit_geometry(log.X[log.contact], log.F_c[log.contact], log.R[log.contact],
+                                            float(grasp.K_c[1, 1]) or side.crank_model.K_c[1])
+            est.center, est.radius = center, radius
+            cm = CrankEnvironmentModel(center, radius, cm.inertia, cm.damping, grasp, cm.ein, ctrl.dt, cm.one_step)
+            ctrl.crank_model, ctrl.center = cm, np.asarray(center, dtype=float)
+            traj = CircleTrajectory(tuple(center), radius, cm.handle_angle(ctrl.model.position(state[0].q)),
+                                    pc.crank_period)
