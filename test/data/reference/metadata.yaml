@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 20747000000
+    nanoseconds: 20355000000
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 95118
+  message_count: 93390
   topics_with_message_count:
   - topic_metadata:
       name: /clock
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564
-    message_count: 20748
+    message_count: 20356
   - topic_metadata:
       name: /joint_states
       type: sensor_msgs/msg/JointState
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 20748
+    message_count: 20356
   - topic_metadata:
       name: /ft_sensor/wrench
       type: geometry_msgs/msg/WrenchStamped
@@ -72,7 +72,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
-    message_count: 20748
+    message_count: 20356
   - topic_metadata:
       name: /ee_pose
       type: geometry_msgs/msg/PoseStamped
@@ -94,7 +94,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-    message_count: 2075
+    message_count: 2036
   - topic_metadata:
       name: /cell/markers
       type: visualization_msgs/msg/MarkerArray
@@ -116,7 +116,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf
-    message_count: 208
+    message_count: 204
   - topic_metadata:
       name: /robot_description
       type: std_msgs/msg/String
@@ -160,7 +160,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 20747
+    message_count: 20355
   - topic_metadata:
       name: /controller/reference
       type: geometry_msgs/msg/PoseStamped
@@ -182,7 +182,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-    message_count: 2075
+    message_count: 2036
   - topic_metadata:
       name: /controller/virtual_reference
       type: geometry_msgs/msg/PoseStamped
@@ -204,7 +204,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-    message_count: 2075
+    message_count: 2036
   - topic_metadata:
       name: /controller/impedance
       type: std_msgs/msg/Float64MultiArray
@@ -226,7 +226,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-    message_count: 2075
+    message_count: 2036
   - topic_metadata:
       name: /controller/trials
       type: std_msgs/msg/String
@@ -302,7 +302,7 @@ rosbag2_bagfile_information:
     starting_time:
       nanoseconds_since_epoch: 0
     duration:
-      nanoseconds: 20747000000
-    message_count: 95118
+      nanoseconds: 20355000000
+    message_count: 93390
   custom_data: {}
   ros_distro: jazzy
