@@ -62,8 +62,8 @@ def test_end_phase_ends_the_phase_after_the_trial_in_progress(tmp_path):
 def test_the_crank_trials_pull_the_null_space_towards_the_posture_they_start_in(tmp_path):
     """On the crank the null-space stiffness is crank_null_stiffness, towards the posture the arm holds the
     handle in before the first crank trial: the same rest posture in every crank trial, its end point on
-    the crank's circle (within 2 mm). (Without the pull the posture drifts from trial to trial: on the
-    `crank` scenario the last joint turned from 0.96 to 4.57 rad over ten trials, docs/method.md.)"""
+    the crank's circle (within 2 mm). (Without the pull nothing holds the redundant joints from trial to
+    trial, docs/method.md.)"""
     import numpy as np
 
     path = tmp_path / "crank.yaml"

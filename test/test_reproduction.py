@@ -116,7 +116,7 @@ def claim(run, key):
 # The strict xfails' companions: each missed figure no worse than it stands (seed 1, the README's table)
 # with a 10 % margin, so that a regression fails while an improvement shows (the xfail then passes: strict).
 TODAY = {("paper", "pcn_off_diagonal"): 0.19, ("paper", "contact_force_claimed"): 1.58,
-         ("paper", "crank_drift"): 0.114, ("paper", "crank_E_e_ratio"): 0.51,
+         ("paper", "crank_E_e_ratio"): 0.99,
          ("varied_start", "contact_force_claimed"): 1.39}
 MARGIN = 0.10
 
@@ -184,10 +184,9 @@ def test_paper_crank_radial_force_last_trial(paper):
     assert claim(paper, "crank_force_last")[1]
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=NOT_MET)
 def test_paper_crank_radial_force_does_not_drift(paper):
     """Crank: no trial after the third has a radial force error more than 0.1 N above the best trial before it
-    (Fig. 17: the force "gradually converges")."""
+    (Fig. 17: the force "gradually converges"); with the geometry refitted after each trial (deviation 10)."""
     assert claim(paper, "crank_drift")[1]
 
 

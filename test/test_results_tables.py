@@ -112,9 +112,10 @@ def test_the_deviations_tables_as_built_row_is_the_sweeps_seeds_1_to_3(scenario)
 
 
 def test_the_another_crank_paragraph_is_the_committed_crank_varied_sweep():
-    """docs/method.md's "Another crank": the seeds without an estimate, the estimate errors and the trial-10
-    radial force errors it quotes are those of docs/data/sweep-crank_varied, and the four without an estimate
-    are the four whose steady push speed r^2 |F| / B_phi is under v0."""
+    """docs/method.md's "Another crank": every seed of docs/data/sweep-crank_varied makes its estimates (every
+    push speed r^2 |F| / B_phi above v0), and the estimate errors, the geometry after the refit and the crank
+    claims it quotes are that sweep's."""
+    from impedance_learning.core.metrics import drift
     from impedance_learning.experiment import scenario as sc
 
     text = (support.REPO / "docs" / "method.md").read_text()
@@ -122,22 +123,23 @@ def test_the_another_crank_paragraph_is_the_committed_crank_varied_sweep():
     part = " ".join(part.split())
     runs = {json.loads(p.read_text())["seed"]: json.loads(p.read_text())
             for p in (DATA / "sweep-crank_varied").glob("*/run.json")}
-    assert sorted(runs) == list(range(1, 11))
-    none = sorted(s for s, r in runs.items() if r["status"] == "no_estimate")
-    assert none == [1, 2, 7, 8] and "Seeds 1, 2, 7, 8 make no estimate" in part
+    assert sorted(runs) == list(range(1, 11)) and all(r["status"] == "completed" for r in runs.values())
     v0 = sc.load("crank_varied").estimation.v0
-    speed = {s: (c := sc.load("crank_varied", seed=s).true_crank).radius ** 2 * 5.0 * 2 ** 0.5 / c.damping
-             for s in runs}
-    slow, fast = sorted(speed[s] for s in none), sorted(v for s, v in speed.items() if s not in none)
-    assert slow[-1] < v0 and f"{slow[0]:.2f}-{slow[-1]:.2f} m/s" in part
-    assert f"{fast[0]:.2f}-{fast[-1]:.2f} m/s for the six" in part
-    done = {s: r for s, r in runs.items() if s not in none}
+    speed = sorted((c := sc.load("crank_varied", seed=s).true_crank).radius ** 2 * 5.0 * 2 ** 0.5 / c.damping
+                   for s in runs)
+    assert speed[0] > v0 and f"{speed[0]:.2f}-{speed[-1]:.2f} m/s, above v0 = {v0:.2f} m/s" in part
+    trials = {s: [t for t in r["trials"] if t["phase"] == "crank"] for s, r in runs.items()}
     est = {s: max((t := [t for t in r["trials"] if t["phase"] == "crank_estimation"][-1])["center_error"],
-                  t["radius_error"]) for s, r in done.items()}
-    last = {s: [t for t in r["trials"] if t["phase"] == "crank"][-1]["rms_force_error"] for s, r in done.items()}
-    assert "10.7 mm off on seed 4" in part and f"{est[4] * 1e3:.1f}" == "10.7"
-    assert [s for s, e in est.items() if e >= 1e-3] == [4]
-    within = sorted(e * 1e3 for s, e in est.items() if s != 4)
-    assert f"({within[0]:.2f}-{within[-1]:.2f} mm)" in part
-    others = sorted(v for s, v in last.items() if s != 4)
-    assert f"{others[0]:.2f}-{others[-1]:.2f} N" in part and f"stays at {last[4]:.0f} N" in part
+                  t["radius_error"]) * 1e3 for s, r in runs.items()}
+    within = sorted(e for e in est.values() if e < 1.0)
+    assert len(within) == 8 and f"within 1 mm on eight seeds ({within[0]:.2f}-{within[-1]:.2f} mm" in part
+    assert f"{est[6]:.2f} mm off on seed 6 and {est[4]:.2f} mm off on seed 4" in part
+    assert f"first crank trial is {trials[4][0]['rms_force_error']:.1f} N" in part
+    refit = {s: max(ts[1]["center_error"], ts[1]["radius_error"]) * 1e3 for s, ts in trials.items()}
+    assert f"within {refit[4]:.3f} mm after trial 1 (seed 4; the others within " \
+           f"{max(v for s, v in refit.items() if s != 4):.3f} mm)" in part
+    last = sorted(ts[-1]["rms_force_error"] for ts in trials.values())
+    assert f"trial 10 is {last[0]:.2f}-{last[-1]:.2f} N" in part and last[-1] <= 0.5
+    assert all(ts[-1]["rms_force_error"] <= ts[0]["rms_force_error"] / 3 for ts in trials.values())
+    rise = max(drift([t["rms_force_error"] for t in ts]) for ts in trials.values())
+    assert rise <= 0.1 and f"(the largest rise {rise:.4f} N" in part

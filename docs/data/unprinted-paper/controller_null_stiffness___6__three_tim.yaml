@@ -36,6 +36,7 @@ surface_model:
   M:
   - 0.0
   - 0.1
+  clamp: true
 crank:
   center:
   - 0.2
@@ -50,6 +51,13 @@ crank:
   B_grasp:
   - 20.0
   - 20.0
+crank_varied:
+  center: 0.0
+  radius: 0.0
+  inertia: 1.0
+  damping: 1.0
+  start_angle: 0.0
+  seed: 0
 crank_model:
   inertia: 0.066
   damping: 0.0
@@ -61,13 +69,15 @@ crank_model:
   - 20.0
   diagonal: true
   adapt_all: false
+  bound: 4.0
   one_step: true
 estimation:
-  v0: 0.45
+  v0: 0.15
   v1: 0.15
   gamma: 0.7
   min_angle: 0.8
   given: false
+  refine: true
 controller:
   F_d:
   - 0.0
@@ -75,6 +85,7 @@ controller:
   push_force:
   - 5.0
   - -5.0
+  push_filter: 0.1
   brake_damping: 30.0
   null_stiffness: 6.0
   null_damping: 1.0
@@ -106,6 +117,9 @@ networks:
   ein_output_gain: 20.0
   ein_crank_output_gain: 0.005
   hidden_gain: 1.0
+  pv_input_scale: 1.0
+  f_input_scale: 1.0
+  ein_input_scale: 1.0
   init_range: 0.01
 schedule:
   batch: 1
@@ -118,6 +132,7 @@ program:
   hold_time: 1.5
   max_push_time: 5.0
   brake_time: 1.0
+  handle_error: 0.0
   baseline_stop: 0.3
 varied_start:
   start_angle: 0.0
