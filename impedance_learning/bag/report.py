@@ -12,7 +12,8 @@ Everything is read from the bag (run.json is not opened):
 
 The metrics recomputed from those signals (:func:`signal_metrics`): RMS and max tracking error (at the
 reference's steps, every 10th step), peak force, contact time, the RMS normal-force error over every step
-in contact (in the crank task the radial component, in the task frame of the last centre estimate), and,
+in contact (in the crank task the radial component, in the task frame of the centre the trial ran on: its
+``center_estimate``, refitted after each trial, deviation 10), and,
 labelled, the masked one of run.json (the force loop on, leaving out 0.1 s after each onset and +-5 mm
 around the model switch). The force loop's gate is rebuilt as the controller decides it (eq. 22's model
 about the onset point predicts contact at X_d). The values only the
@@ -211,8 +212,8 @@ def trial_table(s: Signals) -> list[dict]:
     """Per trial: phase, trial, t_start, t_end, the recomputed metrics, the copied ones."""
     rows, center = [], None
     for trial in s.trials:
-        if trial["phase"] == "crank_estimation" and trial.get("center_estimate") is not None:
-            center = trial["center_estimate"]
+        if trial["phase"] in ("crank_estimation", "crank") and trial.get("center_estimate") is not None:
+            center = trial["center_estimate"]  # (a crank trial's: the geometry it ran on, refitted or not)
         row = {k: trial[k] for k in ("phase", "trial", "t_start", "t_end")}
         row.update(signal_metrics(s, trial, center))
         row.update({k: trial[k] for k in COPIED if k in trial})
@@ -312,10 +313,11 @@ def _fig_10_17(plt, save, s: Signals, free: list, contact: list, crank: list, es
         if not trials:
             continue
         fig, ax = plt.subplots(figsize=(7, 3.6))
-        center = est[-1].get("center_estimate") if est else None
+        last = est[-1].get("center_estimate") if est else None
         for r in trials:
             rows = s.rows(r["t_start"], r["t_end"])
             F = s.F[rows]
+            center = r.get("center_estimate", last)  # the geometry the crank trial ran on
             if phase == "crank" and center is not None:
                 u = np.asarray(center) - s.X[rows]
                 F_n = np.einsum("ij,ij->i", F, u / np.linalg.norm(u, axis=1, keepdims=True))

@@ -322,7 +322,8 @@ def crank_phase(side: ControllerSide, phase, run, state) -> Program:
     traj = CircleTrajectory(tuple(est.center), float(est.radius), start, pc.crank_period)
     for k in range(1, phase.trials + 1):
         log = yield from run(Mode.CRANK, traj, traj.period, key="crank")
-        extra = {"K_c": [float(x) for x in grasp.K_c.ravel()], "B_c": [float(x) for x in grasp.B_c.ravel()]}
+        extra = {"K_c": [float(x) for x in grasp.K_c.ravel()], "B_c": [float(x) for x in grasp.B_c.ravel()],
+                 "center_estimate": [float(x) for x in est.center], "radius_estimate": float(est.radius)}
         if truth:
             extra.update(center_error=float(np.linalg.norm(est.center - truth["center"])),
                          radius_error=abs(est.radius - truth["radius"]))
