@@ -127,8 +127,8 @@ def handle_path(X: np.ndarray, F_c: np.ndarray, R: np.ndarray, K_r: float) -> np
 def refit_geometry(X: np.ndarray, F_c: np.ndarray, R: np.ndarray, K_r: float) -> tuple[np.ndarray, float]:
     """The extension ``estimation.refine`` (not the paper): X-hat_oc and r-hat re-fitted after a crank trial,
     the circle (:func:`fit_circle`) through the handle's path (:func:`handle_path`) over the trial's steps in
-    contact. It removes the radius error that eqs. 42-43 leave (0.12 mm on ``crank`` seed 1), which the
-    world-frame X_cn of eq. 47 can cancel only by chasing a vector that turns with the crank (docs/method.md)."""
+    contact. It removes the radius error that eqs. 42-43 leave (0.23 mm on ``crank`` seed 1), which drives
+    the drift of the crank's force error (freezes in docs/method.md, "Crank: no drift")."""
     return fit_circle(handle_path(X, F_c, R, K_r))
 
 

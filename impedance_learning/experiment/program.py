@@ -311,15 +311,21 @@ def crank_phase(side: ControllerSide, phase, run, state) -> Program:
     grasp = side.crank_model.grasp()
     reply = yield GraspCreated(grasp)
     state[0] = reply if reply is not None else state[0]
-    cm = CrankEnvironmentModel(est.center, est.radius, side.crank_model.inertia, side.crank_model.damping, grasp,
-                               side.ein_crank, ctrl.dt, side.crank_model.one_step)
-    ctrl.crank_model = cm
-    ctrl.center = np.asarray(est.center, dtype=float)  # network inputs relative to the task centre
+    model = side.crank_model
+
+    def use_geometry(center, radius) -> CircleTrajectory:
+        """The crank model, the task centre of the network inputs and the desired circle on this geometry,
+        from where the arm is (the estimate's before the first trial, a refit's before each later one)."""
+        cm = CrankEnvironmentModel(center, radius, model.inertia, model.damping, grasp, side.ein_crank, ctrl.dt,
+                                   model.one_step)
+        ctrl.crank_model, ctrl.center = cm, np.asarray(center, dtype=float)
+        start = cm.handle_angle(ctrl.model.position(state[0].q))
+        return CircleTrajectory(tuple(center), float(radius), start, pc.crank_period)
+
+    traj = use_geometry(est.center, est.radius)
     # the null space pulls towards the posture the crank trials start in (without, it drifts trial by trial)
     ctrl.q_rest = state[0].q.copy()
     ctrl.cfg = replace(ctrl.cfg, null_stiffness=ctrl.cfg.crank_null_stiffness)
-    start = cm.handle_angle(ctrl.model.position(state[0].q))
-    traj = CircleTrajectory(tuple(est.center), float(est.radius), start, pc.crank_period)
     for k in range(1, phase.trials + 1):
         log = yield from run(Mode.CRANK, traj, traj.period, key="crank")
         extra = {"K_c": [float(x) for x in grasp.K_c.ravel()], "B_c": [float(x) for x in grasp.B_c.ravel()],
@@ -333,9 +339,6 @@ def crank_phase(side: ControllerSide, phase, run, state) -> Program:
         if est.cfg.refine and k < phase.trials and np.count_nonzero(log.contact) >= 3:
             # the extension: the next trial's geometry from this trial's handle path (refit_geometry)
             center, radius = refit_geometry(log.X[log.contact], log.F_c[log.contact], log.R[log.contact],
-                                            float(grasp.K_c[1, 1]) or side.crank_model.K_c[1])
+                                            float(grasp.K_c[1, 1]) or model.K_c[1])
             est.center, est.radius = center, radius
-            cm = CrankEnvironmentModel(center, radius, cm.inertia, cm.damping, grasp, cm.ein, ctrl.dt, cm.one_step)
-            ctrl.crank_model, ctrl.center = cm, np.asarray(center, dtype=float)
-            traj = CircleTrajectory(tuple(center), radius, cm.handle_angle(ctrl.model.position(state[0].q)),
-                                    pc.crank_period)
+            traj = use_geometry(center, radius)
