@@ -6,6 +6,10 @@ recorder:
   ros__parameters:
     # bag directory to write (must not exist or be empty); required (read-only)
     output: ""
+    # recording profile: which topics to record (ros/interfaces.py; topics not of the cell, /rosout
+    #   among them, always): lean (what report, play, render and Foxglove's view read: every topic but
+    #   the samples and weights streams); all (every topic) (one of lean, all; read-only)
+    profile: lean
     # wall-clock period at which the chunk in progress is written out; a kill -9 loses at most this much
     #   [s] (range [0.05, 60]; read-only)
     flush_period: 0.5

@@ -50,8 +50,8 @@ NODES = {n.executable: n for n in (
          _CLIENT + ("sim_time_from_samples", "checkpoint_dir"), reports_matching=True),
     Node("env_id_node", "impedance_learning.nodes.env_id", "env_id",
          _CLIENT + ("sim_time_from_samples", "checkpoint_dir"), reports_matching=True),
-    Node("recorder", "impedance_learning.nodes.recorder", "recorder", ("params_file", "output", "sim_time"),
-         records=True),
+    Node("recorder", "impedance_learning.nodes.recorder", "recorder",
+         ("params_file", "output", "record_profile", "sim_time"), records=True),
 )}
 
 # executable -> entry point of a command that is not a node

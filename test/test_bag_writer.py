@@ -84,6 +84,17 @@ def test_metadata_yaml_has_every_key_and_counts(tmp_path):
     assert info["files"][0]["message_count"] == 100
 
 
+def test_custom_data_goes_into_metadata_yaml(tmp_path):
+    """BagWriter's custom_data is metadata.yaml's (rosbag2 version 9: strings), empty unless given."""
+    with BagWriter(tmp_path / "tagged", custom_data={"impedance_cell.record_profile": "lean"}):
+        pass
+    with BagWriter(tmp_path / "plain"):
+        pass
+    custom = {name: yaml.safe_load((tmp_path / name / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+              ["custom_data"] for name in ("tagged", "plain")}
+    assert custom == {"tagged": {"impedance_cell.record_profile": "lean"}, "plain": {}}
+
+
 def test_a_directory_with_a_bag_is_refused_and_other_files_are_not(tmp_path):
     """A second bag never overwrites one; run.json or logs/ beside the bag are fine."""
     (tmp_path / "x").mkdir()

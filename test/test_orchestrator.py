@@ -18,7 +18,7 @@ from impedance_learning.experiment import scenario as sc
 from impedance_learning.core.schedule import GRAPH_SCHEDULE
 from impedance_learning.experiment.runner import run_scenario
 from impedance_learning.ros import interfaces
-from impedance_learning.cell.orchestrator import CELL_TOPICS, cell_nodes, executable, node_args, recording_nodes
+from impedance_learning.cell.orchestrator import cell_nodes, default_nodes, executable, node_args, recording_nodes
 
 NODES, RECORDER = cell_nodes(), recording_nodes()
 from impedance_learning.cell.supervisor import ProcessSpec, Supervisor
@@ -190,10 +190,26 @@ def graph_bag(graph_run):
     return support.bag_messages(Path(graph_run["out_dir"]))
 
 
-def test_the_recorder_records_every_cell_topic(graph_bag):
-    """The bag has every topic of the cell, each with messages, all decoded by rosbags."""
-    assert set(CELL_TOPICS) <= set(graph_bag), sorted(set(CELL_TOPICS) - set(graph_bag))
-    assert all(len(graph_bag[t]) > 0 for t in CELL_TOPICS)
+def bag_metadata(run: dict) -> dict:
+    """A run's metadata.yaml (its rosbag2_bagfile_information)."""
+    import yaml
+
+    return yaml.safe_load((Path(run["out_dir"]) / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+
+
+def bag_profile(run: dict) -> str:
+    """The recording profile a run's metadata.yaml names (custom_data)."""
+    return bag_metadata(run)["custom_data"][interfaces.RECORD_PROFILE_KEY]
+
+
+def test_a_run_records_every_cell_topic_of_the_lean_profile_and_none_it_leaves_out(graph_bag, graph_run):
+    """The default, lean: the bag has every topic of the cell but the samples and weights streams, each
+    with messages, all decoded by rosbags, none of the streams; metadata.yaml and run.json name lean."""
+    lean = set(interfaces.recorded_topics("lean"))
+    assert lean <= set(graph_bag), sorted(lean - set(graph_bag))
+    assert all(len(graph_bag[t]) > 0 for t in lean)
+    assert not ({t.name for t in interfaces.TOPICS} - lean) & set(graph_bag)
+    assert bag_profile(graph_run) == graph_run["record_profile"] == "lean"
 
 
 def test_markers_draw_the_arm_to_the_end_effector(graph_bag):
@@ -378,15 +394,24 @@ OTHER_ENVIRONMENT = support.TINY.replace("name: tiny", "name: other_environment"
     "surface: {y_surface: -0.087, K_nl: 800000.0}\ncrank: {center: [0.205, 0.005], damping: 0.45}\n"
 
 
-def test_the_simulator_node_runs_the_scenarios_environment(tmp_path, tiny_on_the_graph_schedule):
+@pytest.fixture(scope="module")
+def other_environment_run(tmp_path_factory):
+    """``impedance_cell run --record all`` of OTHER_ENVIRONMENT on the graph: run.json with its out_dir and
+    scenario_path."""
+    directory = tmp_path_factory.mktemp("other_environment")
+    path = support.scenario_file(directory, OTHER_ENVIRONMENT)
+    out = directory / "graph"
+    proc = support.cli("run", "--scenario", path, "--out", out, "--record", "all", "--quiet", env=own_domain_env())
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return dict(json.loads((out / "run.json").read_text()), out_dir=str(out), scenario_path=str(path))
+
+
+def test_the_simulator_node_runs_the_scenarios_environment(other_environment_run, tiny_on_the_graph_schedule):
     """A scenario with another surface and another crank: the graph's per-trial metrics equal the
     in-process run's (to 1e-9), and differ from those of the default surface and crank (the same scenario
     otherwise, support.TINY), so a simulator node that ran its own default environment would fail this."""
-    path = support.scenario_file(tmp_path, OTHER_ENVIRONMENT)
-    out = tmp_path / "graph"
-    proc = support.cli("run", "--scenario", path, "--out", out, "--no-record", "--quiet", env=own_domain_env())
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    graph = json.loads((out / "run.json").read_text())["trials"]
+    path = other_environment_run["scenario_path"]
+    graph = other_environment_run["trials"]
     other = on_the_graph_schedule(sc.load(str(path)))
     in_process = run_scenario(other, progress=lambda line: None)["trials"]
     assert max_difference(in_process, graph) <= 1e-9
@@ -395,6 +420,23 @@ def test_the_simulator_node_runs_the_scenarios_environment(tmp_path, tiny_on_the
     mine, theirs = sc.load(str(path)).values, sc.load(default["scenario_path"]).values
     assert {k for k in mine if mine[k] != theirs[k]} == {"name", "surface", "crank"}
     assert max_difference(in_process, default["trials"]) > 1e-3
+
+
+def test_a_run_recorded_with_all_has_the_samples_and_weights_streams_too(other_environment_run):
+    """--record all: the bag has every topic of the cell, the samples and weights streams among them, each
+    with messages (metadata.yaml's counts); metadata.yaml and run.json name all."""
+    counts = bag_metadata(other_environment_run)["topics_with_message_count"]
+    topics = {t["topic_metadata"]["name"] for t in counts if t["message_count"] > 0}
+    missing = {t.name for t in interfaces.TOPICS} - topics
+    assert not missing, sorted(missing)
+    assert bag_profile(other_environment_run) == other_environment_run["record_profile"] == "all"
+
+
+def test_record_none_starts_no_recorder():
+    """The nodes a run starts: the cell's and the recorder; with --record none (--no-record) the cell's
+    alone."""
+    assert default_nodes("none") == list(NODES)
+    assert default_nodes("lean") == default_nodes("all") == list(NODES) + list(RECORDER)
 
 
 def test_the_shipped_parameter_files_start_a_consistent_cell_with_ros2_run_alone(tmp_path, smoke_in_process):

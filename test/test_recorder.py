@@ -17,8 +17,9 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Relia
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def start_recorder(output):
-    return support.start_node("impedance_learning.nodes.recorder", f"output:={output}", "diagnostics_period:=0.05")
+def start_recorder(output, *params):
+    return support.start_node("impedance_learning.nodes.recorder", f"output:={output}", "diagnostics_period:=0.05",
+                              *params)
 
 
 def acknowledged(*publishers, timeout: float = 30.0) -> bool:
@@ -130,6 +131,56 @@ def test_messages_taken_together_are_written_in_the_order_they_arrived(tmp_path)
     # in ten of them at another time; so: at most 2 % off, and none by more than a take's 5 ms
     off = [(t, k) for t, k in chatter if t != k * 1_000_000]
     assert len(off) <= 6 and all(abs(t - k * 1_000_000) <= 5_000_000 for t, k in off), off[:10]
+
+
+def test_a_bad_profile_is_refused_at_start_up(tmp_path):
+    """profile:=none (a run without a recorder) or an unknown one: exit code 2 naming the parameter and the
+    profiles it takes, no bag directory made."""
+    for bad in ("none", "bogus"):
+        proc = start_recorder(tmp_path / bad, f"profile:={bad}")
+        _, err = proc.communicate(timeout=30)
+        assert proc.returncode == 2 and f"profile: must be one of ['lean', 'all'], got '{bad}'" in err, err
+        assert not (tmp_path / bad).exists()
+
+
+@pytest.mark.parametrize("profile", ["lean", "all"])
+def test_the_recorder_subscribes_to_the_topics_of_its_profile_only(tmp_path, profile):
+    """Beside the recorder: /learner/weights (a stream lean leaves out), /controller/trials (a cell topic
+    of both profiles) and /chatter (not of the cell). lean never subscribes to the stream (its status counts
+    the topic as left out), all does; both record the other two; metadata.yaml names the profile."""
+    import yaml
+    from std_msgs.msg import Float64MultiArray
+
+    from impedance_learning.ros.qos import LATCHED_QOS, STREAM_QOS
+
+    bag = tmp_path / "rec"
+    probe = Probe("recorder_profile_probe")
+    status = recorder_status(probe)
+    try:
+        weights = probe.node.create_publisher(Float64MultiArray, "/learner/weights", STREAM_QOS)
+        trials = probe.node.create_publisher(String, "/controller/trials", LATCHED_QOS)
+        chatter = probe.node.create_publisher(String, "/chatter", QOS)
+        proc = start_recorder(bag, f"profile:={profile}")
+        subscribed = (trials, chatter) + ((weights,) if profile == "all" else ())
+        assert probe.wait_for(lambda: all(p.get_subscription_count() == 1 for p in subscribed), timeout=30), \
+            proc.stderr.read() if proc.poll() is not None else "not subscribed"
+        if profile == "lean":  # it has seen the stream and left it out
+            assert probe.wait_for(lambda: status and int(status[-1]["topics_left_out"]) == 1, timeout=30), status[-1:]
+            assert weights.get_subscription_count() == 0
+        weights.publish(Float64MultiArray(data=[1.0]))
+        trials.publish(String(data="{}"))
+        chatter.publish(String(data="c"))
+        assert acknowledged(*subscribed)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        probe.close()
+        support.stop(proc)
+    assert proc.returncode == 0, err
+    topics = {topic for topic, _ in read(bag)}
+    assert {"/controller/trials", "/chatter"} <= topics and ("/learner/weights" in topics) == (profile == "all")
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["custom_data"] == {"impedance_cell.record_profile": profile}
 
 
 def test_a_failed_write_loses_that_message_only(tmp_path):

@@ -117,3 +117,30 @@ def test_report_writes_into_the_bag_directory_by_default(tmp_path):
     shutil.copytree(REFERENCE, bag)
     out = report(bag)
     assert out == bag / "report" and FIGURES <= {p.name for p in out.iterdir()}
+
+
+def test_a_figure_whose_topic_the_bag_lacks_is_named_in_one_line_and_the_others_are_drawn(tmp_path):
+    """The reference bag without /controller/impedance: exit code 0, a line on stderr (and in report.md)
+    for each figure drawn from it (Figs. 8, 11 and 18), every other figure written."""
+    import yaml
+
+    from impedance_learning.bag.reader import read_bag
+
+    info, messages = read_bag(REFERENCE)
+    bag = tmp_path / "without_impedance"
+    with BagWriter(bag) as w:
+        for topic, (type_name, qos) in info.items():
+            if topic != "/controller/impedance":
+                w.add_topic(topic, type_name, yaml.safe_load(qos))
+        for t, topic, data in messages:
+            if topic != "/controller/impedance":
+                w.write(topic, data, t)
+    out = tmp_path / "report"
+    proc = report_cli(bag, "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    lines = ["Fig. 8 (impedance, free motion) not drawn: the bag has no /controller/impedance",
+             "Figs. 11 and 18 (M^-1 over time) not drawn: the bag has no /controller/impedance"]
+    assert [f"impedance_cell report: {line}" for line in lines] == proc.stderr.splitlines()[:-1]
+    assert {p.name for p in out.glob("*.png")} == FIGURES - {"fig08_impedance_free_motion.png",
+                                                             "fig11_inertia_contact.png", "fig18_inertia_crank.png"}
+    assert all(f"- {line}" in (out / "report.md").read_text().splitlines() for line in lines)

@@ -10,7 +10,9 @@ simulator node publishes for state k (``/clock``, ``/ft_sensor/wrench``, ``/join
 of the last reference message, as the simulator node shows the last it received), serialised
 exactly as the nodes serialise them (ros/wire.py), with the topics' QoS (ros/interfaces.py). Log times are sim time:
 k dt for everything of step k. Not written in-process: the learners' other topics (weights, samples,
-F_c-hat, crank estimates) and ``/diagnostics``; the report needs none of them.
+F_c-hat, crank estimates) and ``/diagnostics``; the report needs none of them. What it writes is in every
+recording profile that writes a bag (ros/interfaces.py): the profile, named in metadata.yaml's
+``custom_data``, changes nothing in-process (:func:`topics_for` refuses one that would leave a topic out).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64, String
 
+from impedance_learning.core.errors import ConfigError
 from impedance_learning.ros import interfaces, markers, wire
 from impedance_learning.ros.parameters import default
 
@@ -38,6 +41,17 @@ TOPICS = tuple(t for t in interfaces.TOPICS if (t.publisher in ("sim", "controll
                or t.name == "/env_id/identification_error")
 
 
+def topics_for(profile: str) -> tuple[interfaces.Topic, ...]:
+    """The topics the in-process recorder writes under recording profile ``profile``: TOPICS and the
+    profile's in common, which must be all of TOPICS (each is written per step or per trial); ConfigError
+    naming the profile otherwise."""
+    chosen = tuple(t for t in TOPICS if interfaces.recorded(profile, t.name))
+    if chosen != TOPICS:
+        left_out = [t.name for t in TOPICS if t not in chosen]
+        raise ConfigError("record", f"{profile}: the in-process recorder cannot leave out {', '.join(left_out)}")
+    return chosen
+
+
 def offered(topic: interfaces.Topic) -> list[dict]:
     """The topic's offered QoS as rosbag2 writes it in a bag."""
     q = topic.qos
@@ -51,9 +65,11 @@ def _joint_values(states: list) -> np.ndarray:
 
 
 class InProcessRecorder:
-    def __init__(self, directory: Path, joint_names: list[str], dt: float, urdf: str):
-        self.bag = BagWriter(Path(directory))
-        for topic in TOPICS:
+    def __init__(self, directory: Path, joint_names: list[str], dt: float, urdf: str,
+                 profile: str = interfaces.DEFAULT_RECORD_PROFILE):
+        topics = topics_for(profile)
+        self.bag = BagWriter(Path(directory), custom_data={interfaces.RECORD_PROFILE_KEY: profile})
+        for topic in topics:
             self.bag.add_topic(topic.name, topic.type, offered(topic))
         self.wire = wire.JointStateWire(joint_names)
         self.n = n = len(joint_names)
@@ -79,7 +95,7 @@ class InProcessRecorder:
         self._wrench_states = self.block.objects(self._wrench)
         self._joint_states = self.block.objects(self._joints)
         self._commands = self.block.objects(self._command)
-        self._code = {t.name: self.block.bytes_code(t.name) for t in TOPICS}
+        self._code = {t.name: self.block.bytes_code(t.name) for t in topics}
         self._state_group = self.block.group((self._clock, self._wrench, self._joints))  # a state's messages
         self.block.add_bytes(self._code["/robot_description"], 0, serialize_message(String(data=urdf)))
         self.marker_wire = markers.MarkerWire()
@@ -143,9 +159,10 @@ class InProcessRecorder:
             self.bag.close()
 
 
-def recorder_for(directory: Path, scenario):
+def recorder_for(directory: Path, scenario, profile: str = interfaces.DEFAULT_RECORD_PROFILE):
     """What run_scenario takes as ``recorder``: a function of the in-process cell making its bag."""
     def make(cell) -> InProcessRecorder:
-        return InProcessRecorder(Path(directory), cell.sim.arm.joint_names, cell.dt, scenario.urdf.read_text())
+        return InProcessRecorder(Path(directory), cell.sim.arm.joint_names, cell.dt, scenario.urdf.read_text(),
+                                 profile)
 
     return make

@@ -10,6 +10,9 @@ Everything is read from the bag (run.json is not opened):
 - each trial's phase, number and time window from ``/controller/trials``; E_e(t) from
   ``/env_id/identification_error``.
 
+A bag without one of the topics a figure is drawn from (:data:`DRAWN_FROM`; a lean bag has them all) gets
+the other figures, and a line for that one saying which topic it lacks (on stderr and in report.md).
+
 The metrics recomputed from those signals (:func:`signal_metrics`): RMS and max tracking error (at the
 reference's steps, every 10th step), peak force, contact time, the RMS normal-force error over every step
 in contact (in the crank task the radial component, in the task frame of the centre the trial ran on: its
@@ -24,6 +27,7 @@ their errors (the true crank is not in the bag), K_c, B_c. ``metrics.json`` says
 from __future__ import annotations
 
 import json
+import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -62,6 +66,7 @@ class Signals:
     E_e: np.ndarray = field(default_factory=lambda: np.zeros(0))
     trials: list = field(default_factory=list)
     phases: list = field(default_factory=list)
+    topics: frozenset = frozenset()  # every topic of the bag
 
     def rows(self, t0: float, t1: float) -> np.ndarray:
         """Indices into k of the steps in [t0, t1)."""
@@ -93,6 +98,8 @@ def load(bag: Path) -> Signals:
         v.sort(key=lambda m: m[0])  # stable: equal log times keep their order in the file
 
     def decoded(topic):
+        if topic not in info:  # an OPTIONAL topic the bag lacks
+            return []
         cls = interfaces.message_class(info[topic][0])
         return [(t, deserialize_message(d, cls)) for t, d in by_topic.get(topic, [])]
 
@@ -121,7 +128,7 @@ def load(bag: Path) -> Signals:
     X = np.array([arm.position(st[1]) for st in states])
     zero = np.zeros(2)
     F = np.array([forces.get(int(n), zero) for n in ns], dtype=float)
-    s = Signals(dt, k, X, F)
+    s = Signals(dt, k, X, F, topics=frozenset(every))
     refs = decoded("/controller/reference")
     vrefs = {_stamp(m.header): m for _, m in decoded("/controller/virtual_reference")}
     if refs:
@@ -136,7 +143,7 @@ def load(bag: Path) -> Signals:
         paired = bool(refs) and len(refs) == len(imp)
         s.imp_k = s.ref_k.copy() if paired else np.array([int(round(t / dt_ns)) for t, _ in imp])
         s.impedance = np.array([list(m.data) for _, m in imp], dtype=float)
-    ee = decoded("/env_id/identification_error") if "/env_id/identification_error" in info else []
+    ee = decoded("/env_id/identification_error")
     s.E_t = np.array([t * 1e-9 for t, _ in ee])
     s.E_e = np.array([m.data for _, m in ee], dtype=float)
     for _, m in decoded("/controller/trials"):
@@ -401,8 +408,22 @@ def _fig_15(plt, save, s: Signals, free: list, contact: list, crank: list, est: 
              "/controller/trials).")
 
 
-def figures(s: Signals, table: list[dict], out: Path) -> list[tuple[str, str, str]]:
-    """Write the PNGs; returns (file, title, what it shows) for each figure written."""
+# Each figure function, the figures it draws and the topics beside NEEDED (which every bag the report reads
+# has) they are drawn from
+DRAWN_FROM = (
+    (_fig_07, "Fig. 7 (free-motion trajectories)", ("/controller/reference",)),
+    (_fig_08, "Fig. 8 (impedance, free motion)", ("/controller/impedance",)),
+    (_fig_09_16, "Figs. 9 and 16 (identification error)", ("/env_id/identification_error",)),
+    (_fig_10_17, "Figs. 10 and 17 (end-point force)", ()),
+    (_fig_11_18, "Figs. 11 and 18 (M^-1 over time)", ("/controller/impedance",)),
+    (_fig_12, "Fig. 12 (virtual trajectories)", ("/controller/reference", "/controller/virtual_reference")),
+    (_fig_15, "Fig. 15 (crank estimation)", ()),
+)
+
+
+def figures(s: Signals, table: list[dict], out: Path) -> tuple[list[tuple[str, str, str]], list[str]]:
+    """Write the PNGs; returns (file, title, what it shows) for each figure written, and a line for each
+    figure function not drawn because the bag lacks a topic of DRAWN_FROM."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -419,17 +440,27 @@ def figures(s: Signals, table: list[dict], out: Path) -> list[tuple[str, str, st
 
     free, contact, crank = (_phase_trials(table, p) for p in ("free_motion", "contact", "crank"))
     est = _phase_trials(table, "crank_estimation")
-    for draw in (_fig_07, _fig_08, _fig_09_16, _fig_10_17, _fig_11_18, _fig_12, _fig_15):
+    not_drawn = []
+    for draw, which, topics in DRAWN_FROM:
+        missing = [t for t in topics if t not in s.topics]
+        if missing:
+            not_drawn.append(f"{which} not drawn: the bag has no {' and no '.join(missing)}")
+            continue
         draw(plt, save, s, free, contact, crank, est)
-    return made
+    return made, not_drawn
 
 
 def _fmt(v, spec):
     return "-" if v is None else format(v, spec)
 
 
-def report(bag: Path, out: Path | None = None) -> Path:
-    """Write metrics.json, the figures and report.md into ``out`` (default: ``BAG/report``)."""
+def _to_stderr(line: str) -> None:
+    print(f"impedance_cell report: {line}", file=sys.stderr)
+
+
+def report(bag: Path, out: Path | None = None, warn=_to_stderr) -> Path:
+    """Write metrics.json, the figures and report.md into ``out`` (default: ``BAG/report``); each figure
+    not drawn for a topic the bag lacks is a line to ``warn``."""
     bag = Path(bag)
     s = load(bag)
     if not s.trials:
@@ -440,10 +471,13 @@ def report(bag: Path, out: Path | None = None) -> Path:
     (out / "metrics.json").write_text(json.dumps(
         {"bag": str(bag), "dt": s.dt, "recomputed_from_signals": list(RECOMPUTED),
          "copied_from_controller_trials": list(COPIED), "trials": table}, indent=1))
-    made = figures(s, table, out)
+    made, not_drawn = figures(s, table, out)
+    for line in not_drawn:
+        warn(line)
     lines = [f"# Report of `{bag.name}`", "",
              f"{len(s.k)} steps of {s.dt * 1e3:g} ms ({len(s.k) * s.dt:.1f} s of sim time), {len(table)} trials. "
              "Computed from the bag alone by `impedance_cell report`; the metrics are in `metrics.json`.", ""]
+    lines += [f"- {line}" for line in not_drawn] + ([""] if not_drawn else [])
     for name, title, caption in made:
         lines += [f"## {title}", "", caption, "", f"![{title}]({name})", ""]
     lines += ["## Per-trial metrics", "",

@@ -293,11 +293,13 @@ def message_path(writer: Writer, chunk_size: int, fast: bool = True):
 @dataclass
 class BagWriter:
     """Write one rosbag2 bag directory. ``add_topic`` each topic, ``write`` CDR bytes, ``close`` (always:
-    an unfinished MCAP file has no summary, and readers refuse it)."""
+    an unfinished MCAP file has no summary, and readers refuse it). ``custom_data``: metadata.yaml's
+    ``custom_data`` (rosbag2 metadata version 9: string keys and values), e.g. the recording profile."""
 
     directory: Path
     topics: dict[str, _Topic] = field(default_factory=dict)
     fast_messages: bool = True  # False: every message through mcap's Writer.add_message (tests compare)
+    custom_data: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
         self.directory = Path(self.directory)
@@ -400,7 +402,7 @@ class BagWriter:
             "relative_file_paths": [self.file_name],
             "files": [{"path": self.file_name, "starting_time": {"nanoseconds_since_epoch": int(start)},
                        "duration": {"nanoseconds": int(duration)}, "message_count": self.message_count}],
-            "custom_data": {},
+            "custom_data": {str(k): str(v) for k, v in self.custom_data.items()},
             "ros_distro": "jazzy",
         }
         text = yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False)

@@ -19,7 +19,7 @@ from pathlib import Path
 from impedance_learning import executables
 from impedance_learning.core.errors import ConfigError, ImpedanceError
 from impedance_learning.experiment import scenario as scenarios
-from impedance_learning.ros.interfaces import TOPICS
+from impedance_learning.ros.interfaces import DEFAULT_RECORD_PROFILE, NO_BAG, TOPICS, recorded_topics
 from impedance_learning.ros.parameters import SCHEDULE_KEYS
 from impedance_learning.share import config_dir
 
@@ -32,11 +32,14 @@ def cell_nodes() -> dict[str, str]:
 
 
 def recording_nodes() -> dict[str, str]:
-    """The same of the nodes that record the cell, started with it unless --no-record."""
+    """The same of the nodes that record the cell, started with it unless --record none."""
     return {n.name: n.executable for n in executables.NODES.values() if n.records}
 
-# The topics of the cell the recorder must have subscribed to before sim time starts (when they exist).
-CELL_TOPICS = tuple(t.name for t in TOPICS)
+
+def default_nodes(record: str = DEFAULT_RECORD_PROFILE) -> list[str]:
+    """The nodes a run starts when not told which: the cell's, and the recorders unless recording profile
+    ``record`` is ``none``."""
+    return list(cell_nodes()) + ([] if record == NO_BAG else list(recording_nodes()))
 
 
 # CPU placement (``--affinity auto``): the lockstep exchange runs sim <-> controller (the nodes described
@@ -137,11 +140,13 @@ def loop_priority_for(exe: str, mode: str, requested: int | None) -> int | None:
 
 # What the orchestrator can give a node, in the order it gives them: each node's description
 # (executables.Node.arguments) names those it takes. ``a``: the node's executable, the scenario, the mode, the
-# run directory, the parameter files' directory and the loop priority of loop_priority_for.
+# run directory, the parameter files' directory, the loop priority of loop_priority_for and the recording
+# profile.
 ARGUMENTS = {
     "params_file": lambda a: ["--params-file", str(Path(a["params_dir"] or config_dir()) / f"{a['exe']}.yaml")],
     "loop_priority": lambda a: [] if a["priority"] is None else ["-p", f"loop_priority:={int(a['priority'])}"],
     "output": lambda a: ["-p", f"output:={Path(a['run_dir']).resolve()}"],  # the recorder's bag
+    "record_profile": lambda a: ["-p", f"profile:={a['record']}"],  # the topics it records
     "scenario": lambda a: ["-p", f"scenario:={a['sc'].source}"],  # every node of the cell reads the same one
     "mode": lambda a: ["-p", f"mode:={a['mode']}", "-p", "autostart:=false"],
     "seed": lambda a: ["-p", f"seed:={a['sc'].seed}"],
@@ -157,12 +162,13 @@ ARGUMENTS = {
 
 
 def node_args(exe: str, sc: scenarios.Scenario, mode: str = "lockstep", bag: Path | None = None,
-              params_dir: Path | None = None, loop_priority: int | None = None) -> list[str]:
+              params_dir: Path | None = None, loop_priority: int | None = None,
+              record: str = DEFAULT_RECORD_PROFILE) -> list[str]:
     """The ``--ros-args`` of ``exe``: the ARGUMENTS its description names, in ARGUMENTS' order. ``bag``: the
-    run directory (the recorder's bag, the learners' checkpoints)."""
+    run directory (the recorder's bag, the learners' checkpoints); ``record``: the recording profile."""
     given = set(executables.NODES[exe].arguments)
     a = {"exe": exe, "sc": sc, "mode": mode, "run_dir": bag if bag is not None else Path("."),
-         "params_dir": params_dir, "priority": loop_priority_for(exe, mode, loop_priority)}
+         "params_dir": params_dir, "priority": loop_priority_for(exe, mode, loop_priority), "record": record}
     return ["--ros-args"] + [x for name, make in ARGUMENTS.items() if name in given for x in make(a)]
 
 
@@ -271,7 +277,7 @@ def _graph_environment(secure: Path | None, discovery: str | None) -> tuple[dict
 
 
 def _start(sup: Supervisor, nodes: list[str], cpus: dict, env: dict, secured: dict | None, sc, mode: str,
-           out_dir: Path, params_dir, loop_priority) -> None:
+           out_dir: Path, params_dir, loop_priority, record: str) -> None:
     """The discovery server (secure mode), then the nodes."""
     if secured is not None:
         sup.start(ProcessSpec(DISCOVERY, [sys.executable, "-m", "impedance_learning.cell.discovery_server"], env=env))
@@ -280,21 +286,21 @@ def _start(sup: Supervisor, nodes: list[str], cpus: dict, env: dict, secured: di
     for name in nodes:
         exe = described[name].executable
         argv = executable(exe) + node_args(exe, sc, mode, bag=out_dir, params_dir=params_dir,
-                                           loop_priority=loop_priority)
+                                           loop_priority=loop_priority, record=record)
         sup.start(ProcessSpec(name, argv, env=env, cpus=cpus[name]))
 
 
 def _start_sim_time(probe, sup: Supervisor, nodes: list[str], heard: _Heard, secured: dict | None = None,
-                    progress=print) -> None:
+                    progress=print, record: str = DEFAULT_RECORD_PROFILE) -> None:
     """Once every node is discovered and matched: sim time starts (each described ``start_service``). In
     secure mode a node not in the graph SECURE_RESTART_S after the start is restarted once (_wait_for_graph)."""
     from std_srvs.srv import Trigger
 
     if secured is None:
-        _wait_for_graph(probe, sup, nodes)
+        _wait_for_graph(probe, sup, nodes, record=record)
     else:
         _wait_for_graph(probe, sup, nodes, restart_after=SECURE_RESTART_S, restarted=secured.setdefault("restarted", []),
-                        progress=progress)
+                        progress=progress, record=record)
     _wait_for_matching(probe, sup, nodes, heard.diagnostics)
     described = executables.by_name()
     for name in nodes:  # sim time starts: the simulator's ~/start (executables.Node.start_service)
@@ -338,11 +344,14 @@ def _until_done(sup: Supervisor, nodes: list[str], heard: _Heard, timeout: float
 
 
 def _summary(sc, heard: _Heard, failure, nodes, codes, wall0, stepping_wall, domain, secured, cpus, peak_rss,
-             stepping_cpu, mode, conflicts) -> dict:
-    """The run summary (run.json's content) of a graph run, completed or not."""
+             stepping_cpu, mode, conflicts, record) -> dict:
+    """The run summary (run.json's content) of a graph run, completed or not. ``record_profile``: the
+    recorder's, ``none`` where the run started none."""
     sim_time = max((t["t_end"] for t in heard.trials), default=0.0)
+    recording = any(n in recording_nodes() for n in nodes)
     return {"status": failure.status if failure else "completed", "error": str(failure) if failure else None,
                "where": None if failure is None else heard.where(), "nodes": nodes, "exit_codes": codes,
+               "record_profile": record if recording else NO_BAG,
                "wall_time_s": time.perf_counter() - wall0, "sim_time_s": sim_time,
                "stepping_wall_time_s": stepping_wall,
                "real_time_factor": sim_time / stepping_wall if stepping_wall else None,
@@ -360,17 +369,19 @@ def _summary(sc, heard: _Heard, failure, nodes, codes, wall0, stepping_wall, dom
 def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = None, progress=print,
               timeout: float = 3600.0, affinity: str = "auto", mode: str = "lockstep",
               params_dir: Path | None = None, loop_priority: int | None = None, secure: Path | None = None,
-              discovery: str | None = None) -> dict:
+              discovery: str | None = None, record: str = DEFAULT_RECORD_PROFILE) -> dict:
     """Run ``sc`` on the node graph; returns the run summary. Raises GraphError naming a failed node.
-    ``loop_priority``: see :func:`loop_priority_for`. ``secure``: a key directory (``keys init``): every
-    participant on TLS (ros/secure.py), discovery through a server this run starts at ``discovery``
-    (ADDRESS:PORT; default 127.0.0.1 and the domain's port)."""
+    ``nodes``: default :func:`default_nodes`; the recorder records the topics of recording profile
+    ``record`` (ros/interfaces.py). ``loop_priority``: see
+    :func:`loop_priority_for`. ``secure``: a key directory (``keys init``): every participant on TLS
+    (ros/secure.py), discovery through a server this run starts at ``discovery`` (ADDRESS:PORT; default
+    127.0.0.1 and the domain's port)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     from impedance_learning.experiment.table import format_header
 
-    nodes = list(cell_nodes()) + list(recording_nodes()) if nodes is None else nodes
+    nodes = default_nodes(record) if nodes is None else nodes
     cpus = placement(nodes, affinity)
     env, domain, lock, secured = _graph_environment(secure, discovery)
     heard = _Heard(sc, progress)
@@ -389,11 +400,11 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     stepping_wall = None
     failure: GraphError | None = None
     try:
-        _start(sup, nodes, cpus, env, secured, sc, mode, out_dir, params_dir, loop_priority)
+        _start(sup, nodes, cpus, env, secured, sc, mode, out_dir, params_dir, loop_priority, record)
         heard.subscribe(probe)
         spin.start()
         progress(f"graph: ROS_DOMAIN_ID={domain}, nodes {', '.join(nodes)} (logs in {out_dir / 'logs'})")
-        _start_sim_time(probe, sup, nodes, heard, secured, progress)
+        _start_sim_time(probe, sup, nodes, heard, secured, progress, record)
         cpu0 = {name: _cpu_time_s(sup.pid(name)) for name in nodes}
         heard.stepping0 = time.perf_counter()
         progress(f"{format_header()}   k/N    rtf")
@@ -422,7 +433,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
         rclpy.try_shutdown(context=ctx)
         release_domain(lock)
     summary = _summary(sc, heard, failure, nodes, codes, wall0, stepping_wall, domain, secured, cpus, peak_rss,
-                       stepping_cpu, mode, conflicts)
+                       stepping_cpu, mode, conflicts, record)
     if failure is not None:
         failure.summary = summary
         raise failure
@@ -528,9 +539,11 @@ def _has_participant(pid: int) -> bool:
 
 
 def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 60.0,
-                    restart_after: float | None = None, restarted: list | None = None, progress=print) -> None:
-    """Every node discovered and the step loop's topics matched, or GraphError naming what is missing.
-    With ``restart_after``: each node still absent from the graph then is restarted once (its name goes to
+                    restart_after: float | None = None, restarted: list | None = None, progress=print,
+                    record: str = DEFAULT_RECORD_PROFILE) -> None:
+    """Every node discovered and the step loop's topics matched, and the recorder subscribed to each topic
+    of its profile ``record`` that has a publisher, or GraphError naming what is missing. With
+    ``restart_after``: each node still absent from the graph then is restarted once (its name goes to
     ``restarted``) and the wait starts again from that moment."""
     need_topics = step_loop_endpoints()
     described = executables.by_name()
@@ -556,7 +569,7 @@ def _wait_for_graph(probe, sup: Supervisor, nodes: list[str], timeout: float = 6
             unmatched = [(t, k) for n in nodes for t, k in need_topics.get(n, ())
                          if (probe.count_subscribers(t) if k == "sub" else probe.count_publishers(t)) == 0]
             for rec in (n for n in nodes if described[n].records):  # it subscribes to each topic with a publisher
-                unmatched += [(t, "recorded") for t in CELL_TOPICS if probe.count_publishers(t)
+                unmatched += [(t, "recorded") for t in recorded_topics(record) if probe.count_publishers(t)
                               and not any(i.node_name == rec for i in probe.get_subscriptions_info_by_topic(t))]
             if not unmatched:
                 return

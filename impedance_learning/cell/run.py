@@ -17,6 +17,7 @@ from impedance_learning.core.schedule import GRAPH_SCHEDULE
 from impedance_learning.experiment import scenario as scenarios
 from impedance_learning.experiment.program import baseline_program
 from impedance_learning.experiment.runner import InProcessCell, run_scenario
+from impedance_learning.ros.interfaces import DEFAULT_RECORD_PROFILE, NO_BAG, RECORD_PROFILES
 
 
 def versions() -> dict:
@@ -34,8 +35,10 @@ def default_out(name: str) -> Path:
     return Path("bags") / f"{name}-{stamp}"
 
 
-def _check_options(graph: bool, nodes, secure, discovery, realtime: bool, params_dir) -> None:
+def _check_options(graph: bool, nodes, secure, discovery, realtime: bool, params_dir, record: str) -> None:
     """ConfigError naming the option, before anything runs."""
+    if record not in RECORD_PROFILES:
+        raise ConfigError("--record", f"must be one of {', '.join(RECORD_PROFILES)}, got {record!r}")
     if graph:
         from .orchestrator import cell_nodes, recording_nodes
 
@@ -43,6 +46,8 @@ def _check_options(graph: bool, nodes, secure, discovery, realtime: bool, params
         for n in nodes or []:
             if n not in known:
                 raise ConfigError("--nodes", f"unknown node {n!r} (known: {', '.join(known)})")
+        if record == NO_BAG and set(nodes or ()) & set(recording_nodes()):
+            raise ConfigError("--record", f"{NO_BAG} records nothing, but --nodes names the recorder")
     if secure is not None or discovery is not None:
         from impedance_learning.ros.secure import DISCOVERY_VAR, ORCHESTRATOR, check_identity, discovery_address
 
@@ -75,15 +80,13 @@ def _write_failed(summary: dict, sc, out_dir: Path, what: str, time_format: str)
     return path
 
 
-def _on_the_graph(sc, out_dir: Path, nodes, record: bool, printer, **options) -> tuple[dict, int | None]:
+def _on_the_graph(sc, out_dir: Path, nodes, printer, **options) -> tuple[dict, int | None]:
     """The run's summary on the node graph (the baseline trial in-process), and an exit code if it failed."""
-    from .orchestrator import GraphError, cell_nodes, recording_nodes, run_graph
+    from .orchestrator import GraphError, run_graph
 
     base: list = []
     cell = InProcessCell(sc)  # before learning: in-process, the same start (it learns nothing)
     cell.drive(baseline_program(cell.side), lambda done: base.append(done.metrics))
-    if nodes is None:
-        nodes = list(cell_nodes()) + (list(recording_nodes()) if record else [])
     failure = None
     try:
         summary = run_graph(sc, out_dir, nodes, printer, **options)
@@ -99,29 +102,31 @@ def _on_the_graph(sc, out_dir: Path, nodes, record: bool, printer, **options) ->
     return summary, 130 if failure.status == "interrupted" else failure.exit_code
 
 
-def _in_process(sc, out_dir: Path, record: bool, printer) -> tuple[dict, int | None]:
+def _in_process(sc, out_dir: Path, record: str, printer) -> tuple[dict, int | None]:
     """The run's summary in this process, and an exit code if it diverged."""
     from impedance_learning.bag.inprocess import recorder_for
 
+    recorder = None if record == NO_BAG else recorder_for(out_dir, sc, record)
     try:
-        summary = run_scenario(sc, progress=printer, recorder=recorder_for(out_dir, sc) if record else None)
+        summary = run_scenario(sc, progress=printer, recorder=recorder)
     except RunStopped as exc:  # diverged, or no crank estimate: run.json says where; the bag was finished
-        summary = dict(exc.summary, mode="in-process")
+        summary = dict(exc.summary, mode="in-process", record_profile=record)
         summary.pop("_records", None)
         _write_failed(summary, sc, out_dir, f"{summary['status'].replace('_', ' ')}: {exc}", ".3f")
         return summary, 1
     summary.pop("_records", None)
-    summary["mode"] = "in-process"
-    summary.update(status="completed", error=None, where=None)
+    summary.update(mode="in-process", record_profile=record, status="completed", error=None, where=None)
     return summary, None
 
 
 def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bool = False, graph: bool = False,
                 nodes: list[str] | None = None, schedule: dict | None = None, affinity: str = "auto",
-                realtime: bool = False, record: bool = True, params_dir: str | None = None,
+                realtime: bool = False, record: str = DEFAULT_RECORD_PROFILE, params_dir: str | None = None,
                 loop_priority: int | None = None, secure: str | None = None, discovery: str | None = None) -> int:
     """Run a scenario in-process or on the graph. ``schedule`` overrides entries of the schedule (batch, delay,
-    env_batch, env_delay): in-process the scenario's, on the graph GRAPH_SCHEDULE (core/schedule.py)."""
+    env_batch, env_delay): in-process the scenario's, on the graph GRAPH_SCHEDULE (core/schedule.py).
+    ``record``: the bag's recording profile (ros/interfaces.py, RECORD_PROFILES; ``none``: no bag, on the
+    graph no recorder), in run.json's ``record_profile``."""
     sc = scenarios.load(scenario_name, seed)  # raises ConfigError before anything runs
     if loop_priority is not None and not 0 <= loop_priority <= 98:  # (the simulator's is one more)
         raise ConfigError("--loop-priority", f"must be in [0, 98], got {loop_priority}")
@@ -133,14 +138,15 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
         schedule = {**dataclasses.asdict(GRAPH_SCHEDULE), **schedule}
     if schedule:
         sc = sc.replace("schedule", **schedule)
-    _check_options(graph, nodes, secure, discovery, realtime, params_dir)
+    _check_options(graph, nodes, secure, discovery, realtime, params_dir, record)
     out_dir = Path(out) if out else default_out(sc.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     printer = (lambda line: None) if quiet else (lambda line: print(line, flush=True))
     if graph:
-        summary, failed = _on_the_graph(sc, out_dir, nodes, record, printer, affinity=affinity,
+        summary, failed = _on_the_graph(sc, out_dir, nodes, printer, affinity=affinity,
                                         mode="realtime" if realtime else "lockstep", params_dir=params_dir,
-                                        loop_priority=loop_priority, secure=secure, discovery=discovery)
+                                        loop_priority=loop_priority, secure=secure, discovery=discovery,
+                                        record=record)
     else:
         summary, failed = _in_process(sc, out_dir, record, printer)
     if failed is not None:

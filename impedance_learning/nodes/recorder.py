@@ -1,9 +1,12 @@
-"""``recorder`` (node ``/recorder``): every topic of the cell into a rosbag2 MCAP bag (bag/writer.py).
+"""``recorder`` (node ``/recorder``): the topics of its recording profile (``profile``, ros/interfaces.py's
+RECORD_PROFILES, named in metadata.yaml's ``custom_data``) into a rosbag2 MCAP bag (bag/writer.py).
 
 What ``ros2 bag record -a -s mcap`` does, for a cell that cannot install rosbag2: every topic the graph
-shows is subscribed to as soon as it has a publisher, with raw subscriptions (the CDR bytes are written
-as they arrive, nothing is deserialised) and a QoS matched to its publishers (reliable unless one of them
-is best effort; transient local if all are, so latched topics are recorded whole; a deep queue). Log times
+shows that the profile holds (``lean``: all but the samples and weights streams, which it never subscribes
+to; ``all``: every one; a topic not of the cell, /rosout among them, in both) is subscribed to as soon as
+it has a publisher, with raw subscriptions (the CDR bytes are written as they arrive, nothing is
+deserialised) and a QoS matched to its publishers (reliable unless one of them is best effort; transient
+local if all are, so latched topics are recorded whole; a deep queue). Log times
 are the node's sim time, taken from the ``/clock`` it records (as rosbag2 uses the node clock under
 ``use_sim_time``); publish times equal them.
 
@@ -66,8 +69,9 @@ class RecorderNode(Node):
         p = declare_all(self, PARAMETERS["recorder"])
         if not p["output"]:
             raise ConfigError("output", "give the bag directory to write")
+        self.profile = p["profile"]
         try:
-            self.bag = BagWriter(Path(p["output"]))
+            self.bag = BagWriter(Path(p["output"]), custom_data={interfaces.RECORD_PROFILE_KEY: self.profile})
         except (BagError, OSError) as exc:
             raise ConfigError("output", str(exc)) from exc
         self.now_ns = 0  # sim time of the last /clock recorded
@@ -82,17 +86,19 @@ class RecorderNode(Node):
         self._taken: list[tuple[int, int, str, bytes]] = []
         self.recorded: dict[str, int] = {}
         self.skipped: dict[str, str] = {}
+        self.left_out: set[str] = set()  # topics seen that the profile does not hold: never subscribed to
         self.counters = {"messages": 0, "topics": 0, "rejected_clock": 0, "flushes": 0, "write_errors": 0}
         self.diagnostics = Diagnostics(self, "recorder: bag", p["diagnostics_period"], self.diagnostic_values,
                                        rates=("messages",), lock=self.loop.lock)
         self.create_timer(SCAN_PERIOD_S, self.scan, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.create_timer(p["flush_period"], self.flush, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(f"recording every topic to {self.bag.directory}")
+        self.get_logger().info(f"recording the topics of profile {self.profile} to {self.bag.directory}")
         self.scan()
         self.loop.start()
 
     def diagnostic_values(self) -> dict:
-        return dict(self.counters, bag=str(self.bag.directory), sim_time_s=self.now_ns * 1e-9)
+        return dict(self.counters, topics_left_out=len(self.left_out), bag=str(self.bag.directory),
+                    profile=self.profile, sim_time_s=self.now_ns * 1e-9)
 
     def flush(self) -> None:
         """Close the chunk in progress and write it out, so a kill -9 loses at most ``flush_period``."""
@@ -101,9 +107,13 @@ class RecorderNode(Node):
         self.counters["flushes"] += 1
 
     def scan(self) -> None:
-        """Subscribe to each topic that has publishers and is not recorded yet."""
+        """Subscribe to each topic of the profile that has publishers and is not recorded yet."""
         for topic, types in self.get_topic_names_and_types():
-            if topic in self.recorded or topic in self.skipped:
+            if topic in self.recorded or topic in self.skipped or topic in self.left_out:
+                continue
+            if not interfaces.recorded(self.profile, topic):
+                self.left_out.add(topic)
+                self.get_logger().info(f"not recording {topic} (profile {self.profile})")
                 continue
             infos = self.get_publishers_info_by_topic(topic)
             if not infos:

@@ -1,10 +1,10 @@
 """The cell's interfaces, listed once: every topic (name, type, publisher, QoS, period, meaning, the cell's
-subscribers) and every service (name, type, server).
+subscribers, the recording profiles whose bags hold it) and every service (name, type, server).
 
 The nodes create their publishers, subscriptions and services from this table (:func:`publisher`,
 :func:`subscription_qos`, :func:`service_name`), the orchestrator waits for the step loop's endpoints of
-it, the in-process recorder writes its topics with its types and QoS, and docs/interfaces.md is written
-from it (ros/reference.py).
+it, the recorders record what a profile holds (:func:`recorded`), the in-process recorder writes its topics
+with its types and QoS, and docs/interfaces.md is written from it (ros/reference.py).
 """
 
 from __future__ import annotations
@@ -17,12 +17,29 @@ from impedance_learning.core.errors import InputError
 from .qos import (CLOCK_QOS, DEFAULT_QOS, DESCRIPTION_QOS, LATCHED_QOS, LATEST_QOS, STATE_PUB_QOS, STATE_QOS,
                   STREAM_QOS)
 
+# Recording profiles (``impedance_cell run --record``, the recorder's ``profile``): which topics a run's bag
+# holds, each topic naming the profiles that record it (Topic.recorded_in). ``lean`` leaves out the samples
+# and weights streams between the controller and the learners: three quarters of the bytes of a graph bag
+# (docs/performance.md, "Recording profiles"), read by none of impedance_cell report, play, render and the
+# README's Foxglove view. A topic outside TOPICS (/rosout: the nodes' log lines, /parameter_events, another
+# node's) is in every bag.
+RECORD_PROFILES = {
+    "lean": "what report, play, render and Foxglove's view read: every topic but the samples and weights streams",
+    "all": "every topic",
+    "none": "no bag, no recorder",
+}
+DEFAULT_RECORD_PROFILE = "lean"
+NO_BAG = "none"
+BAG_PROFILES = tuple(p for p in RECORD_PROFILES if p != NO_BAG)  # the profiles a recorder records
+RECORD_PROFILE_KEY = "impedance_cell.record_profile"  # the profile, in a bag's metadata.yaml custom_data
+
 
 @dataclass(frozen=True)
 class Topic:
     """One topic. ``qos`` is what its publisher offers; ``subscriber_qos`` what the cell's subscribers
     (``subscribers``, the recorder aside) ask for, where that differs. ``step_loop``: part of the per-step
-    exchange, whose endpoints must all have matched before sim time starts."""
+    exchange, whose endpoints must all have matched before sim time starts. ``recorded_in``: the
+    recording profiles whose bags hold it."""
 
     name: str
     type: str
@@ -34,6 +51,7 @@ class Topic:
     subscriber_qos: object = None
     step_loop: bool = False
     relative: bool = True  # created by its name without the leading slash (remappable); else as it is
+    recorded_in: tuple[str, ...] = BAG_PROFILES
 
     @property
     def as_created(self) -> str:
@@ -83,20 +101,21 @@ TOPICS: tuple[Topic, ...] = (
           "every `publish_period` steps", "12 values M^-1 K, M^-1 B, M^-1 (2x2 row-major), labelled in the layout"),
     Topic("/controller/samples", "std_msgs/msg/Float64MultiArray", "controller", STREAM_QOS,
           "at the end of each learner batch", "the samples of consecutive steps for the learner (layout "
-          "`steps@<first step>` x 56 fields, ros/streams.py)", subscribers=("learner",), step_loop=True),
+          "`steps@<first step>` x 56 fields, ros/streams.py)", subscribers=("learner",), step_loop=True,
+          recorded_in=("all",)),
     Topic("/controller/env_samples", "std_msgs/msg/Float64MultiArray", "controller", STREAM_QOS,
           "at the end of each learner batch, and of each env_id batch with a contact sample",
-          "the same for env_id", subscribers=("env_id",), step_loop=True),
+          "the same for env_id", subscribers=("env_id",), step_loop=True, recorded_in=("all",)),
     Topic("/controller/trials", "std_msgs/msg/String", "controller", LATCHED_QOS, "at the end of each trial",
           "per-trial metrics (JSON), then `{\"done\": true}`"),
     Topic("/controller/phase", "std_msgs/msg/String", "controller", LATCHED_QOS, "at the start of each phase",
           "the phase that starts (`free_motion`, `contact`, `crank`), then `done`"),
     Topic("/learner/weights", "std_msgs/msg/Float64MultiArray", "learner", STREAM_QOS, "after each batch",
           "PCN, VCN, FCN parameters, labelled `<net>@<version>` (version = batches learned; size 0: unchanged)",
-          subscribers=("controller",), step_loop=True),
+          subscribers=("controller",), step_loop=True, recorded_in=("all",)),
     Topic("/env_id/weights", "std_msgs/msg/Float64MultiArray", "env_id", STREAM_QOS,
           "after each batch with a sample it trains on", "surface EIN, crank EIN, grasp K_c/B_c, the same way",
-          subscribers=("controller",), step_loop=True),
+          subscribers=("controller",), step_loop=True, recorded_in=("all",)),
     Topic("/env_id/force_estimate", "geometry_msgs/msg/WrenchStamped", "env_id", DEFAULT_QOS,
           "every `publish_period` steps in contact",
           "F_c-hat (eq. 23, or 48 on the crank) at env_id's weights; stamp = the sample's step times dt"),
@@ -133,6 +152,17 @@ _SERVICES = {s.name: s for s in SERVICES}
 
 def topic(name: str) -> Topic:
     return _BY_NAME[name]
+
+
+def recorded(profile: str, name: str) -> bool:
+    """Whether a bag of recording profile ``profile`` holds topic ``name`` (RECORD_PROFILES)."""
+    t = _BY_NAME.get(name)
+    return profile in (t.recorded_in if t is not None else BAG_PROFILES)
+
+
+def recorded_topics(profile: str) -> tuple[str, ...]:
+    """The topics of TOPICS a bag of ``profile`` holds."""
+    return tuple(t.name for t in TOPICS if recorded(profile, t.name))
 
 
 def topics_of(node: str) -> list[Topic]:

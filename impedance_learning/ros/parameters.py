@@ -19,6 +19,8 @@ from typing import Any
 from impedance_learning.core.errors import ConfigError
 from sim_node.safety import SafetyLimits
 
+from .interfaces import BAG_PROFILES, DEFAULT_RECORD_PROFILE, RECORD_PROFILES
+
 
 @dataclass(frozen=True)
 class Param:
@@ -153,6 +155,9 @@ PARAMETERS: dict[str, list[Param]] = {
     ],
     "recorder": [
         Param("output", "", "bag directory to write (must not exist or be empty); required", read_only=True),
+        Param("profile", DEFAULT_RECORD_PROFILE, "recording profile: which topics to record (ros/interfaces.py; "
+              "topics not of the cell, /rosout among them, always): "
+              + "; ".join(f"{p} ({RECORD_PROFILES[p]})" for p in BAG_PROFILES), read_only=True, choices=BAG_PROFILES),
         Param("flush_period", 0.5, "wall-clock period at which the chunk in progress is written out; a kill -9 "
               "loses at most this much [s]", read_only=True, range=(0.05, 60.0)),
         Param("take_period", 0.005, "wall-clock period at which queued messages are taken and written, in the "

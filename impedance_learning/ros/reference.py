@@ -1,5 +1,5 @@
 """The reference written from the declarations: the nodes' parameter files (config/<executable>.yaml) and
-the tables of docs/interfaces.md (topics, services, parameters, scenario keys).
+the tables of docs/interfaces.md (topics, recording profiles, services, parameters, scenario keys).
 
 ``python -m impedance_learning.ros.reference --write`` rewrites them in the source tree; ``--check`` (and
 test_reference.py) says which differ from what the declarations give. The prose of docs/interfaces.md
@@ -18,7 +18,7 @@ from impedance_learning.core.settings import plain, settings_of
 from impedance_learning.executables import NODES
 from impedance_learning.share import SOURCE_ROOT
 
-from .interfaces import SERVICES, TOPICS
+from .interfaces import DEFAULT_RECORD_PROFILE, RECORD_PROFILES, SERVICES, TOPICS, recorded
 from .parameters import PARAMETERS
 
 WIDTH = 110
@@ -74,13 +74,25 @@ def _qos_text(q) -> str:
 
 
 def topics_table() -> str:
-    rows = ["| topic | type | publisher | QoS (offered; the cell's subscribers) | when | meaning |",
-            "|---|---|---|---|---|---|"]
+    rows = ["| topic | type | publisher | QoS (offered; the cell's subscribers) | when | meaning | recorded in |",
+            "|---|---|---|---|---|---|---|"]
     for t in TOPICS:
         qos = _qos_text(t.qos)
         if t.subscriber_qos is not None:
             qos += f" ({', '.join(t.subscribers)}: {_qos_text(t.subscriber_qos)})"
-        rows.append(f"| `{t.name}` | {t.type} | {t.publisher} | {qos} | {_cell(t.period)} | {_cell(t.meaning)} |")
+        rows.append(f"| `{t.name}` | {t.type} | {t.publisher} | {qos} | {_cell(t.period)} | {_cell(t.meaning)} | "
+                    f"{', '.join(t.recorded_in)} |")
+    return "\n".join(rows) + "\n"
+
+
+def record_profiles_table() -> str:
+    rows = ["| profile (`impedance_cell run --record`, the recorder's `profile`) | bag | the cell's topics it leaves out |",
+            "|---|---|---|"]
+    for name, what in RECORD_PROFILES.items():
+        left_out = [f"`{t.name}`" for t in TOPICS if not recorded(name, t.name)]
+        shown = "every one" if len(left_out) == len(TOPICS) else ", ".join(left_out) or "none"
+        default = " (default)" if name == DEFAULT_RECORD_PROFILE else ""
+        rows.append(f"| `{name}`{default} | {_cell(what)} | {shown} |")
     return "\n".join(rows) + "\n"
 
 
@@ -120,8 +132,8 @@ def scenario_table() -> str:
     return "\n".join(rows) + "\n"
 
 
-GENERATED = {"topics": topics_table, "services": services_table, "parameters": parameters_table,
-             "scenario": scenario_table}
+GENERATED = {"topics": topics_table, "record_profiles": record_profiles_table, "services": services_table,
+             "parameters": parameters_table, "scenario": scenario_table}
 INTERFACES_MD = Path("docs") / "interfaces.md"
 
 
