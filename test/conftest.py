@@ -34,7 +34,8 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 # modules that start cells, longest first (measured with `scripts/test.sh`'s slowest list): xdist hands each
 # worker whole modules in collection order, so the long ones start first and the short ones fill in
-SCHEDULE = ("test_orchestrator", "test_faults", "test_hosts", "test_reproduction", "test_secure", "test_sweep")
+SCHEDULE = ("test_orchestrator", "test_faults", "test_hosts", "test_reproduction", "test_secure", "test_sweep",
+            "test_cluster")
 LEAK_GRACE_S = 10.0
 
 

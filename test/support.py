@@ -583,3 +583,58 @@ def module_name(path: Path) -> str:
 
 def sources() -> list[Path]:
     return sorted(p for top in OURS for p in (REPO / top).rglob("*.py") if "__pycache__" not in p.parts)
+
+
+# -- a study's Dask cluster (cell/cluster.py) ---------------------------------------------------------------
+
+def free_port() -> int:
+    """A TCP port free on this host now."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_logged(argv: list, log: Path, env: dict | None = None, cwd=None) -> subprocess.Popen:
+    """``argv`` in a session of its own, its stdout and stderr into the file ``log``."""
+    with open(log, "w") as f:
+        return subprocess.Popen([str(a) for a in argv], stdout=f, stderr=subprocess.STDOUT, start_new_session=True,
+                                env=env if env is not None else dict(os.environ), cwd=cwd)
+
+
+def wait_for_text(path: Path, text: str, timeout: float = 60.0, proc: subprocess.Popen | None = None) -> None:
+    """Until the file holds ``text`` (AssertionError with its tail after ``timeout``, or if ``proc`` ended)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if path.is_file() and text in path.read_text(errors="replace"):
+            return
+        if proc is not None and proc.poll() is not None:
+            break
+        time.sleep(0.2)
+    raise AssertionError(f"no {text!r} in {path}: {path.read_text(errors='replace')[-2000:] if path.is_file() else ''}")
+
+
+def kill_session(proc: subprocess.Popen) -> None:
+    """SIGKILL to the process's session (it and everything it started), and wait for it."""
+    import signal
+
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait()
+
+
+def processes_with(text: str) -> dict[int, str]:
+    """{pid: command line} of every process whose command line holds ``text``."""
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                line = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode().strip()
+            except OSError:
+                continue
+            if text in line:
+                out[int(entry.name)] = line
+    return out

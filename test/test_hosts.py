@@ -9,6 +9,7 @@ import json
 import os
 import signal
 import subprocess
+import sys
 
 import pytest
 
@@ -145,3 +146,113 @@ def test_a_secure_cell_across_two_hosts_gives_the_in_process_metrics(two_hosts, 
     print(f"secure, two hosts: {graph['real_time_factor']:.2f}x real time, {crossed / 1e6:.1f} MB into host A")
     assert crossed > LINK_BYTES
     assert max_difference(tiny["trials"], graph["trials"]) <= 1e-9
+
+
+# -- a study's Dask cluster on three hosts (cell/cluster.py) -------------------------------------------------
+# hosts A (scheduler and client), B and C (a worker each) on one switch: a bridge in a namespace of its own
+NET, HOSTS = f"ilN{os.getpid()}", {"A": "10.78.0.1", "B": "10.78.0.2", "C": "10.78.0.3"}
+# counts the frames on the switch's ports, and the UDP datagrams (IPv4, IPv6) among them, until SIGTERM
+UDP_COUNTER = """
+import signal, socket, sys
+s = socket.socket(socket.AF_PACKET, socket.SOCK_RAW, socket.ntohs(3))
+s.settimeout(0.2)
+udp, frames, stop = 0, 0, []
+signal.signal(signal.SIGTERM, lambda *a: stop.append(1))
+print("counting", flush=True)
+while not stop:
+    try:
+        frame = s.recv(65535)
+    except (socket.timeout, InterruptedError):
+        continue
+    kind = frame[12:14]
+    frames += 1
+    udp += (kind == b"\\x08\\x00" and frame[23] == 17) or (kind == b"\\x86\\xdd" and frame[20] == 17)
+print(udp, frames, flush=True)
+"""
+
+
+def _ns(name):
+    return f"ils{name}{os.getpid()}"  # (not two_hosts' ilA, ilB: both fixtures live in the module)
+
+
+@pytest.fixture(scope="module")
+def three_hosts():
+    support.require("netns")
+    names = [NET] + [_ns(h) for h in HOSTS]
+    for ns in names:
+        _ip("netns", "add", ns)
+    try:
+        _ip("-n", NET, "link", "add", "br0", "type", "bridge")
+        _ip("-n", NET, "link", "set", "br0", "up")
+        for h, addr in HOSTS.items():
+            _ip("link", "add", f"p{h}", "netns", NET, "type", "veth", "peer", "name", "eth0", "netns", _ns(h))
+            _ip("-n", NET, "link", "set", f"p{h}", "master", "br0")
+            _ip("-n", NET, "link", "set", f"p{h}", "up")
+            _ip("-n", _ns(h), "addr", "add", f"{addr}/24", "dev", "eth0")
+            _ip("-n", _ns(h), "link", "set", "lo", "up")
+            _ip("-n", _ns(h), "link", "set", "eth0", "up")
+        yield {h: ["ip", "netns", "exec", _ns(h)] for h in HOSTS}
+    finally:
+        for ns in names:
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+
+
+def test_a_study_across_three_hosts_equals_the_local_one_and_no_dds_crosses(three_hosts, tmp_path,
+                                                                           tiny_on_the_graph_schedule):
+    """The scheduler and the client on host A, a worker on each of B and C: a 4-seed smoke sweep (in-process
+    runs) gives the local sweep's table, every trial metric to 1e-12; a 2-seed graph sweep of the tiny
+    scenario runs one cell on each worker's host, each in a domain there, with its metrics those of the
+    in-process run on the graph's schedule and not one UDP datagram (DDS) on the switch."""
+    from impedance_learning.cell.keys import init
+
+    keys = tmp_path / "keys"
+    init(keys)
+    address = f"tls://{HOSTS['A']}:8786"
+    local = support.cli("sweep", "--scenario", "smoke", "--seeds", "1-4", "--out", tmp_path / "local")
+    assert local.returncode == 0, local.stderr[-3000:]
+    env = dict(os.environ)
+    env.pop("ROS_DOMAIN_ID", None)
+    procs = [support.start_logged(three_hosts["A"] + [*support.CLI, "scheduler", "--keys", keys, "--host", HOSTS["A"]],
+                                  tmp_path / "scheduler.log", env)]
+    counter = subprocess.Popen(["ip", "netns", "exec", NET, sys.executable, "-c", UDP_COUNTER], stdout=subprocess.PIPE,
+                               text=True, start_new_session=True)
+    try:
+        support.wait_for_text(tmp_path / "scheduler.log", "Scheduler at", proc=procs[0])
+        for h in "BC":
+            procs.append(support.start_logged(three_hosts[h] + [*support.CLI, "worker", address, "--keys", keys,
+                                                                "--runs", tmp_path / f"runs-{h}"],
+                                              tmp_path / f"worker-{h}.log", env))
+            support.wait_for_text(tmp_path / f"worker-{h}.log", "Registered to", proc=procs[-1])
+        sweep_in_process = subprocess.run(three_hosts["A"] + [*support.CLI, "sweep", "--scenario", "smoke", "--seeds",
+                                                              "1-4", "--out", tmp_path / "cluster", "--scheduler",
+                                                              address, "--keys", keys],
+                                          env=env, capture_output=True, text=True, timeout=support.CLI_TIMEOUT_S)
+        assert counter.stdout.readline().strip() == "counting"
+        sweep_graph = subprocess.run(three_hosts["A"] + [*support.CLI, "sweep", "--scenario",
+                                                         tiny_on_the_graph_schedule["scenario_path"], "--graph",
+                                                         "--seeds", "1-2", "--out", tmp_path / "graph", "--scheduler",
+                                                         address, "--keys", keys],
+                                     env=env, capture_output=True, text=True, timeout=support.CLI_TIMEOUT_S)
+    finally:
+        counter.send_signal(signal.SIGTERM)
+        udp, frames = map(int, counter.communicate(timeout=30)[0].split())
+        for p in reversed(procs):
+            support.stop(p)
+    assert sweep_in_process.returncode == 0, sweep_in_process.stderr[-3000:]
+    assert sweep_graph.returncode == 0, sweep_graph.stderr[-3000:]
+    runs = {d: {s: json.loads((tmp_path / d / f"smoke-seed{s}" / "run.json").read_text())["trials"] for s in range(1, 5)}
+            for d in ("local", "cluster")}
+    assert max_difference(runs["cluster"], runs["local"]) <= 1e-12
+    tables = [json.loads((tmp_path / d / "sweep.json").read_text())["trials"] for d in ("local", "cluster")]
+    assert tables[0] == tables[1]
+    hosts = {json.loads((tmp_path / "cluster" / f"smoke-seed{s}" / "location.json").read_text())["host"]
+             for s in range(1, 5)}
+    assert hosts == {HOSTS["B"], HOSTS["C"]}
+    graph = {s: json.loads((tmp_path / "graph" / f"tiny-seed{s}" / "run.json").read_text()) for s in (1, 2)}
+    where = {s: json.loads((tmp_path / "graph" / f"tiny-seed{s}" / "location.json").read_text())["host"] for s in (1, 2)}
+    print(f"three hosts: graph runs on {where}, ROS domains {[g['ros_domain_id'] for g in graph.values()]}, "
+          f"UDP datagrams on the switch during both sweeps: {udp} of {frames} frames")
+    assert set(where.values()) == {HOSTS["B"], HOSTS["C"]}
+    assert all(g["mode"] != "in-process" for g in graph.values())
+    assert max_difference(tiny_on_the_graph_schedule["trials"], graph[1]["trials"]) <= 1e-9
+    assert frames > 100 and udp == 0  # (the study's TLS over TCP crossed, DDS did not)

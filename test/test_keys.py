@@ -20,11 +20,11 @@ def key_dir(tmp_path_factory):
 
 def test_init_makes_the_ca_and_every_identity_owner_only(key_dir):
     """ca.pem, ca.key and NAME.pem, NAME.key for each node, the orchestrator, its discovery server and the
-    operator; the directory 0700 and every file 0600."""
+    operator, and a study's Dask scheduler, workers and client; the directory 0700 and every file 0600."""
     names = {f.name for f in key_dir.iterdir()}
     assert names == {CA_CERT, CA_KEY} | {f(n) for n in IDENTITIES for f in (certificate, private_key)}
     assert set(IDENTITIES) == {"sim", "controller", "learner", "env_id", "recorder", "impedance_cell", "discovery",
-                               "operator"}
+                               "operator", "study-scheduler", "study-worker", "study-client"}
     assert stat.S_IMODE(key_dir.stat().st_mode) == 0o700
     assert {stat.S_IMODE(f.stat().st_mode) for f in key_dir.iterdir()} == {0o600}
 

@@ -11,6 +11,8 @@ from impedance_learning.core.errors import ConfigError, ImpedanceError, ModelErr
 
 def _add_run(sub) -> None:
     """``run``: a scenario in-process or on the node graph."""
+    from impedance_learning.ros.interfaces import DEFAULT_RECORD_PROFILE, NO_BAG, RECORD_PROFILES
+
     from .orchestrator import REALTIME_LOOP_PRIORITY  # (orchestrator.py loads rclpy only to run)
 
     run = sub.add_parser("run", help="run a scenario and write run.json")
@@ -36,8 +38,11 @@ def _add_run(sub) -> None:
                      help="graph: SCHED_FIFO priority of the controller's step loop and its Fast DDS threads, "
                           "the simulator's one above it (parameter loop_priority; 0: the default policy for both; "
                           f"0-98; default: {REALTIME_LOOP_PRIORITY} in real time, the parameter files' value in lockstep)")
-    run.add_argument("--no-record", action="store_true",
-                     help="do not write the bag (graph: do not start the recorder)")
+    run.add_argument("--record", default=DEFAULT_RECORD_PROFILE, choices=tuple(RECORD_PROFILES), metavar="PROFILE",
+                     help="the bag's recording profile: " + "; ".join(f"{p} ({what})" for p, what in RECORD_PROFILES.items())
+                          + f" (default {DEFAULT_RECORD_PROFILE}; docs/interfaces.md)")
+    run.add_argument("--no-record", dest="record", action="store_const", const=NO_BAG,
+                     help=f"the same as --record {NO_BAG}")
     run.add_argument("--affinity", default="auto", choices=("auto", "none"),
                      help="graph: auto (default) runs sim and controller on one CPU and the learners on the "
                           "others; none leaves placement to the OS")
@@ -53,6 +58,40 @@ def _add_run(sub) -> None:
                           "IMPEDANCE_CELL_DISCOVERY")
 
 
+def _add_study_options(parser) -> None:
+    """What sweep and ablate share: the recording of each run and where the runs run."""
+    from impedance_learning.ros.interfaces import DEFAULT_RECORD_PROFILE, RECORD_PROFILES
+
+    parser.add_argument("--record", default=DEFAULT_RECORD_PROFILE, choices=tuple(RECORD_PROFILES),
+                        help="each run's bag: lean (default: what report, play and the Foxglove view need), all "
+                             "(every topic), none")
+    parser.add_argument("--scheduler", default=None, metavar="tls://HOST:PORT",
+                        help="run each run as a task of the Dask cluster there (impedance_cell scheduler, "
+                             "impedance_cell worker), with --keys")
+    parser.add_argument("--keys", default=None, metavar="DIR",
+                        help="with --scheduler: the cell's key directory (keys init): TLS as study-client")
+
+
+def _add_cluster(sub) -> None:
+    """``scheduler``, ``worker``, ``fetch``: a study's Dask cluster (cell/cluster.py)."""
+    sch = sub.add_parser("scheduler", help="Dask's scheduler (dask scheduler) on TLS with the cell's keys")
+    sch.add_argument("--keys", required=True, metavar="DIR", help="the cell's key directory (study-scheduler)")
+    sch.add_argument("--host", default="", help="the address to listen on (default: Dask's)")
+    sch.add_argument("--port", type=int, default=8786, help="the port (default 8786)")
+    wrk = sub.add_parser("worker", help="a Dask worker (dask worker) on TLS with the cell's keys, SLOTS runs at "
+                         "a time")
+    wrk.add_argument("scheduler", metavar="tls://HOST:PORT", help="the scheduler's address")
+    wrk.add_argument("--keys", required=True, metavar="DIR", help="the cell's key directory (study-worker)")
+    wrk.add_argument("--slots", type=int, default=1, help="runs at a time (default 1; a graph run takes 2 CPUs)")
+    wrk.add_argument("--runs", default=None, metavar="DIR",
+                     help="where this worker's runs, bags and logs go (default bags/studies)")
+    wrk.add_argument("--name", default=None, help="the worker's name (default: Dask's)")
+    fet = sub.add_parser("fetch", help="bring a study run's bag and logs from the worker's host that has them")
+    fet.add_argument("run_dir", help="a run directory of a study (with location.json)")
+    fet.add_argument("--scheduler", required=True, metavar="tls://HOST:PORT", help="the study's scheduler")
+    fet.add_argument("--keys", required=True, metavar="DIR", help="the cell's key directory (study-client)")
+
+
 def _add_studies(sub) -> None:
     """``sweep``, ``ablate``, ``results``: many runs and their tables."""
     swp = sub.add_parser("sweep", help="run a scenario for many seeds in parallel; a table of median, min, max")
@@ -61,6 +100,7 @@ def _add_studies(sub) -> None:
     swp.add_argument("--graph", action="store_true", help="on the node graph (each run in a domain of its own)")
     swp.add_argument("--processes", type=int, default=None, help="runs at a time (default: the CPUs)")
     swp.add_argument("--out", default=None, help="output directory (default: bags/sweep-<scenario>-<UTC time>)")
+    _add_study_options(swp)
     abl = sub.add_parser("ablate", help="the scenario with each learned part switched off in turn, over seeds")
     abl.add_argument("--scenario", required=True, help="scenario name or YAML path (contact or crank task)")
     abl.add_argument("--seeds", default="1-3", help="seeds (default 1-3)")
@@ -70,6 +110,7 @@ def _add_studies(sub) -> None:
                           "print at a third and three times its value (docs/method.md)")
     abl.add_argument("--processes", type=int, default=None, help="runs at a time (default: the CPUs)")
     abl.add_argument("--out", default=None, help="output directory (default: bags/ablate-<scenario>-<UTC time>)")
+    _add_study_options(abl)
     abl.add_argument("--update", nargs="*", default=[], metavar="FILE",
                      help="write the tables between <!-- BEGIN <variants>-<scenario> --> and its END of each FILE")
     res = sub.add_parser("results", help="the results table (the paper's claims, measured, with targets) from "
@@ -154,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="impedance_cell",
                                      description="On-line impedance learning cell (PCN, VCN, FCN, EIN).")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_run, _add_studies, _add_bag_tools, _add_machine_tools, _add_keys):
+    for add in (_add_run, _add_studies, _add_cluster, _add_bag_tools, _add_machine_tools, _add_keys):
         add(sub)
     return parser
 
@@ -214,7 +255,7 @@ def _run(args) -> int:
                                       ("env_delay", args.env_delay)) if v is not None}
         return run_command(args.scenario, args.out, args.seed, quiet=args.quiet, graph=not args.in_process,
                            nodes=nodes, schedule=schedule, affinity=args.affinity,
-                           realtime=args.realtime, record=not args.no_record, params_dir=args.params_dir,
+                           realtime=args.realtime, record=args.record, params_dir=args.params_dir,
                            loop_priority=args.loop_priority, secure=args.secure, discovery=args.discovery)
     except (ConfigError, ModelError) as exc:
         print(f"impedance_cell run: bad scenario or configuration: {exc}", file=sys.stderr)
@@ -251,17 +292,19 @@ def _results(args) -> int:
 
 
 def _study(args) -> int:
-    """``sweep`` and ``ablate``."""
+    """``sweep`` and ``ablate``: a bad option, an unreachable or refusing scheduler is one line and exit 2
+    (nothing submitted); Ctrl-C stops every run (exit 130)."""
     from .run import default_out
     from .sweep import ablate, parse_seeds, sweep
 
     try:
         seeds = parse_seeds(args.seeds)
         out = Path(args.out) if args.out else default_out(f"{args.command}-{Path(args.scenario).stem}")
+        where = {"record": args.record, "scheduler": args.scheduler, "keys": args.keys}
         if args.command == "sweep":
-            md = sweep(args.scenario, seeds, out, graph=args.graph, processes=args.processes)
+            md = sweep(args.scenario, seeds, out, graph=args.graph, processes=args.processes, **where)
         else:
-            md = ablate(args.scenario, seeds, out, processes=args.processes, variants=args.variants)
+            md = ablate(args.scenario, seeds, out, processes=args.processes, variants=args.variants, **where)
             if args.update:
                 from .results import update
                 from .sweep import ablation_tables
@@ -272,9 +315,29 @@ def _study(args) -> int:
     except ConfigError as exc:
         print(f"impedance_cell {args.command}: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"impedance_cell {args.command}: interrupted: every run stopped", file=sys.stderr)
+        return 130
     print(md.read_text())
     print(f"wrote {md}", file=sys.stderr)
     return 0
+
+
+def _cluster(args) -> int:
+    """``scheduler``, ``worker`` (Dask's command in place of this process), ``fetch``."""
+    from .cluster import fetch, scheduler_argv, serve, worker_argv
+
+    try:
+        if args.command == "fetch":
+            names = fetch(Path(args.run_dir), args.scheduler, args.keys)
+            print(f"impedance_cell fetch: wrote {', '.join(names) or 'nothing'} into {args.run_dir}", file=sys.stderr)
+            return 0
+        if args.command == "scheduler":
+            return serve("scheduler", scheduler_argv(args.keys, args.host, args.port))
+        return serve("worker", worker_argv(args.scheduler, args.keys, args.slots, args.name), args.runs)
+    except ConfigError as exc:
+        print(f"impedance_cell {args.command}: {exc}", file=sys.stderr)
+        return 2
 
 
 def _keys(args) -> int:
@@ -303,6 +366,7 @@ def _machine(args) -> int:
 
 
 _COMMANDS = {"run": _run, "results": _results, "sweep": _study, "ablate": _study, "keys": _keys,
+             "scheduler": _cluster, "worker": _cluster, "fetch": _cluster,
              "latency": _machine, "slowdown": _machine, "bench": _machine}
 
 

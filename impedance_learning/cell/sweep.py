@@ -8,11 +8,16 @@ under the output directory, and the tables are computed from their run.json file
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import json
 import os
+import signal
+import socket
 import subprocess
 import sys
+import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -108,6 +113,8 @@ SUMMARY = (("rms_force_error", "force error, all contact [N]", 1.0, ".2f", ("fir
            ("contact_time", "contact [s]", 1.0, ".2f", ("last",)))
 # over a task's trials of each run: (label, unit scale, format) of the drift of its all-contact force error
 DRIFT = ("drift [N]", 1.0, ".2f")
+_PRCTL, _PR_SET_PDEATHSIG = ctypes.CDLL(None, use_errno=True).prctl, 1  # (looked up here, not after fork)
+STOP_GRACE_S = 20.0  # a run told to stop (SIGTERM) has this long to finish its bag before SIGKILL [s]
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -130,31 +137,156 @@ def write_scenario(sc: scenarios.Scenario, path: Path) -> Path:
     return path
 
 
-def run_many(jobs: list[tuple[str, Path, int]], out: Path, graph: bool = False, processes: int | None = None,
-             progress=print) -> dict[tuple[str, int], dict]:
-    """Run each (label, scenario file, seed) with ``impedance_cell run``, ``processes`` at a time (default:
-    the CPUs); {(label, seed): run.json} of every job. A run that diverged has its run.json (status
-    ``diverged``, where, the trials up to there); one that wrote none is {"status": "failed", "error": ...}."""
-    processes = processes or len(os.sched_getaffinity(0))
+def run_env(graph: bool) -> dict:
+    """The environment of a run's process: on the graph each run picks a free domain of its own
+    (cell/supervisor.py), and its DDS stays on its host (discovery on this machine only)."""
     env = dict(os.environ)
     if graph:
-        env.pop("ROS_DOMAIN_ID", None)  # each run picks a free domain of its own (cell/supervisor.py)
+        env.pop("ROS_DOMAIN_ID", None)
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    return env
+
+
+def _die_with_parent() -> None:
+    """In the run's process before it starts: a session of its own (a stop signals its whole group), and
+    SIGTERM when the thread that started it dies (prctl PR_SET_PDEATHSIG: a sweep or a Dask worker killed by
+    SIGKILL leaves no run behind; SIGTERM stops a run as Ctrl-C does)."""
+    os.setsid()
+    _PRCTL(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def run_one(scenario: Path, seed: int, run_dir: Path, graph: bool = False, record: str = "lean",
+            stop=lambda: False, poll_s: float = 0.2) -> dict:
+    """``impedance_cell run`` of one scenario file and seed into ``run_dir``, as a process of its own (its
+    stderr in run_dir/run.log); its run.json, or {"status": "failed", "seed", "error": one line} if it wrote
+    none. ``stop()`` is asked every ``poll_s``: when it says so, the run is stopped (SIGTERM to its group,
+    SIGKILL after STOP_GRACE_S) and the result is {"status": "cancelled", ...}."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    argv = [sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", str(scenario), "--seed",
+            str(seed), "--out", str(run_dir), "--quiet", "--record", record] + ([] if graph else ["--in-process"])
+    with open(run_dir / "run.log", "wb") as log:
+        proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                env=run_env(graph), preexec_fn=_die_with_parent)
+    cancelled = False
+    try:
+        while proc.poll() is None:
+            if not cancelled and stop():
+                cancelled = True
+                os.killpg(proc.pid, signal.SIGTERM)
+                try:
+                    proc.wait(STOP_GRACE_S)
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+            time.sleep(poll_s)
+    finally:  # (the caller interrupted or failed: the run with it)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    if cancelled:
+        return {"status": "cancelled", "seed": seed, "error": "cancelled"}
+    path = run_dir / "run.json"
+    if proc.returncode in (0, 1) and path.is_file():  # completed, or stopped where run.json says
+        return json.loads(path.read_text())
+    lines = [line for line in (run_dir / "run.log").read_text(errors="replace").splitlines() if line.strip()]
+    return {"status": "failed", "seed": seed, "error": f"exit {proc.returncode}: " + (lines[-1][-300:] if lines else "")}
+
+
+class Progress:
+    """How a study stands: runs done, running, failed and queued, and an estimate of the time left (the
+    mean wall time per finished run so far, times the runs not finished); on a terminal a bar redrawn in
+    place, else a plain line per change. ``line`` (what became of one run) is printed above the bar."""
+
+    def __init__(self, total: int, stream=None, tty: bool | None = None, clock=time.monotonic):
+        self.total, self.stream, self.clock = total, stream or sys.stderr, clock
+        self.tty = self.stream.isatty() if tty is None else tty
+        self.start = clock()
+        self.counts = (0, 0, 0)
+
+    def text(self, done: int, running: int, failed: int) -> str:
+        finished = done + failed
+        queued = self.total - finished - running
+        left = ""
+        if 0 < finished < self.total:
+            left = f", about {_duration((self.clock() - self.start) / finished * (self.total - finished))} left"
+        return f"{done}/{self.total} done, {running} running, {failed} failed, {queued} queued{left}"
+
+    def update(self, done: int, running: int, failed: int, line: str | None = None) -> None:
+        if line is None and (done, running, failed) == self.counts:
+            return
+        self.counts = (done, running, failed)
+        text = self.text(done, running, failed)
+        if self.tty:
+            width = 20
+            filled = round(width * (done + failed) / max(1, self.total))
+            self.stream.write("\r\x1b[K" + (f"{line}\n" if line else "") + f"[{'#' * filled}{'.' * (width - filled)}] {text}")
+            if done + failed == self.total:
+                self.stream.write("\n")
+        else:
+            self.stream.write((f"{line} ({text})" if line else text) + "\n")
+        self.stream.flush()
+
+
+def _duration(seconds: float) -> str:
+    seconds = round(seconds)
+    if seconds < 60:
+        return f"{seconds} s"
+    if seconds < 3600:
+        return f"{seconds // 60} min {seconds % 60:02d} s"
+    return f"{seconds // 3600} h {seconds % 3600 // 60:02d} min"
+
+
+def run_line(label: str, seed: int, run: dict) -> str:
+    """One line of what became of a run: 'paper, seed 3: completed' or its outcome."""
+    return f"{label}, seed {seed}: " + ("completed" if completed(run) else outcome(run))
+
+
+def run_many(jobs: list[tuple[str, Path, int]], out: Path, graph: bool = False, processes: int | None = None,
+             progress: Progress | None = None, record: str = "lean", scheduler: str | None = None,
+             keys: str | None = None) -> dict[tuple[str, int], dict]:
+    """Run each (label, scenario file, seed) with ``impedance_cell run`` into out/<label>-seed<seed>:
+    ``processes`` at a time on this machine (default: the CPUs), or, given ``scheduler``, as tasks of the Dask
+    cluster there (cell/cluster.py, TLS with the certificates of ``keys``). {(label, seed): run.json} of every
+    job; each run's out/<...>/location.json says where its bag and logs are. A run that diverged has its
+    run.json (status ``diverged``, where, the trials up to there); one that wrote none is {"status":
+    "failed", "error": ...}. Ctrl-C stops every run and raises KeyboardInterrupt."""
+    progress = progress or Progress(len(jobs))
+    if scheduler is not None:
+        from .cluster import run_jobs
+
+        return run_jobs(jobs, out, graph, record, scheduler, keys, progress)
+    processes = processes or len(os.sched_getaffinity(0))
+    lock, stopping = threading.Lock(), threading.Event()
+    state = {"done": 0, "running": 0, "failed": 0}
+    host = socket.gethostname()
 
     def one(job):
         label, scenario, seed = job
         run_dir = out / f"{_slug(label)}-seed{seed}"
-        argv = [sys.executable, "-m", "impedance_learning.cell.cli", "run", "--scenario", str(scenario),
-                "--seed", str(seed), "--out", str(run_dir), "--quiet", "--no-record"]
-        proc = subprocess.run(argv + ([] if graph else ["--in-process"]), capture_output=True, text=True, env=env)
-        path = run_dir / "run.json"
-        error = proc.stderr.strip()[-300:]
-        result = json.loads(path.read_text()) if path.is_file() else {"status": "failed", "seed": seed,
-                                                                       "error": f"exit {proc.returncode} {error}"}
-        progress(f"{label}, seed {seed}: " + ("done" if proc.returncode == 0 else f"exit {proc.returncode} {error}"))
+        with lock:
+            state["running"] += 1
+            progress.update(**state)
+        result = run_one(scenario, seed, run_dir, graph, record, stop=stopping.is_set)
+        write_location(run_dir, host, host, run_dir.resolve())
+        with lock:
+            state["running"] -= 1
+            state["done" if completed(result) else "failed"] += 1
+            progress.update(**state, line=run_line(label, seed, result))
         return (label, seed), result
 
-    with ThreadPoolExecutor(max_workers=processes) as pool:
+    pool = ThreadPoolExecutor(max_workers=processes)
+    try:
         return dict(pool.map(one, jobs))
+    except KeyboardInterrupt:
+        stopping.set()
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def write_location(run_dir: Path, host: str, worker: str, path: Path) -> None:
+    """run_dir/location.json: on which host (and Dask worker) the run's bag and logs are, and where."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "location.json").write_text(json.dumps({"host": host, "worker": worker, "path": str(path)}) + "\n")
 
 
 def completed(run: dict) -> bool:
@@ -163,13 +295,15 @@ def completed(run: dict) -> bool:
 
 
 def outcome(run: dict) -> str:
-    """What became of a run that did not complete: "diverged at step N", "no crank estimate at step N" or
-    "failed"."""
+    """What became of a run that did not complete: "diverged at step N", "no crank estimate at step N",
+    "cancelled" or "failed: <its one-line reason>"."""
     if run.get("status") == "diverged":
         return f"diverged at step {run['where']['step']}"
     if run.get("status") == "no_estimate":
         return f"no crank estimate at step {run['where']['step']}"
-    return "failed"
+    if run.get("status") == "cancelled":
+        return "cancelled"
+    return "failed" + (f": {run['error']}" if run.get("error") else "")
 
 
 def _slug(label: str) -> str:
@@ -226,26 +360,45 @@ def _seed_text(seeds: list[int]) -> str:
         ", ".join(map(str, seeds))
 
 
+def locations(out: Path, jobs: list[tuple[str, Path, int]]) -> dict[str, dict]:
+    """{run directory name: its location.json} of the jobs' runs under ``out``."""
+    names = [f"{_slug(label)}-seed{seed}" for label, _, seed in jobs]
+    return {n: json.loads((out / n / "location.json").read_text()) for n in names if (out / n / "location.json").is_file()}
+
+
+def locations_markdown(where: dict[str, dict]) -> str:
+    """One line: on which hosts the runs' bags and logs are (each run's location.json says where)."""
+    hosts: dict[str, int] = {}
+    for loc in where.values():
+        hosts[loc["host"]] = hosts.get(loc["host"], 0) + 1
+    return ("\nBags and logs: " + ", ".join(f"{n} run{'s' * (n > 1)} on {h}" for h, n in hosts.items()) +
+            " (each run directory's location.json gives the host and path; `impedance_cell fetch` brings them).\n")
+
+
 def sweep(scenario_name: str, seeds: list[int], out: Path, graph: bool = False, processes: int | None = None,
-          progress=print) -> Path:
-    """Run the scenario for every seed; write sweep.json and sweep.md into ``out``; returns sweep.md. A seed
-    that diverged counts with the trials it completed, and is named (``not_completed``)."""
+          record: str = "lean", scheduler: str | None = None, keys: str | None = None) -> Path:
+    """Run the scenario for every seed (run_many); write sweep.json and sweep.md into ``out``; returns sweep.md.
+    A seed that diverged counts with the trials it completed, and is named (``not_completed``)."""
     sc = scenarios.load(scenario_name)
     out.mkdir(parents=True, exist_ok=True)
     path = write_scenario(sc, out / "scenario.yaml")
-    results = run_many([(sc.name, path, s) for s in seeds], out, graph, processes, progress)
+    jobs = [(sc.name, path, s) for s in seeds]
+    results = run_many(jobs, out, graph, processes, record=record, scheduler=scheduler, keys=keys)
     runs = [results[(sc.name, s)] for s in seeds]
     with_trials = [r for r in runs if r.get("trials")]
     if not with_trials:
-        raise ConfigError("sweep", "no run completed")
+        raise ConfigError("sweep", "no run completed: " + "; ".join(run_line(sc.name, s, r) for s, r in zip(seeds, runs)))
     rows = trial_statistics(with_trials)
     others = {s: outcome(r) for s, r in zip(seeds, runs) if not completed(r)}
+    where = locations(out, jobs)
     (out / "sweep.json").write_text(json.dumps({"scenario": sc.name, "seeds": seeds, "graph": graph,
+                                                "record": record, "scheduler": scheduler,
                                                 "completed": [s for s, r in zip(seeds, runs) if completed(r)],
-                                                "not_completed": others, "trials": rows}, indent=1))
+                                                "not_completed": others, "trials": rows, "locations": where},
+                                               indent=1))
     md = out / "sweep.md"
     notes = "".join(f"\nSeed {s}: {what}; its trials up to there are counted.\n" for s, what in others.items())
-    md.write_text(f"# Sweep of `{sc.name}`\n\n" + sweep_markdown(rows, seeds) + notes)
+    md.write_text(f"# Sweep of `{sc.name}`\n\n" + sweep_markdown(rows, seeds) + notes + locations_markdown(where))
     return md
 
 
@@ -256,8 +409,9 @@ def apply_variant(sc: scenarios.Scenario, variant: dict) -> scenarios.Scenario:
     return sc
 
 
-def ablate(scenario_name: str, seeds: list[int], out: Path, processes: int | None = None, progress=print,
-           variants: str = "ablations") -> Path:
+def ablate(scenario_name: str, seeds: list[int], out: Path, processes: int | None = None,
+           variants: str = "ablations", record: str = "lean", scheduler: str | None = None,
+           keys: str | None = None) -> Path:
     """The scenario in each variant of VARIANTS[variants] (ABLATIONS: each learned part switched off;
     DEVIATIONS: each deviation from the paper undone), over the seeds, in-process; writes ablation.json and
     ablation.md into ``out`` (a table per task phase: contact, crank); returns ablation.md."""
@@ -273,7 +427,7 @@ def ablate(scenario_name: str, seeds: list[int], out: Path, processes: int | Non
     for label, variant in chosen.items():
         path = write_scenario(apply_variant(sc, variant), out / f"{_slug(label)}.yaml")
         jobs += [(label, path, s) for s in seeds]
-    results = run_many(jobs, out, False, processes, progress)
+    results = run_many(jobs, out, False, processes, record=record, scheduler=scheduler, keys=keys)
     tables: dict[str, dict] = {}
     for task in tasks:
         table = tables[task] = {}
@@ -291,10 +445,12 @@ def ablate(scenario_name: str, seeds: list[int], out: Path, processes: int | Non
                                   if all(t.get("rms_force_error") is not None for t in ts)) if d is not None]
             row["drift"] = dict(zip(("median", "min", "max"), _stats(drifts))) if drifts else None
             table[label] = row
-    data = {"scenario": sc.name, "variants": variants, "seeds": seeds, "changes": chosen, "tables": tables}
+    data = {"scenario": sc.name, "variants": variants, "seeds": seeds, "changes": chosen, "tables": tables,
+            "record": record, "scheduler": scheduler, "locations": locations(out, jobs)}
     (out / "ablation.json").write_text(json.dumps(data, indent=1))
     md = out / "ablation.md"
-    md.write_text(f"# {variants.capitalize()} of `{sc.name}`\n\n" + ablation_markdown(data))
+    md.write_text(f"# {variants.capitalize()} of `{sc.name}`\n\n" + ablation_markdown(data) +
+                  locations_markdown(data["locations"]))
     return md
 
 
