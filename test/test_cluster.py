@@ -244,19 +244,25 @@ def test_ctrl_c_of_the_client_stops_every_run_on_every_worker(cell_cluster, keys
         assert support.processes_with(str(run_dir)) == {}, run_dir
 
 
+class Lines:
+    """A stream that keeps what is written to it, one write per item of ``lines``."""
+
+    def __init__(self, lines):
+        self.lines = lines
+
+    def write(self, text):
+        self.lines.append(text)
+
+    def flush(self):
+        pass
+
+
 def test_progress_counts_the_runs_and_estimates_the_time_left():
     """Done, running, failed, queued, and the time left from the mean time per finished run."""
     now = [0.0]
     lines = []
 
-    class Stream:
-        def write(self, text):
-            lines.append(text)
-
-        def flush(self):
-            pass
-
-    p = sweep.Progress(10, stream=Stream(), tty=False, clock=lambda: now[0])
+    p = sweep.Progress(10, stream=Lines(lines), tty=False, clock=lambda: now[0])
     p.update(0, 2, 0)
     now[0] = 60.0
     p.update(1, 2, 1, line="x, seed 1: completed")
@@ -267,14 +273,7 @@ def test_progress_counts_the_runs_and_estimates_the_time_left():
 def test_progress_on_a_terminal_is_a_bar_redrawn_in_place():
     lines = []
 
-    class Stream:
-        def write(self, text):
-            lines.append(text)
-
-        def flush(self):
-            pass
-
-    p = sweep.Progress(2, stream=Stream(), tty=True, clock=lambda: 0.0)
+    p = sweep.Progress(2, stream=Lines(lines), tty=True, clock=lambda: 0.0)
     p.update(1, 1, 0)
     p.update(2, 0, 0)
     assert lines[0].startswith("\r\x1b[K[##########..........] 1/2 done") and lines[-1].endswith("\n")
