@@ -25,6 +25,7 @@ second: its run is stopped, SIGTERM then SIGKILL) and cancels the futures.
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import io
 import json
@@ -118,6 +119,14 @@ def check_address(address: str) -> None:
         raise ConfigError("--scheduler", f"give tls://HOST:PORT, got {address!r}")
 
 
+async def _answers(address: str, sec, timeout: float) -> None:
+    """Open and close one TLS comm to the scheduler at ``address`` (the error if none answers)."""
+    from distributed.comm import connect as open_comm
+
+    comm = await open_comm(address, timeout=timeout, **sec.get_connection_args("client"))
+    await comm.close()
+
+
 def connect(address: str, keys: str | None, timeout: float = CONNECT_TIMEOUT_S):
     """A Dask client of the scheduler at ``address`` with the cell's ``study-client`` certificate, and every
     worker checked to run this package's fingerprint; ConfigError naming the refusal (nothing is submitted)."""
@@ -128,6 +137,9 @@ def connect(address: str, keys: str | None, timeout: float = CONNECT_TIMEOUT_S):
     from distributed import Client
 
     try:
+        # a bare comm first: a Client whose start fails is left half-made, and its __del__ at exit waits 20 s
+        # and prints a traceback
+        asyncio.run(_answers(address, sec, timeout))
         client = Client(address, security=sec, timeout=timeout, set_as_default=False)
     except Exception as exc:  # (Dask raises OSError, TimeoutError, its CommClosedError, ssl's errors...)
         why = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
