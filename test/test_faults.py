@@ -309,3 +309,34 @@ def test_without_its_learner_the_controller_goes_on_with_the_last_weights(tmp_pa
     assert len(stamps) >= 2000 and np.all(np.isfinite(q)) and np.abs(qdot).max() < 10.0
     sim = next(d for name, d in run["diagnostics"].items() if name.startswith("sim"))
     assert sim["values"]["safety_trips"] == "0"
+
+
+@pytest.mark.alone
+@pytest.mark.parametrize("mode, node, exe", [("realtime", "controller", "controller_node"),
+                                             ("lockstep", "sim", "sim_node")])
+def test_a_stopped_node_stalls_the_run_which_stops_naming_it(tmp_path, mode, node, exe):
+    """SIGSTOP of a node during contact learning (real time: the controller, the simulator goes on in its
+    safe stop; lockstep: the simulator, sim time stops): with --stall-timeout 4 the orchestrator stops the
+    cell within 4 s and some, saying which node is silent; exit code 1, run.json failed with that reason,
+    every node exits 0 (the stopped one is continued to handle its SIGINT), the bag finished."""
+    stall = 4.0
+    proc, out = start_run(tmp_path, "--stall-timeout", str(stall), *(("--realtime",) if mode == "realtime" else ()))
+    try:
+        wait_for_line(proc, "phase contact")
+        time.sleep(1.0)
+        os.kill(child_pid(proc.pid, exe), signal.SIGSTOP)
+        t0 = time.monotonic()
+        code, _, err = finish(proc)
+        took = time.monotonic() - t0
+        print(f"{mode}, {node} stopped: the orchestrator exited {took:.2f} s after the SIGSTOP")
+    finally:
+        if proc.poll() is None:
+            kill_tree(proc)
+    said = f"stalled: {node} silent for"
+    assert code == 1 and said in err.splitlines()[-1], err[-3000:]
+    assert took < stall + 15.0  # the watch, then the nodes' stop (SIGINT and their grace)
+    run = json.loads((out / "run.json").read_text())
+    assert run["status"] == "failed" and said in run["error"] and run["where"]["phase"] == "contact"
+    assert set(run["exit_codes"].values()) == {0}, run["exit_codes"]
+    stamps, _, _ = bag_joint_states(out)  # the bag is finished: readable
+    assert len(stamps) > 1000 and stamps[-1] >= run["where"]["sim_time_s"] - 1.5

@@ -13,7 +13,7 @@ def _add_run(sub) -> None:
     """``run``: a scenario in-process or on the node graph."""
     from impedance_learning.ros.interfaces import DEFAULT_RECORD_PROFILE, NO_BAG, RECORD_PROFILES
 
-    from .orchestrator import REALTIME_LOOP_PRIORITY  # (orchestrator.py loads rclpy only to run)
+    from .orchestrator import REALTIME_LOOP_PRIORITY, STALL_TIMEOUT_S  # (orchestrator.py loads rclpy only to run)
 
     run = sub.add_parser("run", help="run a scenario and write run.json")
     run.add_argument("--in-process", action="store_true",
@@ -38,6 +38,9 @@ def _add_run(sub) -> None:
                      help="graph: SCHED_FIFO priority of the controller's step loop and its Fast DDS threads, "
                           "the simulator's one above it (parameter loop_priority; 0: the default policy for both; "
                           f"0-98; default: {REALTIME_LOOP_PRIORITY} in real time, the parameter files' value in lockstep)")
+    run.add_argument("--stall-timeout", type=float, default=None, metavar="S",
+                     help="graph: a node whose /diagnostics are not heard, or sim time that does not advance, for S "
+                          f"seconds stops the cell naming it, exit code 1 (default {STALL_TIMEOUT_S:g})")
     run.add_argument("--record", default=DEFAULT_RECORD_PROFILE, choices=tuple(RECORD_PROFILES), metavar="PROFILE",
                      help="the bag's recording profile: " + "; ".join(f"{p} ({what})" for p, what in RECORD_PROFILES.items())
                           + f" (default {DEFAULT_RECORD_PROFILE}; docs/interfaces.md)")
@@ -256,7 +259,8 @@ def _run(args) -> int:
         return run_command(args.scenario, args.out, args.seed, quiet=args.quiet, graph=not args.in_process,
                            nodes=nodes, schedule=schedule, affinity=args.affinity,
                            realtime=args.realtime, record=args.record, params_dir=args.params_dir,
-                           loop_priority=args.loop_priority, secure=args.secure, discovery=args.discovery)
+                           loop_priority=args.loop_priority, secure=args.secure, discovery=args.discovery,
+                           stall_timeout=args.stall_timeout)
     except (ConfigError, ModelError) as exc:
         print(f"impedance_cell run: bad scenario or configuration: {exc}", file=sys.stderr)
         return 2

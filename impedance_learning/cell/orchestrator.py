@@ -69,6 +69,10 @@ def placement(nodes: list[str], mode: str = "auto") -> dict[str, tuple[int, ...]
 
 
 STATUS_PERIOD_S = 10.0  # a progress line at least this often [s wall]
+# The stall watch (both modes, once sim time runs): a node of the run whose /diagnostics (1 s period, a
+# wall-clock timer of its own) have not been heard for this long, or sim time that has not advanced for
+# this long, stops the cell (exit code 1, the bag finished) [s wall]; ``run --stall-timeout``
+STALL_TIMEOUT_S = 20.0
 
 
 def _cpu_time_s(pid: int | None) -> float | None:
@@ -190,6 +194,8 @@ class _Heard:
         self.sim_time = 0.0
         self.stepping0: float | None = None
         self._last_wall: float | None = None
+        self.heard_at: dict[str, float] = {}  # node -> time.monotonic() of its last /diagnostics
+        self.sim_advanced_at = time.monotonic()  # when sim_time last moved
         self.planned = {ph.kind: ph.trials for ph in sc.phases}
         self.planned.update({"crank_estimation": ph.estimation_trials for ph in sc.phases if ph.kind == "crank"})
 
@@ -224,12 +230,30 @@ class _Heard:
         self.progress(f"{self.format_row(m)} {m['trial']:>3}/{total if total else '-':<3} {rtf}")
 
     def on_diagnostics(self, msg) -> None:
+        now = time.monotonic()
         for st in msg.status:
+            self.heard_at[st.name.split(":")[0]] = now  # (each node's status is named "<node>: ...")
             self.diagnostics[st.name] = {"level": int.from_bytes(st.level, "little") if isinstance(st.level, bytes)
                                          else int(st.level), "message": st.message,
                                          "values": {kv.key: kv.value for kv in st.values}}
             if st.name == SIM_STATUS:
-                self.sim_time = float(self.diagnostics[st.name]["values"].get("sim_time_s", self.sim_time))
+                sim_time = float(self.diagnostics[st.name]["values"].get("sim_time_s", self.sim_time))
+                if sim_time != self.sim_time:
+                    self.sim_time, self.sim_advanced_at = sim_time, now
+
+    def stalled(self, nodes: list[str], since: float, stall_s: float, now: float) -> str | None:
+        """Why the run is stalled, if it is: the nodes of ``nodes`` not heard for more than ``stall_s``
+        (counted from ``since``, the start of sim time, for one never heard), else sim time that has not
+        advanced for that long; None while neither holds."""
+        silent = sorted(((now - max(self.heard_at.get(n, since), since), n) for n in nodes), reverse=True)
+        silent = [(s, n) for s, n in silent if s > stall_s]
+        where = f"sim time {self.sim_time:.3f} s"
+        if silent:
+            return "stalled: " + ", ".join(f"{n} silent for {s:.0f} s (no /diagnostics)" for s, n in silent) + f"; {where}"
+        still = now - max(self.sim_advanced_at, since)
+        if still > stall_s:
+            return f"stalled: sim time has not advanced for {still:.0f} s ({where}); every node is heard"
+        return None
 
     def on_phase(self, msg) -> None:
         self.phases.append(msg.data)
@@ -313,10 +337,12 @@ def _start_sim_time(probe, sup: Supervisor, nodes: list[str], heard: _Heard, sec
 
 
 def _until_done(sup: Supervisor, nodes: list[str], heard: _Heard, timeout: float, progress, mode: str,
-                peak_rss: dict, conflicts: list) -> None:
+                peak_rss: dict, conflicts: list, stall_timeout: float = STALL_TIMEOUT_S) -> None:
     """Until the controller says done; GraphError when a node dies, a loop diverges or trips its safety
-    stop, or ``timeout`` passes. Meanwhile each node's peak RSS and a status line every STATUS_PERIOD_S."""
-    end = time.monotonic() + timeout
+    stop, the run stalls (_Heard.stalled, after ``stall_timeout``) or ``timeout`` passes. Meanwhile each
+    node's peak RSS and a status line every STATUS_PERIOD_S."""
+    start = time.monotonic()
+    end = start + timeout
     next_status = time.monotonic() + STATUS_PERIOD_S
     while not heard.finished.is_set():
         for name in nodes:
@@ -338,6 +364,9 @@ def _until_done(sup: Supervisor, nodes: list[str], heard: _Heard, timeout: float
         if failed:  # a diverged loop or a safe stop: stop instead of waiting for the timeout
             raise GraphError("; ".join(f"{n}: {msg}" for n, msg in failed))
         _watch_commanders(heard.diagnostics.get(SIM_STATUS), conflicts, progress, mode)
+        stalled = heard.stalled(nodes, start, stall_timeout, time.monotonic())
+        if stalled:
+            raise GraphError(stalled)
         if time.monotonic() > end:
             raise GraphError("timed out")
         heard.finished.wait(0.2)
@@ -369,8 +398,10 @@ def _summary(sc, heard: _Heard, failure, nodes, codes, wall0, stepping_wall, dom
 def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = None, progress=print,
               timeout: float = 3600.0, affinity: str = "auto", mode: str = "lockstep",
               params_dir: Path | None = None, loop_priority: int | None = None, secure: Path | None = None,
-              discovery: str | None = None, record: str = DEFAULT_RECORD_PROFILE) -> dict:
-    """Run ``sc`` on the node graph; returns the run summary. Raises GraphError naming a failed node.
+              discovery: str | None = None, record: str = DEFAULT_RECORD_PROFILE,
+              stall_timeout: float = STALL_TIMEOUT_S) -> dict:
+    """Run ``sc`` on the node graph; returns the run summary. Raises GraphError naming a failed node, or
+    the silent one of a stalled run (``stall_timeout``, STALL_TIMEOUT_S).
     ``nodes``: default :func:`default_nodes`; the recorder records the topics of recording profile
     ``record`` (ros/interfaces.py). ``loop_priority``: see
     :func:`loop_priority_for`. ``secure``: a key directory (``keys init``): every participant on TLS
@@ -408,7 +439,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
         cpu0 = {name: _cpu_time_s(sup.pid(name)) for name in nodes}
         heard.stepping0 = time.perf_counter()
         progress(f"{format_header()}   k/N    rtf")
-        _until_done(sup, nodes, heard, timeout, progress, mode, peak_rss, conflicts)
+        _until_done(sup, nodes, heard, timeout, progress, mode, peak_rss, conflicts, stall_timeout)
         stepping_wall = time.perf_counter() - heard.stepping0
         for name in nodes:
             now = _cpu_time_s(sup.pid(name))

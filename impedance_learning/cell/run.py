@@ -122,14 +122,18 @@ def _in_process(sc, out_dir: Path, record: str, printer) -> tuple[dict, int | No
 def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bool = False, graph: bool = False,
                 nodes: list[str] | None = None, schedule: dict | None = None, affinity: str = "auto",
                 realtime: bool = False, record: str = DEFAULT_RECORD_PROFILE, params_dir: str | None = None,
-                loop_priority: int | None = None, secure: str | None = None, discovery: str | None = None) -> int:
-    """Run a scenario in-process or on the graph. ``schedule`` overrides entries of the schedule (batch, delay,
+                loop_priority: int | None = None, secure: str | None = None, discovery: str | None = None,
+                stall_timeout: float | None = None) -> int:
+    """Run a scenario in-process or on the graph (``stall_timeout``: the graph's stall watch, default
+    orchestrator.STALL_TIMEOUT_S). ``schedule`` overrides entries of the schedule (batch, delay,
     env_batch, env_delay): in-process the scenario's, on the graph GRAPH_SCHEDULE (core/schedule.py).
     ``record``: the bag's recording profile (ros/interfaces.py, RECORD_PROFILES; ``none``: no bag, on the
     graph no recorder), in run.json's ``record_profile``."""
     sc = scenarios.load(scenario_name, seed)  # raises ConfigError before anything runs
     if loop_priority is not None and not 0 <= loop_priority <= 98:  # (the simulator's is one more)
         raise ConfigError("--loop-priority", f"must be in [0, 98], got {loop_priority}")
+    if stall_timeout is not None and not stall_timeout > 0:
+        raise ConfigError("--stall-timeout", f"must be > 0 s, got {stall_timeout}")
     schedule = dict(schedule or {})
     for key, value in schedule.items():
         if value < 1:
@@ -146,7 +150,8 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
         summary, failed = _on_the_graph(sc, out_dir, nodes, printer, affinity=affinity,
                                         mode="realtime" if realtime else "lockstep", params_dir=params_dir,
                                         loop_priority=loop_priority, secure=secure, discovery=discovery,
-                                        record=record)
+                                        record=record, **({} if stall_timeout is None else
+                                                          {"stall_timeout": stall_timeout}))
     else:
         summary, failed = _in_process(sc, out_dir, record, printer)
     if failed is not None:

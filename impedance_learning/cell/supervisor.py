@@ -210,7 +210,8 @@ class Supervisor:
 
         The processes named in ``last`` (a recorder) are stopped only after all the others have exited.
 
-        SIGINT goes to the process group of each running process; those still running after
+        SIGINT goes to the process group of each running process (each signal followed by SIGCONT, so that
+        a stopped process handles it); those still running after
         ``grace_int`` seconds get SIGTERM, those still running ``grace_term`` seconds later get
         SIGKILL. The grace periods run concurrently for all processes. Then every group still
         holding members whose leader has exited (orphaned helpers) is killed with SIGKILL, and the
@@ -242,6 +243,7 @@ class Supervisor:
                 break
             for proc in running:
                 _signal_group(proc, sig)
+                _signal_group(proc, signal.SIGCONT)  # a stopped process (SIGSTOP, a stall) gets to handle it
             deadline = time.monotonic() + grace
             try:
                 while running and (left := deadline - time.monotonic()) > 0:
