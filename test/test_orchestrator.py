@@ -15,7 +15,7 @@ from std_srvs.srv import Trigger
 import support
 from graph_probe import Probe
 from impedance_learning.experiment import scenario as sc
-from impedance_learning.core.schedule import GRAPH_SCHEDULE
+from impedance_learning.core.schedule import GRAPH_SCHEDULE, REALTIME_SCHEDULE
 from impedance_learning.experiment.runner import run_scenario
 from impedance_learning.ros import interfaces
 from impedance_learning.cell.orchestrator import cell_nodes, default_nodes, executable, node_args, recording_nodes
@@ -717,6 +717,9 @@ def test_a_real_time_run_puts_the_simulator_one_fifo_priority_above_the_controll
     policy = {name: run["diagnostics"][name]["values"]["loop_policy"]
               for name in ("sim: physics", "controller: impedance law")}
     assert policy == {"sim: physics": "SCHED_FIFO 51", "controller: impedance law": "SCHED_FIFO 50"}
+    assert run["schedule"] == dataclasses.asdict(REALTIME_SCHEDULE)  # the real-time mode's own
+    assert set(run["cpus"].values()) == {None}  # --affinity auto in real time: the OS places the nodes
+    assert list(run["sim_by_phase"]) == ["free_motion"] and run["sim_by_phase"]["free_motion"]["steps"] > 500
 
 
 def test_a_loop_priority_out_of_range_is_refused_before_anything_starts(tmp_path):
@@ -821,3 +824,68 @@ def test_a_node_whose_participant_stays_out_of_the_graph_is_restarted_once(tmp_p
         assert lines == ["controller: its participant is not in the graph 1 s after its start: restarted"]
         with pytest.raises(GraphError, match="not discovered within 1 s: controller"):
             orchestrator._wait_for_graph(_Graph(sup), sup, ["controller"], timeout=1.0)
+
+
+def _heard_diagnostics(heard, now, **nodes):
+    """Feed ``heard`` one /diagnostics message at time.monotonic() ``now``: each node's status (the
+    simulator's with its counters)."""
+    from types import SimpleNamespace
+    from unittest import mock
+
+    from impedance_learning.cell.orchestrator import SIM_STATUS
+
+    status = [SimpleNamespace(name=SIM_STATUS if n == "sim" else f"{n}: x", level=0, message="", values=[SimpleNamespace(key=k, value=str(v))
+                                                                          for k, v in values.items()])
+              for n, values in nodes.items()]
+    with mock.patch("impedance_learning.cell.orchestrator.time.monotonic", return_value=now):
+        heard.on_diagnostics(SimpleNamespace(status=status))
+
+
+def test_the_stall_watch_names_the_silent_node_then_sim_time_that_stands_still():
+    """_Heard.stalled: nothing within the stall time; a node not heard for longer is named (a node never
+    heard counts from the start); with every node heard, sim time that has not moved for longer."""
+    from impedance_learning.cell.orchestrator import _Heard
+
+    heard = _Heard(sc.load("smoke"), lambda line: None)
+    _heard_diagnostics(heard, 100.0, sim={"sim_time_s": 1.0}, controller={})
+    assert heard.stalled(["sim", "controller", "learner"], 100.0, 5.0, 104.0) is None
+    _heard_diagnostics(heard, 103.0, sim={"sim_time_s": 1.5}, controller={})
+    assert heard.stalled(["sim", "controller", "learner"], 100.0, 5.0, 106.0) == \
+        "stalled: learner silent for 6 s (no /diagnostics); sim time 1.500 s"
+    _heard_diagnostics(heard, 109.0, sim={"sim_time_s": 1.5}, controller={})
+    assert heard.stalled(["sim", "controller"], 100.0, 5.0, 109.0) == \
+        "stalled: sim time has not advanced for 6 s (sim time 1.500 s); every node is heard"
+    _heard_diagnostics(heard, 109.5, sim={"sim_time_s": 1.7}, controller={})
+    assert heard.stalled(["sim", "controller"], 100.0, 5.0, 110.0) is None
+
+
+def test_the_simulators_counters_are_split_by_the_phases_announced():
+    """_Heard.by_phase: each phase's counters are the differences of the snapshots as phases start, the last
+    phase's up to the latest /diagnostics."""
+    from types import SimpleNamespace
+
+    from impedance_learning.cell.orchestrator import SIM_COUNTERS, _Heard
+
+    heard = _Heard(sc.load("smoke"), lambda line: None)
+    for phase, steps, held in (("free_motion", 0, 0), ("contact", 100, 3), ("crank", 250, 10)):
+        _heard_diagnostics(heard, 1.0, sim={"steps": steps, "held_commands": held})
+        heard.on_phase(SimpleNamespace(data=phase))
+    _heard_diagnostics(heard, 2.0, sim={"steps": 400, "held_commands": 40})
+    zero = dict.fromkeys(SIM_COUNTERS, 0)
+    assert heard.by_phase() == {"free_motion": {**zero, "steps": 100, "held_commands": 3},
+                                "contact": {**zero, "steps": 150, "held_commands": 7},
+                                "crank": {**zero, "steps": 150, "held_commands": 30}}
+
+
+def test_auto_placement_puts_the_step_loops_on_one_cpu_in_lockstep_and_leaves_real_time_to_the_os():
+    """placement: lockstep ``auto`` gives sim and controller the last allowed CPU and the learners the rest;
+    ``auto`` in real time and ``none`` give every node None (the OS's placement)."""
+    from impedance_learning.cell.orchestrator import placement
+
+    allowed = sorted(os.sched_getaffinity(0))
+    nodes = default_nodes()
+    if len(allowed) >= 2:
+        got = placement(nodes, "auto", "lockstep")
+        assert got["sim"] == got["controller"] == (allowed[-1],)
+        assert all(got[n] == tuple(allowed[:-1]) for n in nodes if n not in ("sim", "controller"))
+    assert placement(nodes, "auto", "realtime") == placement(nodes, "none", "lockstep") == dict.fromkeys(nodes)

@@ -94,3 +94,16 @@ def test_samples_from_junk_bytes_are_refused(data):
     """Bytes that are no samples message are an InputError, never another exception."""
     with pytest.raises(InputError):
         streams.samples_from_wire(data)
+
+
+def test_the_weights_limit_is_the_longest_bundle_a_source_can_send():
+    """weights_bundle_limit: a full bundle at the largest version is exactly that long, any version below
+    it or a bundle with unchanged networks shorter; one parameter more is longer."""
+    sizes = {"pcn": 30, "vcn": 12, "fcn": 7}
+    limit = streams.weights_bundle_limit(sizes)
+    full = {n: np.ones(k) for n, k in sizes.items()}
+    assert len(streams.weights_bundle_wire(streams.MAX_VERSION, full)) == limit
+    assert len(streams.weights_bundle_wire(1, full)) < limit
+    assert len(streams.weights_bundle_wire(streams.MAX_VERSION, {**full, "fcn": None})) < limit
+    assert len(streams.weights_bundle_wire(1, {**full, "fcn": np.ones(8)})) > len(streams.weights_bundle_wire(1, full))
+    assert streams.weights_bundle_limit({**sizes, "fcn": 8}) > limit

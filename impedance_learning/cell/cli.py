@@ -30,8 +30,9 @@ def _add_run(sub) -> None:
     run.add_argument("--delay", type=int, default=None,
                      help="learner: steps from a batch's last sample to the use of its weights, D (graph: 20)")
     run.add_argument("--env-batch", type=int, default=None, help="env_id (EINs, grasp): steps per batch, N_e "
-                     "(graph: 1)")
-    run.add_argument("--env-delay", type=int, default=None, help="env_id: delay of its weights, D_e (graph: 2)")
+                     "(graph: 1; real time: 10)")
+    run.add_argument("--env-delay", type=int, default=None, help="env_id: delay of its weights, D_e (graph: 2; "
+                     "real time: 20)")
     run.add_argument("--realtime", action="store_true",
                      help="graph: the simulator steps at wall-clock pace (default: lockstep)")
     run.add_argument("--loop-priority", type=int, default=None, metavar="N",
@@ -48,7 +49,8 @@ def _add_run(sub) -> None:
                      help=f"the same as --record {NO_BAG}")
     run.add_argument("--affinity", default="auto", choices=("auto", "none"),
                      help="graph: auto (default) runs sim and controller on one CPU and the learners on the "
-                          "others; none leaves placement to the OS")
+                          "others in lockstep, and leaves placement to the OS in real time (measured: "
+                          "docs/performance.md); none leaves it to the OS")
     run.add_argument("--params-dir", default=None,
                      help="graph: the nodes' parameter files (<executable>.yaml) from this directory "
                           "(default: the package's config/)")

@@ -54,14 +54,16 @@ REALTIME_LOOP_PRIORITY = 50
 SIM_PRIORITY_ABOVE_CONTROLLER = 1
 
 
-def placement(nodes: list[str], mode: str = "auto") -> dict[str, tuple[int, ...] | None]:
-    """CPUs of each node: ``auto`` puts the step loop's nodes (sim and controller) on the last allowed CPU and
-    the others on the rest (everything anywhere if only one CPU is allowed); ``none`` leaves placement to the
-    OS."""
-    if mode not in ("auto", "none"):
-        raise ConfigError("--affinity", f"must be auto or none, got {mode!r}")
+def placement(nodes: list[str], affinity: str = "auto", mode: str = "lockstep") -> dict[str, tuple[int, ...] | None]:
+    """CPUs of each node: ``auto`` in lockstep puts the step loop's nodes (sim and controller) on the last
+    allowed CPU and the others on the rest (everything anywhere if only one CPU is allowed); ``auto`` in real
+    time, and ``none``, leave placement to the OS. Real time: measured in alternated runs of ``paper``
+    (docs/performance.md, "Real time that holds the paper"), the two loops on one CPU held 2.4 % of the
+    commands and tracked the crank 53 % worse than lockstep, the OS's placement 0.45 % and within 2 %."""
+    if affinity not in ("auto", "none"):
+        raise ConfigError("--affinity", f"must be auto or none, got {affinity!r}")
     allowed = sorted(os.sched_getaffinity(0))
-    if mode == "none" or len(allowed) < 2:
+    if affinity == "none" or mode == "realtime" or len(allowed) < 2:
         return {n: None for n in nodes}
     loop, rest = (allowed[-1],), tuple(allowed[:-1])
     described = executables.by_name()
@@ -189,6 +191,7 @@ class _Heard:
         self.trial_walls: list[float] = []
         self.diagnostics: dict[str, dict] = {}
         self.phases: list[str] = []
+        self.sim_at_phase: list[dict] = []  # the simulator's counters (SIM_COUNTERS) as each phase started
         self.crank: dict = {}
         self.finished = threading.Event()
         self.sim_time = 0.0
@@ -257,8 +260,25 @@ class _Heard:
 
     def on_phase(self, msg) -> None:
         self.phases.append(msg.data)
+        values = self.diagnostics.get(SIM_STATUS, {}).get("values", {})
+        self.sim_at_phase.append({k: int(values.get(k, 0) or 0) for k in SIM_COUNTERS})
         if msg.data != "done":
             self.progress(f"phase {msg.data}")
+
+    def by_phase(self) -> dict[str, dict]:
+        """The simulator's counters (SIM_COUNTERS) over each phase: the differences of the snapshots taken
+        as each phase started (and as the run ended: ``done``), at the 1 s resolution of the simulator's
+        /diagnostics (a phase's first and last second may count in its neighbour)."""
+        values = self.diagnostics.get(SIM_STATUS, {}).get("values", {})
+        final = {k: int(values.get(k, 0) or 0) for k in SIM_COUNTERS}
+        marks = list(zip(self.phases, self.sim_at_phase))
+        out: dict[str, dict] = {}
+        for i, (phase, start) in enumerate(marks):
+            if phase == "done":
+                break
+            end = marks[i + 1][1] if i + 1 < len(marks) else final
+            out[phase] = {k: end[k] - start[k] for k in SIM_COUNTERS}
+        return out
 
     def where(self) -> dict:
         trials = self.trials
@@ -391,7 +411,8 @@ def _summary(sc, heard: _Heard, failure, nodes, codes, wall0, stepping_wall, dom
                "cpus": {n: (list(c) if c else None) for n, c in cpus.items()},
                "peak_rss_mib": peak_rss, "stepping_cpu_time_s": stepping_cpu, "trial_wall_time_s": heard.trial_walls,
                "mode": "graph" if mode == "lockstep" else "graph-realtime", "command_conflicts": conflicts,
-               "diagnostics": heard.diagnostics, "phases": heard.phases, "crank_estimate": heard.crank or None,
+               "diagnostics": heard.diagnostics, "phases": heard.phases, "sim_by_phase": heard.by_phase(),
+               "crank_estimate": heard.crank or None,
                "trials": heard.trials}
 
 
@@ -413,7 +434,7 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
     from impedance_learning.experiment.table import format_header
 
     nodes = default_nodes(record) if nodes is None else nodes
-    cpus = placement(nodes, affinity)
+    cpus = placement(nodes, affinity, mode)
     env, domain, lock, secured = _graph_environment(secure, discovery)
     heard = _Heard(sc, progress)
     peak_rss: dict[str, float] = {}
@@ -472,6 +493,9 @@ def run_graph(sc: scenarios.Scenario, out_dir: Path, nodes: list[str] | None = N
 
 
 SIM_STATUS = "sim: physics"  # the simulator's /diagnostics status name
+# the simulator's counters that run.json's ``sim_by_phase`` splits by phase (real time: steps on a held
+# command, deadlines missed, safe-stop steps)
+SIM_COUNTERS = ("steps", "held_commands", "deadline_misses", "safe_stop_steps")
 
 
 def _watch_commanders(status: dict | None, conflicts: list[dict], progress, mode: str) -> None:

@@ -13,7 +13,7 @@ import numpy as np
 
 import impedance_learning
 from impedance_learning.core.errors import ConfigError, RunStopped
-from impedance_learning.core.schedule import GRAPH_SCHEDULE
+from impedance_learning.core.schedule import GRAPH_SCHEDULE, REALTIME_SCHEDULE
 from impedance_learning.experiment import scenario as scenarios
 from impedance_learning.experiment.program import baseline_program
 from impedance_learning.experiment.runner import InProcessCell, run_scenario
@@ -56,8 +56,8 @@ def _check_options(graph: bool, nodes, secure, discovery, realtime: bool, params
         if secure is None:
             raise ConfigError("--discovery", "is the secure mode's discovery server: give --secure DIR too")
         if realtime:  # measured: docs/performance.md "Secure mode's cost"
-            raise ConfigError("--secure", "runs in lockstep only: in real time over TLS the controller's commands "
-                                          "came late for 99 % of the steps, and under SCHED_FIFO the simulator stalled")
+            raise ConfigError("--secure", "runs in lockstep only: in real time over TLS 14.9 % of smoke's commands "
+                                          "came late and the arm made its safe stop (docs/performance.md)")
         check_identity(secure, ORCHESTRATOR)
         if discovery is not None:
             try:
@@ -126,7 +126,8 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
                 stall_timeout: float | None = None) -> int:
     """Run a scenario in-process or on the graph (``stall_timeout``: the graph's stall watch, default
     orchestrator.STALL_TIMEOUT_S). ``schedule`` overrides entries of the schedule (batch, delay,
-    env_batch, env_delay): in-process the scenario's, on the graph GRAPH_SCHEDULE (core/schedule.py).
+    env_batch, env_delay): in-process the scenario's, on the graph GRAPH_SCHEDULE, in real time REALTIME_SCHEDULE
+    (core/schedule.py).
     ``record``: the bag's recording profile (ros/interfaces.py, RECORD_PROFILES; ``none``: no bag, on the
     graph no recorder), in run.json's ``record_profile``."""
     sc = scenarios.load(scenario_name, seed)  # raises ConfigError before anything runs
@@ -139,7 +140,7 @@ def run_command(scenario_name: str, out: str | None, seed: int | None, quiet: bo
         if value < 1:
             raise ConfigError(f"--{key.replace('_', '-')}", f"must be >= 1, got {value}")
     if graph:  # the graph's own schedule, unless told otherwise
-        schedule = {**dataclasses.asdict(GRAPH_SCHEDULE), **schedule}
+        schedule = {**dataclasses.asdict(REALTIME_SCHEDULE if realtime else GRAPH_SCHEDULE), **schedule}
     if schedule:
         sc = sc.replace("schedule", **schedule)
     _check_options(graph, nodes, secure, discovery, realtime, params_dir, record)

@@ -198,3 +198,8 @@ class ScheduleConfig:
 # --env-delay say otherwise): the learner's weights every 10 steps, 20 steps after the batch, env_id's every
 # step, 2 steps after. Samples and weights of every step would cost the graph more than its step budget.
 GRAPH_SCHEDULE = ScheduleConfig(batch=10, delay=20, env_batch=1, env_delay=2)
+# The real-time mode's schedule (``run --realtime``, unless told otherwise): env_id's weights in batches too, 10
+# steps, 20 steps after (the learner's as on the graph). With env_id's weights every step the crank phase's
+# controller decoded and applied a bundle per step and env_id's weights came late (docs/performance.md,
+# "Real time that holds the paper"); the lockstep reproduction keeps GRAPH_SCHEDULE.
+REALTIME_SCHEDULE = ScheduleConfig(batch=10, delay=20, env_batch=10, env_delay=20)

@@ -24,6 +24,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from impedance_learning.core.crank import GRASP
 from impedance_learning.core.errors import ImpedanceError, InputError
 from impedance_learning.core.learner import EnvironmentLearner
 from impedance_learning.core.loading import load_now
@@ -75,6 +76,10 @@ class ControllerNode(Node, ProgramEvents):
         self.weights = StreamedWeights({"learner": self.schedule, "env_id": self.env_schedule},
                                        {"learner": LEARNER_NETS, "env_id": ENV_NETS}, dict(self.side.networks()),
                                        sparse=("env_id",))
+        sizes = {name: net.params.size for name, net in self.side.networks().items()}
+        sizes["grasp"] = np.zeros(1, GRASP).view(np.float64).size  # (the grasp model comes with the crank)
+        self._weights_limit = {source: streams.weights_bundle_limit({n: sizes[n] for n in names})
+                               for source, names in (("learner", LEARNER_NETS), ("env_id", ENV_NETS))}
         self._js: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # stamp -> (q, q-dot)
         self._wrench: dict[int, np.ndarray] = {}
         self._wrench_poll_until_ns = 0  # wrench_due looks for a missing wrench until then
@@ -191,6 +196,10 @@ class ControllerNode(Node, ProgramEvents):
             self.try_step(ns)
 
     def on_weights(self, source: str, data: bytes) -> None:
+        if len(data) > self._weights_limit[source]:  # junk: not even decoded (streams.weights_bundle_limit)
+            self.reject("rejected_weights", f"/{source}/weights",
+                        InputError(f"{len(data)} bytes, longer than any bundle ({self._weights_limit[source]})"))
+            return
         try:
             version, nets = streams.weights_bundle_from_wire(data)
         except InputError as exc:

@@ -109,6 +109,17 @@ def weights_bundle_wire(version: int, nets: dict) -> bytes:
     return multiarray_wire(*_bundle(version, nets))
 
 
+# the largest version a weights label may carry (a run of 10^18 batches): it bounds a bundle's length
+MAX_VERSION = 10**18
+
+
+def weights_bundle_limit(sizes: dict[str, int]) -> int:
+    """The length in bytes of the longest weights message a source of these networks ({name: parameters})
+    can send: every network changed, at the longest version label. A longer message is junk: the
+    controller drops it before decoding it, so that its cost per message stays bounded."""
+    return len(weights_bundle_wire(MAX_VERSION, {name: np.zeros(n) for name, n in sizes.items()}))
+
+
 def weights_bundle_from_wire(data: bytes) -> tuple[int, dict]:
     """(version, {name: params, or None if unchanged}) of a weights message's CDR bytes."""
     return _bundle_parse(*multiarray_from_wire(data))
