@@ -842,15 +842,15 @@ def _heard_diagnostics(heard, now, **nodes):
 
 
 def test_the_stall_watch_names_the_silent_node_then_sim_time_that_stands_still():
-    """_Heard.stalled: nothing within the stall time; a node not heard for longer is named (a node never
-    heard counts from the start); with every node heard, sim time that has not moved for longer."""
+    """_Heard.stalled: nothing within the stall time; a node not heard for longer is named (one never heard,
+    a node not of the cell, is not watched); with every node heard, sim time that has not moved for longer."""
     from impedance_learning.cell.orchestrator import _Heard
 
     heard = _Heard(sc.load("smoke"), lambda line: None)
-    _heard_diagnostics(heard, 100.0, sim={"sim_time_s": 1.0}, controller={})
-    assert heard.stalled(["sim", "controller", "learner"], 100.0, 5.0, 104.0) is None
+    _heard_diagnostics(heard, 100.0, sim={"sim_time_s": 1.0}, controller={}, learner={})
+    assert heard.stalled(["sim", "controller", "learner", "standin"], 100.0, 5.0, 104.0) is None
     _heard_diagnostics(heard, 103.0, sim={"sim_time_s": 1.5}, controller={})
-    assert heard.stalled(["sim", "controller", "learner"], 100.0, 5.0, 106.0) == \
+    assert heard.stalled(["sim", "controller", "learner", "standin"], 100.0, 5.0, 106.0) == \
         "stalled: learner silent for 6 s (no /diagnostics); sim time 1.500 s"
     _heard_diagnostics(heard, 109.0, sim={"sim_time_s": 1.5}, controller={})
     assert heard.stalled(["sim", "controller"], 100.0, 5.0, 109.0) == \

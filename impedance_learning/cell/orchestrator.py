@@ -72,8 +72,9 @@ def placement(nodes: list[str], affinity: str = "auto", mode: str = "lockstep") 
 
 STATUS_PERIOD_S = 10.0  # a progress line at least this often [s wall]
 # The stall watch (both modes, once sim time runs): a node of the run whose /diagnostics (1 s period, a
-# wall-clock timer of its own) have not been heard for this long, or sim time that has not advanced for
-# this long, stops the cell (exit code 1, the bag finished) [s wall]; ``run --stall-timeout``
+# wall-clock timer of its own) have not been heard for this long (each node of the cell publishes them; a
+# node never heard is not watched), or sim time that has not advanced for this long, stops the cell (exit
+# code 1, the bag finished) [s wall]; ``run --stall-timeout``
 STALL_TIMEOUT_S = 20.0
 
 
@@ -245,10 +246,11 @@ class _Heard:
                     self.sim_time, self.sim_advanced_at = sim_time, now
 
     def stalled(self, nodes: list[str], since: float, stall_s: float, now: float) -> str | None:
-        """Why the run is stalled, if it is: the nodes of ``nodes`` not heard for more than ``stall_s``
-        (counted from ``since``, the start of sim time, for one never heard), else sim time that has not
-        advanced for that long; None while neither holds."""
-        silent = sorted(((now - max(self.heard_at.get(n, since), since), n) for n in nodes), reverse=True)
+        """Why the run is stalled, if it is: the nodes of ``nodes`` not heard for more than ``stall_s`` (counted
+        from ``since``, the start of sim time, at the earliest; a node never heard on /diagnostics, one not
+        of the cell, is not watched), else sim time that has not advanced for that long; None while neither
+        holds."""
+        silent = sorted(((now - max(self.heard_at[n], since), n) for n in nodes if n in self.heard_at), reverse=True)
         silent = [(s, n) for s, n in silent if s > stall_s]
         where = f"sim time {self.sim_time:.3f} s"
         if silent:
