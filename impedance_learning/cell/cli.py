@@ -118,6 +118,10 @@ def _add_studies(sub) -> None:
     _add_study_options(abl)
     abl.add_argument("--update", nargs="*", default=[], metavar="FILE",
                      help="write the tables between <!-- BEGIN <variants>-<scenario> --> and its END of each FILE")
+    cmp_ = sub.add_parser("compare", help="two runs of one scenario side by side, trial by trial (a real-time "
+                          "run against the lockstep one on the same schedule)")
+    cmp_.add_argument("base", help="run directory (run.json) compared against")
+    cmp_.add_argument("other", help="run directory (run.json) compared")
     res = sub.add_parser("results", help="the results table (the paper's claims, measured, with targets) from "
                          "run directories")
     res.add_argument("runs", nargs="+", help="run directories (each with run.json)")
@@ -371,7 +375,18 @@ def _machine(args) -> int:
     return bench_main(args.repeats, graph=args.graph, graph_runs=args.graph_runs)
 
 
-_COMMANDS = {"run": _run, "results": _results, "sweep": _study, "ablate": _study, "keys": _keys,
+def _compare(args) -> int:
+    from .compare import lines
+
+    try:
+        print("\n".join(lines(args.base, args.other)))
+    except ConfigError as exc:
+        print(f"impedance_cell compare: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+_COMMANDS = {"run": _run, "results": _results, "compare": _compare, "sweep": _study, "ablate": _study, "keys": _keys,
              "scheduler": _cluster, "worker": _cluster, "fetch": _cluster,
              "latency": _machine, "slowdown": _machine, "bench": _machine}
 
