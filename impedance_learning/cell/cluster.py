@@ -163,7 +163,7 @@ def run_task(job: dict) -> dict:
     from distributed import Event, get_worker
 
     worker = get_worker()
-    host = worker.address[len(PROTOCOL):].rpartition(":")[0] if worker.address.startswith(PROTOCOL) else worker.address
+    host = _host(worker.address)
     base = Path(os.environ.get(RUNS_VAR, DEFAULT_RUNS)).resolve()
     run_dir = base / job["study"] / job["name"]
     where = {"host": host, "hostname": socket.gethostname(), "worker": worker.address, "path": str(run_dir)}
@@ -200,7 +200,7 @@ def run_jobs(jobs: list[tuple[str, Path, int]], out: Path, graph: bool, record: 
     futures = {}
     try:
         for label, scenario, seed in jobs:
-            name = f"{sweep._slug(label)}-seed{seed}"
+            name = sweep.run_name(label, seed)
             job = {"study": study, "name": name, "seed": seed, "graph": graph, "record": record, "cancel": cancel,
                    "fingerprint": mine, "scenario": Path(scenario).read_text()}
             future = client.submit(run_task, job, key=f"cell-run-{study}-{name}", resources={RESOURCE: 1},
@@ -242,11 +242,21 @@ def run_jobs(jobs: list[tuple[str, Path, int]], out: Path, graph: bool, record: 
         client.close()
 
 
+def _host(address: str) -> str:
+    """The host of a worker's address (``tls://HOST:PORT``; another address as it is)."""
+    return address[len(PROTOCOL):].rpartition(":")[0] if address.startswith(PROTOCOL) else address
+
+
+def _busy(client, futures) -> int:
+    """How many of ``futures`` a worker is running now."""
+    keys = {f.key for f in futures}
+    return sum(1 for ks in client.processing().values() for k in ks if k in keys)
+
+
 def _running(client, pending) -> int:
-    """How many of the study's pending tasks a worker is running now."""
-    keys = {f.key for f in pending}
+    """How many of the study's pending tasks a worker is running now (0 if the scheduler does not say)."""
     try:
-        return sum(1 for ks in client.processing().values() for k in ks if k in keys)
+        return _busy(client, pending)
     except Exception:
         return 0
 
@@ -257,9 +267,8 @@ def _cancel(client, name: str, futures: list, timeout: float = sweep.STOP_GRACE_
     from distributed import Event
 
     Event(name, client=client).set()
-    keys = {f.key for f in futures}
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and any(k in keys for ks in client.processing().values() for k in ks):
+    while time.monotonic() < deadline and _busy(client, futures):
         time.sleep(0.5)
     client.cancel(futures, force=True)
 
@@ -282,13 +291,12 @@ def fetch(run_dir: Path, address: str, keys: str | None) -> list[str]:
     client = connect(address, keys)
     try:
         workers = [w for w in client.scheduler_info()["workers"]
-                   if w.startswith(PROTOCOL) and w[len(PROTOCOL):].rpartition(":")[0] == loc["host"]]
+                   if w.startswith(PROTOCOL) and _host(w) == loc["host"]]
         if not workers:
             raise ConfigError("RUN_DIR", f"no worker of the cluster is on {loc['host']}, which has {loc['path']}")
         data = client.submit(_pack, loc["path"], workers=workers, allow_other_workers=False, pure=False).result()
     finally:
         client.close()
-    names = []
     with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
         members = [m for m in tar.getmembers() if m.name not in (".", "./run.json", "./location.json")]
         tar.extractall(run_dir, members=members, filter="data")

@@ -30,15 +30,20 @@ def load_run(directory: str | Path) -> dict:
     return run
 
 
+def paired(base: dict, other: dict):
+    """(base trial, other trial) for each trial of ``other`` that ``base`` has too (same phase and number)."""
+    by = {(t["phase"], t["trial"]): t for t in base["trials"]}
+    for t in other["trials"]:
+        b = by.get((t["phase"], t["trial"]))
+        if b is not None:
+            yield b, t
+
+
 def worst(base: dict, other: dict) -> dict[str, dict[str, float]]:
     """{phase: {metric: max |other / base - 1|}} over the trials both runs have (paired by phase and
     number; a metric that is zero or missing in the base is left out)."""
-    by = {(t["phase"], t["trial"]): t for t in base["trials"]}
     out: dict[str, dict[str, float]] = {}
-    for t in other["trials"]:
-        b = by.get((t["phase"], t["trial"]))
-        if b is None:
-            continue
+    for b, t in paired(base, other):
         for m in METRICS:
             x, y = b.get(m), t.get(m)
             if isinstance(x, (int, float)) and isinstance(y, (int, float)) and x:
@@ -58,13 +63,10 @@ def lines(base_dir, other_dir) -> list[str]:
     base, other = load_run(base_dir), load_run(other_dir)
     names = [f"{base.get('mode', '?')} {base_dir}", f"{other.get('mode', '?')} {other_dir}"]
     out = [f"base: {names[0]} (schedule {base.get('schedule')})", f"other: {names[1]} (schedule {other.get('schedule')})"]
-    by = {(t["phase"], t["trial"]): t for t in base["trials"]}
     out.append(f"{'phase':<18} {'trial':>5}  " + "  ".join(f"{m + ' (base, other)':>34}" for m in METRICS))
-    for t in other["trials"]:
-        b = by.get((t["phase"], t["trial"]))
-        if b is not None:
-            out.append(f"{t['phase']:<18} {t['trial']:>5}  " + "  ".join(
-                f"{_fmt(b.get(m)):>16} {_fmt(t.get(m)):>17}" for m in METRICS))
+    for b, t in paired(base, other):
+        out.append(f"{t['phase']:<18} {t['trial']:>5}  " + "  ".join(
+            f"{_fmt(b.get(m)):>16} {_fmt(t.get(m)):>17}" for m in METRICS))
     held = [held_shares(base), held_shares(other)]
     for phase, row in worst(base, other).items():
         shares = "; ".join(f"{label} {h[phase][0]:.2%} held, {h[phase][1]:.3%} missed"

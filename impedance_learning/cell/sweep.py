@@ -261,7 +261,7 @@ def run_many(jobs: list[tuple[str, Path, int]], out: Path, graph: bool = False, 
 
     def one(job):
         label, scenario, seed = job
-        run_dir = out / f"{_slug(label)}-seed{seed}"
+        run_dir = out / run_name(label, seed)
         with lock:
             state["running"] += 1
             progress.update(**state)
@@ -308,6 +308,11 @@ def outcome(run: dict) -> str:
 
 def _slug(label: str) -> str:
     return "".join(c if c.isalnum() else "_" for c in label).strip("_").lower()[:40]
+
+
+def run_name(label: str, seed: int) -> str:
+    """The directory name of a study's run: ``<label>-seed<seed>`` (local and cluster alike)."""
+    return f"{_slug(label)}-seed{seed}"
 
 
 def _stats(values: list[float]) -> tuple[float, float, float]:
@@ -362,7 +367,7 @@ def _seed_text(seeds: list[int]) -> str:
 
 def locations(out: Path, jobs: list[tuple[str, Path, int]]) -> dict[str, dict]:
     """{run directory name: its location.json} of the jobs' runs under ``out``."""
-    names = [f"{_slug(label)}-seed{seed}" for label, _, seed in jobs]
+    names = [run_name(label, seed) for label, _, seed in jobs]
     return {n: json.loads((out / n / "location.json").read_text()) for n in names if (out / n / "location.json").is_file()}
 
 

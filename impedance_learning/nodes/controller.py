@@ -77,7 +77,7 @@ class ControllerNode(Node, ProgramEvents):
                                        {"learner": LEARNER_NETS, "env_id": ENV_NETS}, dict(self.side.networks()),
                                        sparse=("env_id",))
         sizes = {name: net.params.size for name, net in self.side.networks().items()}
-        sizes["grasp"] = np.zeros(1, GRASP).view(np.float64).size  # (the grasp model comes with the crank)
+        sizes["grasp"] = GRASP.itemsize // 8  # K_c, B_c (float64): the grasp model comes with the crank
         self._weights_limit = {source: streams.weights_bundle_limit({n: sizes[n] for n in names})
                                for source, names in (("learner", LEARNER_NETS), ("env_id", ENV_NETS))}
         self._js: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # stamp -> (q, q-dot)
