@@ -207,6 +207,71 @@ def test_a_passive_message_waits_for_a_wake_up(context):
         assert len(wakes) == woken + 1  # both taken at the one wake-up the waited-on topic caused
 
 
+def test_a_rationed_subscription_gives_one_message_per_new_step(context):
+    """rationed=True: of ten queued messages the loop takes one, and one more after each new_step."""
+    node = rclpy.create_node("fast_rationed", context=context)
+    loop = FastPath(node, drain=True)
+    got = []
+    loop.create_subscription(JointState, "fast_rationed/weights", got.append, STREAM_QOS, rationed=True)
+    pub = node.create_publisher(JointState, "fast_rationed/weights", STREAM_QOS)
+    with spinning(context, node, loop=loop):
+        assert wait_until(lambda: pub.get_subscription_count() == 1)
+        for _ in range(10):
+            pub.publish(JointState())
+        assert wait_until(lambda: len(got) == 1)
+        time.sleep(0.3)  # (the window in which a second message would be taken: none must)
+        assert len(got) == 1
+        for n in (2, 3):
+            with loop.lock:
+                loop.new_step()
+            loop._wake.trigger()
+            assert wait_until(lambda: len(got) == n)
+            time.sleep(0.1)
+            assert len(got) == n
+
+
+def test_a_rationed_subscription_gives_more_while_the_granted_time_lasts(context):
+    """new_step(until): of ten queued messages, all are taken while the time granted lasts."""
+    node = rclpy.create_node("fast_rationed_time", context=context)
+    loop = FastPath(node, drain=True)
+    got = []
+    loop.create_subscription(JointState, "fast_rationed_time/weights", got.append, STREAM_QOS, rationed=True)
+    pub = node.create_publisher(JointState, "fast_rationed_time/weights", STREAM_QOS)
+    with spinning(context, node, loop=loop):
+        assert wait_until(lambda: pub.get_subscription_count() == 1)
+        for _ in range(10):
+            pub.publish(JointState())
+        assert wait_until(lambda: len(got) == 1)
+        time.sleep(0.2)
+        assert len(got) == 1  # (armed at creation without a grant: one message)
+        with loop.lock:
+            loop.new_step(time.monotonic_ns() + 5_000_000_000)
+        loop._wake.trigger()
+        assert wait_until(lambda: len(got) == 10)
+
+
+def test_a_rationed_message_is_taken_after_on_idle(context):
+    """A rationed message and a waited-on one of the same wake-up: on_idle (the controller's answer) runs
+    before the rationed callback."""
+    node = rclpy.create_node("fast_rationed_order", context=context)
+    loop = FastPath(node, drain=True)
+    order = []
+    loop.create_subscription(JointState, "fast_rationed_order/weights", lambda m: order.append("weights"),
+                             STREAM_QOS, rationed=True)
+    loop.create_subscription(JointState, "fast_rationed_order/main", lambda m: order.append("main"), STATE_QOS)
+    weights = node.create_publisher(JointState, "fast_rationed_order/weights", STREAM_QOS)
+    main = node.create_publisher(JointState, "fast_rationed_order/main", STATE_QOS)
+    loop.on_idle = lambda now_ns: (order.append("idle") if "main" in order and "idle" not in order
+                                   else None) or 5_000_000_000
+    assert wait_until(lambda: weights.get_subscription_count() == 1 and main.get_subscription_count() == 1)
+    weights.publish(JointState())  # both queued before the loop starts: its first wake-up finds both
+    main.publish(JointState())
+    time.sleep(0.2)
+    with spinning(context, node, loop=loop):
+        assert wait_until(lambda: "weights" in order), order
+        assert order.index("main") < order.index("idle") < order.index("weights"), order
+
+
 def test_a_raw_publisher_sends_the_cdr_bytes(context):
     """FastPath.raw_publisher publishes CDR bytes as Publisher.publish does, from the loop's thread and
     from others; with an rclpy without publish_raw it is Publisher.publish itself."""

@@ -61,6 +61,10 @@ class InProcessCell:
         self.env_learner = build_env_learner(sc, self.nets)
         self.side = build_controller_side(sc, self.used)
         self.controller = self.side.controller
+        # the torques the simulator applies, one step each, before the controller's next state, for its tau_k
+        # (k, tau_k -> [torque, ...]); None: tau_k alone. bench/holds.py emulates a real-time cell's late
+        # commands with it
+        self.actuate = None
 
     # -- the in-process runner ----------------------------------------------------------------------------
     def drive(self, program, on_trial=None, recorder=None, on_phase=None):
@@ -89,7 +93,11 @@ class InProcessCell:
                 k = sim.steps
                 if recorder is not None:
                     recorder.command(k, event.tau, event.sample)
-                state = sim.step(event.tau)
+                if self.actuate is None:
+                    state = sim.step(event.tau)
+                else:
+                    for tau in self.actuate(k, event.tau):
+                        state = sim.step(tau)
                 if event.learn:
                     learner.learn(event.sample)
                     E_e = env_learner.learn(event.sample)

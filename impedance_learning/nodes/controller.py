@@ -80,19 +80,15 @@ class ControllerNode(Node, ProgramEvents):
         sizes["grasp"] = GRASP.itemsize // 8  # K_c, B_c (float64): the grasp model comes with the crank
         self._weights_limit = {source: streams.weights_bundle_limit({n: sizes[n] for n in names})
                                for source, names in (("learner", LEARNER_NETS), ("env_id", ENV_NETS))}
-        self._js: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # stamp -> (q, q-dot)
-        self._wrench: dict[int, np.ndarray] = {}
-        self._wrench_poll_until_ns = 0  # wrench_due looks for a missing wrench until then
-        self._waiting: tuple | None = None  # (k, Measured) while a request or weights are outstanding
+        self._init_step_inputs()
         self.counters = {"rejected_states": 0, "rejected_weights": 0, "steps": 0, "repeated_states": 0, "weight_waits": 0,
                          "weight_wait_s": 0.0, "late_weight_steps": 0, "failed_steps": 0, "resent_commands": 0,
-                         "weight_timeouts": 0, "late_wrenches": 0}
-        self._last_cmd: tuple[int, bytes] | None = None  # (stamp, CDR bytes) of the last command sent
+                         "weight_timeouts": 0, "late_wrenches": 0, "caught_up_states": 0, "skipped_states": 0}
         self.wait_for_weights = p["wait_for_weights"]
+        self.catch_up_states = p["catch_up_states"]  # real time: the missed states the program still runs on
         self.weight_timeout = p["weight_timeout"]
         self.gave_up_waiting = False  # set once a wait for weights timed out
         self._wait_start = 0.0
-        self._answer_ns = 0
         self._k = 0  # the step the program is answering
         self.done = False
 
@@ -117,8 +113,12 @@ class ControllerNode(Node, ProgramEvents):
             self._subscribe("/joint_states", self.on_joint_states),
             # the wrench comes just before its joint state and is taken when that wakes the loop (passive)
             self._subscribe("/ft_sensor/wrench", self.on_wrench, passive=True),
-            self._subscribe("/learner/weights", lambda m: self.on_weights("learner", m)),
-            self._subscribe("/env_id/weights", lambda m: self.on_weights("env_id", m))]
+            # real time: a weights message is taken after the answer to a state, one per source per state
+            # answered (FastPath rationed): the loop never waits on learning (docs/performance.md)
+            self._subscribe("/learner/weights", lambda m: self.on_weights("learner", m),
+                            rationed=not self.wait_for_weights),
+            self._subscribe("/env_id/weights", lambda m: self.on_weights("env_id", m),
+                            rationed=not self.wait_for_weights)]
         self.publish_cmd = self.loop.raw_publisher(self.pub_cmd)  # the per-step command, as CDR bytes
         self.sim_params = self.create_client(SetParameters, f"{p['sim_node']}/set_parameters")
         self.diagnostics = Diagnostics(self, "controller: impedance law", p["diagnostics_period"],
@@ -129,9 +129,23 @@ class ControllerNode(Node, ProgramEvents):
         self.create_timer(0.1, self.check_weight_wait, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.loop.start()
 
-    def _subscribe(self, name: str, callback, passive: bool = False):
+    def _init_step_inputs(self) -> None:
+        """The states, wrenches and answers in flight between the step loop's callbacks."""
+        self._js: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # stamp -> (q, q-dot)
+        self._wrench: dict[int, np.ndarray] = {}
+        self._wrench_poll_until_ns = 0  # wrench_due looks for a missing wrench until then
+        self._waiting: tuple | None = None  # (k, Measured) while a request or weights are outstanding
+        self._last_cmd: tuple[int, bytes] | None = None  # (stamp, CDR bytes) of the last command sent
+        self._answer_ns = 0
+        self._quiet = False  # catch_up: the program runs on a state that is not answered
+        self._js_wall: dict[int, int] = {}  # stamp -> when its joint state was taken [monotonic ns]
+        self._step_cost_ns = 0  # the recent cost of answering a state (an average over about 8)
+        self._state_wall_ns = 0  # when the state being answered was taken
+
+    def _subscribe(self, name: str, callback, passive: bool = False, rationed: bool = False):
         """A raw subscription of the step loop to topic ``name``."""
-        return interfaces.subscription(self.loop.create_subscription, name, callback, raw=True, passive=passive)
+        return interfaces.subscription(self.loop.create_subscription, name, callback, raw=True, passive=passive,
+                                       rationed=rationed)
 
     def check_weight_wait(self) -> None:
         """Lockstep: a wait for due weights longer than weight_timeout means a learner is gone; go on with the
@@ -173,6 +187,7 @@ class ControllerNode(Node, ProgramEvents):
             self.reject("rejected_states", "/joint_states", exc)
             return
         self._js[ns] = (q, qdot)
+        self._js_wall[ns] = time.monotonic_ns()  # when it was taken (catch_up_budget)
         self._wrench_poll_until_ns = time.monotonic_ns() + WRENCH_POLL_LIMIT_NS
         if self.wait_for_weights:
             self.try_step(ns)
@@ -181,7 +196,7 @@ class ControllerNode(Node, ProgramEvents):
         """A malformed input: counted in /diagnostics, logged (at most once a second), dropped."""
         self.counters[counter] += 1
         self.diagnostics.last_reason = f"{topic}: {exc}"
-        self.get_logger().warning(f"dropped {topic}: {exc}", throttle_duration_sec=1.0)
+        self.diagnostics.log("warning", f"dropped {topic}", f"dropped {topic}: {exc}")
 
     def on_wrench(self, data: bytes) -> None:
         try:
@@ -235,12 +250,22 @@ class ControllerNode(Node, ProgramEvents):
     def try_step(self, ns: int) -> None:
         if self.done or self._waiting is not None or ns not in self._js or ns not in self._wrench:
             return
+        older = sorted(t for t in self._js.keys() & self._wrench.keys() if self._answer_ns < t < ns)
+        n = self.catch_up_budget(ns, len(older)) if older else 0
+        behind = [(t, self._js[t], self._wrench[t]) for t in older[len(older) - n:]]
+        self.counters["skipped_states"] += len(older) - n
         q, qdot = self._js.pop(ns)
         F = self._wrench.pop(ns)
         for old in [t for t in self._js if t < ns]:
             del self._js[old]
+        self._state_wall_ns = self._js_wall.get(ns, time.monotonic_ns())  # (the answer's: advance)
+        self._js_wall = {t: w for t, w in self._js_wall.items() if t in self._js}
         for old in [t for t in self._wrench if t < ns]:
             del self._wrench[old]
+        if behind:  # real time, late: catch up
+            self.catch_up(behind)
+            if self.done or self._waiting is not None:
+                return
         # k counts the states answered: the stamp's step in lockstep; in real time the simulator may have
         # stepped more often (holding a command), and the program, schedule and samples go by k
         if ns <= self._answer_ns and self.counters["steps"]:  # a state answered already (re-published)
@@ -250,7 +275,37 @@ class ControllerNode(Node, ProgramEvents):
                 self.counters["resent_commands"] += 1
             return
         self._answer_ns = ns
+        t0 = time.monotonic_ns()
         self.step(self.counters["steps"], Measured(q, qdot, F))
+        cost = time.monotonic_ns() - t0  # what answering a state costs now: catch_up_budget's estimate
+        self._step_cost_ns += (cost - self._step_cost_ns) // 8 if self._step_cost_ns else cost
+
+    def catch_up_budget(self, ns: int, missed: int) -> int:
+        """How many of ``missed`` states to run the program on before answering state ``ns``: at most
+        catch_up_states, and only as many as leave the newest's answer in time (within one period of its
+        arrival, at the recent cost per step). A controller late for want of CPU skips instead of catching
+        up, which would make every answer after late too."""
+        if self.wait_for_weights or not self.counters["steps"]:
+            return 0
+        waited = time.monotonic_ns() - self._js_wall.get(ns, time.monotonic_ns())
+        fit = (self.dt_ns - waited) // max(self._step_cost_ns, 1) - 1  # steps that fit besides the newest
+        return int(min(self.catch_up_states, missed, max(0, fit)))
+
+    def catch_up(self, behind: list) -> None:
+        """Real time: run the program on states the simulator published while this controller was late
+        (oldest first), without answering them: the simulator has stepped on with a held command, but the
+        program's time, its reference and the crank's one-step prediction (eq. 46) stay with the simulator's
+        steps. Their commands are not sent; their samples are learned as any others."""
+        self._quiet = True
+        try:
+            for t, (q, qdot), F in behind:
+                if self.done or self._waiting is not None:
+                    return
+                self._answer_ns = t
+                self.counters["caught_up_states"] += 1
+                self.step(self.counters["steps"], Measured(q, qdot, F))
+        finally:
+            self._quiet = False
 
     def step(self, k: int, m: Measured) -> None:
         """Step k with the weights due then; in lockstep, once they have arrived."""
@@ -281,8 +336,12 @@ class ControllerNode(Node, ProgramEvents):
             self.get_logger().error(f"step {k} failed: {exc}")
             return
         ns = self._answer_ns  # the command answers the state it was computed from
-        self._last_cmd = (ns, self.wire.encode(ns, (), (), event.tau))
-        self.publish_cmd(self._last_cmd[1])
+        if not self._quiet:  # (a state caught up with is not answered: catch_up)
+            self._last_cmd = (ns, self.wire.encode(ns, (), (), event.tau))
+            self.publish_cmd(self._last_cmd[1])
+            # real time: the weights topics may give one message each again, and more until half a period
+            # after this state came (the rest of the period is the next state's)
+            self.loop.new_step(self._state_wall_ns + self.dt_ns // 2)
         self.counters["steps"] += 1
         s = event.sample
         row = streams.sample_row(s, event.learn)

@@ -111,13 +111,13 @@ class LearningNode(Node):
         except InputError as exc:
             self.rejected += 1
             self.diagnostics.last_reason = f"samples: {exc}"
-            self.get_logger().error(f"dropped samples: {exc}", throttle_duration_sec=1.0)
+            self.diagnostics.log("error", "dropped samples", f"dropped samples: {exc}")
             return
         if first < self.next_step:  # a replay or a stray publisher: learning it twice would corrupt the nets
             self.rejected += 1
             self.diagnostics.last_reason = f"samples from step {first}, expected {self.next_step}: old"
-            self.get_logger().error(f"dropped samples from step {first}: expected {self.next_step} (old)",
-                                    throttle_duration_sec=1.0)
+            self.diagnostics.log("error", "dropped samples", f"dropped samples from step {first}: expected "
+                                 f"{self.next_step} (old)")
             return
         if first > self.next_step:
             self.get_logger().error(f"samples from step {first} arrived, expected {self.next_step}: a gap")

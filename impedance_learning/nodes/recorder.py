@@ -165,7 +165,7 @@ class RecorderNode(Node):
             except (BagError, OSError) as exc:  # this message is lost, not the rest of the batch
                 self.counters["write_errors"] += 1
                 self.diagnostics.error = f"cannot write {topic}: {exc}"
-                self.get_logger().error(self.diagnostics.error, throttle_duration_sec=1.0)
+                self.diagnostics.log("error", "write", self.diagnostics.error)
                 continue
             self.recorded[topic] += 1
             self.counters["messages"] += 1

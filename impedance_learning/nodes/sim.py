@@ -236,7 +236,7 @@ class SimNode(Node):
         except ImpedanceError as exc:  # never let one step take the node down; the state is unchanged
             self.counters["failed_steps"] += 1
             self.diagnostics.error = f"step failed: {exc}"
-            self.get_logger().error(f"step failed: {exc}", throttle_duration_sec=1.0)
+            self.diagnostics.log("error", "step failed", f"step failed: {exc}")
             return
         self.counters["steps"] += 1
         self._step_wall = time.monotonic()
@@ -292,7 +292,7 @@ class SimNode(Node):
     def reject(self, reason: str) -> None:
         self.counters["rejected_commands"] += 1
         self.diagnostics.last_reason = reason
-        self.get_logger().warning(f"dropped /joint_commands: {reason}", throttle_duration_sec=1.0)
+        self.diagnostics.log("warning", "dropped /joint_commands", f"dropped /joint_commands: {reason}")
 
     # -- services and parameters ---------------------------------------------------------------------
     def on_start(self, request, response):

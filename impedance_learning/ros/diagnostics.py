@@ -23,6 +23,30 @@ from rclpy.clock import Clock, ClockType
 HARDWARE_ID = "impedance_learning"
 
 
+class ThrottledLog:
+    """A node's log lines of one kind (``key``) at most once per ``period_s`` [wall], decided here before
+    rclpy is called. rclpy's own ``throttle_duration_sec`` first looks up the caller's frame and source
+    file (inspect, os.stat) on every call, suppressed or not: 380 us per call here, which made each
+    dropped message of a flood cost a node's loop eight times what decoding it does (docs/performance.md,
+    "Taking weights"). ``suppressed`` counts the lines not logged."""
+
+    def __init__(self, logger, period_s: float = 1.0):
+        self.logger, self.period_s = logger, period_s
+        self._last: dict[str, float] = {}
+        self.suppressed = 0
+
+    def __call__(self, level: str, key: str, message: str) -> bool:
+        """Log ``message`` at ``level`` (warning, error, ...) unless a line of ``key`` went out less than
+        ``period_s`` ago; True if it was logged."""
+        now = time.monotonic()
+        if now - self._last.get(key, -self.period_s) < self.period_s:
+            self.suppressed += 1
+            return False
+        self._last[key] = now
+        getattr(self.logger, level)(message)
+        return True
+
+
 class Diagnostics:
     def __init__(self, node, name: str, period_s: float, values: Callable[[], dict],
                  warn_on: tuple[str, ...] = (), rates: tuple[str, ...] = (), lock=None, endpoints=((), ())):
@@ -31,6 +55,7 @@ class Diagnostics:
         self.warn_on, self.rates, self.lock = warn_on, rates, lock
         self.error: str = ""  # set by the node: the status becomes ERROR with this message
         self.last_reason: str = ""  # set by the node: the latest rejected input, shown with WARN
+        self.log = ThrottledLog(node.get_logger())  # the node's repeated lines, each kind once a second
         self._previous: tuple[float, dict] | None = None
         self.pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
         # wall clock: a use_sim_time node's diagnostics keep coming when sim time stops

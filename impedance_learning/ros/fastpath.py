@@ -54,6 +54,7 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
+from impedance_learning.ros.diagnostics import ThrottledLog
 from impedance_learning.ros.profiling import PROFILE_VAR
 
 # While the executor thread runs Python (a /clock callback, a service), the loop thread waits for the GIL
@@ -133,7 +134,9 @@ class FastPath:
     ``on_idle(now_ns) -> timeout_ns`` (optional) runs after every wake-up and returns how long the next
     wait may last; the simulator's real-time mode uses it to step on its wall-clock deadlines, the
     controller's to answer only the newest state. With ``drain``, a wake-up takes every message queued on
-    a ready subscription before ``on_idle`` runs.
+    a ready subscription before ``on_idle`` runs. A ``rationed`` subscription's messages are taken after
+    ``on_idle``, in the time :meth:`new_step` grants (the real-time controller's weights: nothing on them
+    comes between a state and its answer, and what they cost per step is bounded by that time).
     """
 
     def __init__(self, node, clock_poll_s: float = 0.0, drain: bool = False, batch_dds: bool = False,
@@ -150,12 +153,16 @@ class FastPath:
         self.lock = threading.RLock()
         self._subs: list = []
         self._passive: list = []
+        self._rationed: list = []
+        self._armed: set = set()  # the rationed subscriptions (by id) that may give messages
+        self._ration_until_ns = 0  # until when (monotonic) they may, after the first message each
         self._publishers: list = []
         self._stop = False
         self._thread: threading.Thread | None = None
         self._wake = GuardCondition(None, None, context=node.context)
         self.on_idle: Callable[[int], int] | None = None
         self.errors = 0
+        self._log = ThrottledLog(node.get_logger())
         self.adopt_clock = True
         self._clock_sub = None
         self._dirty = False
@@ -163,7 +170,7 @@ class FastPath:
         _LOOPS.setdefault(node, weakref.WeakSet()).add(self)
 
     def create_subscription(self, msg_type, topic: str, callback, qos, raw: bool = False, passive: bool = False,
-                            with_info: bool = False):
+                            with_info: bool = False, rationed: bool = False):
         """A subscription of this loop; with ``raw`` the callback gets the CDR bytes (wire.py parses),
         with ``with_info`` also the message info (a dict: ``received_timestamp`` [ns, system clock], ...).
 
@@ -171,14 +178,25 @@ class FastPath:
         the subscriptions that caused it. The controller reads ``/ft_sensor/wrench`` this way: the
         simulator publishes it just before ``/joint_states``, and one wake-up per step serves both (a
         wake-up costs tens of microseconds of Python here). The real-time simulator reads
-        ``/joint_commands`` this way: it wakes on its deadlines only."""
+        ``/joint_commands`` this way: it wakes on its deadlines only. A ``rationed`` one gives its messages
+        after ``on_idle``, one at least per :meth:`new_step` and more while its time lasts; then it is not
+        waited on until the next :meth:`new_step`, and what arrives meanwhile waits in its reader queue (the
+        QoS depth keeps the newest)."""
         sub = self.node.create_subscription(msg_type, topic, callback, qos, callback_group=self.group, raw=raw)
         sub._fastpath_info = with_info
-        (self._passive if passive else self._subs).append(sub)
+        (self._passive if passive else self._rationed if rationed else self._subs).append(sub)
+        if rationed:
+            self._armed.add(id(sub))
         self._dirty = True  # a running loop rebuilds its wait set on its next wake-up
         if self._thread is not None:
             self._wake.trigger()
         return sub
+
+    def new_step(self, until_ns: int = 0) -> None:
+        """The rationed subscriptions may give messages again (in the loop's thread, after an answer): one
+        each at least, then, taking them in turn, more until ``until_ns`` (time.monotonic_ns)."""
+        self._armed.update(id(sub) for sub in self._rationed)
+        self._ration_until_ns = until_ns
 
     def raw_publisher(self, pub) -> Callable[[bytes], None]:
         """A function publishing CDR bytes on ``pub`` without rclpy's per-call Python (``Publisher.publish``
@@ -281,13 +299,14 @@ class FastPath:
                     wait_set = None
                     self._subs = [s for s in self._subs if _valid(s)]
                     self._passive = [s for s in self._passive if _valid(s)]
+                    self._rationed = [s for s in self._rationed if _valid(s)]
                     if self._clock_sub is not None and not _valid(self._clock_sub):
                         self._clock_sub = None
-                    subs, passive = list(self._subs), list(self._passive)
-                    for sub in subs:
+                    subs, passive, rationed = list(self._subs), list(self._passive), list(self._rationed)
+                    for sub in subs + rationed:
                         held.enter_context(sub.handle)
                     held.enter_context(self._wake.handle)
-                    wait_set = _rclpy.WaitSet(len(subs), 1, 0, 0, 0, 0, context.handle)
+                    wait_set = _rclpy.WaitSet(len(subs) + len(rationed), 1, 0, 0, 0, 0, context.handle)
                 clock = self._clock_sub
                 if clock is not None:  # /clock is polled, not waited on (see the class docstring)
                     now = time.monotonic_ns()
@@ -298,6 +317,9 @@ class FastPath:
                         timeout_ns = min(timeout_ns, max(0, next_clock_ns - now))
                 wait_set.clear_entities()
                 for sub in subs:
+                    wait_set.add_subscription(sub.handle)
+                waited = [sub for sub in rationed if id(sub) in self._armed]
+                for sub in waited:
                     wait_set.add_subscription(sub.handle)
                 wait_set.add_guard_condition(self._wake.handle)
                 wait_set.wait(timeout_ns)
@@ -313,19 +335,31 @@ class FastPath:
                 if self.on_idle is not None:
                     with self.lock:
                         timeout_ns = self.on_idle(time.monotonic_ns())
+                if waited:
+                    self._take_rationed([s for s in waited if s.handle.pointer in ready])
             except InvalidHandle:  # a subscription was destroyed (use_sim_time switched off): rebuild
                 wait_set = None
             except Exception as exc:  # noqa: BLE001 - shutdown races end the loop; anything else is logged
                 if self._stop or not context.ok():
                     return
                 self.errors += 1
-                self.node.get_logger().error(f"step loop: {type(exc).__name__}: {exc}", throttle_duration_sec=1.0)
+                self._log("error", "step loop", f"step loop: {type(exc).__name__}: {exc}")
+
+    def _take_rationed(self, ready: list) -> None:
+        """After on_idle: one message of each ready rationed subscription, then more in turn while the time
+        new_step granted lasts; then none is waited on until the next new_step."""
+        ready = [s for s in ready if id(s) in self._armed]
+        self._armed.difference_update(id(s) for s in ready)  # (the others stay waited on)
+        while ready:  # a round: one message of each that still has one
+            ready = [s for s in ready if self._take(s)]
+            if time.monotonic_ns() >= self._ration_until_ns:
+                break
 
     def take_remaining(self) -> int:
         """After :meth:`stop`: hand every message still queued on the loop's subscriptions to its callback
         (a recorder finishing its bag); returns how many there were."""
         taken = 0
-        for sub in [s for s in self._passive + self._subs if _valid(s)]:
+        for sub in [s for s in self._passive + self._subs + self._rationed if _valid(s)]:
             while self._take(sub):
                 taken += 1
         return taken

@@ -140,7 +140,12 @@ PARAMETERS: dict[str, list[Param]] = {
         Param("sim_node", "/sim", "name of the simulator node (its 'environment' parameter is set)",
               read_only=True),
         Param("wait_for_weights", True, "true (lockstep): wait for the weights the schedule says are due; false "
-              "(real time): never wait, use the newest of those that have arrived", read_only=True),
+              "(real time): never wait, use the newest of those that have arrived (taken after the answer to a "
+              "state, one message per weights topic per state answered)", read_only=True),
+        Param("catch_up_states", 2, "real time: when late, run the program on up to this many of the states "
+              "the simulator published meanwhile (not answered: caught_up_states) before answering the newest, "
+              "so that the program's steps stay the simulator's; older ones are skipped (skipped_states). 0: "
+              "answer the newest only", read_only=True, range=(0, 1000)),
         Param("weight_timeout", 5.0, "lockstep: after waiting this long [s, wall] for due weights (a learner "
               "died), go on with the last weights and stop waiting (weight_timeouts, WARN)", range=(0.1, 3600.0)),
         DIAGNOSTICS_PERIOD,
