@@ -50,6 +50,7 @@ def _data_files():
         (share, ['package.xml']),
         (share + '/config', sorted(glob('config/*.yaml') + glob('config/*.urdf') + glob('config/*.xml'))),
         (share + '/config/scenarios', sorted(glob('config/scenarios/*.yaml'))),
+        (share + '/config/foxglove', sorted(glob('config/foxglove/*.json'))),
     ]
     # An entry with no files would only make an empty directory.
     return [(destination, files) for destination, files in entries if files]

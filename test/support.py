@@ -433,10 +433,27 @@ def netns_missing() -> str:
     return ""
 
 
+FOXGLOVE_CLIENT = Path(__file__).resolve().parent / "foxglove_client"
+
+
+def foxglove_client_missing() -> str:
+    """Why test/foxglove_client (Foxglove's own protocol client, from npm) cannot run here, or ""; installs
+    its packages (package-lock.json) on first use."""
+    if shutil.which("node") is None or shutil.which("npm") is None:
+        return "no Node.js (node, npm) on this machine"
+    if not (FOXGLOVE_CLIENT / "node_modules" / "@foxglove" / "ws-protocol").is_dir():
+        done = subprocess.run(["npm", "ci", "--no-audit", "--no-fund"], cwd=FOXGLOVE_CLIENT, capture_output=True,
+                              text=True, timeout=600)
+        if done.returncode:
+            return f"npm ci failed: {(done.stderr.strip().splitlines() or ['?'])[-1]}"
+    return ""
+
+
 CAPABILITIES = {
     "fifo": lambda: "" if fifo_permitted() else "this machine does not permit SCHED_FIFO (needs root, "
                                                  "CAP_SYS_NICE or ulimit -r)",
     "netns": netns_missing,
+    "node": foxglove_client_missing,
 }
 
 

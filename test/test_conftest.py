@@ -182,10 +182,12 @@ def test_a_missing_capability_skips_unless_the_run_expects_it(monkeypatch, expec
         support.require("fifo")
 
 
-def test_ci_expects_sched_fifo_and_network_namespaces():
-    """.ci/run sets IMPEDANCE_TEST_REQUIRE to both capabilities the suite has (root CI: they must not skip)."""
+def test_ci_expects_every_capability_the_suite_has():
+    """.ci/run sets IMPEDANCE_TEST_REQUIRE to every capability the suite has (SCHED_FIFO, network namespaces,
+    Node.js with Foxglove's client): in CI they must not skip."""
     text = (support.REPO / ".ci" / "run").read_text()
-    assert f"{support.REQUIRE_VAR}=fifo,netns" in text and set(support.CAPABILITIES) == {"fifo", "netns"}
+    line = next(ln for ln in text.splitlines() if f"{support.REQUIRE_VAR}=" in ln)
+    assert set(line.split("=", 1)[1].split(",")) == set(support.CAPABILITIES) == {"fifo", "netns", "node"}
 
 
 def test_no_test_module_imports_another():

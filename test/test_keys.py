@@ -24,7 +24,7 @@ def test_init_makes_the_ca_and_every_identity_owner_only(key_dir):
     names = {f.name for f in key_dir.iterdir()}
     assert names == {CA_CERT, CA_KEY} | {f(n) for n in IDENTITIES for f in (certificate, private_key)}
     assert set(IDENTITIES) == {"sim", "controller", "learner", "env_id", "recorder", "impedance_cell", "discovery",
-                               "operator", "study-scheduler", "study-worker", "study-client"}
+                               "operator", "view", "study-scheduler", "study-worker", "study-client"}
     assert stat.S_IMODE(key_dir.stat().st_mode) == 0o700
     assert {stat.S_IMODE(f.stat().st_mode) for f in key_dir.iterdir()} == {0o600}
 

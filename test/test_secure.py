@@ -3,6 +3,7 @@
 import json
 import os
 import shutil
+import subprocess
 import sys
 
 import pytest
@@ -78,6 +79,7 @@ def secure_run(dirs, tmp_path_factory, tiny_on_the_graph_schedule):
     its own; while it runs: each node's sockets, then four outsiders (no certificate, another CA's, an
     expired one of the cell's CA, plain Fast DDS defaults) that look and publish well-formed and junk
     commands for 4 s together, and the operator's introspection all the while (the liveness control)."""
+    support.require("node")  # (the Foxglove client reading the secure cell through the view)
     cell, other = dirs
     expired_certificate(cell, "expired")
     out = tmp_path_factory.mktemp("secure_run") / "run"
@@ -85,19 +87,27 @@ def secure_run(dirs, tmp_path_factory, tiny_on_the_graph_schedule):
         env = support.domain_env(domain)
         proc = support.start_cli("run", "--scenario", tiny_on_the_graph_schedule["scenario_path"], "--secure", cell,
                                  "--out", out, env=env)
-        peers, sockets = {}, {}
+        view_port = support.free_port()
+        view = support.start_cli("view", "--secure", cell, "--port", str(view_port), "--wait", "60", env=env)
+        peers, sockets, viewed = {}, {}, {}
         try:
             support.wait_for_line(proc, "phase free_motion")
             sockets = {cmd: support.udp_and_shm(pid) for pid, cmd in support.children(proc.pid).items()}
+            sockets["view"] = support.udp_and_shm(view.pid)
+            client = subprocess.Popen(["node", "client.mjs", f"ws://127.0.0.1:{view_port}", "/joint_states", "20"],
+                                      cwd=support.FOXGLOVE_CLIENT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True)
             outsiders = {mode: (mode, other if mode == "other_ca" else cell, ()) for mode in OUTSIDERS}
             operator, peers = support.peers_beside_an_operator(outsiders, cell, env=env)
+            viewed = dict(zip(("out", "err"), client.communicate(timeout=120)), code=client.returncode)
             code, _, err = support.finish(proc)
         finally:
             if proc.poll() is None:
                 proc.kill()
+            view_code, _, view_err = support.stop(view)
     assert code == 0, err[-3000:]
     return {"run": json.loads((out / "run.json").read_text()), "out": out, "peers": peers, "operator": operator,
-            "sockets": sockets}
+            "sockets": sockets, "viewed": viewed, "view": (view_code, view_err)}
 
 
 def test_a_secure_cell_gives_the_in_process_metrics(secure_run, tiny_on_the_graph_schedule):
@@ -112,11 +122,21 @@ def test_a_secure_cell_gives_the_in_process_metrics(secure_run, tiny_on_the_grap
 
 
 def test_no_participant_of_the_secure_cell_uses_udp_or_shared_memory(secure_run):
-    """During the run, no process of the cell (nodes, recorder, discovery server) holds a UDP socket or a
-    Fast DDS shared-memory segment: TCP is the only transport."""
+    """During the run, no process of the cell (nodes, recorder, discovery server, the Foxglove view) holds a
+    UDP socket or a Fast DDS shared-memory segment: TCP is the only transport."""
     sockets = secure_run["sockets"]
-    assert len(sockets) == 6, sockets
+    assert len(sockets) == 7, sockets
     assert {cmd: held for cmd, held in sockets.items() if held} == {}
+
+
+def test_the_view_is_one_more_certified_participant_and_serves_the_secure_cell_on_localhost(secure_run):
+    """impedance_cell view --secure DIR joins as the identity 'view' (TLS, no UDP: the test above) and serves
+    the cell on 127.0.0.1: Foxglove's own client decodes /joint_states from it; the view exits 0."""
+    viewed = secure_run["viewed"]
+    assert viewed["code"] == 0, viewed["err"]
+    states = [json.loads(line) for line in viewed["out"].splitlines()]
+    assert len(states) == 20 and all(len(s["message"]["position"]) == 4 for s in states)
+    assert secure_run["view"][0] == 0, secure_run["view"][1][-2000:]
 
 
 def test_the_operators_certificate_lets_introspection_work(secure_run):

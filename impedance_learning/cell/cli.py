@@ -148,6 +148,19 @@ def _add_bag_tools(sub) -> None:
     play.add_argument("--delay", type=float, default=0.0, help="wait this long [s] after creating the publishers")
     play.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="S",
                       help="then wait up to S seconds until every topic has a subscriber")
+    view = sub.add_parser("view", help="serve the running cell (or a bag) on Foxglove's WebSocket protocol")
+    view.add_argument("--domain", type=int, default=None, help="the cell's ROS_DOMAIN_ID (default: the environment's)")
+    view.add_argument("--bag", default=None, help="serve this recorded run instead, with play, pause and seek")
+    view.add_argument("--port", type=int, default=8765, help="WebSocket port (default 8765, as Foxglove expects)")
+    view.add_argument("--host", default="127.0.0.1", help="address to listen on (default localhost; another "
+                      "needs --tls-cert and --tls-key)")
+    view.add_argument("--tls-cert", default=None, help="PEM certificate for the WebSocket (wss://)")
+    view.add_argument("--tls-key", default=None, help="its PEM key")
+    view.add_argument("--secure", default=None, metavar="DIR", help="join a secure cell as the identity 'view' of "
+                      "this key directory (keys init makes it; keys add view for an older one)")
+    view.add_argument("--seconds", type=float, default=None, help="stop after this long (default: Ctrl-C)")
+    view.add_argument("--wait", type=float, default=10.0, help="live: exit 2 if no cell is heard in the domain "
+                      "within this long [s] (default 10)")
     render = sub.add_parser("render", help="draw a bag's /cell/markers to a PNG (Foxglove's 3D view, from above)")
     render.add_argument("bag", help="bag directory or .mcap file recorded on the node graph")
     render.add_argument("out", help="PNG file to write")
@@ -386,7 +399,18 @@ def _compare(args) -> int:
     return 0
 
 
-_COMMANDS = {"run": _run, "results": _results, "compare": _compare, "sweep": _study, "ablate": _study, "keys": _keys,
+def _view(args) -> int:
+    """``view``: one line and exit 2 on bad input (cell/view.py)."""
+    from .view import main as view_main
+
+    try:
+        return view_main(args)
+    except ConfigError as exc:
+        print(f"impedance_cell view: {str(exc).removeprefix('view: ')}", file=sys.stderr)
+        return 2
+
+
+_COMMANDS = {"view": _view, "run": _run, "results": _results, "compare": _compare, "sweep": _study, "ablate": _study, "keys": _keys,
              "scheduler": _cluster, "worker": _cluster, "fetch": _cluster,
              "latency": _machine, "slowdown": _machine, "bench": _machine}
 

@@ -132,6 +132,60 @@ def _body(parts: list[tuple[float, np.ndarray, float]]) -> list[float]:
     return [mass, float(com[0]), float(com[1]), izz]
 
 
+@dataclass(frozen=True)
+class Frame:
+    """One joint of the chain as a frame transform: ``parent`` -> ``child`` is ``origin`` (4x4), then, for a
+    moving joint, the rotation about z by its angle."""
+
+    joint: str
+    parent: str
+    child: str
+    origin: np.ndarray
+    moving: bool
+
+
+def frame_tree(urdf_text: str) -> list[Frame]:
+    """The chain's frames from the URDF's text (robot_state_publisher's transforms, for a planar arm);
+    ModelError as :func:`read_planar_arm`."""
+    try:
+        root = ET.fromstring(urdf_text)
+    except ET.ParseError as exc:
+        raise ModelError(f"cannot load URDF: {exc}") from exc
+    out = []
+    for j in _chain(root):
+        name = j.get("name")
+        moving = j.get("type") != "fixed"
+        if moving:
+            _moving_joint(j)
+        out.append(Frame(name, j.find("parent").get("link"), j.find("child").get("link"),
+                         _transform(j.find("origin"), f"joint {name} origin"), moving))
+    return out
+
+
+def frame_poses(frames: list[Frame], q: dict[str, float]) -> list[tuple[Frame, np.ndarray, np.ndarray]]:
+    """Each frame's (frame, translation (3,), rotation quaternion x, y, z, w) relative to its parent at the
+    joint angles ``q`` (by joint name; a moving joint not in ``q`` at 0)."""
+    out = []
+    for f in frames:
+        T = f.origin
+        if f.moving:
+            a = float(q.get(f.joint, 0.0))
+            R = np.eye(4)
+            R[:2, :2] = [[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]
+            T = T @ R
+        out.append((f, T[:3, 3].copy(), _quaternion(T[:3, :3])))
+    return out
+
+
+def _quaternion(R: np.ndarray) -> np.ndarray:
+    """The unit quaternion (x, y, z, w) of a rotation matrix (w >= 0)."""
+    w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
+    x = math.copysign(math.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2.0, R[2, 1] - R[1, 2])
+    y = math.copysign(math.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2.0, R[0, 2] - R[2, 0])
+    z = math.copysign(math.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2.0, R[1, 0] - R[0, 1])
+    return np.array([x, y, z, w])
+
+
 def read_planar_arm(path: str | Path) -> PlanarArm:
     """The URDF at ``path`` as a :class:`PlanarArm`; ModelError when it is missing, not a URDF, or not a
     planar chain of revolute joints about z ending at the ``tool`` link."""

@@ -45,16 +45,17 @@ CA_KEY = "ca.key"
 OPERATOR = "operator"  # an operator's tools (ros2 topic list/echo, param get)
 ORCHESTRATOR = "impedance_cell"  # the orchestrator's probe node
 DISCOVERY_SERVER = "discovery"  # the fast-discovery-server the orchestrator starts
+VIEW = "view"  # impedance_cell view: the cell for Foxglove (cell/view.py)
 # a study's Dask scheduler, workers and client (cell/cluster.py: Dask's TLS, not Fast DDS's)
 STUDY_SCHEDULER, STUDY_WORKER, STUDY_CLIENT = "study-scheduler", "study-worker", "study-client"
 # the identities ``keys init`` makes: each node of the cell by its default name, the orchestrator, its
-# discovery server, an operator, and a study's scheduler, workers and client
-IDENTITIES = tuple(n.name for n in NODES.values()) + (ORCHESTRATOR, DISCOVERY_SERVER, OPERATOR, STUDY_SCHEDULER,
-                                                      STUDY_WORKER, STUDY_CLIENT)
+# discovery server, an operator, the Foxglove view, and a study's scheduler, workers and client
+IDENTITIES = tuple(n.name for n in NODES.values()) + (ORCHESTRATOR, DISCOVERY_SERVER, OPERATOR, VIEW,
+                                                      STUDY_SCHEDULER, STUDY_WORKER, STUDY_CLIENT)
 
 # who sees the whole graph (a discovery server's SUPER_CLIENT): the recorder (it subscribes to every topic it
 # finds), the orchestrator's probe and an operator's tools; the other nodes are CLIENTs, told of their peers only
-OBSERVERS = tuple(n.name for n in NODES.values() if n.records) + (ORCHESTRATOR, OPERATOR)
+OBSERVERS = tuple(n.name for n in NODES.values() if n.records) + (ORCHESTRATOR, OPERATOR, VIEW)
 
 KEYS_VAR = "IMPEDANCE_CELL_KEYS"
 IDENTITY_VAR = "IMPEDANCE_CELL_IDENTITY"

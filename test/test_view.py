@@ -1,0 +1,206 @@
+"""Tests of impedance_learning/cell/view.py (``impedance_cell view``): the cell on Foxglove's WebSocket protocol.
+
+The live test runs a cell on the node graph and reads it through the view with Foxglove's own client and
+ROS 2 message reader (test/foxglove_client: @foxglove/ws-protocol, @foxglove/rosmsg2-serialization, run
+by Node), beside a client that sends garbage and floods subscriptions, and checks what Foxglove decoded
+against the bag of the same run.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import support
+
+CLIENT_COUNT = 200  # messages of each topic the Foxglove client decodes
+
+
+def values(v):
+    """A rosbags message's plain values without rosbags' type tags (what Foxglove's reader decodes)."""
+    if isinstance(v, dict):
+        return {k: values(x) for k, x in v.items() if k != "__msgtype__"}
+    return v
+
+
+def junk_client(port: int, seconds: float, out: dict) -> None:
+    """A client that sends garbage (text and binary) and floods subscriptions for ``seconds``; records how
+    many frames it sent and whether the server dropped it."""
+    from tornado.ioloop import IOLoop
+    from tornado.websocket import websocket_connect
+
+    async def go():
+        import asyncio
+
+        out["sent"] = 0
+        try:
+            conn = await websocket_connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"])
+        except Exception as exc:  # noqa: BLE001
+            out["error"] = repr(exc)
+            return
+        end = time.monotonic() + seconds
+        i = 0
+        try:
+            while time.monotonic() < end:
+                i += 1
+                frames = [b"\xff\x00garbage" * 50, "not json {", json.dumps({"op": "subscribe", "subscriptions": [
+                    {"id": i * 100 + k, "channelId": k} for k in range(100)]}), json.dumps({"op": "unknown"})]
+                for f in frames:
+                    await asyncio.wait_for(conn.write_message(f, binary=isinstance(f, bytes)), 2.0)
+                    out["sent"] += 1
+        except asyncio.TimeoutError:  # the server no longer reads from this client
+            out["dropped"] = "the server stopped reading"
+        except Exception as exc:  # noqa: BLE001 - the server closed the connection: dropped
+            out["dropped"] = repr(exc)
+        conn.close()
+
+    IOLoop().run_sync(go, timeout=seconds + 30)
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    """A smoke run on the graph (lean bag) with ``impedance_cell view`` serving it, Foxglove's client
+    decoding /joint_states and /ft_sensor/wrench, and a junk client beside them."""
+    support.require("node")
+    out = tmp_path_factory.mktemp("view") / "run"
+    port = support.free_port()
+    with support.reserved_domain() as domain:
+        env = support.domain_env(domain)
+        view = support.start_cli("view", "--port", str(port), "--wait", "60", env=env)
+        time.sleep(2.0)  # (listening: the clients connect at once)
+        client = subprocess.Popen(["node", "client.mjs", f"ws://127.0.0.1:{port}", "/joint_states,/ft_sensor/wrench",
+                                   str(CLIENT_COUNT)], cwd=support.FOXGLOVE_CLIENT, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
+        junk: dict = {}
+        junk_thread = threading.Thread(target=junk_client, args=(port, 15.0, junk), daemon=True)
+        junk_thread.start()
+        run = support.cli("run", "--scenario", "smoke", "--quiet", "--out", str(out), env=env)
+        client_out, client_err = client.communicate(timeout=support.CLI_TIMEOUT_S)
+        junk_thread.join(timeout=60)
+        view_rc, view_out, view_err = support.stop(view)
+    return {"run": run, "out": out, "client": (client.returncode, client_out, client_err), "junk": junk,
+            "view": (view_rc, view_out, view_err)}
+
+
+def test_foxglove_s_own_client_decodes_the_live_cell_as_its_bag_has_it(live):
+    """Every /joint_states and /ft_sensor/wrench message Foxglove's client decoded equals the bag's message of
+    the same stamp (positions, velocities, efforts, forces, torques: exactly), at sim time; every process
+    exits 0."""
+    assert live["run"].returncode == 0, live["run"].stderr[-2000:]
+    rc, out, err = live["client"]
+    assert rc == 0, err
+    view_rc, _, view_err = live["view"]
+    assert view_rc == 0, view_err[-2000:]
+    decoded = [json.loads(line) for line in out.splitlines()]
+    bag = support.bag_messages(live["out"])
+    for topic, fields in (("/joint_states", ("position", "velocity", "effort")), ("/ft_sensor/wrench", ("wrench",))):
+        recorded = {(m.header.stamp.sec, m.header.stamp.nanosec): support.plain(m) for _, m in bag[topic]}
+        got = [d for d in decoded if d["topic"] == topic]
+        assert len(got) == CLIENT_COUNT, topic
+        for d in got:
+            stamp = d["message"]["header"]["stamp"]
+            key = (stamp["sec"], stamp["nanosec"])
+            assert key in recorded, (topic, key)
+            assert int(d["logTime"]) == key[0] * 1_000_000_000 + key[1]  # at sim time (the state's own)
+            for f in fields:
+                assert d["message"][f] == values(recorded[key][f]), (topic, key, f)
+
+
+def test_a_client_sending_garbage_and_flooding_subscriptions_does_not_disturb_the_cell(live):
+    """The junk client sent its frames (or was dropped by the server); the run completed, and Foxglove's
+    client, connected at the same time, got every message it asked for."""
+    junk = live["junk"]
+    assert "error" not in junk, junk
+    assert junk.get("sent", 0) > 100 or "dropped" in junk, junk
+    assert live["run"].returncode == 0
+    assert live["client"][0] == 0
+    summary = json.loads((live["out"] / "run.json").read_text())
+    assert summary["status"] == "completed"
+
+
+def test_bad_input_is_one_line_naming_it_and_exit_2(tmp_path):
+    """A port in use, a domain id that is not one, a domain with no cell, a bag that is not one, another host
+    in the clear: one line naming it, exit 2."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        busy = s.getsockname()[1]
+        done = support.cli("view", "--bag", str(support.REPO / "test" / "data" / "reference"), "--port", str(busy))
+        assert done.returncode == 2 and f"127.0.0.1:{busy}" in done.stderr, done.stderr
+    not_a_bag = tmp_path / "not_a_bag"
+    not_a_bag.mkdir()
+    with support.reserved_domain() as domain:
+        cases = [(("--domain", "300"), "--domain 300"), (("--bag", str(not_a_bag)), str(not_a_bag)),
+                 (("--host", "0.0.0.0"), "--host 0.0.0.0"),
+                 (("--domain", str(domain), "--wait", "1", "--port", str(support.free_port())), f"ROS domain {domain}")]
+        for args, named in cases:
+            done = support.cli("view", *args)
+            lines = done.stderr.strip().splitlines()
+            assert done.returncode == 2 and named in lines[-1], (args, done.stderr)
+            assert "Traceback" not in done.stderr, args
+
+
+def test_a_bag_is_served_paused_then_played_and_sought_by_playback_control():
+    """BagPlayer.control: play at a speed moves the position on; a seek lands on the first message at or
+    after the asked time; pause holds it."""
+    import foxglove
+    from foxglove.websocket import PlaybackCommand
+
+    from impedance_learning.cell.view import BagPlayer
+
+    class Request:
+        def __init__(self, command, speed=1.0, seek=None):
+            self.playback_command, self.playback_speed, self.seek_time, self.request_id = command, speed, seek, "r"
+
+    player = BagPlayer(support.REPO / "test" / "data" / "reference", context=foxglove.Context())
+    player.start(None)
+    try:
+        assert player.index == 0 and player.state().status.name == "Paused"
+        player.control(Request(PlaybackCommand.Play, speed=50.0))
+        time.sleep(0.5)
+        assert player.index > 0
+        middle = (player.range[0] + player.range[1]) // 2
+        state = player.control(Request(PlaybackCommand.Pause, seek=middle))
+        assert state.did_seek and player.times[player.index] >= middle > player.times[player.index - 1]
+        held = player.index
+        time.sleep(0.3)
+        assert player.index == held and state.status.name == "Paused"
+    finally:
+        player.stop()
+
+
+def test_the_arm_frames_follow_the_joint_states_to_the_tool():
+    """ArmFrames: /tf's transforms, composed from world to tool, put the tool where the arm model's forward
+    kinematics does (1e-12 m)."""
+    from impedance_learning.core.urdf import frame_poses, frame_tree
+    from impedance_learning.share import config_dir
+
+    frames = frame_tree((config_dir() / "arm.urdf").read_text())
+    q = {"joint1": 0.3, "joint2": -0.7, "joint3": 1.1, "joint4": 0.4}
+    T = np.eye(4)
+    for _, t, r in frame_poses(frames, q):
+        x, y, z, w = r
+        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        step = np.eye(4)
+        step[:3, :3], step[:3, 3] = R, t
+        T = T @ step
+    from impedance_learning.core.arm_model import ArmModel
+
+    expected = ArmModel(config_dir() / "arm.urdf").position(np.array(list(q.values())))
+    assert frames[-1].child == "tool"
+    assert np.abs(T[:2, 3] - expected).max() < 1e-12
+
+
+def test_the_view_is_reachable_from_the_command_line_help():
+    done = support.cli("view", "--help")
+    assert done.returncode == 0 and "--bag" in done.stdout and "8765" in done.stdout
+
+
