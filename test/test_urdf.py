@@ -56,3 +56,27 @@ def test_a_urdf_that_is_not_one_planar_chain_is_refused_saying_why(tmp_path, edi
     urdf.write_text(edit(URDF.read_text()))
     with pytest.raises(ModelError, match=words):
         ArmModel(urdf)
+
+
+def test_the_frames_posed_by_the_joint_angles_put_the_tool_where_forward_kinematics_does():
+    """frame_poses (the view's /tf): the transforms, composed from world to tool, put the tool where the arm model's forward
+    kinematics does (1e-12 m)."""
+    from impedance_learning.core.urdf import frame_poses, frame_tree
+    from impedance_learning.share import config_dir
+
+    frames = frame_tree((config_dir() / "arm.urdf").read_text())
+    q = {"joint1": 0.3, "joint2": -0.7, "joint3": 1.1, "joint4": 0.4}
+    T = np.eye(4)
+    for _, t, r in frame_poses(frames, q):
+        x, y, z, w = r
+        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        step = np.eye(4)
+        step[:3, :3], step[:3, 3] = R, t
+        T = T @ step
+    from impedance_learning.core.arm_model import ArmModel
+
+    expected = ArmModel(config_dir() / "arm.urdf").position(np.array(list(q.values())))
+    assert frames[-1].child == "tool"
+    assert np.abs(T[:2, 3] - expected).max() < 1e-12

@@ -14,7 +14,6 @@ import subprocess
 import threading
 import time
 
-import numpy as np
 import pytest
 
 import support
@@ -173,30 +172,6 @@ def test_a_bag_is_served_paused_then_played_and_sought_by_playback_control():
         assert player.index == held and state.status.name == "Paused"
     finally:
         player.stop()
-
-
-def test_the_arm_frames_follow_the_joint_states_to_the_tool():
-    """ArmFrames: /tf's transforms, composed from world to tool, put the tool where the arm model's forward
-    kinematics does (1e-12 m)."""
-    from impedance_learning.core.urdf import frame_poses, frame_tree
-    from impedance_learning.share import config_dir
-
-    frames = frame_tree((config_dir() / "arm.urdf").read_text())
-    q = {"joint1": 0.3, "joint2": -0.7, "joint3": 1.1, "joint4": 0.4}
-    T = np.eye(4)
-    for _, t, r in frame_poses(frames, q):
-        x, y, z, w = r
-        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-        step = np.eye(4)
-        step[:3, :3], step[:3, 3] = R, t
-        T = T @ step
-    from impedance_learning.core.arm_model import ArmModel
-
-    expected = ArmModel(config_dir() / "arm.urdf").position(np.array(list(q.values())))
-    assert frames[-1].child == "tool"
-    assert np.abs(T[:2, 3] - expected).max() < 1e-12
 
 
 def test_the_view_is_reachable_from_the_command_line_help():
