@@ -179,3 +179,42 @@ def test_the_view_is_reachable_from_the_command_line_help():
     assert done.returncode == 0 and "--bag" in done.stdout and "8765" in done.stdout
 
 
+
+
+def test_with_a_tls_certificate_the_view_serves_wss_to_another_address(tmp_path):
+    """--tls-cert/--tls-key: the server speaks wss:// (a TLS client gets the advertisement of the bag's
+    channels) and may then listen beyond localhost; a plain ws:// client is refused."""
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes",
+                    "-keyout", tmp_path / "key.pem", "-out", tmp_path / "cert.pem", "-days", "1", "-subj",
+                    "/CN=localhost"], check=True, capture_output=True)
+    port = support.free_port()
+    view = support.start_cli("view", "--bag", str(support.REPO / "test" / "data" / "reference"), "--host", "0.0.0.0",
+                             "--port", str(port), "--tls-cert", str(tmp_path / "cert.pem"), "--tls-key",
+                             str(tmp_path / "key.pem"), "--seconds", "60")
+    try:
+        support.wait_for_line(view, "on ws://0.0.0.0")
+
+        async def first_frames(url, ssl_options):
+            from tornado.httpclient import HTTPRequest
+            from tornado.websocket import websocket_connect
+
+            request = HTTPRequest(url, ssl_options=ssl_options) if ssl_options else url
+            conn = await websocket_connect(request, subprotocols=["foxglove.sdk.v1"])
+            frames = [await conn.read_message() for _ in range(2)]
+            conn.close()
+            return frames
+
+        import ssl
+
+        from tornado.ioloop import IOLoop
+
+        context = ssl.create_default_context(cafile=str(tmp_path / "cert.pem"))
+        frames = IOLoop().run_sync(lambda: first_frames(f"wss://localhost:{port}", context), timeout=30)
+        topics = {c["topic"] for f in frames if isinstance(f, str) and json.loads(f).get("op") == "advertise"
+                  for c in json.loads(f)["channels"]}
+        assert "/joint_states" in topics and "/tf" in topics, frames
+        with pytest.raises(Exception):  # noqa: B017 - any failure of the plain handshake will do
+            IOLoop().run_sync(lambda: first_frames(f"ws://127.0.0.1:{port}", None), timeout=30)
+    finally:
+        code, _, err = support.stop(view)
+    assert code == 0, err[-2000:]
