@@ -207,13 +207,15 @@ def test_a_passive_message_waits_for_a_wake_up(context):
         assert len(wakes) == woken + 1  # both taken at the one wake-up the waited-on topic caused
 
 
-def test_a_rationed_subscription_gives_one_message_per_new_step(context):
-    """rationed=True: of ten queued messages the loop takes one, and one more after each new_step."""
-    node = rclpy.create_node("fast_rationed", context=context)
+@contextlib.contextmanager
+def ten_queued_on_a_rationed_subscription(context, name: str):
+    """A loop with one rationed subscription, ten messages published on it, and the first one taken (armed
+    at creation without a grant: one message, and no second within 0.3 s); yields (loop, got)."""
+    node = rclpy.create_node(name, context=context)
     loop = FastPath(node, drain=True)
     got = []
-    loop.create_subscription(JointState, "fast_rationed/weights", got.append, STREAM_QOS, rationed=True)
-    pub = node.create_publisher(JointState, "fast_rationed/weights", STREAM_QOS)
+    loop.create_subscription(JointState, f"{name}/weights", got.append, STREAM_QOS, rationed=True)
+    pub = node.create_publisher(JointState, f"{name}/weights", STREAM_QOS)
     with spinning(context, node, loop=loop):
         assert wait_until(lambda: pub.get_subscription_count() == 1)
         for _ in range(10):
@@ -221,6 +223,12 @@ def test_a_rationed_subscription_gives_one_message_per_new_step(context):
         assert wait_until(lambda: len(got) == 1)
         time.sleep(0.3)  # (the window in which a second message would be taken: none must)
         assert len(got) == 1
+        yield loop, got
+
+
+def test_a_rationed_subscription_gives_one_message_per_new_step(context):
+    """rationed=True: of ten queued messages the loop takes one, and one more after each new_step."""
+    with ten_queued_on_a_rationed_subscription(context, "fast_rationed") as (loop, got):
         for n in (2, 3):
             with loop.lock:
                 loop.new_step()
@@ -232,18 +240,7 @@ def test_a_rationed_subscription_gives_one_message_per_new_step(context):
 
 def test_a_rationed_subscription_gives_more_while_the_granted_time_lasts(context):
     """new_step(until): of ten queued messages, all are taken while the time granted lasts."""
-    node = rclpy.create_node("fast_rationed_time", context=context)
-    loop = FastPath(node, drain=True)
-    got = []
-    loop.create_subscription(JointState, "fast_rationed_time/weights", got.append, STREAM_QOS, rationed=True)
-    pub = node.create_publisher(JointState, "fast_rationed_time/weights", STREAM_QOS)
-    with spinning(context, node, loop=loop):
-        assert wait_until(lambda: pub.get_subscription_count() == 1)
-        for _ in range(10):
-            pub.publish(JointState())
-        assert wait_until(lambda: len(got) == 1)
-        time.sleep(0.2)
-        assert len(got) == 1  # (armed at creation without a grant: one message)
+    with ten_queued_on_a_rationed_subscription(context, "fast_rationed_time") as (loop, got):
         with loop.lock:
             loop.new_step(time.monotonic_ns() + 5_000_000_000)
         loop._wake.trigger()

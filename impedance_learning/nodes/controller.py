@@ -256,10 +256,10 @@ class ControllerNode(Node, ProgramEvents):
         self.counters["skipped_states"] += len(older) - n
         q, qdot = self._js.pop(ns)
         F = self._wrench.pop(ns)
+        self._state_wall_ns = self._js_wall.pop(ns, time.monotonic_ns())  # (the answer's: advance)
         for old in [t for t in self._js if t < ns]:
             del self._js[old]
-        self._state_wall_ns = self._js_wall.get(ns, time.monotonic_ns())  # (the answer's: advance)
-        self._js_wall = {t: w for t, w in self._js_wall.items() if t in self._js}
+            self._js_wall.pop(old, None)
         for old in [t for t in self._wrench if t < ns]:
             del self._wrench[old]
         if behind:  # real time, late: catch up
@@ -287,7 +287,8 @@ class ControllerNode(Node, ProgramEvents):
         up, which would make every answer after late too."""
         if self.wait_for_weights or not self.counters["steps"]:
             return 0
-        waited = time.monotonic_ns() - self._js_wall.get(ns, time.monotonic_ns())
+        now = time.monotonic_ns()
+        waited = now - self._js_wall.get(ns, now)
         fit = (self.dt_ns - waited) // max(self._step_cost_ns, 1) - 1  # steps that fit besides the newest
         return int(min(self.catch_up_states, missed, max(0, fit)))
 
