@@ -11,7 +11,7 @@ recorder:
     #   the samples and weights streams); all (every topic) (one of lean, all; read-only)
     profile: lean
     # wall-clock period at which the chunk in progress is written out; a kill -9 loses at most this much
-    #   [s] (range [0.05, 60]; read-only)
+    #   of what the recorder had taken from its queues [s] (range [0.05, 60]; read-only)
     flush_period: 0.5
     # wall-clock period at which queued messages are taken and written, in the order they arrived; each
     #   topic's queue holds 1000 [s] (range [0.0005, 0.5]; read-only)

@@ -216,9 +216,10 @@ def test_a_killed_node_stops_the_run_naming_it(tmp_path, node, exe):
     check_bag_up_to(out, run)
 
 
-def test_a_killed_recorder_loses_at_most_a_second_and_recover_finishes_the_bag(tmp_path):
+def test_a_killed_recorder_loses_at_most_its_flush_queue_and_stop_and_recover_finishes_the_bag(tmp_path):
     """kill -9 of the recorder: the run stops naming it; the unfinished bag is not readable, and
-    impedance_cell recover makes it a finished bag that holds every step up to the last flush."""
+    impedance_cell recover makes it a finished bag that holds every step up to the last flush of what the
+    recorder had taken."""
     proc, out = start_run(tmp_path)
     try:
         wait_for_line(proc, "phase contact")
@@ -237,7 +238,11 @@ def test_a_killed_recorder_loses_at_most_a_second_and_recover_finishes_the_bag(t
     stamps, _, _ = bag_joint_states(out)
     lost = sim_final_time(out) - stamps[-1]  # sim seconds the simulator stepped that the recovered bag lacks
     print(f"recorder killed: the recovered bag ends {lost:.3f} s of sim time before the simulator stopped")
-    assert 0.0 <= lost <= 1.0
+    # what a kill -9 may lose: the chunk written since the last flush (flush_period, 0.5 s wall: at most 0.5 s
+    # of sim time, lockstep being slower than real time here), what the recorder had not taken from its queues
+    # (1000 messages a topic: 1.0 s of /joint_states) and what the simulator stepped until the stop reached it
+    # (the orchestrator polls its nodes every 0.1 s; 0.5 s allowed)
+    assert 0.0 <= lost <= 0.5 + 1.0 + 0.5
 
 
 @pytest.mark.parametrize("case", ["missing", "malformed"])

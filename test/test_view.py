@@ -93,8 +93,8 @@ def test_foxglove_s_own_client_decodes_the_live_cell_as_its_bag_has_it(live):
     exits 0."""
     assert live["run"].returncode == 0, live["run"].stderr[-2000:]
     rc, out, err = live["client"]
-    assert rc == 0, err
     view_rc, _, view_err = live["view"]
+    assert rc == 0, (err, live["junk"], view_err[-2000:])
     assert view_rc == 0, view_err[-2000:]
     decoded = [json.loads(line) for line in out.splitlines()]
     bag = support.bag_messages(live["out"])
@@ -218,3 +218,129 @@ def test_with_a_tls_certificate_the_view_serves_wss_to_another_address(tmp_path)
     finally:
         code, _, err = support.stop(view)
     assert code == 0, err[-2000:]
+
+
+class _Server:
+    """What LiveChannels asks of the server: its time."""
+
+    def __init__(self):
+        self.times: list[int] = []
+
+    def broadcast_time(self, t: int) -> None:
+        self.times.append(t)
+
+
+class _OpenChannel:
+    """A channel a client has open: it records what is logged to it."""
+
+    def __init__(self):
+        self.logged: list[tuple[bytes, int]] = []
+
+    def has_sinks(self) -> bool:
+        return True
+
+    def log(self, data, log_time: int) -> None:
+        self.logged.append((data, log_time))
+
+
+def _live_channels():
+    import foxglove
+
+    from impedance_learning.cell.view import LiveChannels
+
+    return LiveChannels(_Server(), progress=lambda *_: None, context=foxglove.Context())
+
+
+def test_only_the_topics_a_client_has_open_are_read():
+    """LiveChannels.wanted: with no channel open only the URDF (for /tf); an open stamped topic adds itself;
+    /tf adds /joint_states; an unstamped topic adds /clock (its log time)."""
+    live = _live_channels()
+    assert live.wanted() == {"/robot_description"}
+    live.channels["/ft_sensor/wrench"] = _OpenChannel()
+    assert live.wanted() == {"/robot_description", "/ft_sensor/wrench"}
+    live.frames.channel = _OpenChannel()
+    assert live.wanted() == {"/robot_description", "/ft_sensor/wrench", "/joint_states"}
+    live.channels["/controller/impedance"] = _OpenChannel()
+    assert live.wanted() == {"/robot_description", "/ft_sensor/wrench", "/joint_states", "/controller/impedance",
+                             "/clock"}
+
+
+@pytest.fixture
+def context_node():
+    """An rclpy node of a context of its own (this process's reserved domain)."""
+    import rclpy
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("view_test", context=ctx)
+    yield node
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+def test_a_reader_lives_only_while_its_topic_is_wanted(context_node):
+    """LiveReaders.sync: one subscription per wanted topic, made when it becomes wanted and destroyed when it
+    no longer is."""
+    from impedance_learning.cell.view import LiveReaders
+
+    live = _live_channels()
+    wanted = {"/robot_description"}
+    live.wanted = lambda: set(wanted)
+    readers = LiveReaders(context_node, live, rate_hz=100.0)
+    readers.sync()
+    assert set(readers.readers) == {"/robot_description"} and len(list(context_node.subscriptions)) == 1
+    wanted |= {"/joint_states", "/controller/impedance"}
+    readers.sync()
+    assert set(readers.readers) == wanted and len(list(context_node.subscriptions)) == 3
+    wanted -= {"/joint_states"}
+    readers.sync()
+    assert set(readers.readers) == wanted and len(list(context_node.subscriptions)) == 2
+    assert readers.created == 3
+
+
+def test_a_message_is_served_at_its_stamp_and_an_unstamped_one_at_the_newest_time():
+    """LiveChannels.on_message: a stamped message's log time is its header stamp and moves the server's time
+    on; an unstamped one (after a /clock) is logged at the newest sim time; an older stamp does not move the
+    time back."""
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64MultiArray
+
+    live = _live_channels()
+    for name in ("/ft_sensor/wrench", "/controller/impedance", "/clock"):
+        live.channels[name] = _OpenChannel()
+    wrench = WrenchStamped()
+    wrench.header.stamp = Time(sec=2, nanosec=5)
+    live.on_message("/ft_sensor/wrench", serialize_message(wrench))
+    assert live.channels["/ft_sensor/wrench"].logged[0][1] == 2_000_000_005 and live.server.times == [2_000_000_005]
+    live.on_message("/clock", serialize_message(Clock(clock=Time(sec=3))))
+    live.on_message("/controller/impedance", serialize_message(Float64MultiArray(data=[1.0])))
+    assert live.channels["/controller/impedance"].logged[0][1] == 3_000_000_000
+    wrench.header.stamp = Time(sec=1)
+    live.on_message("/ft_sensor/wrench", serialize_message(wrench))
+    assert live.channels["/ft_sensor/wrench"].logged[1][1] == 1_000_000_000
+    assert live.server.times == [2_000_000_005, 3_000_000_000] and live.now == 3_000_000_000
+
+
+def test_the_sdk_s_repeated_log_lines_are_held_back_and_counted():
+    """OncePerTemplate: a line of one template (numbers aside) passes once per period; the next that passes
+    says how many were held back; another template passes at once."""
+    import logging
+
+    from impedance_learning.cell.view import OncePerTemplate
+
+    now = [0.0]
+    throttle = OncePerTemplate(period_s=10.0, clock=lambda: now[0])
+
+    def record(text):
+        return logging.LogRecord("foxglove.websocket", logging.ERROR, __file__, 1, text, None, None)
+
+    assert throttle.filter(record("Client 127.0.0.1:5 attempted to subscribe to unknown channel: 26"))
+    assert not any(throttle.filter(record(f"Client 127.0.0.1:5 attempted to subscribe to unknown channel: {i}"))
+                   for i in range(30))
+    assert throttle.filter(record("Invalid message from 127.0.0.1:5: expected ident"))
+    now[0] = 10.5
+    passed = record("Client 127.0.0.1:7 attempted to subscribe to unknown channel: 3")
+    assert throttle.filter(passed) and passed.getMessage().endswith("(30 more like it held back)")

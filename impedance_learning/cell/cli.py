@@ -136,7 +136,9 @@ def _add_studies(sub) -> None:
 
 
 def _add_bag_tools(sub) -> None:
-    """``play``, ``render``, ``report``, ``recover``: what a bag gives."""
+    """``play``, ``render``, ``report``, ``recover``: what a bag gives; ``view``."""
+    from .view import DEFAULT_PORT, DEFAULT_RATE_HZ, NO_CELL_S  # (view.py loads foxglove and rclpy only to serve)
+
     play = sub.add_parser("play", help="republish a bag as ros2 bag play does")
     play.add_argument("bag", help="bag directory (with metadata.yaml) or .mcap file")
     play.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
@@ -151,7 +153,8 @@ def _add_bag_tools(sub) -> None:
     view = sub.add_parser("view", help="serve the running cell (or a bag) on Foxglove's WebSocket protocol")
     view.add_argument("--domain", type=int, default=None, help="the cell's ROS_DOMAIN_ID (default: the environment's)")
     view.add_argument("--bag", default=None, help="serve this recorded run instead, with play, pause and seek")
-    view.add_argument("--port", type=int, default=8765, help="WebSocket port (default 8765, as Foxglove expects)")
+    view.add_argument("--port", type=int, default=DEFAULT_PORT,
+                      help=f"WebSocket port (default {DEFAULT_PORT}, as Foxglove expects)")
     view.add_argument("--host", default="127.0.0.1", help="address to listen on (default localhost; another "
                       "needs --tls-cert and --tls-key)")
     view.add_argument("--tls-cert", default=None, help="PEM certificate for the WebSocket (wss://)")
@@ -159,8 +162,11 @@ def _add_bag_tools(sub) -> None:
     view.add_argument("--secure", default=None, metavar="DIR", help="join a secure cell as the identity 'view' of "
                       "this key directory (keys init makes it; keys add view for an older one)")
     view.add_argument("--seconds", type=float, default=None, help="stop after this long (default: Ctrl-C)")
-    view.add_argument("--wait", type=float, default=10.0, help="live: exit 2 if no cell is heard in the domain "
-                      "within this long [s] (default 10)")
+    view.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, metavar="HZ", help="live: messages a second "
+                      f"served of each per-step topic, the newest at each poll (default {DEFAULT_RATE_HZ:g}; 0: every "
+                      "message)")
+    view.add_argument("--wait", type=float, default=NO_CELL_S, help="live: exit 2 if no cell is heard in the domain "
+                      f"within this long [s] (default {NO_CELL_S:g})")
     render = sub.add_parser("render", help="draw a bag's /cell/markers to a PNG (Foxglove's 3D view, from above)")
     render.add_argument("bag", help="bag directory or .mcap file recorded on the node graph")
     render.add_argument("out", help="PNG file to write")

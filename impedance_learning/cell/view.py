@@ -19,7 +19,9 @@ one line naming it, exit 2.
 from __future__ import annotations
 
 import bisect
+import logging
 import os
+import re
 import sys
 import threading
 import time
@@ -31,7 +33,10 @@ DEFAULT_PORT = 8765  # what Foxglove's "Open connection" proposes
 DEFAULT_HOST = "127.0.0.1"
 TF_TOPIC = "/tf"
 NO_CELL_S = 10.0  # live: a domain where no publisher of /joint_states is seen within this long has no cell
-PER_STEP_DEPTH = 10
+DEFAULT_RATE_HZ = 100.0  # live: messages a second the view serves of each per-step topic (the newest at each poll)
+EVERY_MESSAGE_POLL_S = 0.005  # live, --rate 0: the poll period; a per-step reader then holds a poll's messages
+EVERY_MESSAGE_DEPTH = 50
+LOG_PERIOD_S = 10.0  # foxglove-sdk's log lines: one per template per this long
 
 
 class ViewError(ConfigError):
@@ -128,86 +133,203 @@ def start_server(port: int, host: str, capabilities: list, tls: tuple[bytes, byt
         raise ViewError(f"cannot serve on {host}:{port}: {exc}") from None
 
 
-def _per_step_qos(t):
-    """What the view asks for: the latched topics as offered (reliable, transient local: their last
-    messages come to a late reader), the others best effort (no acknowledgements for the publisher)."""
+def _reader_qos(t, rate_hz: float):
+    """What the view asks for: a latched topic as offered (reliable, transient local: its last messages come to
+    a late reader); a per-step one best effort (no acknowledgements for the publisher), keeping the newest
+    message only when the view serves at ``rate_hz`` (Fast DDS overwrites it in place between polls, no
+    Python runs for it), else enough for a poll period at 1 kHz."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     if t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
         return t.qos
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=PER_STEP_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.VOLATILE)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1 if rate_hz > 0 else EVERY_MESSAGE_DEPTH,
+                      reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
 
 
-def serve_until(seconds: float | None) -> None:
-    """Return after ``seconds`` (None: never), or at Ctrl-C (SIGINT, SIGTERM: cli.py)."""
+def serve_until(seconds: float | None, tick=None, period_s: float = 0.2) -> None:
+    """Call ``tick`` every ``period_s`` and return after ``seconds`` (None: never), or at Ctrl-C (SIGINT,
+    SIGTERM: cli.py)."""
     stop_at = None if seconds is None else time.monotonic() + seconds
+    next_at = time.monotonic()
     try:
         while stop_at is None or time.monotonic() < stop_at:
-            time.sleep(0.2)
+            if tick is not None:
+                tick()
+            next_at = max(next_at + period_s, time.monotonic())
+            time.sleep(max(0.0, next_at - time.monotonic()))
     except KeyboardInterrupt:
         pass
+
+
+class OncePerTemplate(logging.Filter):
+    """Lets a log record through once per ``period_s`` per message template (its text with the numbers taken
+    out), saying how many like it were held back: a client that sends junk makes foxglove-sdk's server log
+    one error per frame, each taken through Python's logging (pyo3-log) from the server's threads."""
+
+    def __init__(self, period_s: float = LOG_PERIOD_S, clock=time.monotonic):
+        super().__init__()
+        self.period_s, self.clock = period_s, clock
+        self.last: dict[str, float] = {}
+        self.held: dict[str, int] = {}
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        key = re.sub(r"\d+", "#", record.getMessage())
+        now = self.clock()
+        if key in self.last and now - self.last[key] < self.period_s:
+            self.held[key] = self.held.get(key, 0) + 1
+            return False
+        self.last[key] = now
+        held = self.held.pop(key, 0)
+        if held:
+            record.msg, record.args = f"{record.getMessage()} ({held} more like it held back)", None
+        return True
+
+
+def quiet_sdk_logs(stream=None) -> OncePerTemplate:
+    """foxglove-sdk's log records (logger ``foxglove``) to stderr, warnings and errors only, throttled by
+    :class:`OncePerTemplate`."""
+    handler = logging.StreamHandler(stream or sys.stderr)
+    handler.setFormatter(logging.Formatter("view: foxglove-sdk: %(message)s"))
+    throttle = OncePerTemplate()
+    handler.addFilter(throttle)
+    logger = logging.getLogger("foxglove")
+    logger.handlers[:] = [handler]
+    logger.setLevel(logging.WARNING)
+    logger.propagate = False
+    return throttle
 
 
 class LiveChannels:
     """The live view's channels: each topic's messages logged as they come, at sim time; ``/tf`` from
     ``/robot_description`` and ``/joint_states``."""
 
-    def __init__(self, server, progress=print):
+    def __init__(self, server, progress=print, context=None):
         from impedance_learning.ros import interfaces
 
         self.server, self.progress = server, progress
-        self.channels = {t.name: cdr_channel(t.name, t.type) for t in interfaces.TOPICS}
-        self.frames = ArmFrames()
-        self.now = 0  # sim time [ns], from /clock
+        self.topics = {t.name: t for t in interfaces.TOPICS}
+        self.channels = {t.name: cdr_channel(t.name, t.type, context) for t in interfaces.TOPICS}
+        self.stamped = {t.name: stamped(t.type) for t in interfaces.TOPICS}
+        self.frames = ArmFrames(context)
+        self.now = 0  # sim time [ns]: the newest /clock or header stamp seen
         self.messages = 0
 
-    def handler(self, t):
-        """The raw subscription callback of topic ``t`` (ros/interfaces.py)."""
-        channel, has_stamp = self.channels[t.name], stamped(t.type)
+    def wanted(self) -> set[str]:
+        """The topics to read now: those a client has open (``/joint_states`` too for ``/tf``), the URDF (for
+        ``/tf``), and ``/clock`` while an unstamped topic is open (its messages' log time)."""
+        open_ = {name for name, ch in self.channels.items() if ch.has_sinks()}
+        if self.frames.channel.has_sinks():
+            open_.add("/joint_states")
+        if any(not self.stamped[name] for name in open_):
+            open_.add("/clock")
+        return open_ | {"/robot_description"}
 
-        def on_message(data: bytes) -> None:
-            self.messages += 1
-            stamp = header_stamp_ns(data) if has_stamp else None
-            if t.name == "/clock":
-                self.on_clock(data)
-            elif t.name == "/robot_description" and self.frames.frames is None:
-                try:
-                    self.frames.describe(_description(data))
-                except Exception as exc:  # noqa: BLE001 - a URDF the view cannot pose: no /tf
-                    self.progress(f"view: no /tf: {exc}")
-            elif t.name == "/joint_states":
-                self.frames.log_joint_states(data, self.now if stamp is None else stamp)
-            if channel.has_sinks():  # at the message's own sim time if it has one, else the newest /clock
-                channel.log(data, log_time=self.now if stamp is None else stamp)
-        return on_message
+    def on_message(self, name: str, data: bytes) -> None:
+        """One message of topic ``name``: served on its channel at its sim time (a stamped message's header
+        stamp, another's the newest sim time seen); the server's time moves with it."""
+        self.messages += 1
+        stamp = header_stamp_ns(data) if self.stamped[name] else None
+        if name == "/clock":
+            self.on_clock(data)
+        elif name == "/robot_description" and self.frames.frames is None:
+            try:
+                self.frames.describe(_description(data))
+            except Exception as exc:  # noqa: BLE001 - a URDF the view cannot pose: no /tf
+                self.progress(f"view: no /tf: {exc}")
+        log_time = self.now if stamp is None else stamp
+        if name == "/joint_states":
+            self.frames.log_joint_states(data, log_time)
+        channel = self.channels[name]
+        if channel.has_sinks():
+            channel.log(data, log_time=log_time)
+        if stamp is not None and stamp > self.now:
+            self.now = stamp
+            self.server.broadcast_time(stamp)
 
     def on_clock(self, data: bytes) -> None:
         from impedance_learning.ros import wire
 
         try:
-            self.now = wire.clock_from_wire(data)
+            now = wire.clock_from_wire(data)
         except Exception:  # noqa: BLE001 - junk on /clock: served as it is, the time kept
             return
-        self.server.broadcast_time(self.now)
+        if now > self.now:
+            self.now = now
+            self.server.broadcast_time(now)
+
+
+class LiveReaders:
+    """The view's subscriptions, polled by one thread every ``1 / rate_hz`` (0: every message, polled every
+    EVERY_MESSAGE_POLL_S): a topic has a reader only while :meth:`LiveChannels.wanted` names it, so a topic no
+    client has open costs its publisher nothing; at a rate each per-step reader keeps the newest message only
+    and each poll serves one message a topic."""
+
+    def __init__(self, node, live: LiveChannels, rate_hz: float):
+        from impedance_learning.ros import interfaces
+
+        self.node, self.live, self.rate_hz = node, live, rate_hz
+        self.period_s = 1.0 / rate_hz if rate_hz > 0 else EVERY_MESSAGE_POLL_S
+        self.classes = {t.name: interfaces.message_class(t.type) for t in interfaces.TOPICS}
+        self.readers: dict = {}  # topic -> (subscription, latched)
+        self.polled: set[str] = set()  # the topics whose reader has been polled once
+        self.created = 0
+
+    def sync(self) -> None:
+        """Create the readers of the topics now wanted, destroy the others'."""
+        wanted = self.live.wanted()
+        for name in [n for n in self.readers if n not in wanted]:
+            self.node.destroy_subscription(self.readers.pop(name)[0])
+            self.polled.discard(name)
+        for name in wanted - self.readers.keys():
+            t = self.live.topics[name]
+            from rclpy.qos import DurabilityPolicy
+
+            from impedance_learning.ros.fastpath import _never_called
+
+            sub = self.node.create_subscription(self.classes[name], t.as_created if t.relative else t.name,
+                                                _never_called, _reader_qos(t, self.rate_hz), raw=True)
+            self.readers[name] = (sub, t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+            self.created += 1
+
+    def poll(self) -> None:
+        """Take what each reader holds and serve it: at a rate the newest message of each topic only (a
+        per-step reader holds no more), except on a reader's first poll, which serves the history a latched
+        topic gives a late reader; with rate 0 every message."""
+        self.sync()
+        for name, (sub, _) in list(self.readers.items()):
+            taken = []
+            while True:
+                try:
+                    got = sub.handle.take_message(sub.msg_type, sub.raw)
+                except Exception as exc:  # noqa: BLE001 - bytes rclpy cannot take: that topic skipped this poll
+                    self.live.progress(f"view: cannot take {name}: {exc}")
+                    break
+                if got is None:
+                    break
+                taken.append(got[0])
+            if self.rate_hz > 0 and name in self.polled and taken:
+                taken = taken[-1:]
+            self.polled.add(name)
+            for data in taken:
+                self.live.on_message(name, data)
 
 
 def serve_live(domain: int | None, port: int = DEFAULT_PORT, host: str = DEFAULT_HOST,
                tls: tuple[bytes, bytes] | None = None, wait_s: float = NO_CELL_S, seconds: float | None = None,
-               secure: str | None = None, progress=print) -> int:
+               secure: str | None = None, rate_hz: float = DEFAULT_RATE_HZ, progress=print) -> int:
     """Serve the cell of ``domain`` (default: ROS_DOMAIN_ID) until interrupted (or ``seconds``); with
     ``secure`` (a key directory) as the certified participant ``view`` of a secure cell."""
     import foxglove
     import rclpy
 
-    from impedance_learning.ros import interfaces
     from impedance_learning.ros.dds import prefer_cell_dds_settings
-    from impedance_learning.ros.fastpath import FastPath
 
     if domain is not None:
         if not 0 <= domain <= 232:
             raise ViewError(f"--domain {domain}: not a ROS domain id (0-232)")
         os.environ["ROS_DOMAIN_ID"] = str(domain)
+    if rate_hz < 0:
+        raise ViewError(f"--rate {rate_hz:g}: not a rate (Hz, 0 for every message)")
     domain = int(os.environ.get("ROS_DOMAIN_ID", "0"))
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     prefer_cell_dds_settings()
@@ -216,30 +338,25 @@ def serve_live(domain: int | None, port: int = DEFAULT_PORT, host: str = DEFAULT
 
         os.environ[secure_mode.KEYS_VAR] = str(Path(secure).resolve())
         secure_mode.configure(os.environ, secure_mode.VIEW)  # ConfigError naming a missing identity
+    quiet_sdk_logs()
     server = start_server(port, host, [foxglove.Capability.Time], tls)
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node("view", context=ctx)
-    loop = None
     try:
         live = LiveChannels(server, progress)
-        loop = FastPath(node, drain=True)
-        for t in interfaces.TOPICS:
-            loop.create_subscription(interfaces.message_class(t.type), t.as_created if t.relative else t.name,
-                                     live.handler(t), _per_step_qos(t), raw=True)
-        loop.start()
+        readers = LiveReaders(node, live, rate_hz)
+        readers.sync()
         progress(f"view: the cell of ROS domain {domain} on ws://{host}:{server.port} (Foxglove: Open connection)")
         end = time.monotonic() + wait_s
         while not node.get_publishers_info_by_topic("/joint_states"):
             if time.monotonic() > end:
                 raise ViewError(f"no cell in ROS domain {domain}: no publisher of /joint_states within {wait_s:g} s")
             time.sleep(0.1)
-        serve_until(seconds)
-        progress(f"view: {live.messages} messages served")
+        serve_until(seconds, readers.poll, readers.period_s)
+        progress(f"view: {live.messages} messages served ({readers.created} readers made)")
         return 0
     finally:
-        if loop is not None:
-            loop.stop()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         server.stop()
@@ -344,6 +461,7 @@ def serve_bag(bag: str, port: int = DEFAULT_PORT, host: str = DEFAULT_HOST, tls:
         def on_playback_control_request(self, request):
             return player.control(request)
 
+    quiet_sdk_logs()
     server = start_server(port, host, [foxglove.Capability.PlaybackControl, foxglove.Capability.Time], tls,
                           server_listener=Listener(), playback_time_range=player.range)
     player.start(server)
@@ -380,7 +498,7 @@ def main(args) -> int:
             raise ViewError("--secure is for a live cell; a bag is served as it is")
         return serve_bag(args.bag, args.port, args.host, tls, seconds=args.seconds)
     return serve_live(args.domain, args.port, args.host, tls, wait_s=args.wait, seconds=args.seconds,
-                      secure=args.secure)
+                      secure=args.secure, rate_hz=args.rate)
 
 
 if __name__ == "__main__":

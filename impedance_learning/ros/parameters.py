@@ -164,7 +164,7 @@ PARAMETERS: dict[str, list[Param]] = {
               "topics not of the cell, /rosout among them, always): "
               + "; ".join(f"{p} ({RECORD_PROFILES[p]})" for p in BAG_PROFILES), read_only=True, choices=BAG_PROFILES),
         Param("flush_period", 0.5, "wall-clock period at which the chunk in progress is written out; a kill -9 "
-              "loses at most this much [s]", read_only=True, range=(0.05, 60.0)),
+              "loses at most this much of what the recorder had taken from its queues [s]", read_only=True, range=(0.05, 60.0)),
         Param("take_period", 0.005, "wall-clock period at which queued messages are taken and written, in the "
               "order they arrived; each topic's queue holds 1000 [s]", read_only=True, range=(0.0005, 0.5)),
         DIAGNOSTICS_PERIOD,
