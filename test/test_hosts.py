@@ -199,8 +199,8 @@ def three_hosts():
 
 def test_a_study_across_three_hosts_equals_the_local_one_and_no_dds_crosses(three_hosts, tmp_path,
                                                                            tiny_on_the_graph_schedule):
-    """The scheduler and the client on host A, a worker on each of B and C: a 4-seed smoke sweep (in-process
-    runs) gives the local sweep's table, every trial metric to 1e-12; a 2-seed graph sweep of the tiny
+    """The scheduler and the client on host A, a worker on each of B and C: a 4-seed sweep of the tiny scenario
+    (in-process runs) gives the local sweep's table, every trial metric to 1e-12; a 2-seed graph sweep of the tiny
     scenario runs one cell on each worker's host, each in a domain there, with its metrics those of the
     in-process run on the graph's schedule and not one UDP datagram (DDS) on the switch."""
     from impedance_learning.cell.keys import init
@@ -208,7 +208,8 @@ def test_a_study_across_three_hosts_equals_the_local_one_and_no_dds_crosses(thre
     keys = tmp_path / "keys"
     init(keys)
     address = f"tls://{HOSTS['A']}:8786"
-    local = support.cli("sweep", "--scenario", "smoke", "--seeds", "1-4", "--out", tmp_path / "local")
+    tiny = tiny_on_the_graph_schedule["scenario_path"]
+    local = support.cli("sweep", "--scenario", tiny, "--seeds", "1-4", "--out", tmp_path / "local")
     assert local.returncode == 0, local.stderr[-3000:]
     env = dict(os.environ)
     env.pop("ROS_DOMAIN_ID", None)
@@ -223,7 +224,7 @@ def test_a_study_across_three_hosts_equals_the_local_one_and_no_dds_crosses(thre
                                                                 "--runs", tmp_path / f"runs-{h}"],
                                               tmp_path / f"worker-{h}.log", env))
             support.wait_for_text(tmp_path / f"worker-{h}.log", "Registered to", proc=procs[-1])
-        sweep_in_process = subprocess.run(three_hosts["A"] + [*support.CLI, "sweep", "--scenario", "smoke", "--seeds",
+        sweep_in_process = subprocess.run(three_hosts["A"] + [*support.CLI, "sweep", "--scenario", tiny, "--seeds",
                                                               "1-4", "--out", tmp_path / "cluster", "--scheduler",
                                                               address, "--keys", keys],
                                           env=env, capture_output=True, text=True, timeout=support.CLI_TIMEOUT_S)
@@ -240,12 +241,12 @@ def test_a_study_across_three_hosts_equals_the_local_one_and_no_dds_crosses(thre
             support.stop(p)
     assert sweep_in_process.returncode == 0, sweep_in_process.stderr[-3000:]
     assert sweep_graph.returncode == 0, sweep_graph.stderr[-3000:]
-    runs = {d: {s: json.loads((tmp_path / d / f"smoke-seed{s}" / "run.json").read_text())["trials"] for s in range(1, 5)}
+    runs = {d: {s: json.loads((tmp_path / d / f"tiny-seed{s}" / "run.json").read_text())["trials"] for s in range(1, 5)}
             for d in ("local", "cluster")}
     assert max_difference(runs["cluster"], runs["local"]) <= 1e-12
     tables = [json.loads((tmp_path / d / "sweep.json").read_text())["trials"] for d in ("local", "cluster")]
     assert tables[0] == tables[1]
-    hosts = {json.loads((tmp_path / "cluster" / f"smoke-seed{s}" / "location.json").read_text())["host"]
+    hosts = {json.loads((tmp_path / "cluster" / f"tiny-seed{s}" / "location.json").read_text())["host"]
              for s in range(1, 5)}
     assert hosts == {HOSTS["B"], HOSTS["C"]}
     graph = {s: json.loads((tmp_path / "graph" / f"tiny-seed{s}" / "run.json").read_text()) for s in (1, 2)}
