@@ -64,7 +64,7 @@ def junk_client(port: int, seconds: float, out: dict) -> None:
 
 @pytest.fixture(scope="module")
 def live(tmp_path_factory):
-    """A smoke run on the graph (lean bag) with ``impedance_cell view`` serving it, Foxglove's client
+    """A tiny run on the graph (lean bag) with ``impedance_cell view`` serving it, Foxglove's client
     decoding /joint_states and /ft_sensor/wrench, and a junk client beside them."""
     support.require("node")
     out = tmp_path_factory.mktemp("view") / "run"
@@ -79,7 +79,8 @@ def live(tmp_path_factory):
         junk: dict = {}
         junk_thread = threading.Thread(target=junk_client, args=(port, 15.0, junk), daemon=True)
         junk_thread.start()
-        run = support.cli("run", "--scenario", "smoke", "--quiet", "--out", str(out), env=env)
+        run = support.cli("run", "--scenario", support.scenario_file(out.parent, support.TINY), "--quiet", "--out",
+                          str(out), env=env)
         client_out, client_err = client.communicate(timeout=support.CLI_TIMEOUT_S)
         junk_thread.join(timeout=60)
         view_rc, view_out, view_err = support.stop(view)

@@ -120,12 +120,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="a further variant in each round: the view given these arguments (e.g. '--rate 0')")
     ap.add_argument("--layout", action="store_true", help="a further variant: the client subscribed to the "
                     "shipped layout's topics only (as Foxglove's app with config/foxglove/cell.json)")
+    ap.add_argument("--topics", action="append", default=[], metavar="T,T,...",
+                    help="a further variant: the client subscribed to these topics only")
     ap.add_argument("--idle", action="store_true", help="a further variant: the view with a client that opens no "
                     "channel")
     a = ap.parse_args(argv)
     variants = [("alone", None, [], None), ("viewed", a.port, [], None)]
     if a.idle:
         variants.append(("viewed, no channel open", a.port, [], set()))
+    variants += [(f"viewed, {x}", a.port, [], set(x.split(","))) for x in a.topics]
     variants += [(f"viewed {x}", a.port, x.split(), None) for x in a.also]
     if a.layout:  # (and each --also variant with the layout's topics)
         variants += [(f"viewed {x}, the layout's topics".replace(" ,", ","), a.port, x.split(), layout_topics())
