@@ -147,8 +147,9 @@ def test_bad_input_is_one_line_naming_it_and_exit_2(tmp_path):
 
 
 def test_a_bag_is_served_paused_then_played_and_sought_by_playback_control():
-    """BagPlayer.control: play at a speed moves the position on; a seek lands on the first message at or
-    after the asked time; pause holds it."""
+    """BagPlayer.control: paused at the start, nothing served; play at a speed serves messages in log-time
+    order; a seek while paused moves the position and serves nothing; played again, the first message served
+    is the bag's first at or after the asked time."""
     import foxglove
     from foxglove.websocket import PlaybackCommand
 
@@ -158,19 +159,33 @@ def test_a_bag_is_served_paused_then_played_and_sought_by_playback_control():
         def __init__(self, command, speed=1.0, seek=None):
             self.playback_command, self.playback_speed, self.seek_time, self.request_id = command, speed, seek, "r"
 
+    served = []
     player = BagPlayer(support.REPO / "test" / "data" / "reference", context=foxglove.Context())
+    player.on_serve = lambda t, topic: served.append(t)
     player.start(None)
     try:
-        assert player.index == 0 and player.state().status.name == "Paused"
+        time.sleep(0.2)
+        assert served == [] and player.position == player.range[0] and player.state().status.name == "Paused"
         player.control(Request(PlaybackCommand.Play, speed=50.0))
         time.sleep(0.5)
-        assert player.index > 0
+        assert len(served) > 10 and served == sorted(served) and served[0] == player.range[0]
         middle = (player.range[0] + player.range[1]) // 2
         state = player.control(Request(PlaybackCommand.Pause, seek=middle))
-        assert state.did_seek and player.times[player.index] >= middle > player.times[player.index - 1]
-        held = player.index
+        assert state.did_seek and state.status.name == "Paused" and state.current_time == middle
         time.sleep(0.3)
-        assert player.index == held and state.status.name == "Paused"
+        held = len(served)
+        time.sleep(0.3)
+        assert len(served) == held
+        player.control(Request(PlaybackCommand.Play, speed=1.0))
+        deadline = time.monotonic() + 5.0
+        while len(served) == held and time.monotonic() < deadline:
+            time.sleep(0.01)
+        from impedance_learning.bag.reader import BagStream
+
+        other = BagStream(support.REPO / "test" / "data" / "reference")
+        expected = next(t for t, _, _ in other.messages(middle))
+        other.close()
+        assert served[held] == expected >= middle
     finally:
         player.stop()
 

@@ -84,3 +84,55 @@ def read_bag(bag: Path, topics: list[str] | None = None, ordered: bool = True,
     except (McapError, KeyError, ValueError, EOFError) as exc:
         raise BagReadError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})", where) from exc
     return (every, messages) if topics == [] else (info, messages)
+
+
+class BagStream:
+    """A bag read as it is played: its topics (``info``: {topic: (type, QoS YAML)}), message count and
+    log-time range from the summary at once, its messages from any time on through the chunk index
+    (:meth:`messages`), none of them held. BagReadError as :func:`read_bag`."""
+
+    def __init__(self, bag: Path, where: str = "play"):
+        from mcap.reader import make_reader
+
+        self.path, self.where = mcap_path(bag, where), where
+        try:
+            self._file = open(self.path, "rb")
+            self._reader = make_reader(self._file)
+            summary = self._reader.get_summary()
+        except OSError as exc:
+            raise BagReadError(f"cannot read {self.path}: {exc}", where) from exc
+        except Exception as exc:  # noqa: BLE001 - mcap's errors for a file that is not one
+            self.close()
+            raise BagReadError(f"{self.path}: not a readable MCAP file ({type(exc).__name__}: {exc})", where) from exc
+        if summary is None or summary.statistics is None:
+            self.close()
+            raise BagReadError(f"{self.path}: no summary (an unfinished recording?)", where)
+        self._topics = {c.id: c.topic for c in summary.channels.values()}
+        self.info = {c.topic: (summary.schemas[c.schema_id].name, c.metadata.get("offered_qos_profiles", "[]"))
+                     for c in summary.channels.values()}
+        stats = summary.statistics
+        self.count, self.range = stats.message_count, (stats.message_start_time, stats.message_end_time)
+
+    def messages(self, start_ns: int | None = None, topics: list[str] | None = None):
+        """(log_time, topic, bytes) in log-time order from ``start_ns`` on (the first message at or after it;
+        default the start). One iterator at a time: the file is shared."""
+        from mcap.exceptions import McapError
+
+        try:
+            for _, _, m in self._reader.iter_messages(topics=topics, log_time_order=True,
+                                                      starting_at=start_ns):
+                yield m.log_time, self._topics[m.channel_id], m.data
+        except (McapError, KeyError, ValueError, EOFError) as exc:
+            raise BagReadError(f"{self.path}: not a readable MCAP file ({type(exc).__name__}: {exc})",
+                               self.where) from exc
+
+    def first(self, topic: str) -> bytes | None:
+        """The first message of ``topic`` (None if it has none)."""
+        for _, _, data in self.messages(topics=[topic]):
+            return data
+        return None
+
+    def close(self) -> None:
+        f = getattr(self, "_file", None)
+        if f is not None:
+            f.close()

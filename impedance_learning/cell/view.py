@@ -18,7 +18,6 @@ one line naming it, exit 2.
 
 from __future__ import annotations
 
-import bisect
 import logging
 import os
 import re
@@ -363,51 +362,61 @@ def serve_live(domain: int | None, port: int = DEFAULT_PORT, host: str = DEFAULT
 
 
 class BagPlayer:
-    """A bag's messages logged on their channels at their log times, paced by a thread: play, pause, seek
-    and speed by Foxglove's playback control requests."""
+    """A bag's messages logged on their channels at their log times, read as they are played
+    (bag/reader.py ``BagStream``: nothing held but the next message) and paced by a thread: play, pause,
+    seek and speed by Foxglove's playback control requests."""
 
     def __init__(self, bag: Path, context=None):
-        from impedance_learning.bag.reader import read_bag
+        from impedance_learning.bag.reader import BagStream
 
-        self.info, self.messages = read_bag(bag, where="view")
-        if not self.messages:
+        self.stream = BagStream(bag, where="view")
+        if not self.stream.count:
+            self.stream.close()
             raise ViewError(f"{bag}: no messages")
-        self.times = [m[0] for m in self.messages]
-        self.range = (self.times[0], self.times[-1])
-        self.channels = {topic: cdr_channel(topic, typ, context) for topic, (typ, _) in self.info.items()}
+        self.range = self.stream.range
+        self.channels = {topic: cdr_channel(topic, typ, context) for topic, (typ, _) in self.stream.info.items()}
         self.frames = ArmFrames(context)
-        for _, topic, data in self.messages:
-            if topic == "/robot_description":
-                self.frames.describe(_description(data))
-                break
+        if "/robot_description" in self.stream.info:
+            urdf = self.stream.first("/robot_description")
+            if urdf is not None:
+                self.frames.describe(_description(urdf))
         self.lock = threading.Condition()
-        self.playing, self.speed, self.index, self.did_seek = False, 1.0, 0, False
+        self.playing, self.speed, self.did_seek, self.ended = False, 1.0, False, False
+        self.position = self.range[0]  # the log time the playback is at [ns]
+        self.served = 0
+        self.on_serve = None  # called with (log time, topic) of each message served (tests)
+        self._seek: int | None = self.range[0]  # where the thread is to read from next (None: read on)
+        self._rebase = True  # the thread is to pace from the next message anew (play, seek, speed)
         self.server = None
         self._stop = False
         self._thread = threading.Thread(target=self._run, daemon=True, name="view-bag")
 
     def current_time(self) -> int:
-        return self.times[min(self.index, len(self.times) - 1)]
+        return self.position
 
     def state(self, request_id=None):
         from foxglove.websocket import PlaybackState, PlaybackStatus
 
-        status = (PlaybackStatus.Ended if self.index >= len(self.messages) else
+        status = (PlaybackStatus.Ended if self.ended else
                   PlaybackStatus.Playing if self.playing else PlaybackStatus.Paused)
         return PlaybackState(status=status, current_time=self.current_time(), playback_speed=self.speed,
                              did_seek=self.did_seek, request_id=request_id)
 
     def control(self, request):
-        """Foxglove's playback control request: play or pause, speed, seek; returns the new state."""
+        """Foxglove's playback control request: play or pause, speed, seek (to the first message at or after
+        the time, within the bag's range); returns the new state."""
         from foxglove.websocket import PlaybackCommand
 
         with self.lock:
-            if request.playback_speed and request.playback_speed > 0:
-                self.speed = float(request.playback_speed)
+            if request.playback_speed and request.playback_speed > 0 and request.playback_speed != self.speed:
+                self.speed, self._rebase = float(request.playback_speed), True
             self.did_seek = request.seek_time is not None
             if self.did_seek:
-                self.index = bisect.bisect_left(self.times, int(request.seek_time))
-            self.playing = request.playback_command == PlaybackCommand.Play
+                self.position = min(max(int(request.seek_time), self.range[0]), self.range[1])
+                self._seek, self.ended, self._rebase = self.position, False, True
+            playing = request.playback_command == PlaybackCommand.Play
+            self._rebase |= playing and not self.playing
+            self.playing = playing
             self.lock.notify_all()
             return self.state(request.request_id)
 
@@ -420,33 +429,51 @@ class BagPlayer:
             self._stop = True
             self.lock.notify_all()
         self._thread.join(timeout=2.0)
+        self.stream.close()
 
     def _run(self) -> None:
-        wall0 = bag0 = None
+        messages, pending = None, None
+        wall0 = bag0 = 0.0
         while True:
             with self.lock:
-                while not self._stop and (not self.playing or self.index >= len(self.messages)):
-                    wall0 = None
+                while not self._stop and (not self.playing or (self.ended and self._seek is None)):
                     self.lock.wait()
                 if self._stop:
                     return
-                if wall0 is None or self.did_seek:
-                    wall0, bag0, self.did_seek = time.monotonic(), self.times[self.index], False
-                t, topic, data = self.messages[self.index]
-                due = wall0 + (t - bag0) * 1e-9 / self.speed
-                wait = due - time.monotonic()
-                if wait > 0:
-                    self.lock.wait(min(wait, 0.05))
-                    continue
-                self.index += 1
-                ended = self.index >= len(self.messages)
-            self.channels[topic].log(data, log_time=t)
-            if topic == "/joint_states":
-                self.frames.log_joint_states(data, t)
-            if self.server is not None:
-                self.server.broadcast_time(t)
-                if ended:
+                if self._seek is not None:  # (a read from the chunk index: tens of ms)
+                    if messages is not None:
+                        messages.close()
+                    messages, self._seek = self.stream.messages(self._seek), None
+                    pending = next(messages, None)
+                if pending is None:
+                    self.ended = True
+                    ended_now = True
+                else:
+                    ended_now = False
+                    t, topic, data = pending
+                    if self._rebase:
+                        wall0, bag0, self._rebase = time.monotonic(), t, False
+                    wait = wall0 + (t - bag0) * 1e-9 / self.speed - time.monotonic()
+                    if wait > 0:
+                        self.lock.wait(min(wait, 0.05))
+                        continue
+                    self.position = t
+                    pending = next(messages, None)
+            if ended_now:
+                if self.server is not None:
                     self.server.broadcast_playback_state(self.state())
+                continue
+            self._serve(t, topic, data)
+
+    def _serve(self, t: int, topic: str, data: bytes) -> None:
+        self.channels[topic].log(data, log_time=t)
+        if topic == "/joint_states":
+            self.frames.log_joint_states(data, t)
+        self.served += 1
+        if self.on_serve is not None:
+            self.on_serve(t, topic)
+        if self.server is not None:
+            self.server.broadcast_time(t)
 
 
 def serve_bag(bag: str, port: int = DEFAULT_PORT, host: str = DEFAULT_HOST, tls: tuple[bytes, bytes] | None = None,
@@ -465,7 +492,7 @@ def serve_bag(bag: str, port: int = DEFAULT_PORT, host: str = DEFAULT_HOST, tls:
     server = start_server(port, host, [foxglove.Capability.PlaybackControl, foxglove.Capability.Time], tls,
                           server_listener=Listener(), playback_time_range=player.range)
     player.start(server)
-    progress(f"view: {bag} ({len(player.messages)} messages, {(player.range[1] - player.range[0]) * 1e-9:.1f} s) "
+    progress(f"view: {bag} ({player.stream.count} messages, {(player.range[1] - player.range[0]) * 1e-9:.1f} s) "
              f"on ws://{host}:{server.port} (Foxglove: Open connection; paused at the start)")
     try:
         serve_until(seconds)
