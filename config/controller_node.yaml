@@ -21,7 +21,7 @@ controller:
     # env_id: steps from a batch's last sample to the use of its weights (D_e); -1: the scenario's
     #   (range [-1, 10000]; read-only)
     env_delay: -1
-    # publish reference, virtual reference and impedance every this many steps (range [1, 10000])
+    # publish reference, virtual reference, impedance and F_d every this many steps (range [1, 10000])
     publish_period: 10
     # name of the simulator node (its 'environment' parameter is set) (read-only)
     sim_node: /sim

@@ -115,6 +115,24 @@ def _pressing(cell, depth_rate=0.005):
     return cell.q, np.zeros(4)
 
 
+def test_f_d_in_the_world_frame_is_r_f_d_while_the_force_loop_acts_and_zero_otherwise(cell):
+    """F_d_world: on the surface with the force loop on, F_d itself (R the identity); with a crank's R, R F_d
+    (to 1e-12); in free motion zero."""
+    ctrl = cell.controller
+    q, qd = _pressing(cell)
+    for k in range(120):
+        _, s = ctrl.command(q, qd, np.array([0.0, 8.0]), k)
+    assert s.force_active and s.R is None and np.linalg.norm(ctrl.F_d) > 0
+    assert np.array_equal(ctrl.F_d_world(s), ctrl.F_d)
+    c, n = np.cos(0.3), np.sin(0.3)
+    R = np.array([[c, -n], [n, c]])
+    turned = ctrl.F_d_world(SimpleNamespace(force_active=True, R=R))
+    assert np.allclose(turned, [-n * ctrl.F_d[1] + c * ctrl.F_d[0], c * ctrl.F_d[1] + n * ctrl.F_d[0]], rtol=0, atol=1e-12)
+    ctrl.start_motion(Mode.TRACK, cell.circle, 4.0)
+    _, s = ctrl.command(cell.q, np.zeros(4), np.zeros(2), 0)
+    assert not s.force_active and np.array_equal(ctrl.F_d_world(s), np.zeros(2))
+
+
 def test_eqs_31_32_modify_x_d_on_line_while_the_force_loop_acts(cell):
     """In contact with F_c-hat below F_d (the arm at rest at the onset point: the given model predicts no
     force) the virtual trajectory moves into the surface (-y), a little more every step (the modification

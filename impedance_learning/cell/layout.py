@@ -4,7 +4,7 @@
 from what this module gives (test_layout.py checks the same, and that every message path names a topic of
 ros/interfaces.py and fields its type has). Panels: the 3D view (the URDF from ``/robot_description``
 posed by ``/tf`` of ``impedance_cell view``, and ``/cell/markers``: the surface or crank, X_d and the
-virtual X_d), the normal force F_c with env_id's estimate F_c-hat, E_e, M^-1(2,2) of the impedance, the
+virtual X_d), the force F_c against F_d (``/controller/force_reference``) with env_id's estimate F_c-hat, E_e, M^-1(2,2) of the impedance, the
 end-effector against X_d in x and y, and the trials table.
 """
 
@@ -19,8 +19,10 @@ LAYOUT_FILE = Path("foxglove") / "cell.json"
 
 # (title, [(message path, label)]): the plots; each path is <topic>.<field>... as Foxglove writes it
 PLOTS = (
-    ("F_c against F_c-hat (normal / radial force) [N]",
-     [("/ft_sensor/wrench.wrench.force.y", "F_c (measured)"), ("/env_id/force_estimate.wrench.force.y", "F_c-hat (EIN)")]),
+    ("F_c against F_d, and F_c-hat, in world y (the surface's normal) and x [N]",
+     [("/ft_sensor/wrench.wrench.force.y", "F_c y (measured)"), ("/controller/force_reference.wrench.force.y", "F_d y"),
+      ("/env_id/force_estimate.wrench.force.y", "F_c-hat y (EIN)"), ("/ft_sensor/wrench.wrench.force.x", "F_c x"),
+      ("/controller/force_reference.wrench.force.x", "F_d x")]),
     ("E_e (identification error)", [("/env_id/identification_error.data", "E_e")]),
     ("M^-1(2,2) of the impedance", [("/controller/impedance.data[11]", "M^-1(2,2)")]),
     ("tracking: end-effector against X_d [m]",

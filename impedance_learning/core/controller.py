@@ -187,6 +187,14 @@ class ImpedanceController:
         st = self._state[0]
         return {"shifted": int(st["shifted"]), "fallback": int(st["fallback"])}
 
+    def F_d_world(self, s: Sample) -> np.ndarray:
+        """The desired force of a step in the world frame, R F_d (F_d is given in the task frame, section
+        5.1.2; eqs. 27 and 44 compare it with R^T F_c-hat; on the surface R is the identity, ``s.R`` None),
+        while the force loop applies it; zero otherwise (2,) [N]."""
+        if not s.force_active:
+            return np.zeros(2)
+        return self.F_d.copy() if s.R is None else s.R @ self.F_d
+
     def start_motion(self, mode: Mode, trajectory, duration: float, key: str = "") -> None:
         """Begin a motion (one trial): the virtual trajectory starts as the planned one. ``key`` names the
         virtual trajectory carried from trial to trial where ``carry_virtual_trajectory`` is on."""

@@ -96,6 +96,7 @@ class ControllerNode(Node, ProgramEvents):
         self.pub_ref = interfaces.publisher(self, "/controller/reference")
         self.pub_vref = interfaces.publisher(self, "/controller/virtual_reference")
         self.pub_imp = interfaces.publisher(self, "/controller/impedance")
+        self.pub_fd = interfaces.publisher(self, "/controller/force_reference")
         self.pub_samples = {"learner": interfaces.publisher(self, "/controller/samples"),
                             "env_id": interfaces.publisher(self, "/controller/env_samples")}
         self.pub_trials = interfaces.publisher(self, "/controller/trials")
@@ -361,6 +362,7 @@ class ControllerNode(Node, ProgramEvents):
             self.pub_ref.publish(wire.pose_wire(ns, s.Xd))
             self.pub_vref.publish(wire.pose_wire(ns, s.Xv))
             self.pub_imp.publish(wire.impedance_wire(s.O_p, s.O_v, s.O_f))
+            self.pub_fd.publish(wire.wrench_wire(ns, self.side.controller.F_d_world(s)))
 
     def send_samples(self, to: str, k: int) -> None:
         """Send ``to`` (learner or env_id) its samples up to step k: the learner at the end of each of its

@@ -99,6 +99,9 @@ TOPICS: tuple[Topic, ...] = (
           subscriber_qos=LATEST_QOS),
     Topic("/controller/impedance", "std_msgs/msg/Float64MultiArray", "controller", DEFAULT_QOS,
           "every `publish_period` steps", "12 values M^-1 K, M^-1 B, M^-1 (2x2 row-major), labelled in the layout"),
+    Topic("/controller/force_reference", "geometry_msgs/msg/WrenchStamped", "controller", DEFAULT_QOS,
+          "every `publish_period` steps", "F_d in the world frame (R F_d) while the force loop applies it, zero "
+          "otherwise"),
     Topic("/controller/samples", "std_msgs/msg/Float64MultiArray", "controller", STREAM_QOS,
           "at the end of each learner batch", "the samples of consecutive steps for the learner (layout "
           "`steps@<first step>` x 56 fields, ros/streams.py)", subscribers=("learner",), step_loop=True,

@@ -135,7 +135,7 @@ PARAMETERS: dict[str, list[Param]] = {
         SCENARIO,
         SEED,
         *SCHEDULE,
-        Param("publish_period", 10, "publish reference, virtual reference and impedance every this many steps",
+        Param("publish_period", 10, "publish reference, virtual reference, impedance and F_d every this many steps",
               range=(1, 10000)),
         Param("sim_node", "/sim", "name of the simulator node (its 'environment' parameter is set)",
               read_only=True),
