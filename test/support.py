@@ -378,6 +378,22 @@ def in_process_trials(scenario, share=None, recorder_dir: Path | None = None) ->
     return summary
 
 
+@contextlib.contextmanager
+def own_context_node(name: str):
+    """An rclpy node in a context of its own (ROS_DOMAIN_ID's domain), spun by nobody: the caller takes
+    what it needs; destroyed and its context shut down after the with-block."""
+    import rclpy
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node(name, context=ctx)
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
 # -- ROS domains --------------------------------------------------------------------------------------------
 
 @contextlib.contextmanager

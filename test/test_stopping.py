@@ -13,6 +13,7 @@ import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
+import support
 from impedance_learning.ros.fastpath import FastPath
 from impedance_learning.ros.process import finish, wait_for_acknowledgments
 
@@ -65,12 +66,8 @@ def received(reader) -> list[int]:
 
 @pytest.fixture
 def writer():
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("stopping_writer", context=ctx)
-    yield node
-    node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
+    with support.own_context_node("stopping_writer") as node:
+        yield node
 
 
 def matched(pub, timeout=20.0) -> None:

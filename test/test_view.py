@@ -283,15 +283,9 @@ def test_only_the_topics_a_client_has_open_are_read():
 
 @pytest.fixture
 def context_node():
-    """An rclpy node of a context of its own (this process's reserved domain)."""
-    import rclpy
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("view_test", context=ctx)
-    yield node
-    node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
+    """An rclpy node of a context of its own, spun by nobody (as the view's is)."""
+    with support.own_context_node("view_test") as node:
+        yield node
 
 
 def test_a_reader_lives_only_while_its_topic_is_wanted(context_node):
@@ -360,3 +354,19 @@ def test_the_sdk_s_repeated_log_lines_are_held_back_and_counted():
     now[0] = 10.5
     passed = record("Client 127.0.0.1:7 attempted to subscribe to unknown channel: 3")
     assert throttle.filter(passed) and passed.getMessage().endswith("(30 more like it held back)")
+
+
+def test_the_templates_remembered_stay_bounded():
+    """OncePerTemplate: junk that makes a new template with every line (no numbers to take out) leaves at
+    most TEMPLATES_KEPT and those of the last period remembered."""
+    import logging
+
+    from impedance_learning.cell.view import TEMPLATES_KEPT, OncePerTemplate
+
+    now = [0.0]
+    throttle = OncePerTemplate(period_s=10.0, clock=lambda: now[0])
+    words = ("".join(chr(97 + (k // 26 ** i) % 26) for i in range(4)) for k in range(5 * TEMPLATES_KEPT))
+    for w in words:
+        now[0] += 0.1
+        throttle.filter(logging.LogRecord("foxglove", logging.ERROR, __file__, 1, f"unknown variant `{w}`", None, None))
+    assert len(throttle.last) <= TEMPLATES_KEPT + 1

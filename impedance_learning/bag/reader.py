@@ -58,31 +58,16 @@ def read_bag(bag: Path, topics: list[str] | None = None, ordered: bool = True,
     """({topic: (type, QoS YAML)}, [(log_time, topic, bytes)] in log-time order, or in file order when not
     ``ordered``) of ``topics`` (all when None; an empty list reads only the topics); PlayError if
     unreadable or a topic is missing."""
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-
-    path = mcap_path(bag, where)
+    stream = BagStream(bag, where)
     try:
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            summary = reader.get_summary()
-            if summary is None:
-                raise BagReadError(f"{path}: no summary (an unfinished recording?)", where)
-            channels = {c.id: c for c in summary.channels.values()}
-            schemas = summary.schemas
-            every = {c.topic: (schemas[c.schema_id].name, c.metadata.get("offered_qos_profiles", "[]"))
-                     for c in channels.values()}
-            missing = sorted(set(topics or []) - set(every))
-            if missing:
-                raise BagReadError(f"topics not in the bag: {', '.join(missing)}", where)
-            info = every if topics is None else {t: every[t] for t in topics}
-            messages = [] if not info else [
-                (m.log_time, channels[m.channel_id].topic, m.data)
-                for _, _, m in reader.iter_messages(topics=list(info), log_time_order=ordered)]
-    except OSError as exc:
-        raise BagReadError(f"cannot read {path}: {exc}", where) from exc
-    except (McapError, KeyError, ValueError, EOFError) as exc:
-        raise BagReadError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})", where) from exc
+        every = stream.info
+        missing = sorted(set(topics or []) - set(every))
+        if missing:
+            raise BagReadError(f"topics not in the bag: {', '.join(missing)}", where)
+        info = every if topics is None else {t: every[t] for t in topics}
+        messages = [] if not info else list(stream.messages(topics=list(info), ordered=ordered))
+    finally:
+        stream.close()
     return (every, messages) if topics == [] else (info, messages)
 
 
@@ -104,22 +89,23 @@ class BagStream:
         except Exception as exc:  # noqa: BLE001 - mcap's errors for a file that is not one
             self.close()
             raise BagReadError(f"{self.path}: not a readable MCAP file ({type(exc).__name__}: {exc})", where) from exc
-        if summary is None or summary.statistics is None:
+        if summary is None:
             self.close()
             raise BagReadError(f"{self.path}: no summary (an unfinished recording?)", where)
         self._topics = {c.id: c.topic for c in summary.channels.values()}
         self.info = {c.topic: (summary.schemas[c.schema_id].name, c.metadata.get("offered_qos_profiles", "[]"))
                      for c in summary.channels.values()}
-        stats = summary.statistics
-        self.count, self.range = stats.message_count, (stats.message_start_time, stats.message_end_time)
+        stats = summary.statistics  # (None: count and range unknown)
+        self.count = None if stats is None else stats.message_count
+        self.range = None if stats is None else (stats.message_start_time, stats.message_end_time)
 
-    def messages(self, start_ns: int | None = None, topics: list[str] | None = None):
-        """(log_time, topic, bytes) in log-time order from ``start_ns`` on (the first message at or after it;
-        default the start). One iterator at a time: the file is shared."""
+    def messages(self, start_ns: int | None = None, topics: list[str] | None = None, ordered: bool = True):
+        """(log_time, topic, bytes) in log-time order (file order if not ``ordered``) from ``start_ns`` on
+        (the first message at or after it; default the start). One iterator at a time: the file is shared."""
         from mcap.exceptions import McapError
 
         try:
-            for _, _, m in self._reader.iter_messages(topics=topics, log_time_order=True,
+            for _, _, m in self._reader.iter_messages(topics=topics, log_time_order=ordered,
                                                       starting_at=start_ns):
                 yield m.log_time, self._topics[m.channel_id], m.data
         except (McapError, KeyError, ValueError, EOFError) as exc:

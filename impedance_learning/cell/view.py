@@ -36,6 +36,7 @@ DEFAULT_RATE_HZ = 100.0  # live: messages a second the view serves of each per-s
 EVERY_MESSAGE_POLL_S = 0.005  # live, --rate 0: the poll period; a per-step reader then holds a poll's messages
 EVERY_MESSAGE_DEPTH = 50
 LOG_PERIOD_S = 10.0  # foxglove-sdk's log lines: one per template per this long
+TEMPLATES_KEPT = 1000  # the templates remembered, beyond which those not seen within LOG_PERIOD_S go
 
 
 class ViewError(ConfigError):
@@ -174,6 +175,9 @@ class OncePerTemplate(logging.Filter):
     def filter(self, record: logging.LogRecord) -> bool:
         key = re.sub(r"\d+", "#", record.getMessage())
         now = self.clock()
+        if len(self.last) > TEMPLATES_KEPT:  # (junk can make templates without end: keep the recent ones)
+            self.last = {k: t for k, t in self.last.items() if now - t < self.period_s}
+            self.held = {k: n for k, n in self.held.items() if k in self.last}
         if key in self.last and now - self.last[key] < self.period_s:
             self.held[key] = self.held.get(key, 0) + 1
             return False
@@ -269,45 +273,40 @@ class LiveReaders:
         self.node, self.live, self.rate_hz = node, live, rate_hz
         self.period_s = 1.0 / rate_hz if rate_hz > 0 else EVERY_MESSAGE_POLL_S
         self.classes = {t.name: interfaces.message_class(t.type) for t in interfaces.TOPICS}
-        self.readers: dict = {}  # topic -> (subscription, latched)
+        self.readers: dict = {}  # topic -> subscription
         self.polled: set[str] = set()  # the topics whose reader has been polled once
         self.created = 0
 
     def sync(self) -> None:
         """Create the readers of the topics now wanted, destroy the others'."""
+        from impedance_learning.ros.fastpath import _never_called
+
         wanted = self.live.wanted()
         for name in [n for n in self.readers if n not in wanted]:
-            self.node.destroy_subscription(self.readers.pop(name)[0])
+            self.node.destroy_subscription(self.readers.pop(name))
             self.polled.discard(name)
         for name in wanted - self.readers.keys():
             t = self.live.topics[name]
-            from rclpy.qos import DurabilityPolicy
-
-            from impedance_learning.ros.fastpath import _never_called
-
-            sub = self.node.create_subscription(self.classes[name], t.as_created if t.relative else t.name,
-                                                _never_called, _reader_qos(t, self.rate_hz), raw=True)
-            self.readers[name] = (sub, t.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+            self.readers[name] = self.node.create_subscription(
+                self.classes[name], t.as_created if t.relative else t.name, _never_called,
+                _reader_qos(t, self.rate_hz), raw=True)
             self.created += 1
 
     def poll(self) -> None:
         """Take what each reader holds and serve it: at a rate the newest message of each topic only (a
         per-step reader holds no more), except on a reader's first poll, which serves the history a latched
         topic gives a late reader; with rate 0 every message."""
+        from impedance_learning.ros.fastpath import take_newest
+
         self.sync()
-        for name, (sub, _) in list(self.readers.items()):
-            taken = []
-            while True:
-                try:
-                    got = sub.handle.take_message(sub.msg_type, sub.raw)
-                except Exception as exc:  # noqa: BLE001 - bytes rclpy cannot take: that topic skipped this poll
-                    self.live.progress(f"view: cannot take {name}: {exc}")
-                    break
-                if got is None:
-                    break
-                taken.append(got[0])
-            if self.rate_hz > 0 and name in self.polled and taken:
-                taken = taken[-1:]
+        for name, sub in list(self.readers.items()):
+            if self.rate_hz > 0 and name in self.polled:
+                newest = take_newest(sub)
+                taken = [] if newest is None else [newest]
+            else:
+                taken = []
+                while (got := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                    taken.append(got[0])
             self.polled.add(name)
             for data in taken:
                 self.live.on_message(name, data)
@@ -372,7 +371,7 @@ class BagPlayer:
         self.stream = BagStream(bag, where="view")
         if not self.stream.count:
             self.stream.close()
-            raise ViewError(f"{bag}: no messages")
+            raise ViewError(f"{bag}: no messages" if self.stream.count == 0 else f"{bag}: no message statistics")
         self.range = self.stream.range
         self.channels = {topic: cdr_channel(topic, typ, context) for topic, (typ, _) in self.stream.info.items()}
         self.frames = ArmFrames(context)
